@@ -1,0 +1,1 @@
+//! Safe binding over liblcm's C API (Debian's liblcm-dev).

@@ -1,0 +1,1 @@
+//! The onboard bridge: configuration, I/O, the control loop, safety.

@@ -1,0 +1,4 @@
+fn main() {
+    eprintln!("moca: not yet implemented");
+    std::process::exit(2);
+}

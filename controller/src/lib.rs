@@ -1,0 +1,18 @@
+//! MOCA whole-body controller: the robot model, its kinematics and dynamics,
+//! and the weighted whole-body Cartesian impedance controller of Wu et al.,
+//! RA-L 2021. No I/O, no heap allocation on the control path.
+#![cfg_attr(not(feature = "std"), no_std)]
+
+// Robot model (Pinocchio-style Model / Data split), kinematics, dynamics.
+pub mod dynamics;
+pub mod kinematics;
+pub mod model;
+
+// The weighted whole-body Cartesian impedance controller and its parts.
+pub mod base;
+pub mod damping;
+pub mod impedance;
+pub mod limits;
+pub mod modes;
+pub mod nullspace;
+pub mod wbc;

@@ -1,0 +1,1 @@
+//! LCM (to be written)

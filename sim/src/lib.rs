@@ -1,0 +1,1 @@
+//! The virtual MOCA: the world as a library (arm, base, door) and its endpoints.
