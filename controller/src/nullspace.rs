@@ -1,1 +1,156 @@
-//! (to be written)
+//! The secondary-task command tau_0 (Sec. IV, eqs. 32-34).
+//!
+//! tau_0 = [g_m * dManip/dq_v ; g_w * d omega/dq_r] - d_n (*) dq, where
+//! - the base part is the manipulability gradient over the base's x, y, yaw by central
+//!   differences (33), each base displacement mapped to the arm joints that keep the
+//!   end-effector fixed by (32);
+//! - the arm part is the analytic gradient of the joint-limit index omega (34);
+//! - d_n (*) dq is an optional joint damping in the nullspace (not in the paper; common
+//!   practice against nullspace drift). It is added to tau_0 before the gain K_n, so the
+//!   effective damping is K_n d_n; default d_n = 0.02 s on the arm joints (2 Nm s/rad at
+//!   K_n = 100) and 0 on the base (the admittance has its own D_v).
+use crate::wbc::{damped_pinv_6x7, Matrix3x7, Matrix6x7, Vector10, Vector7};
+use nalgebra::{Vector3, Vector6, SVD};
+
+/// omega(q_r) = -1/(2n) sum ((q_i - qbar_i) / (q_max,i - q_min,i))^2, n = 7 (34).
+pub fn joint_limit_index(q: &Vector7, q_min: &Vector7, q_max: &Vector7) -> f64 {
+    let mut acc = 0.0;
+    for i in 0..7 {
+        let mid = 0.5 * (q_min[i] + q_max[i]);
+        let x = (q[i] - mid) / (q_max[i] - q_min[i]);
+        acc += x * x;
+    }
+    -acc / 14.0
+}
+
+/// d omega / d q_i = -(q_i - qbar_i) / (n (q_max,i - q_min,i)^2), n = 7 (gradient of 34).
+pub fn joint_limit_index_gradient(q: &Vector7, q_min: &Vector7, q_max: &Vector7) -> Vector7 {
+    let mut g = Vector7::zeros();
+    for i in 0..7 {
+        let mid = 0.5 * (q_min[i] + q_max[i]);
+        let r = q_max[i] - q_min[i];
+        g[i] = -(q[i] - mid) / (7.0 * r * r);
+    }
+    g
+}
+
+/// Manip = sigma_min / sigma_max of the 3x7 translational arm Jacobian (Sec. IV, after 33),
+/// by a fixed-size SVD with a bounded number of iterations (0 if it does not converge).
+pub fn manipulability(jt: &Matrix3x7) -> f64 {
+    match SVD::try_new(*jt, false, false, f64::EPSILON, 100) {
+        Some(svd) => {
+            let s = svd.singular_values;
+            let hi = s.max();
+            let lo = s.min();
+            if hi > 0.0 && hi.is_finite() {
+                lo / hi
+            } else {
+                0.0
+            }
+        }
+        None => 0.0,
+    }
+}
+
+/// Skew-symmetric S(r) with S(r) x = r x x.
+fn skew(r: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
+    nalgebra::Matrix3::new(0.0, -r.z, r.y, r.z, 0.0, -r.x, -r.y, r.x, 0.0)
+}
+
+/// Base part of tau_0: dManip/d(x, y, yaw) by central differences (33) with
+/// Delta q_r = -J_r^+ [[I, -S(r_mr)], [0, I]] Delta Q_M (32).
+///
+/// `j_r` is the arm Jacobian (6x7, world orientation) taken at a reference point P, and
+/// `r_mr` the vector (world frame) from the base frame's origin to P. (32) is exact
+/// (the end-effector stays put to first order) whenever r_mr points to the reference
+/// point of `j_r`: the paper uses the arm's base frame origin with the spatial arm
+/// Jacobian; the controller uses the TCP with the TCP Jacobian (r_mr = p_tcp - p_base),
+/// which is the same constraint. `step` is the base displacement (m and rad),
+/// `pinv_damping` the damping of J_r^+ (0 = Moore-Penrose), `jt_of` the translational
+/// arm Jacobian as a function of q_r (in any frame: Manip is rotation invariant).
+pub fn base_manipulability_gradient<F>(
+    q_r: &Vector7,
+    j_r: &Matrix6x7,
+    r_mr: &Vector3<f64>,
+    step: f64,
+    pinv_damping: f64,
+    mut jt_of: F,
+) -> Vector3<f64>
+where
+    F: FnMut(&Vector7) -> Matrix3x7,
+{
+    let mut g = Vector3::zeros();
+    let Some(pinv) = damped_pinv_6x7(j_r, pinv_damping) else {
+        return g;
+    };
+    if !(step.is_finite() && step > 0.0) {
+        return g;
+    }
+    let s = skew(r_mr);
+    for k in 0..3 {
+        // Delta Q_M: base x, y (linear) or yaw (angular about world z).
+        let mut dqm = Vector6::zeros();
+        if k < 2 {
+            dqm[k] = step;
+        } else {
+            dqm[5] = step;
+        }
+        let mut t = Vector6::zeros();
+        let lin = dqm.fixed_rows::<3>(0) - s * dqm.fixed_rows::<3>(3);
+        t.fixed_rows_mut::<3>(0).copy_from(&lin);
+        t.fixed_rows_mut::<3>(3).copy_from(&dqm.fixed_rows::<3>(3));
+        let dq_r = -(pinv * t);
+        let mp = manipulability(&jt_of(&(q_r + dq_r)));
+        let mm = manipulability(&jt_of(&(q_r - dq_r)));
+        g[k] = (mp - mm) / (2.0 * step);
+    }
+    g
+}
+
+/// Gains of tau_0.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NullspaceConfig {
+    /// Gain g_m of the base manipulability gradient.
+    pub manipulability_gain: f64,
+    /// Gain g_w of the joint-limit index gradient.
+    pub joint_limit_gain: f64,
+    /// Central-difference step of (33) (m, rad).
+    pub step: f64,
+    /// Damping of J_r^+ in (32).
+    pub pinv_damping: f64,
+    /// Nullspace joint damping d_n (per coordinate, in tau_0 before K_n).
+    pub joint_damping: Vector10,
+}
+
+impl Default for NullspaceConfig {
+    fn default() -> Self {
+        let mut d = Vector10::repeat(0.02);
+        d[0] = 0.0;
+        d[1] = 0.0;
+        d[2] = 0.0;
+        Self {
+            manipulability_gain: 1.0,
+            joint_limit_gain: 1.0,
+            step: 1e-4,
+            pinv_damping: 1e-3,
+            joint_damping: d,
+        }
+    }
+}
+
+/// tau_0 = [g_m grad_base ; g_w grad_omega] - d_n (*) dq.
+pub fn tau0(
+    cfg: &NullspaceConfig,
+    grad_base: &Vector3<f64>,
+    grad_omega: &Vector7,
+    dq: &Vector10,
+) -> Vector10 {
+    let mut t = Vector10::zeros();
+    for k in 0..3 {
+        t[k] = cfg.manipulability_gain * grad_base[k];
+    }
+    for k in 0..7 {
+        t[3 + k] = cfg.joint_limit_gain * grad_omega[k];
+    }
+    t - cfg.joint_damping.component_mul(dq)
+}
