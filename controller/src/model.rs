@@ -1,1 +1,985 @@
-//! (to be written)
+//! The immutable robot model of MOCA (Pinocchio-style `Model`; the per-tick
+//! workspace is [`Data`](crate::kinematics::Data)).
+//!
+//! The model is the Panda's 7-joint chain from the arm's base frame
+//! (`panda_link0`) to the tool centre point, mounted on the root link that the
+//! planar base carries. The base's x, y, yaw are three virtual joints added by
+//! the controller, so the whole-body configuration is q = (x, y, yaw, q1..q7).
+//!
+//! Built once at start-up, either from the URDF (`std` feature, with urdf-rs)
+//! by [`Model::from_urdf_file`] / [`Model::from_urdf_str`], or without any I/O
+//! by [`Model::moca_default`], which hard-wires the numbers of
+//! `controller/urdf/moca.urdf` (a test checks both agree). Fixed joints are
+//! merged: everything rigidly attached after joint 7 (flange, SoftHand, TCP)
+//! goes into link 7's inertia and the fixed link7->TCP transform; everything
+//! fixed between the root link and `panda_link0` is the mount transform.
+
+use core::fmt;
+
+use nalgebra::{Isometry3, Matrix3, Translation3, Unit, UnitQuaternion, Vector3};
+
+/// Number of arm joints.
+pub const NA: usize = 7;
+/// Number of whole-body coordinates (x, y, yaw, q1..q7).
+pub const NQ: usize = 10;
+/// Standard gravity (m/s^2), along -z of the world.
+pub const GRAVITY: f64 = 9.81;
+
+/// A link or joint name (URDF names of the model fit easily; longer ones are refused).
+pub type Name = heapless::String<64>;
+
+/// Where a model came from, for error messages: the URDF path (std) or a fixed label.
+#[cfg(feature = "std")]
+pub type Source = std::string::String;
+/// Where a model came from, for error messages (no_std: a fixed label).
+#[cfg(not(feature = "std"))]
+pub type Source = &'static str;
+
+/// Franka FCI joint position lower limits (rad), protocols.md.
+pub const PANDA_Q_MIN: [f64; NA] = [
+    -2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973,
+];
+/// Franka FCI joint position upper limits (rad), protocols.md.
+pub const PANDA_Q_MAX: [f64; NA] = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973];
+/// Franka FCI joint velocity limits (rad/s), protocols.md.
+pub const PANDA_DQ_MAX: [f64; NA] = [2.1750, 2.1750, 2.1750, 2.1750, 2.6100, 2.6100, 2.6100];
+/// Franka FCI joint acceleration limits (rad/s^2), protocols.md (not a URDF quantity).
+pub const PANDA_DDQ_MAX: [f64; NA] = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
+/// Franka FCI joint torque limits (Nm), protocols.md.
+pub const PANDA_TAU_MAX: [f64; NA] = [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0];
+/// Franka FCI torque-rate limit (Nm/s) on every joint.
+pub const PANDA_DTAU_MAX: f64 = 1000.0;
+
+/// Name of the flange link (the frame payload and TCP overrides are given in).
+pub const FLANGE_LINK: &str = "panda_link8";
+/// Default TCP link name.
+pub const DEFAULT_TCP_LINK: &str = "moca_tcp";
+
+/// Rigid-body inertia of one body: mass, centre of mass and rotational inertia
+/// about the centre of mass, both in the body's frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inertia {
+    /// Mass (kg).
+    pub mass: f64,
+    /// Centre of mass in the body frame (m).
+    pub com: Vector3<f64>,
+    /// Rotational inertia about the COM in body axes (kg m^2).
+    pub inertia_com: Matrix3<f64>,
+}
+
+impl Inertia {
+    /// A massless body.
+    pub fn zero() -> Self {
+        Inertia {
+            mass: 0.0,
+            com: Vector3::zeros(),
+            inertia_com: Matrix3::zeros(),
+        }
+    }
+
+    /// From URDF-style numbers: mass, COM, (ixx, ixy, ixz, iyy, iyz, izz) about the COM.
+    pub fn from_urdf(mass: f64, com: [f64; 3], i: [f64; 6]) -> Self {
+        Inertia {
+            mass,
+            com: Vector3::new(com[0], com[1], com[2]),
+            inertia_com: Matrix3::new(i[0], i[1], i[2], i[1], i[3], i[4], i[2], i[4], i[5]),
+        }
+    }
+
+    /// The same body described in a parent frame, where `t` maps body-frame points to the parent frame.
+    pub fn transformed(&self, t: &Isometry3<f64>) -> Self {
+        let r = t.rotation.to_rotation_matrix();
+        let r = r.matrix();
+        Inertia {
+            mass: self.mass,
+            com: (t * nalgebra::Point3::from(self.com)).coords,
+            inertia_com: r * self.inertia_com * r.transpose(),
+        }
+    }
+
+    /// The union of two bodies given in the same frame (parallel-axis theorem).
+    pub fn add(&self, o: &Inertia) -> Self {
+        let m = self.mass + o.mass;
+        if m <= 0.0 {
+            return Inertia {
+                mass: 0.0,
+                com: Vector3::zeros(),
+                inertia_com: self.inertia_com + o.inertia_com,
+            };
+        }
+        let c = (self.com * self.mass + o.com * o.mass) / m;
+        let shift = |b: &Inertia| {
+            let d = b.com - c;
+            (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * b.mass
+        };
+        Inertia {
+            mass: m,
+            com: c,
+            inertia_com: self.inertia_com + shift(self) + o.inertia_com + shift(o),
+        }
+    }
+
+    /// Rotational inertia about the body frame's origin (not the COM).
+    pub fn inertia_origin(&self) -> Matrix3<f64> {
+        let c = self.com;
+        self.inertia_com + (Matrix3::identity() * c.norm_squared() - c * c.transpose()) * self.mass
+    }
+
+    #[cfg(feature = "std")]
+    fn all_zero(&self) -> bool {
+        self.mass == 0.0 && self.inertia_com.iter().all(|v| *v == 0.0)
+    }
+
+    /// Why this inertia is not a physical body, if it is not (mass > 0, finite, inertia symmetric positive definite).
+    pub fn check(&self) -> Result<(), &'static str> {
+        if !self.mass.is_finite()
+            || self.com.iter().any(|v| !v.is_finite())
+            || self.inertia_com.iter().any(|v| !v.is_finite())
+        {
+            return Err("non-finite mass, centre of mass or inertia");
+        }
+        if self.mass <= 0.0 {
+            return Err("non-positive mass");
+        }
+        if self.inertia_com.cholesky().is_none() {
+            return Err("inertia about the COM is not positive definite");
+        }
+        Ok(())
+    }
+}
+
+/// Optional overrides applied on top of the URDF (or the built-in default).
+/// `ModelConfig::default()` leaves the URDF as it is.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ModelConfig {
+    /// Mount translation of `panda_link0` in the root link (m).
+    pub mount_xyz: Option<[f64; 3]>,
+    /// Mount rotation (URDF roll, pitch, yaw; rad).
+    pub mount_rpy: Option<[f64; 3]>,
+    /// Payload mass (kg): replaces everything rigidly attached after link 7 except link 7 itself.
+    pub payload_mass: Option<f64>,
+    /// Payload centre of mass in the flange frame (m).
+    pub payload_com: Option<[f64; 3]>,
+    /// Payload inertia about its COM in flange axes (ixx, ixy, ixz, iyy, iyz, izz). Without it, the
+    /// URDF payload's inertia is scaled by the mass ratio.
+    pub payload_inertia: Option<[f64; 6]>,
+    /// TCP position in the flange frame (m); the TCP's orientation relative to the flange is kept.
+    pub tcp_offset: Option<[f64; 3]>,
+    /// Name of the TCP link (default [`DEFAULT_TCP_LINK`]).
+    pub tcp_link: Option<Name>,
+}
+
+/// What is wrong with a URDF or a model configuration. Every variant names
+/// the source (file path, `<string>` or `<built-in>`), the element and the reason.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ModelError {
+    /// The file cannot be read or the URDF does not parse.
+    #[cfg(feature = "std")]
+    Parse {
+        /// Source file.
+        file: Source,
+        /// Parser's message.
+        reason: std::string::String,
+    },
+    /// A link the model needs is not in the URDF (the TCP link, the flange for an override).
+    MissingLink {
+        /// Source file.
+        file: Source,
+        /// The missing link.
+        link: Name,
+    },
+    /// The chain from the root link to the TCP link does not have exactly 7 revolute joints.
+    MissingJoint {
+        /// Source file.
+        file: Source,
+        /// The TCP link whose chain was searched.
+        link: Name,
+        /// How many revolute/continuous joints the chain has.
+        found: usize,
+    },
+    /// The kinematic tree is malformed (several roots, a link with two parents, a loop).
+    BadTree {
+        /// Source file.
+        file: Source,
+        /// The offending link.
+        link: Name,
+        /// Why.
+        reason: &'static str,
+    },
+    /// A joint the model cannot use (unsupported type, zero axis, bad limits).
+    BadJoint {
+        /// Source file.
+        file: Source,
+        /// The joint.
+        joint: Name,
+        /// Why.
+        reason: &'static str,
+    },
+    /// A link's inertial is not a physical body (non-positive mass, non-positive-definite inertia).
+    BadInertia {
+        /// Source file.
+        file: Source,
+        /// The link.
+        link: Name,
+        /// Why.
+        reason: &'static str,
+    },
+    /// A [`ModelConfig`] override is not usable.
+    BadConfig {
+        /// Source file.
+        file: Source,
+        /// The field of ModelConfig.
+        field: &'static str,
+        /// Why.
+        reason: &'static str,
+    },
+}
+
+impl fmt::Display for ModelError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            #[cfg(feature = "std")]
+            ModelError::Parse { file, reason } => write!(f, "{file}: URDF does not parse: {reason}"),
+            ModelError::MissingLink { file, link } => write!(f, "{file}: link `{link}`: missing"),
+            ModelError::MissingJoint { file, link, found } => write!(
+                f,
+                "{file}: link `{link}`: expected 7 revolute joints in the chain from the root link to it, found {found}"
+            ),
+            ModelError::BadTree { file, link, reason } => write!(f, "{file}: link `{link}`: {reason}"),
+            ModelError::BadJoint { file, joint, reason } => write!(f, "{file}: joint `{joint}`: {reason}"),
+            ModelError::BadInertia { file, link, reason } => write!(f, "{file}: link `{link}` inertial: {reason}"),
+            ModelError::BadConfig { file, field, reason } => write!(f, "{file}: model config `{field}`: {reason}"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for ModelError {}
+
+/// A name, truncated to the capacity of [`Name`] (for error messages and stored names).
+pub fn name(s: &str) -> Name {
+    let mut n = Name::new();
+    for ch in s.chars() {
+        if n.push(ch).is_err() {
+            break;
+        }
+    }
+    n
+}
+
+/// One revolute joint of the arm as the model stores it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointInfo {
+    /// URDF name.
+    pub name: Name,
+    /// Joint origin in the previous link's frame (link0 for joint 1).
+    pub origin: Isometry3<f64>,
+    /// Rotation axis in the joint's (child link's) frame, unit length.
+    pub axis: Unit<Vector3<f64>>,
+}
+
+/// Everything the model is made of before the derived caches (shared by the
+/// URDF parser and the hard-wired default).
+#[derive(Clone, Debug)]
+struct Parts {
+    root_link: Name,
+    base_link: Name,
+    tcp_link: Name,
+    joints: [JointInfo; NA],
+    /// Each arm link's own inertia (link 7 without payload), in its frame.
+    links: [Inertia; NA],
+    /// Everything rigid after link 7 except link 7 itself, in link 7's frame.
+    payload: Inertia,
+    mount: Isometry3<f64>,
+    flange: Option<Isometry3<f64>>,
+    tcp: Isometry3<f64>,
+    q_min: [f64; NA],
+    q_max: [f64; NA],
+    dq_max: [f64; NA],
+    tau_max: [f64; NA],
+}
+
+/// The immutable MOCA model (built once). See the module doc.
+#[derive(Clone, Debug)]
+pub struct Model {
+    /// The 7 arm joints (origins in the parent link, axes in the child link).
+    pub joints: [JointInfo; NA],
+    /// Joint origins (same as `joints[i].origin`), parent link -> joint frame at q_i = 0.
+    pub joint_origins: [Isometry3<f64>; NA],
+    /// Joint axes (same as `joints[i].axis`).
+    pub joint_axes: [Unit<Vector3<f64>>; NA],
+    /// Inertia of each moving body in its link frame; body 7 includes flange, payload and TCP links.
+    pub inertias: [Inertia; NA],
+    /// The payload merged into body 7 (everything rigid after link 7 except link 7 itself), link-7 frame.
+    pub payload: Inertia,
+    /// Lower joint limits (rad).
+    pub q_min: nalgebra::SVector<f64, NA>,
+    /// Upper joint limits (rad).
+    pub q_max: nalgebra::SVector<f64, NA>,
+    /// Joint velocity limits (rad/s).
+    pub dq_max: nalgebra::SVector<f64, NA>,
+    /// Joint acceleration limits (rad/s^2), FCI.
+    pub ddq_max: nalgebra::SVector<f64, NA>,
+    /// Joint torque limits (Nm).
+    pub tau_max: nalgebra::SVector<f64, NA>,
+    /// Torque-rate limit (Nm/s), FCI.
+    pub dtau_max: f64,
+    /// Root link -> arm base frame (`panda_link0`); r_mr of eq. 32 is its translation.
+    pub mount: Isometry3<f64>,
+    /// Link 7 -> flange (`panda_link8`), identity if the URDF has no flange link.
+    pub flange: Isometry3<f64>,
+    /// Link 7 -> TCP.
+    pub tcp: Isometry3<f64>,
+    /// Gravity in the world frame (m/s^2).
+    pub gravity: Vector3<f64>,
+    /// The root link (carried by the planar base).
+    pub root_link: Name,
+    /// The arm's base link (parent of joint 1).
+    pub base_link: Name,
+    /// The TCP link.
+    pub tcp_link: Name,
+    /// Absolute path of the URDF this model was parsed from (None for strings and the built-in default).
+    #[cfg(feature = "std")]
+    pub urdf_path: Option<std::path::PathBuf>,
+    // Caches for the kinematics (derived, not independent data).
+    pub(crate) origin_rot: [Matrix3<f64>; NA],
+    pub(crate) axis_z: [bool; NA],
+    pub(crate) tcp_rot: Matrix3<f64>,
+}
+
+fn iso(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(xyz[0], xyz[1], xyz[2]),
+        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    )
+}
+
+fn source_label(s: &'static str) -> Source {
+    #[cfg(feature = "std")]
+    {
+        std::string::String::from(s)
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        s
+    }
+}
+
+const HP: f64 = core::f64::consts::FRAC_PI_2;
+
+impl Model {
+    /// The built-in MOCA model: the numbers of `controller/urdf/moca.urdf`, hard-wired (no I/O, no_std).
+    pub fn moca_default() -> Model {
+        Self::build(Self::default_parts())
+    }
+
+    /// The built-in model with overrides (no_std).
+    pub fn moca_with(cfg: &ModelConfig) -> Result<Model, ModelError> {
+        let mut p = Self::default_parts();
+        if let Some(t) = &cfg.tcp_link {
+            if t.as_str() != DEFAULT_TCP_LINK {
+                return Err(ModelError::MissingLink {
+                    file: source_label("<built-in>"),
+                    link: t.clone(),
+                });
+            }
+        }
+        Self::apply_config(&mut p, cfg, &source_label("<built-in>"))?;
+        Self::validate(&p, &source_label("<built-in>"))?;
+        Ok(Self::build(p))
+    }
+
+    fn default_parts() -> Parts {
+        let o: [([f64; 3], [f64; 3]); NA] = [
+            ([0.0, 0.0, 0.333], [0.0, 0.0, 0.0]),
+            ([0.0, 0.0, 0.0], [-HP, 0.0, 0.0]),
+            ([0.0, -0.316, 0.0], [HP, 0.0, 0.0]),
+            ([0.0825, 0.0, 0.0], [HP, 0.0, 0.0]),
+            ([-0.0825, 0.384, 0.0], [-HP, 0.0, 0.0]),
+            ([0.0, 0.0, 0.0], [HP, 0.0, 0.0]),
+            ([0.088, 0.0, 0.0], [HP, 0.0, 0.0]),
+        ];
+        let joint = |i: usize| {
+            let mut n = name("panda_joint");
+            let _ = n.push((b'1' + i as u8) as char);
+            JointInfo {
+                name: n,
+                origin: iso(o[i].0, o[i].1),
+                axis: Vector3::z_axis(),
+            }
+        };
+        let links = [
+            Inertia::from_urdf(
+                4.970684,
+                [0.003875, 0.002081, -0.04762],
+                [0.70337, -0.000139, 0.006772, 0.70661, 0.019169, 0.009117],
+            ),
+            Inertia::from_urdf(
+                0.646926,
+                [-0.003141, -0.02872, 0.003495],
+                [0.007962, -0.003925, 0.010254, 0.02811, 0.000704, 0.025995],
+            ),
+            Inertia::from_urdf(
+                3.228604,
+                [0.027518, 0.039252, -0.066502],
+                [0.037242, -0.004761, -0.011396, 0.036155, -0.012805, 0.01083],
+            ),
+            Inertia::from_urdf(
+                3.587895,
+                [-0.05317, 0.104419, 0.027454],
+                [0.025853, 0.007796, -0.001332, 0.019552, 0.008641, 0.028323],
+            ),
+            Inertia::from_urdf(
+                1.225946,
+                [-0.011953, 0.041065, -0.038437],
+                [0.035549, -0.002117, -0.004037, 0.029474, 0.000229, 0.008627],
+            ),
+            Inertia::from_urdf(
+                1.666555,
+                [0.060149, -0.014117, -0.010517],
+                [0.001964, 0.000109, -0.001158, 0.004354, 0.000341, 0.005433],
+            ),
+            Inertia::from_urdf(
+                0.735522,
+                [0.010517, -0.004252, 0.061597],
+                [
+                    0.012516, -0.000428, -0.001196, 0.010027, -0.000741, 0.004815,
+                ],
+            ),
+        ];
+        let flange = iso([0.0, 0.0, 0.107], [0.0; 3]);
+        // SoftHand: 0.5 kg, COM 0.05 m beyond the flange, solid cylinder r = 0.04 m, h = 0.1 m.
+        let hand = Inertia::from_urdf(
+            0.5,
+            [0.0, 0.0, 0.05],
+            [
+                0.000616666666666667,
+                0.0,
+                0.0,
+                0.000616666666666667,
+                0.0,
+                0.0004,
+            ],
+        );
+        Parts {
+            root_link: name("moca_base_link"),
+            base_link: name("panda_link0"),
+            tcp_link: name(DEFAULT_TCP_LINK),
+            joints: [
+                joint(0),
+                joint(1),
+                joint(2),
+                joint(3),
+                joint(4),
+                joint(5),
+                joint(6),
+            ],
+            links,
+            payload: hand.transformed(&flange),
+            mount: iso([0.2, 0.0, 0.45], [0.0; 3]),
+            flange: Some(flange),
+            tcp: flange * iso([0.0, 0.0, 0.12], [0.0; 3]),
+            q_min: PANDA_Q_MIN,
+            q_max: PANDA_Q_MAX,
+            dq_max: PANDA_DQ_MAX,
+            tau_max: PANDA_TAU_MAX,
+        }
+    }
+
+    fn apply_config(p: &mut Parts, cfg: &ModelConfig, file: &Source) -> Result<(), ModelError> {
+        let bad = |field: &'static str, reason: &'static str| ModelError::BadConfig {
+            file: Source::clone(file),
+            field,
+            reason,
+        };
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if cfg.mount_xyz.is_some() || cfg.mount_rpy.is_some() {
+            let xyz = cfg.mount_xyz.unwrap_or([
+                p.mount.translation.x,
+                p.mount.translation.y,
+                p.mount.translation.z,
+            ]);
+            let rpy = match cfg.mount_rpy {
+                Some(r) => r,
+                None => {
+                    let (r, pi, y) = p.mount.rotation.euler_angles();
+                    [r, pi, y]
+                }
+            };
+            if !finite(&xyz) {
+                return Err(bad("mount_xyz", "not finite"));
+            }
+            if !finite(&rpy) {
+                return Err(bad("mount_rpy", "not finite"));
+            }
+            // Keep the exact original rotation when only the translation is overridden.
+            let rot = if cfg.mount_rpy.is_some() {
+                iso([0.0; 3], rpy).rotation
+            } else {
+                p.mount.rotation
+            };
+            p.mount = Isometry3::from_parts(Translation3::new(xyz[0], xyz[1], xyz[2]), rot);
+        }
+        let needs_flange = cfg.payload_mass.is_some()
+            || cfg.payload_com.is_some()
+            || cfg.payload_inertia.is_some()
+            || cfg.tcp_offset.is_some();
+        if !needs_flange {
+            return Ok(());
+        }
+        let flange = match p.flange {
+            Some(f) => f,
+            None => {
+                return Err(ModelError::MissingLink {
+                    file: Source::clone(file),
+                    link: name(FLANGE_LINK),
+                })
+            }
+        };
+        if cfg.payload_mass.is_some() || cfg.payload_com.is_some() || cfg.payload_inertia.is_some()
+        {
+            let old = p.payload.transformed(&flange.inverse());
+            let mass = cfg.payload_mass.unwrap_or(old.mass);
+            if !mass.is_finite() || mass < 0.0 {
+                return Err(bad("payload_mass", "must be finite and >= 0"));
+            }
+            let com = match cfg.payload_com {
+                Some(c) if !finite(&c) => return Err(bad("payload_com", "not finite")),
+                Some(c) => Vector3::new(c[0], c[1], c[2]),
+                None => old.com,
+            };
+            let inertia_com = match cfg.payload_inertia {
+                Some(i) => {
+                    let m = Inertia::from_urdf(1.0, [0.0; 3], i).inertia_com;
+                    if !finite(&i) || (mass > 0.0 && m.cholesky().is_none()) {
+                        return Err(bad("payload_inertia", "not symmetric positive definite"));
+                    }
+                    m
+                }
+                None if old.mass > 0.0 => old.inertia_com * (mass / old.mass),
+                None => Matrix3::zeros(),
+            };
+            p.payload = Inertia {
+                mass,
+                com,
+                inertia_com,
+            }
+            .transformed(&flange);
+        }
+        if let Some(t) = cfg.tcp_offset {
+            if !finite(&t) {
+                return Err(bad("tcp_offset", "not finite"));
+            }
+            let rel_rot = flange.rotation.inverse() * p.tcp.rotation;
+            p.tcp = flange * Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), rel_rot);
+        }
+        Ok(())
+    }
+
+    fn validate(p: &Parts, file: &Source) -> Result<(), ModelError> {
+        for i in 0..NA {
+            if let Err(reason) = p.links[i].check() {
+                // The child link of joint i carries body i's own inertia.
+                return Err(ModelError::BadInertia {
+                    file: Source::clone(file),
+                    link: link_name_of(p, i),
+                    reason,
+                });
+            }
+            let j = &p.joints[i];
+            let lim_ok =
+                p.q_min[i].is_finite() && p.q_max[i].is_finite() && p.q_min[i] < p.q_max[i];
+            if !lim_ok {
+                return Err(ModelError::BadJoint {
+                    file: Source::clone(file),
+                    joint: j.name.clone(),
+                    reason: "limit lower must be below upper (both finite)",
+                });
+            }
+            if !(p.tau_max[i] > 0.0 && p.tau_max[i].is_finite()) {
+                return Err(ModelError::BadJoint {
+                    file: Source::clone(file),
+                    joint: j.name.clone(),
+                    reason: "limit effort must be positive",
+                });
+            }
+            if !(p.dq_max[i] > 0.0 && p.dq_max[i].is_finite()) {
+                return Err(ModelError::BadJoint {
+                    file: Source::clone(file),
+                    joint: j.name.clone(),
+                    reason: "limit velocity must be positive",
+                });
+            }
+        }
+        if p.payload.mass < 0.0 || !p.payload.mass.is_finite() {
+            return Err(ModelError::BadInertia {
+                file: Source::clone(file),
+                link: p.tcp_link.clone(),
+                reason: "payload mass negative or not finite",
+            });
+        }
+        Ok(())
+    }
+
+    fn build(p: Parts) -> Model {
+        let mut inertias = p.links;
+        inertias[NA - 1] = p.links[NA - 1].add(&p.payload);
+        let origins: [Isometry3<f64>; NA] = core::array::from_fn(|i| p.joints[i].origin);
+        let axes: [Unit<Vector3<f64>>; NA] = core::array::from_fn(|i| p.joints[i].axis);
+        let origin_rot =
+            core::array::from_fn(|i| origins[i].rotation.to_rotation_matrix().into_inner());
+        let axis_z = core::array::from_fn(|i| axes[i].into_inner() == Vector3::z());
+        Model {
+            joint_origins: origins,
+            joint_axes: axes,
+            joints: p.joints,
+            inertias,
+            payload: p.payload,
+            q_min: p.q_min.into(),
+            q_max: p.q_max.into(),
+            dq_max: p.dq_max.into(),
+            ddq_max: PANDA_DDQ_MAX.into(),
+            tau_max: p.tau_max.into(),
+            dtau_max: PANDA_DTAU_MAX,
+            mount: p.mount,
+            flange: p.flange.unwrap_or_else(Isometry3::identity),
+            tcp: p.tcp,
+            gravity: Vector3::new(0.0, 0.0, -GRAVITY),
+            root_link: p.root_link,
+            base_link: p.base_link,
+            tcp_link: p.tcp_link,
+            #[cfg(feature = "std")]
+            urdf_path: None,
+            origin_rot,
+            axis_z,
+            tcp_rot: p.tcp.rotation.to_rotation_matrix().into_inner(),
+        }
+    }
+
+    /// Mid-range of the joint limits (q_mid of eq. 34).
+    pub fn q_mid(&self) -> nalgebra::SVector<f64, NA> {
+        (self.q_min + self.q_max) * 0.5
+    }
+}
+
+fn link_name_of(p: &Parts, i: usize) -> Name {
+    // Joint i's child link name is not kept in Parts; the panda naming is used
+    // for the default, the URDF parser reports its own link names before this.
+    let mut n = name("link of ");
+    for ch in p.joints[i].name.chars() {
+        if n.push(ch).is_err() {
+            break;
+        }
+    }
+    n
+}
+
+#[cfg(feature = "std")]
+mod parse {
+    //! URDF -> Parts (std only: urdf-rs allocates).
+    use super::*;
+    use std::collections::HashMap;
+    use std::path::Path;
+    use urdf_rs::{JointType, Robot};
+
+    fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
+        iso(p.xyz.0, p.rpy.0)
+    }
+
+    fn inertia(l: &urdf_rs::Link) -> Inertia {
+        let i = &l.inertial;
+        Inertia::from_urdf(
+            i.mass.value,
+            [0.0; 3],
+            [
+                i.inertia.ixx,
+                i.inertia.ixy,
+                i.inertia.ixz,
+                i.inertia.iyy,
+                i.inertia.iyz,
+                i.inertia.izz,
+            ],
+        )
+        .transformed(&pose(&i.origin))
+    }
+
+    impl Model {
+        /// Parse the URDF file at `path` and build the model (see the module doc).
+        pub fn from_urdf_file(path: &Path, cfg: &ModelConfig) -> Result<Model, ModelError> {
+            let abs = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+            let file: Source = abs.display().to_string();
+            let text = std::fs::read_to_string(path).map_err(|e| ModelError::Parse {
+                file: file.clone(),
+                reason: e.to_string(),
+            })?;
+            let mut m = Self::from_source(&text, cfg, file)?;
+            m.urdf_path = Some(abs);
+            Ok(m)
+        }
+
+        /// Parse URDF text and build the model (errors name the source `<string>`).
+        pub fn from_urdf_str(urdf: &str, cfg: &ModelConfig) -> Result<Model, ModelError> {
+            Self::from_source(urdf, cfg, "<string>".to_string())
+        }
+
+        fn from_source(text: &str, cfg: &ModelConfig, file: Source) -> Result<Model, ModelError> {
+            let robot = urdf_rs::read_from_string(text).map_err(|e| ModelError::Parse {
+                file: file.clone(),
+                reason: e.to_string(),
+            })?;
+            let mut p = parts_from_robot(&robot, cfg, &file)?;
+            Self::apply_config(&mut p, cfg, &file)?;
+            Self::validate(&p, &file)?;
+            Ok(Self::build(p))
+        }
+    }
+
+    #[derive(Clone, Copy, PartialEq)]
+    enum Body {
+        Base,
+        Arm(usize),
+    }
+
+    fn parts_from_robot(
+        robot: &Robot,
+        cfg: &ModelConfig,
+        file: &Source,
+    ) -> Result<Parts, ModelError> {
+        let f = || file.clone();
+        let links: HashMap<&str, &urdf_rs::Link> =
+            robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
+        // parent joint of each link
+        let mut parent: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
+        for j in &robot.joints {
+            for l in [&j.parent.link, &j.child.link] {
+                if !links.contains_key(l.as_str()) {
+                    return Err(ModelError::MissingLink {
+                        file: f(),
+                        link: name(l),
+                    });
+                }
+            }
+            if parent.insert(j.child.link.as_str(), j).is_some() {
+                return Err(ModelError::BadTree {
+                    file: f(),
+                    link: name(&j.child.link),
+                    reason: "link is the child of two joints",
+                });
+            }
+        }
+        let roots: Vec<&str> = robot
+            .links
+            .iter()
+            .map(|l| l.name.as_str())
+            .filter(|l| !parent.contains_key(l))
+            .collect();
+        let root = match roots.as_slice() {
+            [r] => *r,
+            [] => {
+                return Err(ModelError::BadTree {
+                    file: f(),
+                    link: name(&robot.name),
+                    reason: "no root link (the joints form a loop)",
+                })
+            }
+            [_, second, ..] => {
+                return Err(ModelError::BadTree {
+                    file: f(),
+                    link: name(second),
+                    reason: "more than one root link (link not connected to the tree)",
+                })
+            }
+        };
+        let tcp_name: &str = cfg
+            .tcp_link
+            .as_ref()
+            .map(|s| s.as_str())
+            .unwrap_or(DEFAULT_TCP_LINK);
+        if !links.contains_key(tcp_name) {
+            return Err(ModelError::MissingLink {
+                file: f(),
+                link: name(tcp_name),
+            });
+        }
+        // chain root -> tcp
+        let mut path: Vec<&urdf_rs::Joint> = Vec::new();
+        let mut cur = tcp_name;
+        while let Some(j) = parent.get(cur) {
+            if path.len() > robot.joints.len() {
+                return Err(ModelError::BadTree {
+                    file: f(),
+                    link: name(cur),
+                    reason: "loop in the kinematic tree",
+                });
+            }
+            path.push(j);
+            cur = j.parent.link.as_str();
+        }
+        path.reverse();
+        let moving: Vec<&&urdf_rs::Joint> = path
+            .iter()
+            .filter(|j| matches!(j.joint_type, JointType::Revolute | JointType::Continuous))
+            .collect();
+        for j in &path {
+            if !matches!(
+                j.joint_type,
+                JointType::Revolute | JointType::Continuous | JointType::Fixed
+            ) {
+                return Err(ModelError::BadJoint { file: f(), joint: name(&j.name), reason: "joint type not supported on the root-to-tcp chain (revolute, continuous, fixed only)" });
+            }
+        }
+        if moving.len() != NA {
+            return Err(ModelError::MissingJoint {
+                file: f(),
+                link: name(tcp_name),
+                found: moving.len(),
+            });
+        }
+        let arm_index = |jn: &str| moving.iter().position(|j| j.name == jn);
+
+        // Walk the whole tree from the root: body and body->link transform of each link.
+        let mut children: HashMap<&str, Vec<&urdf_rs::Joint>> = HashMap::new();
+        for j in &robot.joints {
+            children.entry(j.parent.link.as_str()).or_default().push(j);
+        }
+        let mut place: HashMap<&str, (Body, Isometry3<f64>)> = HashMap::new();
+        place.insert(root, (Body::Base, Isometry3::identity()));
+        let mut stack = vec![root];
+        let mut origins: [Isometry3<f64>; NA] = [Isometry3::identity(); NA];
+        let mut child_links: [&str; NA] = [""; NA];
+        while let Some(l) = stack.pop() {
+            let (body, t) = place[l];
+            for j in children.get(l).map(|v| v.as_slice()).unwrap_or(&[]) {
+                let o = pose(&j.origin);
+                let entry = match j.joint_type {
+                    JointType::Fixed => (body, t * o),
+                    JointType::Revolute | JointType::Continuous => match arm_index(&j.name) {
+                        Some(k) => {
+                            let expected_parent =
+                                if k == 0 { Body::Base } else { Body::Arm(k - 1) };
+                            if body != expected_parent {
+                                return Err(ModelError::BadJoint {
+                                    file: f(),
+                                    joint: name(&j.name),
+                                    reason: "unexpected joint order",
+                                });
+                            }
+                            // Joint 1's origin stays in link0's frame; the root->link0 part is the mount.
+                            origins[k] = if k == 0 { o } else { t * o };
+                            child_links[k] = j.child.link.as_str();
+                            (Body::Arm(k), Isometry3::identity())
+                        }
+                        None => {
+                            return Err(ModelError::BadJoint {
+                                file: f(),
+                                joint: name(&j.name),
+                                reason: "moving joint off the root-to-tcp chain is not supported",
+                            })
+                        }
+                    },
+                    _ => {
+                        return Err(ModelError::BadJoint {
+                            file: f(),
+                            joint: name(&j.name),
+                            reason: "joint type not supported (revolute, continuous, fixed only)",
+                        })
+                    }
+                };
+                place.insert(j.child.link.as_str(), entry);
+                stack.push(j.child.link.as_str());
+            }
+        }
+        let base_link = moving[0].parent.link.as_str();
+        let mount = place[base_link].1;
+
+        let mut own = [Inertia::zero(); NA];
+        let mut payload = Inertia::zero();
+        for l in &robot.links {
+            let li = inertia(l);
+            let lname = l.name.as_str();
+            let is_arm_link = child_links.contains(&lname);
+            if is_arm_link {
+                li.check().map_err(|reason| ModelError::BadInertia {
+                    file: f(),
+                    link: name(lname),
+                    reason,
+                })?;
+            } else if !li.all_zero() {
+                li.check().map_err(|reason| ModelError::BadInertia {
+                    file: f(),
+                    link: name(lname),
+                    reason,
+                })?;
+            }
+            let (body, t) = place[lname];
+            if let Body::Arm(k) = body {
+                let lt = li.transformed(&t);
+                if is_arm_link {
+                    own[k] = lt;
+                } else if k == NA - 1 {
+                    payload = payload.add(&lt);
+                } else {
+                    own[k] = own[k].add(&lt);
+                }
+            }
+        }
+        // Fixed links merged into bodies 1..6 are kept in `own`; revalidate the sums.
+        let joints: [JointInfo; NA] = core::array::from_fn(|k| {
+            let a = moving[k].axis.xyz.0;
+            let v = Vector3::new(a[0], a[1], a[2]);
+            JointInfo {
+                name: name(&moving[k].name),
+                origin: origins[k],
+                axis: Unit::new_normalize(if v.norm() > 0.0 { v } else { Vector3::z() }),
+            }
+        });
+        for k in 0..NA {
+            let a = moving[k].axis.xyz.0;
+            let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+            if !(n.is_finite() && n > 1e-9) {
+                return Err(ModelError::BadJoint {
+                    file: f(),
+                    joint: name(&moving[k].name),
+                    reason: "zero or non-finite axis",
+                });
+            }
+        }
+        let lim = |k: usize| &moving[k].limit;
+        let (q_min, q_max) = {
+            let mut lo = [0.0; NA];
+            let mut hi = [0.0; NA];
+            for k in 0..NA {
+                if moving[k].joint_type == JointType::Continuous {
+                    lo[k] = -core::f64::consts::PI * 1e3;
+                    hi[k] = core::f64::consts::PI * 1e3;
+                } else {
+                    lo[k] = lim(k).lower;
+                    hi[k] = lim(k).upper;
+                }
+            }
+            (lo, hi)
+        };
+        let flange = place.get(FLANGE_LINK).and_then(|(b, t)| {
+            if *b == Body::Arm(NA - 1) {
+                Some(*t)
+            } else {
+                None
+            }
+        });
+        Ok(Parts {
+            root_link: name(root),
+            base_link: name(base_link),
+            tcp_link: name(tcp_name),
+            joints,
+            links: own,
+            payload,
+            mount,
+            flange,
+            tcp: place[tcp_name].1,
+            q_min,
+            q_max,
+            dq_max: core::array::from_fn(|k| lim(k).velocity),
+            tau_max: core::array::from_fn(|k| lim(k).effort),
+        })
+    }
+}
