@@ -1,0 +1,68 @@
+#!/bin/bash
+# The HIL suite. Run it through the runner, which provides vcan0 and the LCM
+# multicast route (natively or inside user-mode-linux):
+#
+#   scripts/hil-run -- tests/hil/run-all.sh
+#
+# It runs, in name order, every executable file in tests/hil/checks/ and then
+# every prebuilt Rust test binary listed in HIL_TEST_BINS (colon-separated,
+# built on the host by scripts/test-all; see tests/hil/README.md). A check
+# passes with exit 0, is skipped with exit 77 (it must print why), and fails
+# otherwise. Last line: "hil: N passed, M failed, K skipped".
+#
+# Environment: HIL_IFACE (default vcan0), HIL_PYTHON (default the repo's
+# .venv/bin/python), HIL_CHECK_TIMEOUT seconds per check (default 300),
+# HIL_FILTER (a substring: run only checks whose name contains it).
+set -uo pipefail
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+repo="$(cd "$here/../.." && pwd)"
+export HIL_IFACE="${HIL_IFACE:-vcan0}"
+export HIL_PYTHON="${HIL_PYTHON:-$repo/.venv/bin/python}"
+export HIL_REPO="$repo"
+per_check="${HIL_CHECK_TIMEOUT:-300}"
+filter="${HIL_FILTER:-}"
+
+passed=0 failed=0 skipped=0
+failed_names=()
+
+run_check() {
+	local name="$1"; shift
+	if [ -n "$filter" ] && [[ "$name" != *"$filter"* ]]; then return; fi
+	echo "hil: RUN  $name"
+	local t0 t1 rc
+	t0=$(date +%s.%N)
+	timeout --kill-after=5 "$per_check" "$@"
+	rc=$?
+	t1=$(date +%s.%N)
+	local dt
+	dt=$(awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.2f", b - a }')
+	case "$rc" in
+	0) passed=$((passed + 1)); echo "hil: PASS $name (${dt} s)" ;;
+	77) skipped=$((skipped + 1)); echo "hil: SKIP $name (${dt} s)" ;;
+	124) failed=$((failed + 1)); failed_names+=("$name"); echo "hil: FAIL $name (timeout after ${per_check} s)" ;;
+	*) failed=$((failed + 1)); failed_names+=("$name"); echo "hil: FAIL $name (exit $rc, ${dt} s)" ;;
+	esac
+}
+
+for f in "$here"/checks/*; do
+	[ -f "$f" ] && [ -x "$f" ] || continue
+	run_check "checks/$(basename "$f")" "$f"
+done
+
+if [ -n "${HIL_TEST_BINS:-}" ]; then
+	IFS=: read -r -a bins <<<"$HIL_TEST_BINS"
+	for b in "${bins[@]}"; do
+		[ -n "$b" ] || continue
+		if [ ! -x "$b" ]; then
+			failed=$((failed + 1)); failed_names+=("$b"); echo "hil: FAIL $b (not an executable: build it with cargo test --no-run first)"
+			continue
+		fi
+		# cargo's test binaries; --test-threads=1: the guest has one CPU.
+		run_check "rust/$(basename "$b")" "$b" --test-threads=1
+	done
+fi
+
+[ "${#failed_names[@]}" -gt 0 ] && echo "hil: failed: ${failed_names[*]}"
+echo "hil: $passed passed, $failed failed, $skipped skipped"
+[ "$failed" = 0 ] && [ "$passed" -gt 0 ]
