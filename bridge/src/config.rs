@@ -1,0 +1,1325 @@
+//! The one configuration file of `moca` (TOML).
+//!
+//! Every section and every field is optional: what is missing takes the
+//! paper's value (Tables II and III) or the stated default, so an empty file
+//! is a valid configuration for the simulator. Unknown keys are refused
+//! (`deny_unknown_fields`), so a typo never silently falls back to a default.
+//!
+//! Loading reports errors the way a compiler does:
+//! `FILE:LINE:COLUMN: dotted.field.path: reason`. Syntax and type errors come
+//! from `toml` (with their span) through `serde_path_to_error` (the field
+//! path); value errors come from [`Config::validate`] and are located in the
+//! file with `toml_edit`'s spans.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::de::{self, Deserializer, SeqAccess, Visitor};
+use serde::Deserialize;
+
+/// The four motion modes of Tables I and II.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ModeName {
+    /// Classical loco-manipulation: arm and base share the task.
+    Clm,
+    /// Locomotion: the base carries the task, the arm holds its posture.
+    Locomotion,
+    /// Manipulation: the arm alone carries the task, the base stays still.
+    Manipulation,
+    /// Modified loco-manipulation: the arm has the task, the base helps the nullspace.
+    Mlm,
+}
+
+impl ModeName {
+    /// All modes, in the order of Table II.
+    pub const ALL: [ModeName; 4] = [
+        ModeName::Clm,
+        ModeName::Locomotion,
+        ModeName::Manipulation,
+        ModeName::Mlm,
+    ];
+
+    /// The lowercase name used in files, JSON and on the command line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ModeName::Clm => "clm",
+            ModeName::Locomotion => "locomotion",
+            ModeName::Manipulation => "manipulation",
+            ModeName::Mlm => "mlm",
+        }
+    }
+}
+
+impl fmt::Display for ModeName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for ModeName {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        ModeName::ALL
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| {
+                format!("unknown mode '{s}' (expected one of clm, locomotion, manipulation, mlm)")
+            })
+    }
+}
+
+/// A diagonal given either as one number (times the identity) or as N numbers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Diag<const N: usize>(pub [f64; N]);
+
+impl<const N: usize> Diag<N> {
+    /// `value` times the identity.
+    pub const fn splat(value: f64) -> Self {
+        Diag([value; N])
+    }
+}
+
+impl<'de, const N: usize> Deserialize<'de> for Diag<N> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V<const N: usize>;
+        impl<'de, const N: usize> Visitor<'de> for V<N> {
+            type Value = Diag<N>;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                write!(f, "one number or an array of {N} numbers")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<Diag<N>, E> {
+                Ok(Diag([v; N]))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Diag<N>, E> {
+                Ok(Diag([v as f64; N]))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Diag<N>, E> {
+                Ok(Diag([v as f64; N]))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Diag<N>, A::Error> {
+                let mut out = [0.0; N];
+                for (i, slot) in out.iter_mut().enumerate() {
+                    *slot = seq
+                        .next_element::<f64>()?
+                        .ok_or_else(|| de::Error::invalid_length(i, &self))?;
+                }
+                if seq.next_element::<de::IgnoredAny>()?.is_some() {
+                    return Err(de::Error::invalid_length(N + 1, &self));
+                }
+                Ok(Diag(out))
+            }
+        }
+        d.deserialize_any(V::<N>)
+    }
+}
+
+/// Weights and nullspace gain of one mode (Table II); every diagonal is free.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModeParams {
+    /// S_v^t: first-task weight of the base (x, y, yaw).
+    pub s_v_task: [f64; 3],
+    /// S_v^n: secondary-task weight of the base.
+    pub s_v_null: [f64; 3],
+    /// S_r: weight of the arm joints (both tasks).
+    pub s_r: [f64; 7],
+    /// K_n: diagonal nullspace gain (10).
+    pub k_n: [f64; 10],
+}
+
+impl ModeParams {
+    /// Table II of the paper.
+    pub fn table_ii(mode: ModeName) -> ModeParams {
+        let (sv_t, sv_n, k_n) = match mode {
+            ModeName::Clm => (1.0, 1.0, 100.0),
+            ModeName::Locomotion => (1.0, 1.0, 200.0),
+            ModeName::Manipulation => (1000.0, 1000.0, 100.0),
+            ModeName::Mlm => (1000.0, 1.0, 100.0),
+        };
+        ModeParams {
+            s_v_task: [sv_t; 3],
+            s_v_null: [sv_n; 3],
+            s_r: [1.0; 7],
+            k_n: [k_n; 10],
+        }
+    }
+}
+
+/// The overrides of one mode in the file; what is missing is Table II's value.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModeOverride {
+    /// S_v^t, one number or [x, y, yaw].
+    pub s_v_task: Option<Diag<3>>,
+    /// S_v^n, one number or [x, y, yaw].
+    pub s_v_null: Option<Diag<3>>,
+    /// S_r, one number or 7 numbers.
+    pub s_r: Option<Diag<7>>,
+    /// K_n, one number or 10 numbers.
+    pub k_n: Option<Diag<10>>,
+}
+
+/// `[modes]`: the mode table.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModesSection {
+    pub clm: ModeOverride,
+    pub locomotion: ModeOverride,
+    pub manipulation: ModeOverride,
+    pub mlm: ModeOverride,
+}
+
+impl ModesSection {
+    /// The effective parameters of `mode`: Table II with this file's overrides.
+    pub fn params(&self, mode: ModeName) -> ModeParams {
+        let o = match mode {
+            ModeName::Clm => &self.clm,
+            ModeName::Locomotion => &self.locomotion,
+            ModeName::Manipulation => &self.manipulation,
+            ModeName::Mlm => &self.mlm,
+        };
+        let mut p = ModeParams::table_ii(mode);
+        if let Some(Diag(v)) = o.s_v_task {
+            p.s_v_task = v;
+        }
+        if let Some(Diag(v)) = o.s_v_null {
+            p.s_v_null = v;
+        }
+        if let Some(Diag(v)) = o.s_r {
+            p.s_r = v;
+        }
+        if let Some(Diag(v)) = o.k_n {
+            p.k_n = v;
+        }
+        p
+    }
+}
+
+/// `[model]`: the robot description.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelSection {
+    /// The URDF; a relative path is relative to the configuration file.
+    pub urdf: PathBuf,
+    /// Position of the arm's base (link0) on the mobile base, metres (r_mr of eq. 32).
+    pub mount_xyz: [f64; 3],
+    /// Orientation of the arm's base on the mobile base, roll pitch yaw, radians.
+    pub mount_rpy: [f64; 3],
+}
+
+/// The URDF shipped in the repository, used when no configuration names one.
+pub fn default_urdf_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../controller/urdf/moca.urdf")
+}
+
+impl Default for ModelSection {
+    fn default() -> Self {
+        ModelSection {
+            urdf: default_urdf_path(),
+            mount_xyz: [0.2, 0.0, 0.5],
+            mount_rpy: [0.0; 3],
+        }
+    }
+}
+
+/// `[impedance]`: the Cartesian impedance (Table III).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImpedanceSection {
+    /// Translational stiffness K_tra, N/m (one number or [x, y, z]).
+    pub k_tra: Diag<3>,
+    /// Rotational stiffness K_rot, Nm/rad (one number or [x, y, z]).
+    pub k_rot: Diag<3>,
+    /// Damping ratio xi of the double diagonalization.
+    pub damping_ratio: f64,
+}
+
+impl Default for ImpedanceSection {
+    fn default() -> Self {
+        ImpedanceSection {
+            k_tra: Diag::splat(600.0),
+            k_rot: Diag::splat(30.0),
+            damping_ratio: 0.7,
+        }
+    }
+}
+
+/// `[nullspace]`: the secondary-task command tau0 (eqs. 32-34).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NullspaceSection {
+    /// Gain on the manipulability gradient for the base part of tau0 (eq. 33).
+    pub manipulability_gain: f64,
+    /// Gain on the joint-limit-index gradient for the arm part of tau0 (eq. 34).
+    pub joint_limit_gain: f64,
+    /// Nullspace joint damping, Nm s/rad (not in the paper; 0 disables it).
+    pub joint_damping: f64,
+    /// Base step of the central difference of eq. (33): metres and radians.
+    pub gradient_step: f64,
+}
+
+impl Default for NullspaceSection {
+    fn default() -> Self {
+        NullspaceSection {
+            manipulability_gain: 1.0,
+            joint_limit_gain: 1.0,
+            joint_damping: 0.5,
+            gradient_step: 1e-3,
+        }
+    }
+}
+
+/// `[base_admittance]`: the base's admittance (eq. 2, Table III).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdmittanceSection {
+    /// M_v: kg, kg, kg m^2.
+    pub m_v: [f64; 3],
+    /// D_v: kg/s, kg/s, kg m^2/s.
+    pub d_v: [f64; 3],
+    /// Gain on the external wrench estimated from the arm (0 disables it).
+    pub external_wrench_gain: f64,
+}
+
+impl Default for AdmittanceSection {
+    fn default() -> Self {
+        AdmittanceSection {
+            m_v: [40.0, 40.0, 8.0],
+            d_v: [128.0, 128.0, 25.6],
+            external_wrench_gain: 0.0,
+        }
+    }
+}
+
+/// Franka's joint torque limits (protocols.md), Nm.
+pub const FRANKA_TAU_MAX: [f64; 7] = [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0];
+/// Franka's torque-rate limit, Nm/s.
+pub const FRANKA_TAU_RATE_MAX: f64 = 1000.0;
+/// The base's top speed (SUMMIT-XL STEEL), m/s.
+pub const BASE_TOP_SPEED: f64 = 3.0;
+
+/// `[limits.arm]`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmLimits {
+    /// Torque limit per joint, Nm (at most Franka's).
+    pub tau_max: [f64; 7],
+    /// Torque-rate limit, Nm/s (at most Franka's 1000).
+    pub tau_rate_max: f64,
+}
+
+impl Default for ArmLimits {
+    fn default() -> Self {
+        ArmLimits {
+            tau_max: FRANKA_TAU_MAX,
+            tau_rate_max: FRANKA_TAU_RATE_MAX,
+        }
+    }
+}
+
+/// `[limits.base]`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaseLimits {
+    /// Velocity limit [vx m/s, vy m/s, wz rad/s] in the base frame.
+    pub max_velocity: [f64; 3],
+    /// Acceleration limit [ax m/s^2, ay m/s^2, alpha rad/s^2].
+    pub max_acceleration: [f64; 3],
+}
+
+impl Default for BaseLimits {
+    fn default() -> Self {
+        BaseLimits {
+            max_velocity: [0.5, 0.5, 0.8],
+            max_acceleration: [1.0, 1.0, 1.5],
+        }
+    }
+}
+
+/// `[limits]`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsSection {
+    pub arm: ArmLimits,
+    pub base: BaseLimits,
+}
+
+/// The unit of the drives' velocity objects (0x60FF, 0x606C).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VelocityUnit {
+    /// Motor revolutions per minute.
+    Rpm,
+    /// Encoder counts per second.
+    CountsPerSecond,
+    /// Motor milliradians per second.
+    MilliradPerSecond,
+}
+
+/// CANopen node-ids of the four wheel drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WheelNodeIds {
+    pub front_left: u8,
+    pub front_right: u8,
+    pub rear_left: u8,
+    pub rear_right: u8,
+}
+
+impl WheelNodeIds {
+    /// In the order front left, front right, rear left, rear right.
+    pub fn as_array(&self) -> [u8; 4] {
+        [
+            self.front_left,
+            self.front_right,
+            self.rear_left,
+            self.rear_right,
+        ]
+    }
+}
+
+impl Default for WheelNodeIds {
+    fn default() -> Self {
+        WheelNodeIds {
+            front_left: 1,
+            front_right: 2,
+            rear_left: 3,
+            rear_right: 4,
+        }
+    }
+}
+
+/// `[base]`: geometry and drive units of the mecanum base (protocols.md).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaseSection {
+    /// Wheel radius, m.
+    pub wheel_radius: f64,
+    /// Half the wheelbase (wheel centre x offset), m.
+    pub lx: f64,
+    /// Half the track (wheel centre y offset), m.
+    pub ly: f64,
+    /// Motor revolutions per wheel revolution.
+    pub gear_ratio: f64,
+    /// Encoder counts per motor revolution.
+    pub encoder_counts_per_rev: u32,
+    /// Unit of the drives' velocity objects.
+    pub velocity_unit: VelocityUnit,
+    /// +1 or -1 per wheel (front left, front right, rear left, rear right):
+    /// -1 where a drive is mounted mirrored.
+    pub wheel_direction: [i8; 4],
+    /// CANopen node-ids of the drives.
+    pub node_ids: WheelNodeIds,
+}
+
+impl Default for BaseSection {
+    fn default() -> Self {
+        BaseSection {
+            wheel_radius: 0.12,
+            lx: 0.2225,
+            ly: 0.2045,
+            gear_ratio: 24.0,
+            encoder_counts_per_rev: 4096,
+            velocity_unit: VelocityUnit::Rpm,
+            wheel_direction: [1, -1, 1, -1],
+            node_ids: WheelNodeIds::default(),
+        }
+    }
+}
+
+/// `[can]`: the CAN bus to the drives.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CanSection {
+    /// SocketCAN interface name.
+    pub interface: String,
+    /// Bit rate of the bus, bit/s (for the bus-load check).
+    pub bitrate: u32,
+    /// The base cycle runs every `base_divider`-th 1 kHz tick (SYNC + RPDOs).
+    pub base_divider: u32,
+    /// Producer heartbeat time configured into the drives (0x1017), ms.
+    pub heartbeat_producer_ms: u16,
+    /// Timeout of one SDO transfer during configuration, ms.
+    pub sdo_timeout_ms: u32,
+}
+
+impl Default for CanSection {
+    fn default() -> Self {
+        CanSection {
+            interface: "can0".into(),
+            bitrate: 1_000_000,
+            base_divider: 10,
+            heartbeat_producer_ms: 20,
+            sdo_timeout_ms: 100,
+        }
+    }
+}
+
+impl CanSection {
+    /// The base cycle rate, Hz, given the 1 kHz tick.
+    pub fn base_rate_hz(&self) -> f64 {
+        1000.0 / self.base_divider.max(1) as f64
+    }
+}
+
+/// `[lcm.channels]`.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ChannelsSection {
+    pub panda_status: String,
+    pub panda_command: String,
+    pub moca_status: String,
+    pub moca_event: String,
+    pub moca_mode_cmd: String,
+    pub moca_target_cmd: String,
+    pub moca_gripper_cmd: String,
+    pub moca_stop: String,
+    pub moca_resume: String,
+}
+
+impl Default for ChannelsSection {
+    fn default() -> Self {
+        ChannelsSection {
+            panda_status: "PANDA_STATUS".into(),
+            panda_command: "PANDA_COMMAND".into(),
+            moca_status: "MOCA_STATUS".into(),
+            moca_event: "MOCA_EVENT".into(),
+            moca_mode_cmd: "MOCA_MODE_CMD".into(),
+            moca_target_cmd: "MOCA_TARGET_CMD".into(),
+            moca_gripper_cmd: "MOCA_GRIPPER_CMD".into(),
+            moca_stop: "MOCA_STOP".into(),
+            moca_resume: "MOCA_RESUME".into(),
+        }
+    }
+}
+
+impl ChannelsSection {
+    /// (field name, channel) for every channel.
+    pub fn all(&self) -> [(&'static str, &str); 9] {
+        [
+            ("panda_status", &self.panda_status),
+            ("panda_command", &self.panda_command),
+            ("moca_status", &self.moca_status),
+            ("moca_event", &self.moca_event),
+            ("moca_mode_cmd", &self.moca_mode_cmd),
+            ("moca_target_cmd", &self.moca_target_cmd),
+            ("moca_gripper_cmd", &self.moca_gripper_cmd),
+            ("moca_stop", &self.moca_stop),
+            ("moca_resume", &self.moca_resume),
+        ]
+    }
+}
+
+/// `[lcm]`.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LcmSection {
+    /// LCM provider URL, e.g. `udpm://239.255.76.67:7667?ttl=0`.
+    pub url: String,
+    pub channels: ChannelsSection,
+}
+
+impl Default for LcmSection {
+    fn default() -> Self {
+        LcmSection {
+            url: "udpm://239.255.76.67:7667?ttl=0".into(),
+            channels: ChannelsSection::default(),
+        }
+    }
+}
+
+/// `[watchdog]`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WatchdogSection {
+    /// Longest gap between two arm status messages before a fault, ms (at most 10).
+    pub status_timeout_ms: f64,
+    /// Consumer heartbeat time for the drives, ms (longer than the producer time).
+    pub heartbeat_consumer_ms: u16,
+}
+
+impl Default for WatchdogSection {
+    fn default() -> Self {
+        WatchdogSection {
+            status_timeout_ms: 10.0,
+            heartbeat_consumer_ms: 50,
+        }
+    }
+}
+
+/// `[mission]`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionSection {
+    /// The mission file; a relative path is relative to the configuration file.
+    pub file: Option<PathBuf>,
+}
+
+/// Log verbosity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogLevel {
+    Error,
+    Warn,
+    Info,
+    Debug,
+    Trace,
+}
+
+/// `[logging]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoggingSection {
+    pub level: LogLevel,
+    /// Log file (appended); none logs to standard error only.
+    pub file: Option<PathBuf>,
+    /// Publish every `telemetry_divider`-th tick's sample on MOCA_STATUS (0 disables telemetry).
+    pub telemetry_divider: u32,
+}
+
+impl Default for LoggingSection {
+    fn default() -> Self {
+        LoggingSection {
+            level: LogLevel::Info,
+            file: None,
+            telemetry_divider: 10,
+        }
+    }
+}
+
+/// `[realtime]`: options for the control thread.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeSection {
+    /// SCHED_FIFO priority of the control thread (1..=99); none keeps SCHED_OTHER.
+    pub sched_fifo_priority: Option<u8>,
+    /// CPUs the control thread may run on; empty leaves the affinity alone.
+    pub cpu_affinity: Vec<usize>,
+    /// Lock all pages in memory (mlockall).
+    pub mlockall: bool,
+    /// Refuse to start when an option cannot be applied (otherwise: report it and go on).
+    pub required: bool,
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub model: ModelSection,
+    pub modes: ModesSection,
+    pub impedance: ImpedanceSection,
+    pub nullspace: NullspaceSection,
+    pub base_admittance: AdmittanceSection,
+    pub limits: LimitsSection,
+    pub base: BaseSection,
+    pub can: CanSection,
+    pub lcm: LcmSection,
+    pub watchdog: WatchdogSection,
+    pub mission: MissionSection,
+    pub logging: LoggingSection,
+    pub realtime: RealtimeSection,
+}
+
+/// One thing wrong with one field.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FieldError {
+    /// Dotted path of the field, e.g. `limits.base.max_velocity` or `modes.clm.s_r[2]`.
+    pub path: String,
+    /// What is wrong, for a person.
+    pub reason: String,
+    /// 1-based line and column in the file, when the field is in the file.
+    pub line_col: Option<(usize, usize)>,
+}
+
+impl fmt::Display for FieldError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.path.is_empty() {
+            write!(f, "{}", self.reason)
+        } else {
+            write!(f, "{}: {}", self.path, self.reason)
+        }
+    }
+}
+
+/// Why a configuration could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not TOML, or a value has the wrong type or an unknown key.
+    #[error("{}", render(file, std::slice::from_ref(error)))]
+    Parse { file: PathBuf, error: FieldError },
+    /// The file parsed, but values are invalid (all of them are listed).
+    #[error("{}", render(file, errors))]
+    Invalid {
+        file: PathBuf,
+        errors: Vec<FieldError>,
+    },
+}
+
+impl ConfigError {
+    /// Every field error (one for a parse error, none for an I/O error).
+    pub fn field_errors(&self) -> &[FieldError] {
+        match self {
+            ConfigError::Io { .. } => &[],
+            ConfigError::Parse { error, .. } => std::slice::from_ref(error),
+            ConfigError::Invalid { errors, .. } => errors,
+        }
+    }
+}
+
+/// `FILE:LINE:COL: path: reason`, one line per error.
+pub fn render(file: &Path, errors: &[FieldError]) -> String {
+    let mut out = String::new();
+    for (i, e) in errors.iter().enumerate() {
+        if i > 0 {
+            out.push('\n');
+        }
+        match e.line_col {
+            Some((l, c)) => out.push_str(&format!("{}:{l}:{c}: {e}", file.display())),
+            None => out.push_str(&format!("{}: {e}", file.display())),
+        }
+    }
+    out
+}
+
+/// 1-based line and column of a byte offset.
+pub fn line_col(src: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(src.len());
+    let before = &src[..offset];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rfind('\n').map_or(offset, |p| offset - p - 1) + 1;
+    (line, col)
+}
+
+/// The byte span of a dotted path (`a.b[2].c`) in a TOML document, or of
+/// its nearest ancestor that is in the document.
+pub fn locate(src: &str, path: &str) -> Option<std::ops::Range<usize>> {
+    let doc = toml_edit::ImDocument::parse(src).ok()?;
+    let mut item: &toml_edit::Item = doc.as_item();
+    let mut best = None;
+    for seg in split_path(path) {
+        let next = match seg {
+            Seg::Key(k) => item.get(k),
+            Seg::Index(i) => item.get(i),
+        };
+        match next {
+            Some(n) => {
+                item = n;
+                if let Some(s) = item_span(item) {
+                    best = Some(s);
+                }
+            }
+            None => break,
+        }
+    }
+    best
+}
+
+fn item_span(item: &toml_edit::Item) -> Option<std::ops::Range<usize>> {
+    match item {
+        toml_edit::Item::Value(v) => v.span(),
+        toml_edit::Item::Table(t) => t.span(),
+        toml_edit::Item::ArrayOfTables(a) => a.span(),
+        toml_edit::Item::None => None,
+    }
+}
+
+enum Seg<'a> {
+    Key(&'a str),
+    Index(usize),
+}
+
+fn split_path(path: &str) -> Vec<Seg<'_>> {
+    let mut out = Vec::new();
+    for part in path.split('.').filter(|p| !p.is_empty()) {
+        let (key, mut rest) = match part.find('[') {
+            Some(p) => (&part[..p], &part[p..]),
+            None => (part, ""),
+        };
+        if !key.is_empty() {
+            out.push(Seg::Key(key));
+        }
+        while let Some(close) = rest.find(']') {
+            if let Ok(i) = rest[1..close].parse() {
+                out.push(Seg::Index(i));
+            }
+            rest = &rest[close + 1..];
+        }
+    }
+    out
+}
+
+/// Collects field errors during validation.
+#[derive(Debug, Default)]
+pub struct Errors(pub Vec<FieldError>);
+
+impl Errors {
+    /// Record that `path` is wrong because of `reason`.
+    pub fn push(&mut self, path: impl Into<String>, reason: impl Into<String>) {
+        self.0.push(FieldError {
+            path: path.into(),
+            reason: reason.into(),
+            line_col: None,
+        });
+    }
+
+    /// `value` must be finite and > 0.
+    pub fn positive(&mut self, path: &str, value: f64) {
+        if !(value.is_finite() && value > 0.0) {
+            self.push(
+                path,
+                format!("must be a positive finite number, got {value}"),
+            );
+        }
+    }
+
+    /// Every element must be finite and > 0.
+    pub fn positive_all(&mut self, path: &str, values: &[f64]) {
+        for (i, &v) in values.iter().enumerate() {
+            if !(v.is_finite() && v > 0.0) {
+                self.push(
+                    format!("{path}[{i}]"),
+                    format!("must be a positive finite number, got {v}"),
+                );
+            }
+        }
+    }
+
+    /// `value` must be finite and >= 0.
+    pub fn non_negative(&mut self, path: &str, value: f64) {
+        if !(value.is_finite() && value >= 0.0) {
+            self.push(path, format!("must be a finite number >= 0, got {value}"));
+        }
+    }
+
+    /// Every element must be finite.
+    pub fn finite_all(&mut self, path: &str, values: &[f64]) {
+        for (i, &v) in values.iter().enumerate() {
+            if !v.is_finite() {
+                self.push(format!("{path}[{i}]"), format!("must be finite, got {v}"));
+            }
+        }
+    }
+
+    /// `lo <= value <= hi` (and finite).
+    pub fn in_range(&mut self, path: &str, value: f64, lo: f64, hi: f64) {
+        if !(value.is_finite() && value >= lo && value <= hi) {
+            self.push(path, format!("must be in [{lo}, {hi}], got {value}"));
+        }
+    }
+}
+
+impl Config {
+    /// Read, parse and validate `path`; relative paths inside are resolved
+    /// against the file's directory.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let src = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        Config::from_toml_str(&src, path, dir)
+    }
+
+    /// Parse and validate `src` (named `file` in errors); relative paths are
+    /// resolved against `dir`.
+    pub fn from_toml_str(src: &str, file: &Path, dir: &Path) -> Result<Config, ConfigError> {
+        let mut cfg = parse_toml::<Config>(src, file)?;
+        cfg.resolve_paths(dir);
+        let errors = cfg.validate();
+        if errors.is_empty() {
+            Ok(cfg)
+        } else {
+            Err(ConfigError::Invalid {
+                file: file.to_path_buf(),
+                errors: locate_all(src, errors),
+            })
+        }
+    }
+
+    fn resolve_paths(&mut self, dir: &Path) {
+        let abs = |p: &Path| {
+            if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                dir.join(p)
+            }
+        };
+        self.model.urdf = abs(&self.model.urdf);
+        if let Some(f) = &self.mission.file {
+            self.mission.file = Some(abs(f));
+        }
+        if let Some(f) = &self.logging.file {
+            self.logging.file = Some(abs(f));
+        }
+    }
+
+    /// Every value error in this configuration (empty when it is valid).
+    /// Pure: looks at no file and no interface (`moca check` does that).
+    pub fn validate(&self) -> Vec<FieldError> {
+        let mut e = Errors::default();
+        let m = &self.model;
+        if m.urdf.as_os_str().is_empty() {
+            e.push("model.urdf", "must name a URDF file");
+        }
+        e.finite_all("model.mount_xyz", &m.mount_xyz);
+        e.finite_all("model.mount_rpy", &m.mount_rpy);
+
+        for mode in ModeName::ALL {
+            let p = self.modes.params(mode);
+            let base = format!("modes.{mode}");
+            e.positive_all(&format!("{base}.s_v_task"), &p.s_v_task);
+            e.positive_all(&format!("{base}.s_v_null"), &p.s_v_null);
+            e.positive_all(&format!("{base}.s_r"), &p.s_r);
+            e.positive_all(&format!("{base}.k_n"), &p.k_n);
+        }
+
+        let imp = &self.impedance;
+        e.positive_all("impedance.k_tra", &imp.k_tra.0);
+        e.positive_all("impedance.k_rot", &imp.k_rot.0);
+        e.in_range("impedance.damping_ratio", imp.damping_ratio, 0.0, 10.0);
+        if imp.damping_ratio == 0.0 {
+            e.push(
+                "impedance.damping_ratio",
+                "must be > 0 (0 leaves the arm undamped)",
+            );
+        }
+
+        let ns = &self.nullspace;
+        e.non_negative("nullspace.manipulability_gain", ns.manipulability_gain);
+        e.non_negative("nullspace.joint_limit_gain", ns.joint_limit_gain);
+        e.non_negative("nullspace.joint_damping", ns.joint_damping);
+        e.in_range("nullspace.gradient_step", ns.gradient_step, 1e-7, 0.1);
+        if ns.gradient_step == 0.0 {
+            e.push("nullspace.gradient_step", "must be > 0");
+        }
+
+        let ad = &self.base_admittance;
+        e.positive_all("base_admittance.m_v", &ad.m_v);
+        e.positive_all("base_admittance.d_v", &ad.d_v);
+        e.in_range(
+            "base_admittance.external_wrench_gain",
+            ad.external_wrench_gain,
+            0.0,
+            1.0,
+        );
+
+        let la = &self.limits.arm;
+        for (i, (&t, &max)) in la.tau_max.iter().zip(FRANKA_TAU_MAX.iter()).enumerate() {
+            if !(t.is_finite() && t > 0.0 && t <= max) {
+                e.push(
+                    format!("limits.arm.tau_max[{i}]"),
+                    format!(
+                        "must be in (0, {max}] Nm (Franka's limit of joint {}), got {t}",
+                        i + 1
+                    ),
+                );
+            }
+        }
+        if !(la.tau_rate_max.is_finite()
+            && la.tau_rate_max > 0.0
+            && la.tau_rate_max <= FRANKA_TAU_RATE_MAX)
+        {
+            e.push(
+                "limits.arm.tau_rate_max",
+                format!(
+                    "must be in (0, {FRANKA_TAU_RATE_MAX}] Nm/s (Franka's limit), got {}",
+                    la.tau_rate_max
+                ),
+            );
+        }
+        let lb = &self.limits.base;
+        let names = ["vx", "vy", "wz"];
+        for (i, name) in names.iter().enumerate() {
+            let v = lb.max_velocity[i];
+            let hi = if i < 2 {
+                BASE_TOP_SPEED
+            } else {
+                2.0 * std::f64::consts::PI
+            };
+            if !(v.is_finite() && v > 0.0 && v <= hi) {
+                e.push(
+                    "limits.base.max_velocity",
+                    format!("{name} must be in (0, {hi}], got {v}"),
+                );
+            }
+            let a = lb.max_acceleration[i];
+            if !(a.is_finite() && a > 0.0 && a <= 10.0) {
+                e.push(
+                    "limits.base.max_acceleration",
+                    format!("{name} must be in (0, 10], got {a}"),
+                );
+            }
+        }
+
+        let b = &self.base;
+        e.in_range("base.wheel_radius", b.wheel_radius, 0.01, 1.0);
+        e.in_range("base.lx", b.lx, 0.01, 2.0);
+        e.in_range("base.ly", b.ly, 0.01, 2.0);
+        e.in_range("base.gear_ratio", b.gear_ratio, 0.01, 10_000.0);
+        if b.encoder_counts_per_rev == 0 {
+            e.push("base.encoder_counts_per_rev", "must be > 0");
+        }
+        for (i, &d) in b.wheel_direction.iter().enumerate() {
+            if d != 1 && d != -1 {
+                e.push(
+                    format!("base.wheel_direction[{i}]"),
+                    format!("must be 1 or -1, got {d}"),
+                );
+            }
+        }
+        let ids = b.node_ids.as_array();
+        let id_names = ["front_left", "front_right", "rear_left", "rear_right"];
+        for (i, &id) in ids.iter().enumerate() {
+            if !(1..=127).contains(&id) {
+                e.push(
+                    format!("base.node_ids.{}", id_names[i]),
+                    format!("a CANopen node-id must be in 1..=127, got {id}"),
+                );
+            }
+            if let Some(j) = ids[..i].iter().position(|&o| o == id) {
+                e.push(
+                    format!("base.node_ids.{}", id_names[i]),
+                    format!("node-id {id} is already used by {}", id_names[j]),
+                );
+            }
+        }
+
+        let c = &self.can;
+        if c.interface.is_empty() || c.interface.len() > 15 || c.interface.contains(['/', ' ']) {
+            e.push(
+                "can.interface",
+                format!(
+                    "'{}' is not a network interface name (1 to 15 characters, no '/' or space)",
+                    c.interface
+                ),
+            );
+        }
+        if !(10_000..=1_000_000).contains(&c.bitrate) {
+            e.push(
+                "can.bitrate",
+                format!(
+                    "must be in 10000..=1000000 bit/s (classic CAN), got {}",
+                    c.bitrate
+                ),
+            );
+        }
+        if !(1..=1000).contains(&c.base_divider) {
+            e.push(
+                "can.base_divider",
+                format!("must be in 1..=1000 ticks, got {}", c.base_divider),
+            );
+        }
+        if c.heartbeat_producer_ms == 0 {
+            e.push(
+                "can.heartbeat_producer_ms",
+                "must be > 0 (0 turns the drives' heartbeat off)",
+            );
+        }
+        if c.sdo_timeout_ms == 0 {
+            e.push("can.sdo_timeout_ms", "must be > 0");
+        }
+
+        let l = &self.lcm;
+        if let Err(why) = check_lcm_url(&l.url) {
+            e.push("lcm.url", why);
+        }
+        let chans = l.channels.all();
+        for (i, (name, ch)) in chans.iter().enumerate() {
+            let path = format!("lcm.channels.{name}");
+            if ch.is_empty() || ch.len() > 63 {
+                e.push(
+                    &path,
+                    format!("must be 1 to 63 characters, got {}", ch.len()),
+                );
+            } else if !ch.chars().all(|c| c.is_ascii_graphic()) {
+                e.push(
+                    &path,
+                    format!("'{ch}' must be printable ASCII without spaces"),
+                );
+            }
+            if let Some((other, _)) = chans[..i].iter().find(|(_, o)| o == ch) {
+                e.push(
+                    &path,
+                    format!("channel '{ch}' is already used by lcm.channels.{other}"),
+                );
+            }
+        }
+
+        let w = &self.watchdog;
+        if !(w.status_timeout_ms.is_finite()
+            && w.status_timeout_ms >= 1.0
+            && w.status_timeout_ms <= 10.0)
+        {
+            e.push(
+                "watchdog.status_timeout_ms",
+                format!(
+                    "must be in [1, 10] ms (the arm publishes every 1 ms), got {}",
+                    w.status_timeout_ms
+                ),
+            );
+        }
+        if w.heartbeat_consumer_ms <= c.heartbeat_producer_ms {
+            e.push(
+                "watchdog.heartbeat_consumer_ms",
+                format!(
+                    "must be longer than can.heartbeat_producer_ms ({} ms), got {} ms",
+                    c.heartbeat_producer_ms, w.heartbeat_consumer_ms
+                ),
+            );
+        }
+
+        if let Some(f) = &self.mission.file {
+            if f.as_os_str().is_empty() {
+                e.push("mission.file", "must name a file (or leave the key out)");
+            }
+        }
+
+        let r = &self.realtime;
+        if let Some(p) = r.sched_fifo_priority {
+            if !(1..=99).contains(&p) {
+                e.push(
+                    "realtime.sched_fifo_priority",
+                    format!("must be in 1..=99, got {p}"),
+                );
+            }
+        }
+        for (i, &cpu) in r.cpu_affinity.iter().enumerate() {
+            if cpu >= 1024 {
+                e.push(
+                    format!("realtime.cpu_affinity[{i}]"),
+                    format!("CPU {cpu} is beyond the 1024 CPUs of a cpu_set_t"),
+                );
+            }
+            if r.cpu_affinity[..i].contains(&cpu) {
+                e.push(
+                    format!("realtime.cpu_affinity[{i}]"),
+                    format!("CPU {cpu} is listed twice"),
+                );
+            }
+        }
+        e.0
+    }
+}
+
+/// Check an LCM provider URL: `udpm://ADDR:PORT[?opts]` (multicast address),
+/// `memq://`, or `file://PATH[?opts]`.
+pub fn check_lcm_url(url: &str) -> Result<(), String> {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return Err(format!(
+            "'{url}' is not an LCM URL (expected udpm://ADDR:PORT?ttl=N)"
+        ));
+    };
+    let (target, opts) = rest.split_once('?').unwrap_or((rest, ""));
+    for opt in opts.split('&').filter(|o| !o.is_empty()) {
+        let Some((k, v)) = opt.split_once('=') else {
+            return Err(format!("option '{opt}' is not key=value"));
+        };
+        if k == "ttl" {
+            match v.parse::<u8>() {
+                Ok(_) => {}
+                Err(_) => return Err(format!("ttl must be 0..=255, got '{v}'")),
+            }
+        }
+    }
+    match scheme {
+        "udpm" => {
+            if target.is_empty() {
+                return Ok(()); // liblcm's default group and port
+            }
+            let addr: std::net::SocketAddrV4 = target
+                .parse()
+                .map_err(|_| format!("'{target}' is not IPV4:PORT (e.g. 239.255.76.67:7667)"))?;
+            if !addr.ip().is_multicast() {
+                return Err(format!(
+                    "{} is not a multicast address (224.0.0.0/4)",
+                    addr.ip()
+                ));
+            }
+            if addr.port() == 0 {
+                return Err("port must be > 0".into());
+            }
+            Ok(())
+        }
+        "memq" => Ok(()),
+        "file" => {
+            if target.is_empty() {
+                Err("file:// needs a path".into())
+            } else {
+                Ok(())
+            }
+        }
+        other => Err(format!(
+            "unknown LCM provider '{other}' (expected udpm, memq or file)"
+        )),
+    }
+}
+
+/// Deserialize `src` as `T`, turning a failure into a located [`FieldError`].
+pub fn parse_toml<T: serde::de::DeserializeOwned>(
+    src: &str,
+    file: &Path,
+) -> Result<T, ConfigError> {
+    let de = toml::Deserializer::new(src);
+    serde_path_to_error::deserialize(de).map_err(|err| {
+        let path = err.path().to_string();
+        let inner = err.into_inner();
+        let line_col = inner.span().map(|s| line_col(src, s.start));
+        let path = if path == "." { String::new() } else { path };
+        ConfigError::Parse {
+            file: file.to_path_buf(),
+            error: FieldError {
+                path,
+                reason: inner.message().trim().to_string(),
+                line_col,
+            },
+        }
+    })
+}
+
+/// Give each error the line and column of its field (or nearest ancestor).
+pub fn locate_all(src: &str, mut errors: Vec<FieldError>) -> Vec<FieldError> {
+    for e in &mut errors {
+        if e.line_col.is_none() {
+            e.line_col = locate(src, &e.path).map(|s| line_col(src, s.start));
+        }
+    }
+    errors
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(src: &str) -> Result<Config, ConfigError> {
+        Config::from_toml_str(src, Path::new("test.toml"), Path::new("/cfg"))
+    }
+
+    #[test]
+    fn empty_file_is_the_paper() {
+        let c = parse("").unwrap();
+        assert_eq!(c.modes.params(ModeName::Locomotion).k_n, [200.0; 10]);
+        assert_eq!(c.modes.params(ModeName::Manipulation).s_v_task, [1000.0; 3]);
+        assert_eq!(c.modes.params(ModeName::Mlm).s_v_null, [1.0; 3]);
+        assert_eq!(c.impedance.k_tra.0, [600.0; 3]);
+        assert_eq!(c.watchdog.status_timeout_ms, 10.0);
+        assert_eq!(c.lcm.channels.moca_resume, "MOCA_RESUME");
+    }
+
+    #[test]
+    fn mode_override_keeps_the_other_table_values() {
+        let c = parse("[modes.manipulation]\nk_n = [1,2,3,4,5,6,7,8,9,10]\n").unwrap();
+        let p = c.modes.params(ModeName::Manipulation);
+        assert_eq!(p.k_n[9], 10.0);
+        assert_eq!(p.s_v_task, [1000.0; 3]);
+    }
+
+    #[test]
+    fn relative_paths_follow_the_file() {
+        let c = parse("[model]\nurdf = \"a/b.urdf\"\n[mission]\nfile = \"m.toml\"\n").unwrap();
+        assert_eq!(c.model.urdf, Path::new("/cfg/a/b.urdf"));
+        assert_eq!(c.mission.file.as_deref(), Some(Path::new("/cfg/m.toml")));
+    }
+
+    #[test]
+    fn value_error_names_field_and_line() {
+        let src = "[limits]\n[limits.base]\nmax_velocity = [0.5, -1.0, 0.8]\n";
+        let err = parse(src).unwrap_err();
+        let fe = err.field_errors();
+        assert_eq!(fe.len(), 1, "{err}");
+        assert_eq!(fe[0].path, "limits.base.max_velocity");
+        assert!(fe[0].reason.contains("vy"), "{}", fe[0].reason);
+        assert_eq!(fe[0].line_col.map(|l| l.0), Some(3));
+        assert!(err.to_string().starts_with("test.toml:3:"), "{err}");
+    }
+
+    #[test]
+    fn element_error_points_at_the_element() {
+        let src = "[modes.clm]\ns_r = [1, 1, 0, 1, 1, 1, 1]\n";
+        let err = parse(src).unwrap_err();
+        let fe = &err.field_errors()[0];
+        assert_eq!(fe.path, "modes.clm.s_r[2]");
+        assert_eq!(fe.line_col, Some((2, 14)));
+    }
+
+    #[test]
+    fn unknown_key_is_refused_with_its_path() {
+        let err = parse("[watchdog]\nstatus_timeout = 5\n").unwrap_err();
+        let fe = &err.field_errors()[0];
+        assert!(matches!(err, ConfigError::Parse { .. }));
+        assert_eq!(fe.path, "watchdog.status_timeout");
+        assert!(
+            fe.reason.contains("unknown field `status_timeout`"),
+            "{}",
+            fe.reason
+        );
+        assert_eq!(fe.line_col.map(|l| l.0), Some(2));
+    }
+
+    #[test]
+    fn wrong_type_names_the_field() {
+        let err = parse("[can]\nbase_divider = \"ten\"\n").unwrap_err();
+        let fe = &err.field_errors()[0];
+        assert_eq!(fe.path, "can.base_divider");
+        assert_eq!(fe.line_col.map(|l| l.0), Some(2));
+        let err = parse("[impedance]\nk_tra = [1, 2]\n").unwrap_err();
+        assert_eq!(err.field_errors()[0].path, "impedance.k_tra");
+    }
+
+    #[test]
+    fn syntax_error_has_a_line() {
+        let err = parse("[can\n").unwrap_err();
+        assert_eq!(err.field_errors()[0].line_col.map(|l| l.0), Some(1));
+    }
+
+    #[test]
+    fn all_errors_are_listed() {
+        let src = "[watchdog]\nstatus_timeout_ms = 50\nheartbeat_consumer_ms = 10\n\
+                   [base.node_ids]\nfront_left = 1\nfront_right = 1\nrear_left = 3\nrear_right = 200\n\
+                   [lcm]\nurl = \"udpm://10.0.0.1:7667\"\n[lcm.channels]\nmoca_stop = \"PANDA_STATUS\"\n";
+        let err = parse(src).unwrap_err();
+        let paths: Vec<_> = err.field_errors().iter().map(|e| e.path.as_str()).collect();
+        for want in [
+            "watchdog.status_timeout_ms",
+            "watchdog.heartbeat_consumer_ms",
+            "base.node_ids.front_right",
+            "base.node_ids.rear_right",
+            "lcm.url",
+            "lcm.channels.moca_stop",
+        ] {
+            assert!(paths.contains(&want), "{want} missing from {paths:?}");
+        }
+        assert!(
+            err.field_errors().iter().all(|e| e.line_col.is_some()),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn torque_limit_above_franka_refused() {
+        let err = parse("[limits.arm]\ntau_max = [87, 87, 87, 87, 12, 12, 13]\n").unwrap_err();
+        assert_eq!(err.field_errors()[0].path, "limits.arm.tau_max[6]");
+    }
+
+    #[test]
+    fn lcm_urls() {
+        assert!(check_lcm_url("udpm://239.255.76.67:7667?ttl=0").is_ok());
+        assert!(check_lcm_url("memq://").is_ok());
+        assert!(check_lcm_url("udpm://239.255.76.67:7667?ttl=300").is_err());
+        assert!(check_lcm_url("udpm://127.0.0.1:7667").is_err());
+        assert!(check_lcm_url("tcp://x").is_err());
+        assert!(check_lcm_url("239.255.76.67").is_err());
+    }
+
+    #[test]
+    fn line_col_counts_from_one() {
+        assert_eq!(line_col("ab\ncd", 0), (1, 1));
+        assert_eq!(line_col("ab\ncd", 4), (2, 2));
+    }
+}
