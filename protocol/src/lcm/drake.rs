@@ -203,17 +203,21 @@ impl<'a> PandaStatusView<'a> {
 
     /// As [`Self::new_checked`], but NaN and infinities are accepted.
     pub fn new_checked_allow_non_finite(bytes: &'a [u8]) -> Result<Self, DecodeError> {
-        let head = bytes.get(..HEAD).ok_or(DecodeError::Truncated {
-            needed: HEAD,
+        let fp = bytes.get(..8).ok_or(DecodeError::Truncated {
+            needed: 8,
             available: bytes.len(),
         })?;
-        let found = u64::from_be_bytes(head[0..8].try_into().unwrap_or([0; 8]));
+        let found = u64::from_be_bytes(fp.try_into().unwrap_or([0; 8]));
         if found != PandaStatus::FINGERPRINT {
             return Err(DecodeError::Fingerprint {
                 expected: PandaStatus::FINGERPRINT,
                 found,
             });
         }
+        let head = bytes.get(..HEAD).ok_or(DecodeError::Truncated {
+            needed: HEAD,
+            available: bytes.len(),
+        })?;
         let count = i32::from_be_bytes(head[16..20].try_into().unwrap_or([0; 4]));
         if !(0..=MAX_JOINTS as i32).contains(&count) {
             return Err(DecodeError::ArrayLength {
