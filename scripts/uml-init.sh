@@ -43,6 +43,7 @@ step() {
 }
 
 : >"$LOG"
+date +%s.%N >"$RUN/t_init"
 step mount -t proc proc /proc
 step mount -t sysfs sysfs /sys
 # The kernel mounts devtmpfs on /dev by itself (CONFIG_DEVTMPFS_MOUNT); make
@@ -51,10 +52,10 @@ if ! mountpoint -q /dev; then step mount -t devtmpfs devtmpfs /dev; fi
 mkdir -p /dev/shm /dev/pts
 step mount -t tmpfs -o mode=1777 tmpfs /dev/shm
 step mount -t devpts devpts /dev/pts
-ln -sf /proc/self/fd /dev/fd
-ln -sf /proc/self/fd/0 /dev/stdin
-ln -sf /proc/self/fd/1 /dev/stdout
-ln -sf /proc/self/fd/2 /dev/stderr
+[ -e /dev/fd ] || ln -s /proc/self/fd /dev/fd
+[ -e /dev/stdin ] || ln -s /proc/self/fd/0 /dev/stdin
+[ -e /dev/stdout ] || ln -s /proc/self/fd/1 /dev/stdout
+[ -e /dev/stderr ] || ln -s /proc/self/fd/2 /dev/stderr
 step mount -t tmpfs -o mode=0755 tmpfs /run
 
 # SocketCAN, in dependency order (no modules.dep for the UML kernel).
@@ -65,13 +66,15 @@ for m in drivers/net/can/dev/can-dev.ko net/can/can.ko net/can/can-raw.ko \
 done
 
 IFACE="$(cat "$RUN/iface" 2>/dev/null || echo vcan0)"
-step ip link add dev "$IFACE" type vcan
-step ip link set up "$IFACE"
-
-# LCM: UDP multicast over loopback.
-step ip link set lo up
-step ip link set lo multicast on
-step ip route add 224.0.0.0/4 dev lo
+# One ip process for all (each exec costs tens of ms inside UML). The last
+# three are for LCM: UDP multicast over loopback.
+step ip -batch - <<EOF_IP
+link add dev $IFACE type vcan
+link set up $IFACE
+link set lo up
+link set lo multicast on
+route add 224.0.0.0/4 dev lo
+EOF_IP
 
 # Host fds 3 and 4 are the guest's tty1 and tty2 (hil-run's con1=/con2=);
 # no output post-processing, so "\n" stays "\n".

@@ -1,1 +1,3 @@
 //! The virtual MOCA: the world as a library (arm, base, door) and its endpoints.
+
+pub mod drive;

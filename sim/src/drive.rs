@@ -1,0 +1,927 @@
+//! A virtual CiA 402 velocity drive: pure logic, no I/O (frames in, frames out, time passed in).
+//!
+//! - NMT: initialisation -> boot-up message -> pre-operational; start / stop / pre-operational /
+//!   reset node / reset communication; heartbeat producer with the period in 0x1017 (ms, 0 = off).
+//!   SDO in pre-operational and operational; PDOs only in operational.
+//! - SDO server, expedited transfers, for the objects listed in [`Drive::od_read`]: unknown
+//!   objects, unknown sub-indices, wrong sizes, read-only objects, invalid values are answered
+//!   with the CiA 301 abort codes.
+//! - PDOs driven by their communication (0x1400, 0x1800, 0x1801) and mapping (0x1600, 0x1A00,
+//!   0x1A01) objects, so a master can remap them with the standard procedure (invalidate the
+//!   COB-ID, sub 0 = 0, entries, sub 0 = n, validate). The defaults are the product's mapping
+//!   ([`protocol::can::pdo`]) or, with [`MappingDefaults::Cia402`], CiA 402's predefined one.
+//!   Synchronous TPDOs (type 1..=240) go out on SYNC; RPDOs of type 0xFF act at reception,
+//!   synchronous RPDOs at the next SYNC.
+//! - CiA 402 state machine ([`protocol::can::cia402::apply_controlword`]); the wheel follows the
+//!   target velocity only in operation enabled and in a velocity mode (0x6060 = 3 or 9); with the
+//!   halt bit or without a velocity mode it ramps to zero with 0x6084, and in every other state
+//!   (quick stop, fault reaction, no power) it is braked to zero at the physical limit. Quick stop
+//!   ends in switch on disabled once stopped for option codes 0-2 (default 2), stays for 5-6.
+//! - Wheel physics: first-order lag (time constant, default 50 ms) with an acceleration limit (the
+//!   lower of the physical limit and 0x6083 / 0x6084), integrated exactly over each tick; the
+//!   encoder quantizes the position (0x6064 = floor of counts); 0x606C is the rounded velocity.
+//! - Faults for tests: [`Drive::inject_fault`] (EMCY, fault reaction, fault), a stopped heartbeat,
+//!   bus silence (nothing received, nothing sent).
+//!
+//! Units (defaults, configurable in [`DriveConfig`]): velocity in motor encoder counts per second,
+//! position in counts; 4096 counts per motor revolution and a 24:1 gear between motor and wheel,
+//! so 1 wheel rad/s = 4096 * 24 / (2 pi) = 15 646 counts/s. The real drives' gear ratio and encoder
+//! resolution are not public (protocols.md): these are assumptions, not the SUMMIT-XL's figures.
+
+use core::time::Duration;
+use heapless::Vec;
+use protocol::can::cia402::{apply_controlword, quick_stop_ends_disabled, Controlword, State};
+use protocol::can::emcy::{EmcyRepr, ErrorRegister};
+use protocol::can::message::RawFrame;
+use protocol::can::nmt::{NmtCommand, NmtState};
+use protocol::can::sdo::{AbortCode, Expedited, SdoRequest, SdoResponse};
+use protocol::can::{cob, od, pdo, CanId, Message, NodeId};
+
+/// Frames a drive sends in answer to one call.
+pub type Out = Vec<RawFrame, 8>;
+
+/// Which PDO mapping a drive has after boot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MappingDefaults {
+    /// RPDO1 controlword + target velocity, TPDO1 statusword + velocity actual, TPDO2 position.
+    Product,
+    /// CiA 402's predefined mapping: RPDO1 controlword; TPDO1 statusword; TPDO2 statusword +
+    /// modes of operation display (the master must remap for velocity control).
+    Cia402,
+}
+
+/// Configuration of one virtual drive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveConfig {
+    pub node: NodeId,
+    /// First-order lag of the wheel velocity, seconds (default 0.05).
+    pub time_constant_s: f64,
+    /// Physical acceleration limit, counts/s^2 (default 600 000, about 38 wheel rad/s^2).
+    pub max_accel: f64,
+    /// Motor encoder counts per motor revolution (default 4096).
+    pub counts_per_rev: u32,
+    /// Motor revolutions per wheel revolution (default 24).
+    pub gear_ratio: f64,
+    /// Producer heartbeat time (0x1017) after boot, ms (default 0: off, as CiA 301).
+    pub heartbeat_ms: u16,
+    /// Default of 0x6083 and 0x6084, counts/s^2 (default 300 000).
+    pub profile_accel: u32,
+    pub mapping: MappingDefaults,
+}
+
+impl DriveConfig {
+    pub fn new(node: NodeId) -> DriveConfig {
+        DriveConfig {
+            node,
+            time_constant_s: 0.05,
+            max_accel: 600_000.0,
+            counts_per_rev: 4096,
+            gear_ratio: 24.0,
+            heartbeat_ms: 0,
+            profile_accel: 300_000,
+            mapping: MappingDefaults::Product,
+        }
+    }
+    /// Counts/s per wheel rad/s.
+    pub fn counts_per_wheel_rad(&self) -> f64 {
+        self.counts_per_rev as f64 * self.gear_ratio / core::f64::consts::TAU
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PdoComm {
+    cob_id: u32,
+    transmission_type: u8,
+    inhibit_100us: u16,
+    event_timer_ms: u16,
+}
+
+impl PdoComm {
+    fn valid(&self) -> bool {
+        self.cob_id & 0x8000_0000 == 0
+    }
+    fn id(&self) -> u16 {
+        (self.cob_id & 0x7FF) as u16
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PdoMap {
+    count: u8,
+    entries: [u32; 8],
+}
+
+impl PdoMap {
+    fn new(e: &[u32]) -> PdoMap {
+        let mut entries = [0; 8];
+        entries[..e.len()].copy_from_slice(e);
+        PdoMap {
+            count: e.len() as u8,
+            entries,
+        }
+    }
+    fn bytes(&self) -> usize {
+        self.entries[..self.count as usize]
+            .iter()
+            .map(|e| (e & 0xFF) as usize / 8)
+            .sum()
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Tpdo {
+    comm: PdoComm,
+    map: PdoMap,
+    sync_count: u8,
+    next_event: Duration,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Rpdo {
+    comm: PdoComm,
+    map: PdoMap,
+    pending: Option<RawFrame>,
+}
+
+/// Direction a mapped object may go.
+#[derive(Clone, Copy, PartialEq)]
+enum Dir {
+    Rx,
+    Tx,
+}
+
+/// One virtual CiA 402 drive.
+#[derive(Debug, Clone)]
+pub struct Drive {
+    cfg: DriveConfig,
+    booted: bool,
+    nmt: NmtState,
+    state: State,
+    controlword: Controlword,
+    quick_stop_option: i16,
+    mode: i8,
+    profile_accel: u32,
+    profile_decel: u32,
+    target_velocity: i32,
+    heartbeat_ms: u16,
+    next_heartbeat: Duration,
+    error_register: u8,
+    fault_code: u16,
+    rpdo1: Rpdo,
+    tpdo: [Tpdo; 2],
+    // physics, in counts and counts/s
+    velocity: f64,
+    position: f64,
+    // faults for tests
+    heartbeat_stopped: bool,
+    silent: bool,
+    pending_emcy: Option<EmcyRepr>,
+    now: Duration,
+}
+
+impl Drive {
+    pub fn new(cfg: DriveConfig) -> Drive {
+        let mut d = Drive {
+            cfg,
+            booted: false,
+            nmt: NmtState::BootUp,
+            state: State::NotReadyToSwitchOn,
+            controlword: Controlword(0),
+            quick_stop_option: 2,
+            mode: 0,
+            profile_accel: cfg.profile_accel,
+            profile_decel: cfg.profile_accel,
+            target_velocity: 0,
+            heartbeat_ms: cfg.heartbeat_ms,
+            next_heartbeat: Duration::ZERO,
+            error_register: 0,
+            fault_code: 0,
+            rpdo1: Rpdo {
+                comm: Self::comm(cob::RPDO1, &cfg, 0xFF),
+                map: PdoMap::new(&[]),
+                pending: None,
+            },
+            tpdo: [
+                Tpdo {
+                    comm: Self::comm(cob::TPDO1, &cfg, 1),
+                    map: PdoMap::new(&[]),
+                    sync_count: 0,
+                    next_event: Duration::ZERO,
+                },
+                Tpdo {
+                    comm: Self::comm(cob::TPDO2, &cfg, 1),
+                    map: PdoMap::new(&[]),
+                    sync_count: 0,
+                    next_event: Duration::ZERO,
+                },
+            ],
+            velocity: 0.0,
+            position: 0.0,
+            heartbeat_stopped: false,
+            silent: false,
+            pending_emcy: None,
+            now: Duration::ZERO,
+        };
+        d.reset_communication();
+        d
+    }
+
+    fn comm(base: u16, cfg: &DriveConfig, transmission_type: u8) -> PdoComm {
+        PdoComm {
+            cob_id: CanId::for_node(base, cfg.node).raw() as u32,
+            transmission_type,
+            inhibit_100us: 0,
+            event_timer_ms: 0,
+        }
+    }
+
+    /// Communication objects (0x1000-0x1FFF) to their defaults.
+    fn reset_communication(&mut self) {
+        let cfg = self.cfg;
+        self.heartbeat_ms = cfg.heartbeat_ms;
+        self.rpdo1 = Rpdo {
+            comm: Self::comm(cob::RPDO1, &cfg, 0xFF),
+            map: PdoMap::new(&[]),
+            pending: None,
+        };
+        self.tpdo[0].comm = Self::comm(cob::TPDO1, &cfg, 1);
+        self.tpdo[1].comm = Self::comm(cob::TPDO2, &cfg, 1);
+        match cfg.mapping {
+            MappingDefaults::Product => {
+                self.rpdo1.map = PdoMap::new(&pdo::RPDO1_MAPPING);
+                self.tpdo[0].map = PdoMap::new(&pdo::TPDO1_MAPPING);
+                self.tpdo[1].map = PdoMap::new(&pdo::TPDO2_MAPPING);
+            }
+            MappingDefaults::Cia402 => {
+                self.rpdo1.map = PdoMap::new(&[pdo::mapping_entry(od::CONTROLWORD, 0, 16)]);
+                self.tpdo[0].map = PdoMap::new(&[pdo::mapping_entry(od::STATUSWORD, 0, 16)]);
+                self.tpdo[1].map = PdoMap::new(&[
+                    pdo::mapping_entry(od::STATUSWORD, 0, 16),
+                    pdo::mapping_entry(od::MODES_OF_OPERATION_DISPLAY, 0, 8),
+                ]);
+            }
+        }
+        for t in &mut self.tpdo {
+            t.sync_count = 0;
+        }
+    }
+
+    /// Application objects to their defaults (reset node).
+    fn reset_application(&mut self) {
+        self.state = State::SwitchOnDisabled;
+        self.controlword = Controlword(0);
+        self.quick_stop_option = 2;
+        self.mode = 0;
+        self.profile_accel = self.cfg.profile_accel;
+        self.profile_decel = self.cfg.profile_accel;
+        self.target_velocity = 0;
+        self.error_register = 0;
+        self.fault_code = 0;
+    }
+
+    // ---- observers ----
+
+    pub fn node(&self) -> NodeId {
+        self.cfg.node
+    }
+    pub fn config(&self) -> &DriveConfig {
+        &self.cfg
+    }
+    /// The NMT state (`BootUp` until the first tick has booted the node).
+    pub fn nmt_state(&self) -> NmtState {
+        self.nmt
+    }
+    pub fn state(&self) -> State {
+        self.state
+    }
+    pub fn statusword(&self) -> u16 {
+        let mut sw = self.state.statusword_bits() | 0x0200; // remote
+        if self.state != State::NotReadyToSwitchOn {
+            sw |= 0x0010; // voltage enabled
+        }
+        if self.state == State::OperationEnabled
+            && (self.velocity - self.target_velocity as f64).abs() < 1.0
+        {
+            sw |= 0x0400; // target reached
+        }
+        sw
+    }
+    pub fn controlword(&self) -> Controlword {
+        self.controlword
+    }
+    pub fn mode_of_operation(&self) -> i8 {
+        self.mode
+    }
+    pub fn target_velocity(&self) -> i32 {
+        self.target_velocity
+    }
+    pub fn heartbeat_ms(&self) -> u16 {
+        self.heartbeat_ms
+    }
+    /// 0x606C: the velocity rounded to counts/s.
+    pub fn velocity_actual(&self) -> i32 {
+        self.velocity
+            .round()
+            .clamp(i32::MIN as f64, i32::MAX as f64) as i32
+    }
+    /// 0x6064: the encoder count (floor of the true position, wrapping in i32).
+    pub fn position_actual(&self) -> i32 {
+        (self.position.floor() as i64) as i32
+    }
+    /// The true wheel velocity, rad/s (ground truth for the world).
+    pub fn wheel_velocity(&self) -> f64 {
+        self.velocity / self.cfg.counts_per_wheel_rad()
+    }
+    /// The true wheel angle, rad.
+    pub fn wheel_angle(&self) -> f64 {
+        self.position / self.cfg.counts_per_wheel_rad()
+    }
+    pub fn fault_code(&self) -> u16 {
+        self.fault_code
+    }
+
+    // ---- fault injection ----
+
+    /// A drive fault with an EMCY error code (e.g. 0x2310 over-current): fault reaction, then fault.
+    pub fn inject_fault(&mut self, code: u16) {
+        self.fault_code = code;
+        self.error_register |= ErrorRegister::GENERIC | class_bit(code);
+        self.state = State::FaultReactionActive;
+        self.pending_emcy = Some(EmcyRepr {
+            error_code: code,
+            error_register: ErrorRegister(self.error_register),
+            vendor: [0; 5],
+        });
+    }
+    /// Stop (true) or resume (false) the heartbeat, everything else unchanged.
+    pub fn set_heartbeat_stopped(&mut self, stopped: bool) {
+        self.heartbeat_stopped = stopped;
+    }
+    /// Bus silence: the drive neither receives nor sends (a cut cable or a dead transceiver).
+    pub fn set_bus_silent(&mut self, silent: bool) {
+        self.silent = silent;
+    }
+
+    // ---- the two entry points ----
+
+    /// A frame received at `now`. Returns the frames to send in answer.
+    pub fn on_frame(&mut self, id: u16, data: &[u8], now: Duration) -> Out {
+        let mut out = Out::new();
+        if self.silent || !self.booted {
+            return out;
+        }
+        self.now = now;
+        // RPDOs are matched by their configured COB-ID (a master may change it) and decoded by
+        // the configured mapping, not by the product's fixed layout.
+        if self.rpdo1.comm.valid() && id == self.rpdo1.comm.id() {
+            if self.nmt == NmtState::Operational {
+                self.on_rpdo(id, data, &mut out);
+            }
+            return out;
+        }
+        // Anything malformed is ignored, as a CANopen device does.
+        let Ok(msg) = Message::classify(id, data) else {
+            return out;
+        };
+        match msg {
+            Message::Nmt(r) if r.target.addresses(self.cfg.node) => {
+                self.on_nmt(r.command, &mut out)
+            }
+            Message::Sync(_) if self.nmt == NmtState::Operational => self.on_sync(&mut out),
+            Message::SdoRequest { node, sdo } if node == self.cfg.node && self.sdo_allowed() => {
+                if let Some(resp) = self.on_sdo(sdo) {
+                    let _ = out.push(RawFrame::from(Message::SdoResponse { node, sdo: resp }));
+                }
+            }
+            _ => {}
+        }
+        out
+    }
+
+    /// Time passes: `now` is the current time, `dt` (s) the step since the last tick.
+    /// Boots the node on the first call; integrates the wheel; sends heartbeats, EMCY and
+    /// event-timer TPDOs.
+    pub fn tick(&mut self, now: Duration, dt: f64) -> Out {
+        let mut out = Out::new();
+        self.now = now;
+        if !self.booted {
+            self.booted = true;
+            self.state = State::SwitchOnDisabled; // transition 1, automatic after initialisation
+            self.boot(&mut out);
+        }
+        self.step_physics(dt);
+        match self.state {
+            State::FaultReactionActive => self.state = State::Fault, // 14
+            State::QuickStopActive
+                if self.velocity == 0.0 && quick_stop_ends_disabled(self.quick_stop_option) =>
+            {
+                self.state = State::SwitchOnDisabled // 12, automatic for option codes 0-4
+            }
+            _ => {}
+        }
+        if let Some(e) = self.pending_emcy.take() {
+            let _ = out.push(RawFrame::from(Message::Emcy {
+                node: self.cfg.node,
+                emcy: e,
+            }));
+        }
+        if self.heartbeat_ms > 0 && now >= self.next_heartbeat {
+            if !self.heartbeat_stopped {
+                let _ = out.push(RawFrame::from(Message::Heartbeat {
+                    node: self.cfg.node,
+                    state: self.nmt,
+                }));
+            }
+            self.next_heartbeat = now + Duration::from_millis(self.heartbeat_ms as u64);
+        }
+        if self.nmt == NmtState::Operational {
+            for i in 0..2 {
+                let t = self.tpdo[i];
+                if t.comm.valid()
+                    && t.comm.transmission_type >= 254
+                    && t.comm.event_timer_ms > 0
+                    && now >= t.next_event
+                {
+                    if let Some(f) = self.tpdo_frame(i) {
+                        let _ = out.push(f);
+                    }
+                    self.tpdo[i].next_event =
+                        now + Duration::from_millis(t.comm.event_timer_ms as u64);
+                }
+            }
+        }
+        if self.silent {
+            out.clear();
+        }
+        out
+    }
+
+    fn boot(&mut self, out: &mut Out) {
+        self.nmt = NmtState::PreOperational;
+        let _ = out.push(RawFrame::from(Message::Heartbeat {
+            node: self.cfg.node,
+            state: NmtState::BootUp,
+        }));
+        self.next_heartbeat = self.now + Duration::from_millis(self.heartbeat_ms as u64);
+    }
+
+    fn sdo_allowed(&self) -> bool {
+        matches!(self.nmt, NmtState::PreOperational | NmtState::Operational)
+    }
+
+    fn on_nmt(&mut self, c: NmtCommand, out: &mut Out) {
+        match c {
+            NmtCommand::Start => self.nmt = NmtState::Operational,
+            NmtCommand::Stop => self.nmt = NmtState::Stopped,
+            NmtCommand::EnterPreOperational => self.nmt = NmtState::PreOperational,
+            NmtCommand::ResetNode => {
+                self.reset_application();
+                self.reset_communication();
+                self.boot(out);
+            }
+            NmtCommand::ResetCommunication => {
+                self.reset_communication();
+                self.boot(out);
+            }
+        }
+    }
+
+    fn on_sync(&mut self, out: &mut Out) {
+        if let Some(f) = self.rpdo1.pending.take() {
+            self.apply_rpdo(f.data());
+        }
+        for i in 0..2 {
+            let t = self.tpdo[i];
+            if !t.comm.valid() || !(1..=240).contains(&t.comm.transmission_type) {
+                continue;
+            }
+            let c = self.tpdo[i].sync_count + 1;
+            if c >= t.comm.transmission_type {
+                self.tpdo[i].sync_count = 0;
+                if let Some(f) = self.tpdo_frame(i) {
+                    let _ = out.push(f);
+                }
+            } else {
+                self.tpdo[i].sync_count = c;
+            }
+        }
+    }
+
+    fn rpdo_length_error(&mut self, got: usize, out: &mut Out) {
+        let need = self.rpdo1.map.bytes();
+        let code = if got < need { 0x8210 } else { 0x8220 };
+        let _ = out.push(RawFrame::from(Message::Emcy {
+            node: self.cfg.node,
+            emcy: EmcyRepr {
+                error_code: code,
+                error_register: ErrorRegister(self.error_register | ErrorRegister::COMMUNICATION),
+                vendor: [0; 5],
+            },
+        }));
+    }
+
+    fn on_rpdo(&mut self, id: u16, data: &[u8], out: &mut Out) {
+        if data.len() < self.rpdo1.map.bytes() {
+            self.rpdo_length_error(data.len(), out);
+            return;
+        }
+        if self.rpdo1.comm.transmission_type <= 240 {
+            self.rpdo1.pending = RawFrame::new(id, data).ok();
+        } else {
+            self.apply_rpdo(data);
+        }
+    }
+
+    fn apply_rpdo(&mut self, data: &[u8]) {
+        let mut at = 0usize;
+        let map = self.rpdo1.map;
+        for &e in &map.entries[..map.count as usize] {
+            let n = (e & 0xFF) as usize / 8;
+            let mut b = [0u8; 4];
+            b[..n].copy_from_slice(&data[at..at + n]);
+            at += n;
+            let _ = self.write_mapped(
+                (e >> 16) as u16,
+                Expedited::new(b, n as u8).unwrap_or(Expedited::from_u8(0)),
+            );
+        }
+    }
+
+    fn tpdo_frame(&self, i: usize) -> Option<RawFrame> {
+        let t = &self.tpdo[i];
+        let mut data = [0u8; 8];
+        let mut at = 0usize;
+        for &e in &t.map.entries[..t.map.count as usize] {
+            let n = (e & 0xFF) as usize / 8;
+            let v = self
+                .od_read((e >> 16) as u16, ((e >> 8) & 0xFF) as u8)
+                .ok()?;
+            data[at..at + n].copy_from_slice(&v.as_u32().to_le_bytes()[..n]);
+            at += n;
+        }
+        RawFrame::new(t.comm.id(), &data[..at]).ok()
+    }
+
+    fn set_controlword(&mut self, cw: Controlword) {
+        let prev = self.controlword;
+        let before = self.state;
+        self.state = apply_controlword(self.state, prev, cw, self.quick_stop_option);
+        self.controlword = cw;
+        if before == State::Fault && self.state != State::Fault {
+            // fault reset: error cleared, EMCY "error reset"
+            self.fault_code = 0;
+            self.error_register = 0;
+            self.pending_emcy = Some(EmcyRepr {
+                error_code: 0,
+                error_register: ErrorRegister(0),
+                vendor: [0; 5],
+            });
+        }
+    }
+
+    fn step_physics(&mut self, dt: f64) {
+        if !(dt.is_finite() && dt > 0.0) {
+            return;
+        }
+        let velocity_mode = matches!(
+            self.mode,
+            od::MODE_PROFILE_VELOCITY | od::MODE_CYCLIC_SYNC_VELOCITY
+        );
+        let v0 = self.velocity;
+        let new_v = match self.state {
+            State::OperationEnabled if velocity_mode && !self.controlword.halt() => {
+                // following: first-order lag, exact over dt, then the acceleration limit
+                let setpoint = self.target_velocity as f64;
+                let speeding_up = setpoint.abs() > v0.abs();
+                let profile = if speeding_up {
+                    self.profile_accel
+                } else {
+                    self.profile_decel
+                };
+                let max_dv = self.cfg.max_accel.min(profile as f64) * dt;
+                let tau = self.cfg.time_constant_s.max(1e-6);
+                let lagged = v0 + (setpoint - v0) * (1.0 - (-dt / tau).exp());
+                let v = v0 + (lagged - v0).clamp(-max_dv, max_dv);
+                if (v - setpoint).abs() < 1e-3 {
+                    setpoint
+                } else {
+                    v
+                }
+            }
+            // halt, or enabled without a velocity mode: ramp down with the profile deceleration
+            State::OperationEnabled => {
+                ramp_to_zero(v0, self.cfg.max_accel.min(self.profile_decel as f64) * dt)
+            }
+            // quick stop, fault reaction, and every state without power: stop at the physical limit
+            _ => ramp_to_zero(v0, self.cfg.max_accel * dt),
+        };
+        self.position += 0.5 * (v0 + new_v) * dt;
+        self.velocity = new_v;
+    }
+
+    // ---- object dictionary ----
+
+    /// The answer to a request (none to a client's abort).
+    fn on_sdo(&mut self, req: SdoRequest) -> Option<SdoResponse> {
+        Some(match req {
+            SdoRequest::Upload { index, subindex } => match self.od_read(index, subindex) {
+                Ok(data) => SdoResponse::Upload {
+                    index,
+                    subindex,
+                    data,
+                },
+                Err(code) => SdoResponse::Abort {
+                    index,
+                    subindex,
+                    code,
+                },
+            },
+            SdoRequest::Download {
+                index,
+                subindex,
+                data,
+            } => match self.od_write(index, subindex, data) {
+                Ok(()) => SdoResponse::Download { index, subindex },
+                Err(code) => SdoResponse::Abort {
+                    index,
+                    subindex,
+                    code,
+                },
+            },
+            SdoRequest::Abort { .. } => return None,
+        })
+    }
+
+    /// Read an object. Objects: 0x1000 device type, 0x1001 error register, 0x1017, 0x1018 identity,
+    /// 0x1400, 0x1600, 0x1800, 0x1801, 0x1A00, 0x1A01, 0x6040, 0x6041, 0x605A, 0x6060, 0x6061,
+    /// 0x6064, 0x606C, 0x6083, 0x6084, 0x60FF.
+    pub fn od_read(&self, index: u16, sub: u8) -> Result<Expedited, AbortCode> {
+        let single = |e: Expedited| {
+            if sub == 0 {
+                Ok(e)
+            } else {
+                Err(AbortCode::NoSubindex)
+            }
+        };
+        match index {
+            0x1000 => single(Expedited::from_u32(0x0002_0192)), // CiA 402 drive, servo
+            0x1001 => single(Expedited::from_u8(self.error_register)),
+            od::PRODUCER_HEARTBEAT_TIME => single(Expedited::from_u16(self.heartbeat_ms)),
+            0x1018 => match sub {
+                0 => Ok(Expedited::from_u8(1)),
+                1 => Ok(Expedited::from_u32(0)), // vendor-id: none (a virtual drive)
+                _ => Err(AbortCode::NoSubindex),
+            },
+            od::RPDO1_COMMUNICATION => comm_read(&self.rpdo1.comm, sub, false),
+            od::TPDO1_COMMUNICATION => comm_read(&self.tpdo[0].comm, sub, true),
+            od::TPDO2_COMMUNICATION => comm_read(&self.tpdo[1].comm, sub, true),
+            od::RPDO1_MAPPING => map_read(&self.rpdo1.map, sub),
+            od::TPDO1_MAPPING => map_read(&self.tpdo[0].map, sub),
+            od::TPDO2_MAPPING => map_read(&self.tpdo[1].map, sub),
+            od::CONTROLWORD => single(Expedited::from_u16(self.controlword.0)),
+            od::STATUSWORD => single(Expedited::from_u16(self.statusword())),
+            od::QUICK_STOP_OPTION_CODE => single(Expedited::from_i16(self.quick_stop_option)),
+            od::MODES_OF_OPERATION => single(Expedited::from_i8(self.mode)),
+            od::MODES_OF_OPERATION_DISPLAY => single(Expedited::from_i8(self.mode)),
+            od::POSITION_ACTUAL_VALUE => single(Expedited::from_i32(self.position_actual())),
+            od::VELOCITY_ACTUAL_VALUE => single(Expedited::from_i32(self.velocity_actual())),
+            od::PROFILE_ACCELERATION => single(Expedited::from_u32(self.profile_accel)),
+            od::PROFILE_DECELERATION => single(Expedited::from_u32(self.profile_decel)),
+            od::TARGET_VELOCITY => single(Expedited::from_i32(self.target_velocity)),
+            _ => Err(AbortCode::NoObject),
+        }
+    }
+
+    /// Write an object (SDO download). Checks existence, access, size, then the value.
+    pub fn od_write(&mut self, index: u16, sub: u8, data: Expedited) -> Result<(), AbortCode> {
+        // existence (and sub-index) first: read tells
+        let current = self.od_read(index, sub)?;
+        let size = |n: u8| -> Result<(), AbortCode> {
+            match data.len().cmp(&n) {
+                core::cmp::Ordering::Greater => Err(AbortCode::LengthTooHigh),
+                core::cmp::Ordering::Less => Err(AbortCode::LengthTooLow),
+                core::cmp::Ordering::Equal => Ok(()),
+            }
+        };
+        match index {
+            0x1000
+            | 0x1001
+            | 0x1018
+            | od::STATUSWORD
+            | od::MODES_OF_OPERATION_DISPLAY
+            | od::POSITION_ACTUAL_VALUE
+            | od::VELOCITY_ACTUAL_VALUE => Err(AbortCode::ReadOnly),
+            od::PRODUCER_HEARTBEAT_TIME => {
+                size(2)?;
+                self.heartbeat_ms = data.as_u32() as u16;
+                self.next_heartbeat = self.now + Duration::from_millis(self.heartbeat_ms as u64);
+                Ok(())
+            }
+            od::RPDO1_COMMUNICATION | od::TPDO1_COMMUNICATION | od::TPDO2_COMMUNICATION => {
+                let tx = index != od::RPDO1_COMMUNICATION;
+                let comm = match index {
+                    od::RPDO1_COMMUNICATION => &mut self.rpdo1.comm,
+                    od::TPDO1_COMMUNICATION => &mut self.tpdo[0].comm,
+                    _ => &mut self.tpdo[1].comm,
+                };
+                match sub {
+                    0 => Err(AbortCode::ReadOnly),
+                    1 => {
+                        size(4)?;
+                        let v = data.as_u32();
+                        // the identifier may change only while the PDO is invalid (CiA 301)
+                        if comm.valid()
+                            && v & 0x8000_0000 == 0
+                            && (v & 0x7FF) != comm.cob_id & 0x7FF
+                        {
+                            return Err(AbortCode::InvalidValue);
+                        }
+                        if v & 0x2000_0000 != 0 || (v & 0x7FF) == 0 {
+                            return Err(AbortCode::InvalidValue); // 29-bit ids, id 0
+                        }
+                        comm.cob_id = v & 0xC000_07FF;
+                        Ok(())
+                    }
+                    2 => {
+                        size(1)?;
+                        let t = data.as_u32() as u8;
+                        if (241..=251).contains(&t) || (tx && t == 0) {
+                            return Err(AbortCode::InvalidValue);
+                        }
+                        comm.transmission_type = t;
+                        Ok(())
+                    }
+                    3 => {
+                        size(2)?;
+                        if comm.valid() {
+                            return Err(AbortCode::DeviceState);
+                        }
+                        comm.inhibit_100us = data.as_u32() as u16;
+                        Ok(())
+                    }
+                    5 => {
+                        size(2)?;
+                        comm.event_timer_ms = data.as_u32() as u16;
+                        Ok(())
+                    }
+                    _ => Err(AbortCode::NoSubindex),
+                }
+            }
+            od::RPDO1_MAPPING | od::TPDO1_MAPPING | od::TPDO2_MAPPING => {
+                let dir = if index == od::RPDO1_MAPPING {
+                    Dir::Rx
+                } else {
+                    Dir::Tx
+                };
+                let (comm, map) = match index {
+                    od::RPDO1_MAPPING => (self.rpdo1.comm, &mut self.rpdo1.map),
+                    od::TPDO1_MAPPING => (self.tpdo[0].comm, &mut self.tpdo[0].map),
+                    _ => (self.tpdo[1].comm, &mut self.tpdo[1].map),
+                };
+                if comm.valid() {
+                    return Err(AbortCode::DeviceState); // invalidate the PDO first
+                }
+                if sub == 0 {
+                    size(1)?;
+                    let n = data.as_u32() as u8;
+                    if n > 8 {
+                        return Err(AbortCode::ValueTooHigh);
+                    }
+                    let mut bits = 0u32;
+                    for &e in &map.entries[..n as usize] {
+                        if mappable(e, dir).is_none() {
+                            return Err(AbortCode::NotMappable);
+                        }
+                        bits += e & 0xFF;
+                    }
+                    if bits > 64 {
+                        return Err(AbortCode::PdoLengthExceeded);
+                    }
+                    map.count = n;
+                    Ok(())
+                } else {
+                    size(4)?;
+                    if map.count != 0 {
+                        return Err(AbortCode::DeviceState); // sub 0 must be 0 while mapping
+                    }
+                    let e = data.as_u32();
+                    if mappable(e, dir).is_none() {
+                        return Err(AbortCode::NotMappable);
+                    }
+                    map.entries[sub as usize - 1] = e;
+                    Ok(())
+                }
+            }
+            od::CONTROLWORD
+            | od::QUICK_STOP_OPTION_CODE
+            | od::MODES_OF_OPERATION
+            | od::TARGET_VELOCITY
+            | od::PROFILE_ACCELERATION
+            | od::PROFILE_DECELERATION => {
+                size(current.len())?;
+                self.write_mapped(index, data)
+            }
+            _ => Err(AbortCode::NoObject),
+        }
+    }
+
+    /// Write an application object (from an SDO or an RPDO); the size is already checked.
+    fn write_mapped(&mut self, index: u16, data: Expedited) -> Result<(), AbortCode> {
+        match index {
+            od::CONTROLWORD => {
+                self.set_controlword(Controlword(data.as_u32() as u16));
+                Ok(())
+            }
+            od::TARGET_VELOCITY => {
+                self.target_velocity = data.as_i32();
+                Ok(())
+            }
+            od::MODES_OF_OPERATION => {
+                let m = data.as_i32() as i8;
+                if m == od::MODE_PROFILE_VELOCITY || m == od::MODE_CYCLIC_SYNC_VELOCITY || m == 0 {
+                    self.mode = m;
+                    Ok(())
+                } else {
+                    Err(AbortCode::InvalidValue) // a velocity drive: no position or torque modes
+                }
+            }
+            od::QUICK_STOP_OPTION_CODE => {
+                let q = data.as_i32() as i16;
+                if (0..=8).contains(&q) && q != 3 && q != 4 && q != 7 && q != 8 {
+                    self.quick_stop_option = q;
+                    Ok(())
+                } else {
+                    Err(AbortCode::InvalidValue) // 0, 1, 2, 5, 6 supported (no current/voltage limit stop)
+                }
+            }
+            od::PROFILE_ACCELERATION | od::PROFILE_DECELERATION => {
+                let v = data.as_u32();
+                if v == 0 {
+                    return Err(AbortCode::ValueTooLow);
+                }
+                if index == od::PROFILE_ACCELERATION {
+                    self.profile_accel = v;
+                } else {
+                    self.profile_decel = v;
+                }
+                Ok(())
+            }
+            _ => Err(AbortCode::NotMappable),
+        }
+    }
+}
+
+fn ramp_to_zero(v: f64, max_dv: f64) -> f64 {
+    if v.abs() <= max_dv {
+        0.0
+    } else {
+        v - max_dv.copysign(v)
+    }
+}
+
+fn class_bit(code: u16) -> u8 {
+    match code >> 12 {
+        0x2 => ErrorRegister::CURRENT,
+        0x3 => ErrorRegister::VOLTAGE,
+        0x4 => ErrorRegister::TEMPERATURE,
+        0x8 => ErrorRegister::COMMUNICATION,
+        _ => ErrorRegister::MANUFACTURER,
+    }
+}
+
+/// Whether a mapping entry names an object mappable in that direction (its size must match).
+fn mappable(e: u32, dir: Dir) -> Option<()> {
+    let index = (e >> 16) as u16;
+    let sub = ((e >> 8) & 0xFF) as u8;
+    let bits = (e & 0xFF) as u8;
+    let need = match (dir, index) {
+        (Dir::Rx, od::CONTROLWORD) => 16,
+        (Dir::Rx, od::TARGET_VELOCITY) => 32,
+        (Dir::Rx, od::MODES_OF_OPERATION) => 8,
+        (Dir::Tx, od::STATUSWORD) => 16,
+        (Dir::Tx, od::VELOCITY_ACTUAL_VALUE) => 32,
+        (Dir::Tx, od::POSITION_ACTUAL_VALUE) => 32,
+        (Dir::Tx, od::MODES_OF_OPERATION_DISPLAY) => 8,
+        _ => return None,
+    };
+    (sub == 0 && bits == need).then_some(())
+}
+
+fn comm_read(c: &PdoComm, sub: u8, tx: bool) -> Result<Expedited, AbortCode> {
+    match sub {
+        0 => Ok(Expedited::from_u8(if tx { 5 } else { 2 })),
+        1 => Ok(Expedited::from_u32(c.cob_id)),
+        2 => Ok(Expedited::from_u8(c.transmission_type)),
+        3 if tx => Ok(Expedited::from_u16(c.inhibit_100us)),
+        5 if tx => Ok(Expedited::from_u16(c.event_timer_ms)),
+        _ => Err(AbortCode::NoSubindex),
+    }
+}
+
+fn map_read(m: &PdoMap, sub: u8) -> Result<Expedited, AbortCode> {
+    match sub {
+        0 => Ok(Expedited::from_u8(m.count)),
+        1..=8 => Ok(Expedited::from_u32(m.entries[sub as usize - 1])),
+        _ => Err(AbortCode::NoSubindex),
+    }
+}
