@@ -195,16 +195,26 @@ impl ModesSection {
     }
 }
 
-/// `[model]`: the robot description.
+/// `[model]`: the robot description. Keys left out keep the URDF's values.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ModelSection {
     /// The URDF; a relative path is relative to the configuration file.
     pub urdf: PathBuf,
     /// Position of the arm's base (link0) on the mobile base, metres (r_mr of eq. 32).
-    pub mount_xyz: [f64; 3],
+    pub mount_xyz: Option<[f64; 3]>,
     /// Orientation of the arm's base on the mobile base, roll pitch yaw, radians.
-    pub mount_rpy: [f64; 3],
+    pub mount_rpy: Option<[f64; 3]>,
+    /// Payload (hand) mass, kg.
+    pub payload_mass: Option<f64>,
+    /// Payload centre of mass in the flange frame, m.
+    pub payload_com: Option<[f64; 3]>,
+    /// Payload inertia about its centre of mass (ixx ixy ixz iyy iyz izz), kg m^2.
+    pub payload_inertia: Option<[f64; 6]>,
+    /// Tool centre point in the flange frame, m.
+    pub tcp_offset: Option<[f64; 3]>,
+    /// The URDF link whose origin is the tool centre point.
+    pub tcp_link: Option<String>,
 }
 
 /// The URDF shipped in the repository, used when no configuration names one.
@@ -216,8 +226,13 @@ impl Default for ModelSection {
     fn default() -> Self {
         ModelSection {
             urdf: default_urdf_path(),
-            mount_xyz: [0.2, 0.0, 0.5],
-            mount_rpy: [0.0; 3],
+            mount_xyz: None,
+            mount_rpy: None,
+            payload_mass: None,
+            payload_com: None,
+            payload_inertia: None,
+            tcp_offset: None,
+            tcp_link: None,
         }
     }
 }
@@ -252,19 +267,25 @@ pub struct NullspaceSection {
     pub manipulability_gain: f64,
     /// Gain on the joint-limit-index gradient for the arm part of tau0 (eq. 34).
     pub joint_limit_gain: f64,
-    /// Nullspace joint damping, Nm s/rad (not in the paper; 0 disables it).
-    pub joint_damping: f64,
+    /// Nullspace joint damping per coordinate (x y yaw q1..q7), in tau0 before
+    /// K_n (not in the paper; 0 disables it). One number or 10.
+    pub joint_damping: Diag<10>,
     /// Base step of the central difference of eq. (33): metres and radians.
     pub gradient_step: f64,
+    /// Damping of the pseudo-inverse J_r^+ of eq. (32) (0: Moore-Penrose).
+    pub pinv_damping: f64,
 }
 
 impl Default for NullspaceSection {
     fn default() -> Self {
+        let mut d = [0.02; 10];
+        d[..3].fill(0.0);
         NullspaceSection {
             manipulability_gain: 1.0,
             joint_limit_gain: 1.0,
-            joint_damping: 0.5,
-            gradient_step: 1e-3,
+            joint_damping: Diag(d),
+            gradient_step: 1e-4,
+            pinv_damping: 1e-3,
         }
     }
 }
@@ -317,21 +338,27 @@ impl Default for ArmLimits {
     }
 }
 
-/// `[limits.base]`.
+/// `[limits.base]`: on the base-frame command (vx, vy, wz).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BaseLimits {
-    /// Velocity limit [vx m/s, vy m/s, wz rad/s] in the base frame.
-    pub max_velocity: [f64; 3],
-    /// Acceleration limit [ax m/s^2, ay m/s^2, alpha rad/s^2].
-    pub max_acceleration: [f64; 3],
+    /// Limit on |(vx, vy)|, m/s.
+    pub max_velocity: f64,
+    /// Limit on |wz|, rad/s.
+    pub max_angular_velocity: f64,
+    /// Limit on the change of (vx, vy) per second, m/s^2.
+    pub max_acceleration: f64,
+    /// Limit on the change of wz per second, rad/s^2.
+    pub max_angular_acceleration: f64,
 }
 
 impl Default for BaseLimits {
     fn default() -> Self {
         BaseLimits {
-            max_velocity: [0.5, 0.5, 0.8],
-            max_acceleration: [1.0, 1.0, 1.5],
+            max_velocity: 0.5,
+            max_angular_velocity: 0.8,
+            max_acceleration: 1.0,
+            max_angular_acceleration: 1.5,
         }
     }
 }
@@ -441,6 +468,8 @@ pub struct CanSection {
     pub heartbeat_producer_ms: u16,
     /// Timeout of one SDO transfer during configuration, ms.
     pub sdo_timeout_ms: u32,
+    /// Highest worst-case bus load allowed at the base cycle rate (0..1].
+    pub max_bus_load: f64,
 }
 
 impl Default for CanSection {
@@ -451,6 +480,7 @@ impl Default for CanSection {
             base_divider: 10,
             heartbeat_producer_ms: 20,
             sdo_timeout_ms: 100,
+            max_bus_load: 0.5,
         }
     }
 }
@@ -868,8 +898,29 @@ impl Config {
         if m.urdf.as_os_str().is_empty() {
             e.push("model.urdf", "must name a URDF file");
         }
-        e.finite_all("model.mount_xyz", &m.mount_xyz);
-        e.finite_all("model.mount_rpy", &m.mount_rpy);
+        if let Some(v) = &m.mount_xyz {
+            e.finite_all("model.mount_xyz", v);
+        }
+        if let Some(v) = &m.mount_rpy {
+            e.finite_all("model.mount_rpy", v);
+        }
+        if let Some(v) = m.payload_mass {
+            e.in_range("model.payload_mass", v, 0.0, 3.0);
+        }
+        if let Some(v) = &m.payload_com {
+            e.finite_all("model.payload_com", v);
+        }
+        if let Some(v) = &m.payload_inertia {
+            e.finite_all("model.payload_inertia", v);
+        }
+        if let Some(v) = &m.tcp_offset {
+            e.finite_all("model.tcp_offset", v);
+        }
+        if let Some(l) = &m.tcp_link {
+            if l.is_empty() || l.len() > 64 {
+                e.push("model.tcp_link", "must be a link name of 1 to 64 bytes");
+            }
+        }
 
         for mode in ModeName::ALL {
             let p = self.modes.params(mode);
@@ -894,8 +945,11 @@ impl Config {
         let ns = &self.nullspace;
         e.non_negative("nullspace.manipulability_gain", ns.manipulability_gain);
         e.non_negative("nullspace.joint_limit_gain", ns.joint_limit_gain);
-        e.non_negative("nullspace.joint_damping", ns.joint_damping);
+        for (i, &d) in ns.joint_damping.0.iter().enumerate() {
+            e.non_negative(&format!("nullspace.joint_damping[{i}]"), d);
+        }
         e.in_range("nullspace.gradient_step", ns.gradient_step, 1e-7, 0.1);
+        e.in_range("nullspace.pinv_damping", ns.pinv_damping, 0.0, 1.0);
         if ns.gradient_step == 0.0 {
             e.push("nullspace.gradient_step", "must be > 0");
         }
@@ -935,25 +989,27 @@ impl Config {
             );
         }
         let lb = &self.limits.base;
-        let names = ["vx", "vy", "wz"];
-        for (i, name) in names.iter().enumerate() {
-            let v = lb.max_velocity[i];
-            let hi = if i < 2 {
-                BASE_TOP_SPEED
-            } else {
-                2.0 * std::f64::consts::PI
-            };
+        let base_limits = [
+            ("max_velocity", lb.max_velocity, BASE_TOP_SPEED, "m/s"),
+            (
+                "max_angular_velocity",
+                lb.max_angular_velocity,
+                2.0 * std::f64::consts::PI,
+                "rad/s",
+            ),
+            ("max_acceleration", lb.max_acceleration, 10.0, "m/s^2"),
+            (
+                "max_angular_acceleration",
+                lb.max_angular_acceleration,
+                20.0,
+                "rad/s^2",
+            ),
+        ];
+        for (name, v, hi, unit) in base_limits {
             if !(v.is_finite() && v > 0.0 && v <= hi) {
                 e.push(
-                    "limits.base.max_velocity",
-                    format!("{name} must be in (0, {hi}], got {v}"),
-                );
-            }
-            let a = lb.max_acceleration[i];
-            if !(a.is_finite() && a > 0.0 && a <= 10.0) {
-                e.push(
-                    "limits.base.max_acceleration",
-                    format!("{name} must be in (0, 10], got {a}"),
+                    format!("limits.base.{name}"),
+                    format!("must be in (0, {hi}] {unit}, got {v}"),
                 );
             }
         }
@@ -1024,6 +1080,12 @@ impl Config {
         }
         if c.sdo_timeout_ms == 0 {
             e.push("can.sdo_timeout_ms", "must be > 0");
+        }
+        if !(c.max_bus_load > 0.0 && c.max_bus_load <= 1.0) {
+            e.push(
+                "can.max_bus_load",
+                format!("must be in (0, 1], got {}", c.max_bus_load),
+            );
         }
 
         let l = &self.lcm;
@@ -1193,6 +1255,116 @@ pub fn locate_all(src: &str, mut errors: Vec<FieldError>) -> Vec<FieldError> {
     errors
 }
 
+/// Conversions into the controller crate's types.
+impl Config {
+    /// The model overrides for [`controller::model::Model::from_urdf_file`].
+    pub fn model_config(&self) -> controller::model::ModelConfig {
+        let m = &self.model;
+        controller::model::ModelConfig {
+            mount_xyz: m.mount_xyz,
+            mount_rpy: m.mount_rpy,
+            payload_mass: m.payload_mass,
+            payload_com: m.payload_com,
+            payload_inertia: m.payload_inertia,
+            tcp_offset: m.tcp_offset,
+            tcp_link: m.tcp_link.as_deref().map(controller::model::name),
+        }
+    }
+
+    /// Load the URDF with this configuration's overrides.
+    pub fn load_model(&self) -> Result<controller::model::Model, controller::model::ModelError> {
+        controller::model::Model::from_urdf_file(&self.model.urdf, &self.model_config())
+    }
+
+    /// The effective parameters of `mode` in the controller's types.
+    pub fn mode_params(&self, mode: ModeName) -> controller::modes::ModeParams {
+        let p = self.modes.params(mode);
+        controller::modes::ModeParams {
+            s_v_task: p.s_v_task.into(),
+            s_v_null: p.s_v_null.into(),
+            s_r: p.s_r.into(),
+            k_n: p.k_n.into(),
+        }
+    }
+
+    /// The whole mode table in the controller's types.
+    pub fn mode_table(&self) -> controller::modes::ModeTable {
+        let mut t = controller::modes::ModeTable::default();
+        for m in ModeName::ALL {
+            *t.get_mut(m.into()) = self.mode_params(m);
+        }
+        t
+    }
+
+    /// Stiffness K = blockdiag(K_tra, K_rot) (Table III).
+    pub fn stiffness(&self) -> nalgebra::Matrix6<f64> {
+        controller::impedance::stiffness(
+            &self.impedance.k_tra.0.into(),
+            &self.impedance.k_rot.0.into(),
+        )
+    }
+
+    /// M_v of the base admittance (Table III).
+    pub fn m_v(&self) -> nalgebra::Vector3<f64> {
+        self.base_admittance.m_v.into()
+    }
+
+    /// The gains of tau0 in the controller's types.
+    pub fn nullspace_config(&self) -> controller::nullspace::NullspaceConfig {
+        let n = &self.nullspace;
+        controller::nullspace::NullspaceConfig {
+            manipulability_gain: n.manipulability_gain,
+            joint_limit_gain: n.joint_limit_gain,
+            step: n.gradient_step,
+            pinv_damping: n.pinv_damping,
+            joint_damping: n.joint_damping.0.into(),
+        }
+    }
+
+    /// Arm output limits in the controller's types.
+    pub fn arm_limits(&self) -> controller::limits::ArmLimits {
+        controller::limits::ArmLimits {
+            tau_max: self.limits.arm.tau_max.into(),
+            tau_rate_max: self.limits.arm.tau_rate_max,
+        }
+    }
+
+    /// Base output limits in the controller's types.
+    pub fn base_limits(&self) -> controller::limits::BaseLimits {
+        let b = &self.limits.base;
+        controller::limits::BaseLimits {
+            v_max: b.max_velocity,
+            w_max: b.max_angular_velocity,
+            a_max: b.max_acceleration,
+            alpha_max: b.max_angular_acceleration,
+        }
+    }
+}
+
+impl From<ModeName> for controller::modes::Mode {
+    fn from(m: ModeName) -> Self {
+        use controller::modes::Mode;
+        match m {
+            ModeName::Clm => Mode::Clm,
+            ModeName::Locomotion => Mode::Locomotion,
+            ModeName::Manipulation => Mode::Manipulation,
+            ModeName::Mlm => Mode::Mlm,
+        }
+    }
+}
+
+impl From<controller::modes::Mode> for ModeName {
+    fn from(m: controller::modes::Mode) -> Self {
+        use controller::modes::Mode;
+        match m {
+            Mode::Clm => ModeName::Clm,
+            Mode::Locomotion => ModeName::Locomotion,
+            Mode::Manipulation => ModeName::Manipulation,
+            Mode::Mlm => ModeName::Mlm,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1229,12 +1401,12 @@ mod tests {
 
     #[test]
     fn value_error_names_field_and_line() {
-        let src = "[limits]\n[limits.base]\nmax_velocity = [0.5, -1.0, 0.8]\n";
+        let src = "[limits]\n[limits.base]\nmax_velocity = -1.0\n";
         let err = parse(src).unwrap_err();
         let fe = err.field_errors();
         assert_eq!(fe.len(), 1, "{err}");
         assert_eq!(fe[0].path, "limits.base.max_velocity");
-        assert!(fe[0].reason.contains("vy"), "{}", fe[0].reason);
+        assert!(fe[0].reason.contains("got -1"), "{}", fe[0].reason);
         assert_eq!(fe[0].line_col.map(|l| l.0), Some(3));
         assert!(err.to_string().starts_with("test.toml:3:"), "{err}");
     }
@@ -1315,6 +1487,28 @@ mod tests {
         assert!(check_lcm_url("udpm://127.0.0.1:7667").is_err());
         assert!(check_lcm_url("tcp://x").is_err());
         assert!(check_lcm_url("239.255.76.67").is_err());
+    }
+
+    #[test]
+    fn defaults_agree_with_the_controller() {
+        let c = Config::default();
+        for m in ModeName::ALL {
+            assert_eq!(
+                c.mode_params(m),
+                controller::modes::ModeParams::table2(m.into()),
+                "{m}"
+            );
+            assert_eq!(ModeName::from(controller::modes::Mode::from(m)), m);
+        }
+        assert_eq!(
+            c.nullspace_config(),
+            controller::nullspace::NullspaceConfig::default()
+        );
+        assert_eq!(c.arm_limits(), controller::limits::ArmLimits::default());
+        assert_eq!(c.stiffness(), controller::impedance::default_stiffness());
+        assert_eq!(c.model_config(), controller::model::ModelConfig::default());
+        let model = c.load_model().expect("the shipped URDF loads");
+        assert_eq!(model.tcp_link.as_str(), controller::model::DEFAULT_TCP_LINK);
     }
 
     #[test]

@@ -1,4 +1,174 @@
-fn main() {
-    eprintln!("moca: not yet implemented");
-    std::process::exit(2);
+//! `moca`: the MOCA bridge executable.
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use bridge::check::{check, CheckOptions};
+use bridge::config::{Config, ModeName};
+use bridge::inspect::{inspect, parse_numbers, parse_target, InspectArgs};
+use clap::{Parser, Subcommand};
+
+/// moca: the whole-body controller bridge of the MOCA mobile manipulator
+/// (Panda arm over LCM, four CANopen wheel drives), after Wu et al., RA-L 2021.
+#[derive(Parser, Debug)]
+#[command(name = "moca", version, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+#[allow(clippy::large_enum_variant)] // parsed once
+enum Command {
+    /// Validate a configuration: every value, the URDF, the mission, the CAN
+    /// bus load at the chosen base rate, and that the interfaces exist.
+    ///
+    /// Prints each problem as FILE:LINE:COLUMN: field: reason and exits 1 if
+    /// there is any; prints what it checked and exits 0 otherwise.
+    Check {
+        /// The configuration file (TOML), e.g. config/moca-robot.toml.
+        #[arg(long, value_name = "FILE")]
+        config: PathBuf,
+        /// Do not check the CAN interface, the LCM multicast route, the CPUs
+        /// and the log directory (to check a file on another machine).
+        #[arg(long)]
+        no_interfaces: bool,
+    },
+    /// Print the model and the controller at one configuration as one JSON
+    /// object (for debugging a pose and for external checks).
+    ///
+    /// Keys: urdf, root_link, tcp_link, mode, ee_position, ee_quaternion_wxyz,
+    /// jacobian [6][10] (rows vx vy vz wx wy wz, world frame, at the TCP),
+    /// mass_matrix [10][10], coriolis [10], gravity [10], lambda [6][6],
+    /// wrench [6], tau0 [10], projector [10][10], tau_task [10], tau_null [10],
+    /// tau [10] (before limits), manipulability, joint_limit_index.
+    /// Bad input exits 2 with one line naming the argument.
+    Inspect {
+        /// Configuration file; without it, the built-in defaults (the paper's parameters).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Generalized coordinates "x y yaw q1 q2 q3 q4 q5 q6 q7" (m, rad).
+        #[arg(long, value_name = "\"x y yaw q1..q7\"", allow_hyphen_values = true, value_parser = parse_numbers::<10>)]
+        q: [f64; 10],
+        /// Generalized velocities, 10 numbers (default zeros).
+        #[arg(long, value_name = "\"10 numbers\"", allow_hyphen_values = true, value_parser = parse_numbers::<10>)]
+        dq: Option<[f64; 10]>,
+        /// Motion mode whose weights are used.
+        #[arg(long, value_enum, default_value_t = ModeName::Clm)]
+        mode: ModeName,
+        /// End-effector target "x y z qw qx qy qz" (world); without it the wrench is zero.
+        #[arg(long, value_name = "\"x y z qw qx qy qz\"", allow_hyphen_values = true, value_parser = parse_target)]
+        target: Option<[f64; 7]>,
+        /// Use this nullspace command tau0 (10 numbers) instead of computing it.
+        #[arg(long, value_name = "\"10 numbers\"", allow_hyphen_values = true, value_parser = parse_numbers::<10>)]
+        tau0: Option<[f64; 10]>,
+    },
+}
+
+/// Print a clap error as one line (help and version are printed as they are).
+fn one_line(e: clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    if matches!(
+        e.kind(),
+        ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+    ) {
+        let _ = e.print();
+        return ExitCode::SUCCESS;
+    }
+    let text = e.to_string();
+    let mut parts = Vec::new();
+    for line in text.lines() {
+        let l = line.trim();
+        if l.starts_with("Usage:") || l.starts_with("For more information") {
+            break;
+        }
+        if !l.is_empty() {
+            parts.push(l.to_string());
+        }
+    }
+    eprintln!("{}", parts.join(" "));
+    ExitCode::from(2)
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => return one_line(e),
+    };
+    match cli.command {
+        Command::Check {
+            config,
+            no_interfaces,
+        } => {
+            let r = check(
+                &config,
+                CheckOptions {
+                    interfaces: !no_interfaces,
+                },
+            );
+            for n in &r.notes {
+                println!("ok: {n}");
+            }
+            for p in &r.problems {
+                eprintln!("{p}");
+            }
+            if r.ok() {
+                println!("moca check: {} is valid", config.display());
+                ExitCode::SUCCESS
+            } else {
+                eprintln!(
+                    "moca check: {} problem{} in {}",
+                    r.problems.len(),
+                    if r.problems.len() == 1 { "" } else { "s" },
+                    config.display()
+                );
+                ExitCode::from(1)
+            }
+        }
+        Command::Inspect {
+            config,
+            q,
+            dq,
+            mode,
+            target,
+            tau0,
+        } => {
+            let cfg = match &config {
+                Some(p) => match Config::load(p) {
+                    Ok(c) => c,
+                    Err(e) => {
+                        let msg = e.to_string().lines().collect::<Vec<_>>().join("; ");
+                        eprintln!("error: --config: {msg}");
+                        return ExitCode::from(2);
+                    }
+                },
+                None => Config::default(),
+            };
+            let model = match cfg.load_model() {
+                Ok(m) => m,
+                Err(e) => {
+                    eprintln!("error: model: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let args = InspectArgs {
+                q,
+                dq: dq.unwrap_or([0.0; 10]),
+                mode,
+                target,
+                tau0,
+            };
+            match inspect(&cfg, &model, &args) {
+                Ok(v) => {
+                    println!("{v}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
+    }
 }
