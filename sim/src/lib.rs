@@ -1,3 +1,4 @@
 //! The virtual MOCA: the world as a library (arm, base, door) and its endpoints.
 
 pub mod drive;
+pub mod can_endpoint;
