@@ -44,7 +44,7 @@ as_root() {
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
 	[[ "$p" == \#* ]] && continue
-	if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+	if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep "install ok installed" >/dev/null; then
 		missing+=("$p")
 	fi
 done

@@ -4,7 +4,7 @@
 # unchanged.
 set -euo pipefail
 iface="${HIL_IFACE:-vcan0}"
-ip -details link show dev "$iface" | grep -qw vcan || { echo "no vcan interface $iface"; exit 1; }
+ip -details link show dev "$iface" | grep -w vcan >/dev/null || { echo "no vcan interface $iface"; exit 1; }
 out="$(mktemp)"; trap 'rm -f "$out"' EXIT
 # -L: log format ("(time) iface id#data"), easy to compare; -T: give up after 5 s.
 candump -L -n 3 -T 5000 "$iface" >"$out" &
