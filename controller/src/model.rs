@@ -272,6 +272,8 @@ pub fn name(s: &str) -> Name {
 pub struct JointInfo {
     /// URDF name.
     pub name: Name,
+    /// URDF name of the joint's child link (the moving link).
+    pub link: Name,
     /// Joint origin in the previous link's frame (link0 for joint 1).
     pub origin: Isometry3<f64>,
     /// Rotation axis in the joint's (child link's) frame, unit length.
@@ -400,10 +402,14 @@ impl Model {
             ([0.088, 0.0, 0.0], [HP, 0.0, 0.0]),
         ];
         let joint = |i: usize| {
+            let digit = (b'1' + i as u8) as char;
             let mut n = name("panda_joint");
-            let _ = n.push((b'1' + i as u8) as char);
+            let _ = n.push(digit);
+            let mut l = name("panda_link");
+            let _ = l.push(digit);
             JointInfo {
                 name: n,
+                link: l,
                 origin: iso(o[i].0, o[i].1),
                 axis: Vector3::z_axis(),
             }
@@ -582,7 +588,7 @@ impl Model {
                 // The child link of joint i carries body i's own inertia.
                 return Err(ModelError::BadInertia {
                     file: Source::clone(file),
-                    link: link_name_of(p, i),
+                    link: p.joints[i].link.clone(),
                     reason,
                 });
             }
@@ -660,18 +666,6 @@ impl Model {
     pub fn q_mid(&self) -> nalgebra::SVector<f64, NA> {
         (self.q_min + self.q_max) * 0.5
     }
-}
-
-fn link_name_of(p: &Parts, i: usize) -> Name {
-    // Joint i's child link name is not kept in Parts; the panda naming is used
-    // for the default, the URDF parser reports its own link names before this.
-    let mut n = name("link of ");
-    for ch in p.joints[i].name.chars() {
-        if n.push(ch).is_err() {
-            break;
-        }
-    }
-    n
 }
 
 #[cfg(feature = "std")]
@@ -923,42 +917,31 @@ mod parse {
                 }
             }
         }
-        // Fixed links merged into bodies 1..6 are kept in `own`; revalidate the sums.
-        let joints: [JointInfo; NA] = core::array::from_fn(|k| {
-            let a = moving[k].axis.xyz.0;
-            let v = Vector3::new(a[0], a[1], a[2]);
-            JointInfo {
-                name: name(&moving[k].name),
-                origin: origins[k],
-                axis: Unit::new_normalize(if v.norm() > 0.0 { v } else { Vector3::z() }),
-            }
-        });
-        for k in 0..NA {
-            let a = moving[k].axis.xyz.0;
+        // Fixed links merged into bodies 1..6 are in `own` too; validate() checks the sums.
+        for j in &moving {
+            let a = j.axis.xyz.0;
             let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
             if !(n.is_finite() && n > 1e-9) {
                 return Err(ModelError::BadJoint {
                     file: f(),
-                    joint: name(&moving[k].name),
+                    joint: name(&j.name),
                     reason: "zero or non-finite axis",
                 });
             }
         }
-        let lim = |k: usize| &moving[k].limit;
-        let (q_min, q_max) = {
-            let mut lo = [0.0; NA];
-            let mut hi = [0.0; NA];
-            for k in 0..NA {
-                if moving[k].joint_type == JointType::Continuous {
-                    lo[k] = -core::f64::consts::PI * 1e3;
-                    hi[k] = core::f64::consts::PI * 1e3;
-                } else {
-                    lo[k] = lim(k).lower;
-                    hi[k] = lim(k).upper;
-                }
+        let joints: [JointInfo; NA] = core::array::from_fn(|k| {
+            let a = moving[k].axis.xyz.0;
+            JointInfo {
+                name: name(&moving[k].name),
+                link: name(child_links[k]),
+                origin: origins[k],
+                axis: Unit::new_normalize(Vector3::new(a[0], a[1], a[2])),
             }
-            (lo, hi)
-        };
+        });
+        let lim = |k: usize| &moving[k].limit;
+        // Continuous joints take the URDF's limit values too (validate() refuses lower >= upper).
+        let q_min: [f64; NA] = core::array::from_fn(|k| lim(k).lower);
+        let q_max: [f64; NA] = core::array::from_fn(|k| lim(k).upper);
         let flange = place.get(FLANGE_LINK).and_then(|(b, t)| {
             if *b == Body::Arm(NA - 1) {
                 Some(*t)

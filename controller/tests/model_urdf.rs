@@ -38,6 +38,7 @@ fn parses_names_and_limits() {
     );
     for i in 0..7 {
         assert_eq!(m.joints[i].name.as_str(), format!("panda_joint{}", i + 1));
+        assert_eq!(m.joints[i].link.as_str(), format!("panda_link{}", i + 1));
         assert_eq!(m.q_min[i], PANDA_Q_MIN[i]);
         assert_eq!(m.q_max[i], PANDA_Q_MAX[i]);
         assert_eq!(m.dq_max[i], PANDA_DQ_MAX[i]);
@@ -73,6 +74,7 @@ fn default_equals_parsed_urdf() {
     };
     for i in 0..7 {
         assert_eq!(a.joints[i].name, b.joints[i].name);
+        assert_eq!(a.joints[i].link, b.joints[i].link);
         assert!(
             iso_close(&a.joint_origins[i], &b.joint_origins[i]),
             "origin {i}"
