@@ -4,13 +4,78 @@
 //! symmetric eigendecomposition L^-1 K L^-T = V K0 V^T, Q = L V; then
 //! D = Q diag(2 xi_i sqrt(k0_i)) Q^T, which gives each decoupled mode of
 //! Lambda xdd + D xd + K x = 0 the damping ratio xi_i (0.7 in Table III).
-use nalgebra::{Cholesky, Matrix6, SymmetricEigen, Vector6};
+use nalgebra::{Cholesky, Matrix6, Vector6};
 
 /// Default damping ratio (Table III).
 pub const XI: f64 = 0.7;
 
-/// Iteration cap of the eigen-solver: bounded time on the control path.
-pub const MAX_EIGEN_ITERATIONS: usize = 200;
+/// Sweep cap of the Jacobi eigen-solver: bounded time on the control path (6x6
+/// symmetric matrices converge in 5-8 sweeps).
+pub const MAX_JACOBI_SWEEPS: usize = 30;
+
+/// Eigen-decomposition A = V diag(w) V^T of a symmetric 6x6 matrix by the cyclic Jacobi
+/// method (Golub & Van Loan, Alg. 8.5.3). Written by hand because nalgebra 0.33's
+/// `SymmetricEigen` returned, for some of the matrices of `tests/wbc_damping.rs`, a
+/// decomposition with a relative recomposition error up to 0.17 (at every tolerance
+/// tried); Jacobi is accurate to round-off and its time is bounded by the sweep cap.
+/// `None` if not converged within [`MAX_JACOBI_SWEEPS`] or the input is not finite.
+pub fn symmetric_eigen6(a: &Matrix6<f64>) -> Option<(Vector6<f64>, Matrix6<f64>)> {
+    let mut a = *a;
+    let mut v = Matrix6::<f64>::identity();
+    if !a.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    for _ in 0..MAX_JACOBI_SWEEPS {
+        let mut off = 0.0;
+        let mut diag = 0.0;
+        for p in 0..6 {
+            diag += a[(p, p)] * a[(p, p)];
+            for q in (p + 1)..6 {
+                off += a[(p, q)] * a[(p, q)];
+            }
+        }
+        if off <= 1e-32 * diag || off == 0.0 {
+            return Some((a.diagonal(), v));
+        }
+        for p in 0..5 {
+            for q in (p + 1)..6 {
+                let apq = a[(p, q)];
+                if apq == 0.0 {
+                    continue;
+                }
+                let theta = (a[(q, q)] - a[(p, p)]) / (2.0 * apq);
+                let t = if theta.abs() > 1e150 {
+                    0.5 / theta
+                } else {
+                    let r = crate::wbc::fm::sqrt(theta * theta + 1.0);
+                    if theta >= 0.0 {
+                        1.0 / (theta + r)
+                    } else {
+                        -1.0 / (-theta + r)
+                    }
+                };
+                let c = 1.0 / crate::wbc::fm::sqrt(t * t + 1.0);
+                let s = t * c;
+                for k in 0..6 {
+                    let (akp, akq) = (a[(k, p)], a[(k, q)]);
+                    a[(k, p)] = c * akp - s * akq;
+                    a[(k, q)] = s * akp + c * akq;
+                }
+                for k in 0..6 {
+                    let (apk, aqk) = (a[(p, k)], a[(q, k)]);
+                    a[(p, k)] = c * apk - s * aqk;
+                    a[(q, k)] = s * apk + c * aqk;
+                }
+                for k in 0..6 {
+                    let (vkp, vkq) = (v[(k, p)], v[(k, q)]);
+                    v[(k, p)] = c * vkp - s * vkq;
+                    v[(k, q)] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    None
+}
 
 /// Why the damping design failed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -52,13 +117,11 @@ pub fn double_diagonalization(
         .ok_or(DampingError::InertiaNotPositiveDefinite)?;
     let a = l_inv * k * l_inv.transpose();
     let a = (a + a.transpose()) * 0.5;
-    let eig = SymmetricEigen::try_new(a, f64::EPSILON, MAX_EIGEN_ITERATIONS)
-        .ok_or(DampingError::StiffnessNotPositiveDefinite)?;
-    let k0 = eig.eigenvalues;
+    let (k0, vecs) = symmetric_eigen6(&a).ok_or(DampingError::StiffnessNotPositiveDefinite)?;
     if !k0.iter().all(|x| x.is_finite() && *x > 0.0) {
         return Err(DampingError::StiffnessNotPositiveDefinite);
     }
-    let q = l * eig.eigenvectors;
+    let q = l * vecs;
     let mut dd = Vector6::zeros();
     for i in 0..6 {
         dd[i] = 2.0 * xi[i] * crate::wbc::fm::sqrt(k0[i]);

@@ -17,7 +17,10 @@ struct Check {
 
 impl Check {
     fn new() -> Self {
-        Check { worst_task: 0.0, worst_null: 0.0 }
+        Check {
+            worst_task: 0.0,
+            worst_null: 0.0,
+        }
     }
     fn task(&mut self, jb: &Matrix10x6, tau: &Vector10, f: &Vector6<f64>) {
         let e = (jb.transpose() * tau - f).norm() / f.norm();
@@ -29,8 +32,16 @@ impl Check {
         self.worst_null = self.worst_null.max(e);
     }
     fn assert(&self, what: &str) {
-        assert!(self.worst_task < TOL, "{what}: J_bar^T tau_task - F_c rel {}", self.worst_task);
-        assert!(self.worst_null < TOL, "{what}: J_bar^T tau_null rel {}", self.worst_null);
+        assert!(
+            self.worst_task < TOL,
+            "{what}: J_bar^T tau_task - F_c rel {}",
+            self.worst_task
+        );
+        assert!(
+            self.worst_null < TOL,
+            "{what}: J_bar^T tau_null rel {}",
+            self.worst_null
+        );
     }
 }
 
@@ -100,7 +111,10 @@ fn constraints_hold_for_random_positive_diagonal_weights() {
         c.null(&jb, &tn, p.k_n.norm() * tau0.norm());
     }
     c.assert("random weights");
-    eprintln!("random weights: task {:.2e}, null {:.2e}", c.worst_task, c.worst_null);
+    eprintln!(
+        "random weights: task {:.2e}, null {:.2e}",
+        c.worst_task, c.worst_null
+    );
 }
 
 #[test]
@@ -149,5 +163,8 @@ fn check_detects_a_wrong_projection() {
     let mut tt = ws.tau_task(&p.s_v_task, &p.s_r, &f).unwrap();
     tt[0] *= 1000.0; // undo the 1/S_v on x only
     let e = (jb.transpose() * tt - f).norm() / f.norm();
-    assert!(e > 1e-6, "a corrupted tau_task must fail the check, got {e}");
+    assert!(
+        e > 1e-6,
+        "a corrupted tau_task must fail the check, got {e}"
+    );
 }

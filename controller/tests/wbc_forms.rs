@@ -44,9 +44,14 @@ fn general_and_block_forms_agree() {
         let k_n = rng.vec10(1.0, 300.0);
         let tau0 = rng.vec10(-1.0, 1.0);
         let tn_ref = tau_null(&pg, &k_n, &tau0);
-        wpw = wpw.max(rel_mat(&ws.tau_null(&sv_n, &sr, &k_n, &tau0).unwrap(), &tn_ref));
+        wpw = wpw.max(rel_mat(
+            &ws.tau_null(&sv_n, &sr, &k_n, &tau0).unwrap(),
+            &tn_ref,
+        ));
     }
-    eprintln!("tau_task block {wt:.2e}, P_W block {wp:.2e}, workspace task {wtw:.2e}, null {wpw:.2e}");
+    eprintln!(
+        "tau_task block {wt:.2e}, P_W block {wp:.2e}, workspace task {wtw:.2e}, null {wpw:.2e}"
+    );
     assert!(wt < 1e-9, "tau_task (15) vs (9): {wt}");
     assert!(wp < 1e-9, "P_W (20) vs (12): {wp}");
     assert!(wtw < 1e-9, "workspace tau_task vs (9): {wtw}");
@@ -80,7 +85,10 @@ fn assert_strictly_shrinking(name: &str, errs: &[f64]) {
     for w in errs.windows(2) {
         assert!(w[1] < w[0], "{name}: error does not shrink: {errs:?}");
     }
-    assert!(errs[errs.len() - 1] < 1e-2 * errs[0], "{name}: not converging: {errs:?}");
+    assert!(
+        errs[errs.len() - 1] < 1e-2 * errs[0],
+        "{name}: not converging: {errs:?}"
+    );
 }
 
 const WEIGHTS: [f64; 5] = [10.0, 1e2, 1e3, 1e4, 1e6];
@@ -96,7 +104,11 @@ fn manipulation_and_mlm_limit_forms_are_approached() {
         let f = rng.vec6(-50.0, 50.0);
         // (28) = (30): first task, S_v^t -> infinity.
         let lim_t = tau_task_manipulation_limit(&j, &mv, &mr, &f).unwrap();
-        assert_eq!(lim_t.fixed_rows::<3>(0).norm(), 0.0, "base gets exactly zero in (28)");
+        assert_eq!(
+            lim_t.fixed_rows::<3>(0).norm(),
+            0.0,
+            "base gets exactly zero in (28)"
+        );
         let errs: Vec<f64> = WEIGHTS
             .iter()
             .map(|&s| {
@@ -112,8 +124,8 @@ fn manipulation_and_mlm_limit_forms_are_approached() {
         let errs: Vec<f64> = WEIGHTS
             .iter()
             .map(|&s| {
-                let p = weighted_projector_general(&j, &mv, &mr, &Vector3::repeat(s), &one7)
-                    .unwrap();
+                let p =
+                    weighted_projector_general(&j, &mv, &mr, &Vector3::repeat(s), &one7).unwrap();
                 rel_mat(&p, &lim_p)
             })
             .collect();
@@ -151,7 +163,10 @@ fn locomotion_pure_limit_does_not_exist() {
     let ev = lv_inv.symmetric_eigenvalues();
     let mut sorted: Vec<f64> = ev.iter().copied().collect();
     sorted.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    assert!(sorted[2].abs() < 1e-12 * sorted[5], "rank of Lambda_v^-1 must be 3: {sorted:?}");
+    assert!(
+        sorted[2].abs() < 1e-12 * sorted[5],
+        "rank of Lambda_v^-1 must be 3: {sorted:?}"
+    );
     let f = rng.vec6(-50.0, 50.0);
     let norms: Vec<f64> = WEIGHTS
         .iter()
@@ -163,7 +178,10 @@ fn locomotion_pure_limit_does_not_exist() {
         .collect();
     eprintln!("locomotion base torque vs S_r: {norms:?}");
     for w in norms.windows(2) {
-        assert!(w[1] > w[0], "base torque should grow without bound: {norms:?}");
+        assert!(
+            w[1] > w[0],
+            "base torque should grow without bound: {norms:?}"
+        );
     }
 }
 
@@ -188,7 +206,12 @@ fn bad_weights_and_inertia_are_rejected() {
         Err(WbcError::WeightNotPositive)
     );
     assert_eq!(
-        ws.tau_null(&Vector3::repeat(1.0), &Vector7::repeat(f64::NAN), &Vector10::repeat(1.0), &Vector10::zeros()),
+        ws.tau_null(
+            &Vector3::repeat(1.0),
+            &Vector7::repeat(f64::NAN),
+            &Vector10::repeat(1.0),
+            &Vector10::zeros()
+        ),
         Err(WbcError::WeightNotPositive)
     );
 }
@@ -212,7 +235,9 @@ fn singular_jacobian_is_reported_and_damped() {
     let p = ModeParams::table2(Mode::Clm);
     let f = rng.vec6(-50.0, 50.0);
     let tt = ws.tau_task(&p.s_v_task, &p.s_r, &f).unwrap();
-    let tn = ws.tau_null(&p.s_v_null, &p.s_r, &p.k_n, &rng.vec10(-1.0, 1.0)).unwrap();
+    let tn = ws
+        .tau_null(&p.s_v_null, &p.s_r, &p.k_n, &rng.vec10(-1.0, 1.0))
+        .unwrap();
     assert!(tt.iter().chain(tn.iter()).all(|x| x.is_finite()));
     assert!(ws.lambda.iter().all(|x| x.is_finite()));
     // Regular J: not singular, zero damping.
