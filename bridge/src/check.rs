@@ -162,6 +162,30 @@ fn interfaces(cfg: &Config, path: &Path, src: &str, r: &mut CheckReport) {
         }
     }
 
+    for (name, l) in [("estop", &cfg.safety.estop), ("enable", &cfg.safety.enable)] {
+        if let Some(l) = l {
+            if !l.chip.exists() {
+                r.problems.push(at(
+                    path,
+                    src,
+                    &format!("safety.{name}.chip"),
+                    &format!("no GPIO chip {} on this machine", l.chip.display()),
+                ));
+            } else if !cfg!(feature = "gpio") {
+                r.problems.push(at(
+                    path,
+                    src,
+                    &format!("safety.{name}"),
+                    "this moca was built without the `gpio` feature (cargo build --features gpio)",
+                ));
+            }
+        }
+    }
+    if cfg.safety.estop.is_none() {
+        r.notes
+            .push("no safety.estop: no emergency-stop input is read".into());
+    }
+
     let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
     for (i, &cpu) in cfg.realtime.cpu_affinity.iter().enumerate() {
         if cpu >= cpus {

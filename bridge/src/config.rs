@@ -631,6 +631,38 @@ pub struct RealtimeSection {
     pub required: bool,
 }
 
+/// A logic level.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Level {
+    Low,
+    High,
+}
+
+/// One GPIO line of a Linux GPIO character device.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GpioLine {
+    /// The chip, e.g. `/dev/gpiochip0`.
+    pub chip: PathBuf,
+    /// The line offset on the chip.
+    pub line: u32,
+    /// The level that means "active" (e-stop pressed, or robot enabled).
+    pub active: Level,
+}
+
+/// `[safety]`: the emergency-stop input and the enable output (Linux GPIO,
+/// with the `gpio` feature). Without them the e-stop is never pressed and
+/// enabling drives nothing (the sim, the demo).
+#[derive(Debug, Clone, PartialEq, Eq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetySection {
+    /// E-stop input; `active = "low"` for a normally-closed contact (a broken wire stops too).
+    pub estop: Option<GpioLine>,
+    /// Enable output (e.g. the drives' safe-torque-off relay).
+    pub enable: Option<GpioLine>,
+}
+
 /// The whole configuration.
 #[derive(Debug, Clone, PartialEq, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -648,6 +680,7 @@ pub struct Config {
     pub mission: MissionSection,
     pub logging: LoggingSection,
     pub realtime: RealtimeSection,
+    pub safety: SafetySection,
 }
 
 /// One thing wrong with one field.
@@ -1140,6 +1173,28 @@ impl Config {
         if let Some(f) = &self.mission.file {
             if f.as_os_str().is_empty() {
                 e.push("mission.file", "must name a file (or leave the key out)");
+            }
+        }
+
+        for (name, l) in [
+            ("estop", &self.safety.estop),
+            ("enable", &self.safety.enable),
+        ] {
+            if let Some(l) = l {
+                if l.chip.as_os_str().is_empty() {
+                    e.push(
+                        format!("safety.{name}.chip"),
+                        "must name a GPIO chip, e.g. /dev/gpiochip0",
+                    );
+                }
+            }
+        }
+        if let (Some(a), Some(b)) = (&self.safety.estop, &self.safety.enable) {
+            if a.chip == b.chip && a.line == b.line {
+                e.push(
+                    "safety.enable.line",
+                    format!("line {} is already the e-stop input", b.line),
+                );
             }
         }
 

@@ -1,7 +1,11 @@
 //! The onboard bridge: configuration, I/O, the control loop, safety.
 pub mod check;
 pub mod config;
+#[cfg(feature = "gpio")]
+pub mod gpio;
 pub mod inspect;
 pub mod mission;
+pub mod rt;
 pub mod safety;
+pub mod signals;
 pub mod telemetry;

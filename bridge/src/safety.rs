@@ -197,7 +197,10 @@ impl SafetyConfig {
         SafetyConfig {
             status_timeout_us: (c.watchdog.status_timeout_ms * 1000.0) as u64,
             heartbeat_timeout_us: c.watchdog.heartbeat_consumer_ms as u64 * 1000,
-            estop_active: PinState::Low,
+            estop_active: match &c.safety.estop {
+                Some(l) if l.active == crate::config::Level::High => PinState::High,
+                _ => PinState::Low,
+            },
         }
     }
 }
