@@ -326,7 +326,9 @@ pub struct Model {
     pub tau_max: nalgebra::SVector<f64, NA>,
     /// Torque-rate limit (Nm/s), FCI.
     pub dtau_max: f64,
-    /// Root link -> arm base frame (`panda_link0`); r_mr of eq. 32 is its translation.
+    /// Root link -> arm base frame (`panda_link0`). r_mr of eq. 32 (from the base frame's origin to the
+    /// arm base's, in the world) is its translation rotated by the base yaw:
+    /// `data.arm_base_pose.translation.vector - data.base_pose.translation.vector`.
     pub mount: Isometry3<f64>,
     /// Link 7 -> flange (`panda_link8`), identity if the URDF has no flange link.
     pub flange: Isometry3<f64>,
