@@ -49,6 +49,18 @@ fn data_frame(id: impl Into<Id>, data: &[u8]) -> CanFrame {
     CanFrame::new(id, data).expect("valid test frame")
 }
 
+/// Mask for an exact match on id, frame format (EFF) and RTR.
+const EXACT: u32 = socketcan::frame::CAN_EFF_MASK
+    | socketcan::frame::CAN_EFF_FLAG
+    | socketcan::frame::CAN_RTR_FLAG;
+
+/// Kernel filter that passes exactly these frames' ids. The tests of this
+/// file may run in parallel on the same bus: each uses its own ids and only
+/// listens to them.
+fn only(ids: &[u32]) -> Vec<CanFilter> {
+    ids.iter().map(|&id| CanFilter::new(id, EXACT)).collect()
+}
+
 #[test]
 fn frames_cross_the_bus_unchanged() {
     let Some(iface) = hil_iface("frames_cross_the_bus_unchanged") else {
@@ -62,8 +74,10 @@ fn frames_cross_the_bus_unchanged() {
             ExtendedId::new(0x1ABC_DEF0).unwrap(),
             &[0, 1, 2, 3, 4, 5, 6, 7],
         ),
-        data_frame(StandardId::new(0x080).unwrap(), &[]), // a SYNC: no data
+        data_frame(StandardId::new(0x124).unwrap(), &[]), // no data, like a SYNC
     ];
+    let ids: Vec<u32> = sent.iter().map(|f| f.id_word()).collect();
+    rx.set_filters(&only(&ids)).expect("set filter");
     for f in &sent {
         tx.write_frame(f).expect("write frame");
     }
@@ -81,12 +95,8 @@ fn kernel_filter_passes_only_the_chosen_id() {
     };
     let tx = open(&iface);
     let rx = open(&iface);
-    // Standard id 0x181 exactly (mask covers the 11 id bits + EFF + RTR flags).
-    let mask = socketcan::frame::CAN_SFF_MASK
-        | socketcan::frame::CAN_EFF_FLAG
-        | socketcan::frame::CAN_RTR_FLAG;
-    rx.set_filters(&[CanFilter::new(0x181, mask)])
-        .expect("set filter");
+    // Standard id 0x181 exactly: not 0x182, not the extended id 0x181.
+    rx.set_filters(&only(&[0x181])).expect("set filter");
     tx.write_frame(&data_frame(StandardId::new(0x182).unwrap(), &[1]))
         .unwrap();
     tx.write_frame(&data_frame(ExtendedId::new(0x181).unwrap(), &[2]))
@@ -117,6 +127,8 @@ fn sender_does_not_receive_its_own_frames_by_default() {
     };
     let tx = open(&iface);
     let rx = open(&iface);
+    tx.set_filters(&only(&[0x701])).unwrap();
+    rx.set_filters(&only(&[0x701])).unwrap();
     tx.set_read_timeout(Duration::from_millis(200)).unwrap();
     tx.write_frame(&data_frame(StandardId::new(0x701).unwrap(), &[0x05]))
         .unwrap();
