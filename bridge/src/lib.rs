@@ -1,5 +1,6 @@
 //! The onboard bridge: configuration, I/O, the control loop, safety.
 pub mod check;
+pub mod command;
 pub mod config;
 #[cfg(feature = "gpio")]
 pub mod gpio;

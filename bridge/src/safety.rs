@@ -60,6 +60,27 @@ pub enum FaultKind {
     StopRequested { by: &'static str },
 }
 
+impl FaultKind {
+    /// The `wholebody_status.FAULT_*` bit of this fault (for MOCA_STATUS and MOCA_EVENT).
+    pub fn code(&self) -> i32 {
+        use protocol::lcm::moca::WholebodyStatus as W;
+        match self {
+            FaultKind::StatusTimeout { .. } => W::FAULT_ARM_STALE,
+            FaultKind::HeartbeatLost { .. } => W::FAULT_DRIVE_HEARTBEAT,
+            FaultKind::Emcy { .. } => W::FAULT_DRIVE_EMCY,
+            FaultKind::DriveNotEnabled { .. } => W::FAULT_DRIVE_STATE,
+            FaultKind::CanErrorFrame { .. } | FaultKind::BusOff => W::FAULT_CAN_BUS,
+            FaultKind::EmergencyStop
+            | FaultKind::EmergencyStopUnreadable
+            | FaultKind::EnableOutputFailed => W::FAULT_ESTOP,
+            FaultKind::NonFiniteInput { .. } | FaultKind::OutOfRange { .. } => {
+                W::FAULT_ARM_NON_FINITE
+            }
+            FaultKind::StopRequested { .. } => 0,
+        }
+    }
+}
+
 impl fmt::Display for FaultKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
@@ -613,6 +634,10 @@ mod tests {
             match s.check(1000) {
                 Verdict::Stop { fault, new: true } => {
                     assert_eq!(fault.kind, k);
+                    assert_eq!(
+                        fault.kind.code() != 0,
+                        !matches!(k, FaultKind::StopRequested { .. })
+                    );
                     assert_eq!(fault.at_us, 500);
                     assert!(fault.to_string().len() > 15);
                 }

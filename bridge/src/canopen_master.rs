@@ -1,0 +1,777 @@
+//! The CANopen master for the base's wheel drives: pure logic, no I/O. The bridge's loop owns the
+//! socket: it passes every received frame to [`CanopenMaster::on_frame`], calls
+//! [`CanopenMaster::tick`] every loop tick (timeouts, configuration SDOs, NMT) and
+//! [`CanopenMaster::cycle`] every base cycle (SYNC + RPDO1s), and sends the frames they return.
+//! Nothing here allocates after construction (heapless buffers).
+//!
+//! Sequence per drive: NMT reset communication (all nodes) -> wait for the boot-up message ->
+//! expedited SDO configuration ([`config_step`]: producer heartbeat 0x1017, mode of operation
+//! 0x6060, the product's PDO mapping with the CiA 301 procedure, read-back of 0x6061) -> NMT start
+//! once every drive is configured -> the CiA 402 path to operation enabled through RPDO1's
+//! controlword when enabling is requested -> velocity targets in operation enabled only.
+//! Heartbeat consumer: a drive whose heartbeat is older than the consumer time is lost. EMCY
+//! messages are decoded and latched. Any fault is latched per drive until [`fault_reset`]
+//! (which also performs the drive's two-step fault reset) clears what has recovered; while any
+//! drive has a latched fault, every drive is quick-stopped (a mecanum base must not run on three
+//! wheels) and no target velocity is sent.
+//!
+//! [`fault_reset`]: CanopenMaster::fault_reset
+
+use core::time::Duration;
+use heapless::{Deque, Vec};
+use protocol::can::cia402::{
+    next_controlword_to_enable, stop_controlword, Command, Controlword, State,
+};
+use protocol::can::emcy::EmcyRepr;
+use protocol::can::message::RawFrame;
+use protocol::can::nmt::{NmtCommand, NmtRepr, NmtState, NmtTarget, SyncRepr};
+use protocol::can::pdo::{self, Rpdo1Repr};
+use protocol::can::sdo::{AbortCode, Expedited, SdoRequest, SdoResponse};
+use protocol::can::{cob, od, CanId, Message, NodeId};
+
+/// Frames to send from one call (at most one per drive plus SYNC/NMT).
+pub type MasterOut = Vec<RawFrame, 16>;
+
+/// The master's configuration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MasterConfig<const N: usize> {
+    pub nodes: [NodeId; N],
+    /// Written to each drive's 0x1017, ms (> 0).
+    pub heartbeat_producer_ms: u16,
+    /// A heartbeat older than this is a lost drive, ms (longer than the producer time).
+    pub heartbeat_consumer_ms: u16,
+    /// Time for one SDO answer, ms.
+    pub sdo_timeout_ms: u32,
+    /// Retries of a timed-out SDO request before the drive is failed.
+    pub sdo_retries: u8,
+    /// Time from `start` to each drive's boot-up message, ms.
+    pub boot_timeout_ms: u32,
+    /// 0x6060: 9 cyclic synchronous velocity (default) or 3 profile velocity.
+    pub mode_of_operation: i8,
+    /// Write the product's PDO mapping (off for drives whose mapping is stored already).
+    pub configure_pdo_mapping: bool,
+}
+
+impl<const N: usize> MasterConfig<N> {
+    pub fn new(nodes: [NodeId; N]) -> Self {
+        MasterConfig {
+            nodes,
+            heartbeat_producer_ms: 20,
+            heartbeat_consumer_ms: 50,
+            sdo_timeout_ms: 100,
+            sdo_retries: 2,
+            boot_timeout_ms: 2000,
+            mode_of_operation: od::MODE_CYCLIC_SYNC_VELOCITY,
+            configure_pdo_mapping: true,
+        }
+    }
+}
+
+/// Where a drive is in the master's sequence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DrivePhase {
+    /// Before `start`.
+    Idle,
+    /// Waiting for the boot-up message.
+    WaitBoot,
+    /// SDO configuration, at this step of [`config_step`].
+    Configuring(u8),
+    /// Configured, waiting for the others before NMT start.
+    Configured,
+    /// NMT start sent: PDOs flow.
+    Operational,
+    /// Failed during boot or configuration: needs a new `start`.
+    Failed,
+}
+
+/// Why the master considers a drive faulty (latched until `fault_reset`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriveFault {
+    /// No boot-up message within the boot timeout.
+    BootTimeout,
+    /// An SDO request was not answered after all retries.
+    SdoTimeout { index: u16, subindex: u8 },
+    /// The drive aborted a configuration SDO.
+    SdoAbort {
+        index: u16,
+        subindex: u8,
+        code: AbortCode,
+    },
+    /// The mode of operation display does not show the configured mode.
+    ModeMismatch { expected: i8, got: i8 },
+    /// No heartbeat within the consumer time.
+    HeartbeatLost,
+    /// A boot-up message or a heartbeat in another NMT state while running.
+    UnexpectedNmtState(NmtState),
+    /// An EMCY with a non-zero error code.
+    Emcy { error_code: u16 },
+    /// The drive reports CiA 402 fault.
+    DriveFault,
+    /// The drive left operation enabled while enabled was requested.
+    LeftOperationEnabled(State),
+}
+
+impl DriveFault {
+    /// A sentence a person can act on.
+    pub fn describe(&self) -> &'static str {
+        match self {
+            DriveFault::BootTimeout => {
+                "no boot-up message: check power, wiring, node-id and bit rate"
+            }
+            DriveFault::SdoTimeout { .. } => "the drive does not answer SDO requests",
+            DriveFault::SdoAbort { .. } => "the drive refused a configuration value (SDO abort)",
+            DriveFault::ModeMismatch { .. } => {
+                "the drive does not accept the velocity mode of operation"
+            }
+            DriveFault::HeartbeatLost => "heartbeat lost: the drive or its CAN link is down",
+            DriveFault::UnexpectedNmtState(_) => {
+                "the drive rebooted or changed NMT state on its own"
+            }
+            DriveFault::Emcy { .. } => "the drive sent an emergency message",
+            DriveFault::DriveFault => "the drive is in CiA 402 fault",
+            DriveFault::LeftOperationEnabled(_) => "the drive left operation enabled",
+        }
+    }
+}
+
+/// Something the bridge should log or act on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MasterEvent {
+    BootUp(NodeId),
+    Configured(NodeId),
+    /// NMT start sent to all drives.
+    Started,
+    StateChanged {
+        node: NodeId,
+        from: Option<State>,
+        to: Option<State>,
+    },
+    Emcy {
+        node: NodeId,
+        emcy: EmcyRepr,
+    },
+    Fault {
+        node: NodeId,
+        fault: DriveFault,
+    },
+    /// `fault_reset` cleared the drive's latched faults.
+    FaultCleared(NodeId),
+}
+
+/// What the master knows of one drive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveStatus {
+    pub node: NodeId,
+    pub phase: DrivePhase,
+    /// From the last heartbeat.
+    pub nmt: Option<NmtState>,
+    pub statusword: Option<u16>,
+    pub state: Option<State>,
+    /// 0x606C from TPDO1, counts/s.
+    pub velocity_actual: i32,
+    /// 0x6064 from TPDO2, counts.
+    pub position_actual: i32,
+    /// TPDO1 frames received (freshness check for callers).
+    pub tpdo1_count: u32,
+    pub last_emcy: Option<EmcyRepr>,
+    /// An EMCY with a non-zero code that no error reset EMCY has cleared.
+    pub emcy_active: bool,
+    /// The first latched fault.
+    pub fault: Option<DriveFault>,
+    /// The controlword last sent.
+    pub controlword: Controlword,
+    /// The target velocity last sent.
+    pub target_sent: i32,
+    last_heartbeat: Option<Duration>,
+    heartbeat_lost: bool,
+    sdo_pending: Option<(SdoRequest, Duration, u8)>,
+    phase_since: Duration,
+}
+
+impl DriveStatus {
+    fn new(node: NodeId) -> Self {
+        DriveStatus {
+            node,
+            phase: DrivePhase::Idle,
+            nmt: None,
+            statusword: None,
+            state: None,
+            velocity_actual: 0,
+            position_actual: 0,
+            tpdo1_count: 0,
+            last_emcy: None,
+            emcy_active: false,
+            fault: None,
+            controlword: Controlword(0),
+            target_sent: 0,
+            last_heartbeat: None,
+            heartbeat_lost: false,
+            sdo_pending: None,
+            phase_since: Duration::ZERO,
+        }
+    }
+    pub fn heartbeat_lost(&self) -> bool {
+        self.heartbeat_lost
+    }
+    pub fn operation_enabled(&self) -> bool {
+        self.state == Some(State::OperationEnabled)
+    }
+}
+
+/// What the master asks of the drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Request {
+    /// Disable voltage: no torque, wheels braked by the drive.
+    Disabled,
+    /// Walk the 402 path to operation enabled and follow the targets.
+    Enabled,
+    /// Quick stop (then stay stopped until `enable`).
+    QuickStop,
+}
+
+/// One step of the SDO configuration of a drive: a download, or an upload whose value is checked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConfigOp {
+    Write {
+        index: u16,
+        subindex: u8,
+        data: Expedited,
+    },
+    /// Read and expect this value (zero-extended).
+    Expect {
+        index: u16,
+        subindex: u8,
+        value: u32,
+    },
+}
+
+impl ConfigOp {
+    fn request(&self) -> SdoRequest {
+        match *self {
+            ConfigOp::Write {
+                index,
+                subindex,
+                data,
+            } => SdoRequest::Download {
+                index,
+                subindex,
+                data,
+            },
+            ConfigOp::Expect {
+                index, subindex, ..
+            } => SdoRequest::Upload { index, subindex },
+        }
+    }
+}
+
+/// Step `i` of the configuration of drive `node`, or `None` past the end.
+pub fn config_step<const N: usize>(cfg: &MasterConfig<N>, node: NodeId, i: u8) -> Option<ConfigOp> {
+    let w = |index, subindex, data| {
+        Some(ConfigOp::Write {
+            index,
+            subindex,
+            data,
+        })
+    };
+    let cob = |base: u16| CanId::for_node(base, node).raw() as u32;
+    const INVALID: u32 = 0x8000_0000;
+    let mut steps: Vec<ConfigOp, 32> = Vec::new();
+    let mut push = |op: Option<ConfigOp>| {
+        if let Some(op) = op {
+            let _ = steps.push(op);
+        }
+    };
+    push(w(
+        od::PRODUCER_HEARTBEAT_TIME,
+        0,
+        Expedited::from_u16(cfg.heartbeat_producer_ms),
+    ));
+    push(w(
+        od::MODES_OF_OPERATION,
+        0,
+        Expedited::from_i8(cfg.mode_of_operation),
+    ));
+    if cfg.configure_pdo_mapping {
+        let pdos: [(u16, u16, u16, u8, &[u32]); 3] = [
+            (
+                od::RPDO1_COMMUNICATION,
+                od::RPDO1_MAPPING,
+                cob::RPDO1,
+                pdo::RPDO1_TRANSMISSION_TYPE,
+                &pdo::RPDO1_MAPPING,
+            ),
+            (
+                od::TPDO1_COMMUNICATION,
+                od::TPDO1_MAPPING,
+                cob::TPDO1,
+                pdo::TPDO_TRANSMISSION_TYPE,
+                &pdo::TPDO1_MAPPING,
+            ),
+            (
+                od::TPDO2_COMMUNICATION,
+                od::TPDO2_MAPPING,
+                cob::TPDO2,
+                pdo::TPDO_TRANSMISSION_TYPE,
+                &pdo::TPDO2_MAPPING,
+            ),
+        ];
+        for (comm, map, base, ttype, entries) in pdos {
+            push(w(comm, 1, Expedited::from_u32(INVALID | cob(base))));
+            push(w(map, 0, Expedited::from_u8(0)));
+            for (k, e) in entries.iter().enumerate() {
+                push(w(map, k as u8 + 1, Expedited::from_u32(*e)));
+            }
+            push(w(map, 0, Expedited::from_u8(entries.len() as u8)));
+            push(w(comm, 2, Expedited::from_u8(ttype)));
+            push(w(comm, 1, Expedited::from_u32(cob(base))));
+        }
+    }
+    push(Some(ConfigOp::Expect {
+        index: od::MODES_OF_OPERATION_DISPLAY,
+        subindex: 0,
+        value: cfg.mode_of_operation as u8 as u32,
+    }));
+    steps.get(i as usize).copied()
+}
+
+/// The CANopen master for `N` drives.
+#[derive(Debug, Clone)]
+pub struct CanopenMaster<const N: usize> {
+    cfg: MasterConfig<N>,
+    drives: [DriveStatus; N],
+    request: Request,
+    targets: [i32; N],
+    started: bool,
+    nmt_started: bool,
+    events: Deque<MasterEvent, 64>,
+    events_dropped: u32,
+    unknown_frames: u64,
+    malformed_frames: u64,
+}
+
+impl<const N: usize> CanopenMaster<N> {
+    pub fn new(cfg: MasterConfig<N>) -> Self {
+        CanopenMaster {
+            cfg,
+            drives: cfg.nodes.map(DriveStatus::new),
+            request: Request::Disabled,
+            targets: [0; N],
+            started: false,
+            nmt_started: false,
+            events: Deque::new(),
+            events_dropped: 0,
+            unknown_frames: 0,
+            malformed_frames: 0,
+        }
+    }
+
+    pub fn config(&self) -> &MasterConfig<N> {
+        &self.cfg
+    }
+    pub fn drives(&self) -> &[DriveStatus; N] {
+        &self.drives
+    }
+    pub fn request(&self) -> Request {
+        self.request
+    }
+    /// Frames with identifiers the product does not use.
+    pub fn unknown_frames(&self) -> u64 {
+        self.unknown_frames
+    }
+    /// Frames on the product's identifiers that failed to parse.
+    pub fn malformed_frames(&self) -> u64 {
+        self.malformed_frames
+    }
+    /// Events lost because nobody popped them.
+    pub fn events_dropped(&self) -> u32 {
+        self.events_dropped
+    }
+    pub fn pop_event(&mut self) -> Option<MasterEvent> {
+        self.events.pop_front()
+    }
+    /// NMT start has been sent (every drive configured).
+    pub fn is_started(&self) -> bool {
+        self.nmt_started
+    }
+    /// Every drive in operation enabled, none faulty.
+    pub fn all_operation_enabled(&self) -> bool {
+        self.drives
+            .iter()
+            .all(|d| d.operation_enabled() && d.fault.is_none())
+    }
+    /// The first drive with a latched fault.
+    pub fn first_fault(&self) -> Option<(NodeId, DriveFault)> {
+        self.drives
+            .iter()
+            .find_map(|d| d.fault.map(|f| (d.node, f)))
+    }
+
+    fn event(&mut self, e: MasterEvent) {
+        if self.events.is_full() {
+            self.events.pop_front();
+            self.events_dropped += 1;
+        }
+        let _ = self.events.push_back(e);
+    }
+
+    fn latch(&mut self, i: usize, fault: DriveFault) {
+        if self.drives[i].fault.is_none() {
+            self.drives[i].fault = Some(fault);
+        }
+        let node = self.drives[i].node;
+        self.event(MasterEvent::Fault { node, fault });
+    }
+
+    /// Begin (or restart): reset communication of every node and wait for their boot-up.
+    pub fn start(&mut self, now: Duration) -> MasterOut {
+        self.started = true;
+        self.nmt_started = false;
+        for d in &mut self.drives {
+            *d = DriveStatus::new(d.node);
+            d.phase = DrivePhase::WaitBoot;
+            d.phase_since = now;
+        }
+        let mut out = MasterOut::new();
+        let _ = out.push(RawFrame::from(Message::Nmt(NmtRepr {
+            command: NmtCommand::ResetCommunication,
+            target: NmtTarget::All,
+        })));
+        out
+    }
+
+    /// Request operation enabled (the drives follow the targets once there).
+    pub fn enable(&mut self) {
+        self.request = Request::Enabled;
+    }
+    /// Quick stop every drive (stays stopped until `enable`).
+    pub fn quick_stop(&mut self) {
+        self.request = Request::QuickStop;
+        self.targets = [0; N];
+    }
+    /// Disable voltage on every drive.
+    pub fn disable(&mut self) {
+        self.request = Request::Disabled;
+        self.targets = [0; N];
+    }
+    /// Target velocities (counts/s), in the order of `nodes`; sent only in operation enabled.
+    pub fn set_target_velocities(&mut self, v: [i32; N]) {
+        self.targets = v;
+    }
+
+    /// Clear latched faults that have recovered (heartbeat back, no active EMCY, drive not in
+    /// fault) and walk drives in CiA 402 fault through the two-step fault reset (on the next
+    /// cycles, when enabled is requested). Returns whether every drive is now free of faults.
+    pub fn fault_reset(&mut self) -> bool {
+        let mut all = true;
+        for i in 0..N {
+            let d = &self.drives[i];
+            let recovered = !d.heartbeat_lost
+                && !d.emcy_active
+                && d.state != Some(State::Fault)
+                && d.state != Some(State::FaultReactionActive)
+                && !matches!(d.phase, DrivePhase::Failed);
+            if d.fault.is_some() && recovered {
+                self.drives[i].fault = None;
+                let node = self.drives[i].node;
+                self.event(MasterEvent::FaultCleared(node));
+            }
+            // drives in 402 fault: let the cycle send the reset edge
+            if matches!(self.drives[i].state, Some(State::Fault)) {
+                self.drives[i].fault = None;
+                self.drives[i].emcy_active = false;
+            }
+            all &= self.drives[i].fault.is_none();
+        }
+        all
+    }
+
+    fn index_of(&self, node: NodeId) -> Option<usize> {
+        self.drives.iter().position(|d| d.node == node)
+    }
+
+    /// A frame received at `now`. Returns frames to send at once (the next configuration SDO).
+    pub fn on_frame(&mut self, id: u16, data: &[u8], now: Duration) -> MasterOut {
+        let mut out = MasterOut::new();
+        let msg = match Message::classify(id, data) {
+            Ok(Message::Unknown { .. }) => {
+                self.unknown_frames += 1;
+                return out;
+            }
+            Ok(m) => m,
+            Err(_) => {
+                self.malformed_frames += 1;
+                return out;
+            }
+        };
+        let Some(i) = msg.node().and_then(|n| self.index_of(n)) else {
+            return out; // our own SYNC/NMT echoed, or another node's traffic
+        };
+        match msg {
+            Message::Heartbeat { state, .. } => self.on_heartbeat(i, state, now, &mut out),
+            Message::SdoResponse { sdo, .. } => self.on_sdo_response(i, sdo, now, &mut out),
+            Message::Tpdo1 { pdo, .. } => {
+                let d = &mut self.drives[i];
+                d.tpdo1_count = d.tpdo1_count.wrapping_add(1);
+                d.velocity_actual = pdo.velocity_actual;
+                d.statusword = Some(pdo.statusword);
+                let new = State::from_statusword(pdo.statusword);
+                let old = d.state;
+                d.state = new;
+                if new != old {
+                    let node = d.node;
+                    self.event(MasterEvent::StateChanged {
+                        node,
+                        from: old,
+                        to: new,
+                    });
+                    if new == Some(State::Fault) || new == Some(State::FaultReactionActive) {
+                        self.latch(i, DriveFault::DriveFault);
+                    } else if old == Some(State::OperationEnabled)
+                        && self.request == Request::Enabled
+                    {
+                        if let Some(s) = new {
+                            self.latch(i, DriveFault::LeftOperationEnabled(s));
+                        }
+                    }
+                }
+            }
+            Message::Tpdo2 { pdo, .. } => self.drives[i].position_actual = pdo.position_actual,
+            Message::Emcy { emcy, .. } => {
+                let node = self.drives[i].node;
+                self.drives[i].last_emcy = Some(emcy);
+                self.event(MasterEvent::Emcy { node, emcy });
+                if emcy.is_reset() {
+                    self.drives[i].emcy_active = false;
+                } else {
+                    self.drives[i].emcy_active = true;
+                    self.latch(
+                        i,
+                        DriveFault::Emcy {
+                            error_code: emcy.error_code,
+                        },
+                    );
+                }
+            }
+            _ => {}
+        }
+        out
+    }
+
+    fn on_heartbeat(&mut self, i: usize, state: NmtState, now: Duration, out: &mut MasterOut) {
+        let d = &mut self.drives[i];
+        d.last_heartbeat = Some(now);
+        d.heartbeat_lost = false;
+        d.nmt = Some(state);
+        let node = d.node;
+        match (d.phase, state) {
+            (DrivePhase::WaitBoot, NmtState::BootUp) => {
+                d.phase = DrivePhase::Configuring(0);
+                d.phase_since = now;
+                self.event(MasterEvent::BootUp(node));
+                self.send_config(i, now, out);
+            }
+            (
+                DrivePhase::Configuring(_) | DrivePhase::Configured | DrivePhase::Operational,
+                NmtState::BootUp,
+            ) => self.latch(i, DriveFault::UnexpectedNmtState(NmtState::BootUp)),
+            (DrivePhase::Operational, s) if s != NmtState::Operational => {
+                self.latch(i, DriveFault::UnexpectedNmtState(s))
+            }
+            _ => {}
+        }
+    }
+
+    fn send_config(&mut self, i: usize, now: Duration, out: &mut MasterOut) {
+        let d = &mut self.drives[i];
+        let DrivePhase::Configuring(step) = d.phase else {
+            return;
+        };
+        match config_step(&self.cfg, d.node, step) {
+            Some(op) => {
+                let req = op.request();
+                d.sdo_pending = Some((req, now, 0));
+                let _ = out.push(RawFrame::from(Message::SdoRequest {
+                    node: d.node,
+                    sdo: req,
+                }));
+            }
+            None => {
+                d.phase = DrivePhase::Configured;
+                d.sdo_pending = None;
+                d.last_heartbeat = Some(now); // the consumer starts now
+                let node = d.node;
+                self.event(MasterEvent::Configured(node));
+            }
+        }
+    }
+
+    fn on_sdo_response(&mut self, i: usize, resp: SdoResponse, now: Duration, out: &mut MasterOut) {
+        let d = &self.drives[i];
+        let (DrivePhase::Configuring(step), Some((req, _, _))) = (d.phase, d.sdo_pending) else {
+            return; // an answer nobody asked for
+        };
+        if resp.index() != req.index() {
+            self.malformed_frames += 1;
+            return;
+        }
+        let Some(op) = config_step(&self.cfg, d.node, step) else {
+            return;
+        };
+        let ok = match (op, resp) {
+            (ConfigOp::Write { .. }, SdoResponse::Download { .. }) => Ok(()),
+            (ConfigOp::Expect { value, .. }, SdoResponse::Upload { data, .. }) => {
+                if data.as_u32() == value {
+                    Ok(())
+                } else {
+                    Err(DriveFault::ModeMismatch {
+                        expected: value as i8,
+                        got: data.as_u32() as i8,
+                    })
+                }
+            }
+            (
+                _,
+                SdoResponse::Abort {
+                    index,
+                    subindex,
+                    code,
+                },
+            ) => Err(DriveFault::SdoAbort {
+                index,
+                subindex,
+                code,
+            }),
+            (_, _) => Err(DriveFault::SdoAbort {
+                index: req.index().0,
+                subindex: req.index().1,
+                code: AbortCode::InvalidCommand,
+            }),
+        };
+        match ok {
+            Ok(()) => {
+                self.drives[i].phase = DrivePhase::Configuring(step + 1);
+                self.send_config(i, now, out);
+            }
+            Err(f) => {
+                self.drives[i].phase = DrivePhase::Failed;
+                self.drives[i].sdo_pending = None;
+                self.latch(i, f);
+            }
+        }
+    }
+
+    /// Every loop tick: boot and SDO timeouts (with retries), NMT start once all drives are
+    /// configured, heartbeat consumer.
+    pub fn tick(&mut self, now: Duration) -> MasterOut {
+        let mut out = MasterOut::new();
+        if !self.started {
+            return out;
+        }
+        let sdo_timeout = Duration::from_millis(self.cfg.sdo_timeout_ms as u64);
+        let boot_timeout = Duration::from_millis(self.cfg.boot_timeout_ms as u64);
+        let hb_timeout = Duration::from_millis(self.cfg.heartbeat_consumer_ms as u64);
+        for i in 0..N {
+            let d = self.drives[i];
+            match d.phase {
+                DrivePhase::WaitBoot if now.saturating_sub(d.phase_since) > boot_timeout => {
+                    self.drives[i].phase = DrivePhase::Failed;
+                    self.latch(i, DriveFault::BootTimeout);
+                }
+                DrivePhase::Configuring(_) => {
+                    if let Some((req, sent, tries)) = d.sdo_pending {
+                        if now.saturating_sub(sent) > sdo_timeout {
+                            if tries >= self.cfg.sdo_retries {
+                                self.drives[i].phase = DrivePhase::Failed;
+                                self.drives[i].sdo_pending = None;
+                                let (index, subindex) = req.index();
+                                self.latch(i, DriveFault::SdoTimeout { index, subindex });
+                            } else {
+                                self.drives[i].sdo_pending = Some((req, now, tries + 1));
+                                let _ = out.push(RawFrame::from(Message::SdoRequest {
+                                    node: d.node,
+                                    sdo: req,
+                                }));
+                            }
+                        }
+                    }
+                }
+                _ => {}
+            }
+            // heartbeat consumer, from the end of configuration on
+            if matches!(
+                self.drives[i].phase,
+                DrivePhase::Configured | DrivePhase::Operational
+            ) {
+                if let Some(t) = self.drives[i].last_heartbeat {
+                    if now.saturating_sub(t) > hb_timeout && !self.drives[i].heartbeat_lost {
+                        self.drives[i].heartbeat_lost = true;
+                        self.latch(i, DriveFault::HeartbeatLost);
+                    }
+                }
+            }
+        }
+        if !self.nmt_started
+            && self
+                .drives
+                .iter()
+                .all(|d| d.phase == DrivePhase::Configured)
+        {
+            self.nmt_started = true;
+            for d in &mut self.drives {
+                d.phase = DrivePhase::Operational;
+            }
+            let _ = out.push(RawFrame::from(Message::Nmt(NmtRepr {
+                command: NmtCommand::Start,
+                target: NmtTarget::All,
+            })));
+            self.event(MasterEvent::Started);
+        }
+        out
+    }
+
+    /// The controlword for drive `i` this cycle.
+    fn controlword_for(&self, i: usize) -> Controlword {
+        let d = &self.drives[i];
+        let Some(state) = d.state else {
+            return Command::DisableVoltage.controlword();
+        };
+        // one faulty wheel stops the whole base: a mecanum base must not run on three wheels
+        let faulty = self.first_fault().is_some();
+        match self.request {
+            Request::Disabled => Command::DisableVoltage.controlword(),
+            Request::QuickStop => stop_controlword(state),
+            // a latched fault stops the drive until fault_reset clears it
+            Request::Enabled if faulty => stop_controlword(state),
+            Request::Enabled => next_controlword_to_enable(state, d.controlword),
+        }
+    }
+
+    /// Every base cycle: SYNC, then RPDO1 (controlword + target velocity) to every drive.
+    /// Before NMT start this sends nothing.
+    pub fn cycle(&mut self, _now: Duration) -> MasterOut {
+        let mut out = MasterOut::new();
+        if !self.nmt_started {
+            return out;
+        }
+        let _ = out.push(RawFrame::from(Message::Sync(SyncRepr { counter: None })));
+        for i in 0..N {
+            let cw = self.controlword_for(i);
+            let d = &self.drives[i];
+            let follow = self.request == Request::Enabled
+                && d.operation_enabled()
+                && self.first_fault().is_none();
+            let target = if follow { self.targets[i] } else { 0 };
+            let node = d.node;
+            self.drives[i].controlword = cw;
+            self.drives[i].target_sent = target;
+            let _ = out.push(RawFrame::from(Message::Rpdo1 {
+                node,
+                pdo: Rpdo1Repr {
+                    controlword: cw.0,
+                    target_velocity: target,
+                },
+            }));
+        }
+        out
+    }
+}
