@@ -706,7 +706,7 @@ mod parse {
             let file: Source = abs.display().to_string();
             let text = std::fs::read_to_string(path).map_err(|e| ModelError::Parse {
                 file: file.clone(),
-                reason: e.to_string(),
+                reason: format!("cannot read the file: {e}"),
             })?;
             let mut m = Self::from_source(&text, cfg, file)?;
             m.urdf_path = Some(abs);

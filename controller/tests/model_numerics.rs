@@ -301,3 +301,52 @@ fn non_finite_input_does_not_panic() {
     update(&m, &mut d, &q, &Q::repeat(f64::NAN));
     assert!(d.mass_arm.iter().any(|v| v.is_nan()));
 }
+
+#[test]
+fn tilted_mount_gravity_and_jacobian() {
+    // A mount rotated about all axes exercises the link0 <-> world rotations that the
+    // default (upright) mount leaves at identity.
+    let cfg = ModelConfig {
+        mount_xyz: Some([0.1, 0.05, 0.4]),
+        mount_rpy: Some([0.3, -0.2, 0.9]),
+        ..Default::default()
+    };
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("urdf/moca.urdf");
+    let m = Model::from_urdf_file(&p, &cfg).unwrap();
+    let mut d = Data::new(&m);
+    let mut dp = Data::new(&m);
+    let mut dm = Data::new(&m);
+    let mut r = Rng(4242);
+    let h = 1e-6;
+    for _ in 0..50 {
+        let q = random_q(&m, &mut r);
+        update(&m, &mut d, &q, &Q::zeros());
+        for k in 0..10 {
+            let mut e = Q::zeros();
+            e[k] = h;
+            forward_kinematics(&m, &mut dp, &(q + e));
+            forward_kinematics(&m, &mut dm, &(q - e));
+            let v = (dp.ee_pose.translation.vector - dm.ee_pose.translation.vector) / (2.0 * h);
+            let w = (dp.ee_pose.rotation * dm.ee_pose.rotation.inverse()).scaled_axis() / (2.0 * h);
+            assert!(
+                (d.jacobian.fixed_view::<3, 1>(0, k) - v).norm() < 1e-7,
+                "v column {k}"
+            );
+            assert!(
+                (d.jacobian.fixed_view::<3, 1>(3, k) - w).norm() < 1e-7,
+                "w column {k}"
+            );
+            if k >= 3 {
+                let g =
+                    (potential_energy(&m, &(q + e)) - potential_energy(&m, &(q - e))) / (2.0 * h);
+                assert!(
+                    (d.gravity_arm[k - 3] - g).abs() < 1e-6,
+                    "g[{}] {} vs {}",
+                    k - 3,
+                    d.gravity_arm[k - 3],
+                    g
+                );
+            }
+        }
+    }
+}
