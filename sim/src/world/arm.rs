@@ -1,0 +1,548 @@
+//! The fake Panda: joint-space rigid-body dynamics of the same model the
+//! controller uses, FCI-style gravity compensation, viscous friction, hard
+//! joint stops with reflex, torque and torque-rate limit bookkeeping, and the
+//! status figures libfranka reports.
+//!
+//! # Dynamics
+//! `M(q) ddq = tau_motor + tau_ext - C(q, dq) dq - g(q) - B dq`, with
+//! `tau_motor = tau_cmd + g(q)` when gravity compensation is on (FCI: the
+//! commanded torque excludes gravity, the robot adds `g(q)` itself), so the two
+//! `g` cancel and the arm moves as if weightless under `tau_cmd`; with it off
+//! (`gravity_compensation = false`, a physics-test mode) `tau_motor = tau_cmd`
+//! and the arm falls under gravity. The world integrates this with a linearly
+//! implicit (semi-implicit) Euler step, see [`ImplicitTerms`].
+//!
+//! # Reported signals (libfranka names)
+//! - `tau_J`: measured link-side torque, `tau_applied + g(q)` (gravity compensation
+//!   on) or `tau_applied` (off).
+//! - `tau_J_d`: the commanded torque as applied (after saturation), without gravity.
+//! - `tau_ext_hat_filtered`: `-J^T F_env` through a first-order low-pass filter
+//!   (default cut-off 100 Hz, like `franka::lowpassFilter`'s default). `F_env` is the
+//!   force the environment (the door handle) exerts on the TCP; libfranka reports the
+//!   counter-force, the wrench the robot exerts on the environment (libfranka issue #26),
+//!   hence the minus sign.
+
+use nalgebra::{SMatrix, SVector};
+
+/// Number of arm joints.
+pub const N: usize = 7;
+/// 7-vector.
+pub type Vec7 = SVector<f64, N>;
+/// 7x7 matrix.
+pub type Mat7 = SMatrix<f64, N, N>;
+
+/// libfranka's `RobotMode`, with drake's lcmt_panda_status numbers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(i8)]
+pub enum RobotMode {
+    /// kOther.
+    Other = 0,
+    /// kIdle: no command has been applied yet (or recovered); the arm holds still.
+    Idle = 1,
+    /// kMove: torque commands are being applied.
+    Move = 2,
+    /// kGuiding.
+    Guiding = 3,
+    /// kReflex: a limit was hit; brakes hold the arm and commands are ignored.
+    Reflex = 4,
+    /// kUserStopped.
+    UserStopped = 5,
+    /// kAutomaticErrorRecovery.
+    AutomaticErrorRecovery = 6,
+}
+
+impl RobotMode {
+    /// The lcmt_panda_status `robot_mode` byte.
+    pub fn as_i8(self) -> i8 {
+        self as i8
+    }
+}
+
+/// Why the arm went into reflex.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReflexReason {
+    /// Joint `joint` (0-based) hit its position limit `limit` (rad).
+    JointPositionLimit {
+        /// Joint index, 0-based.
+        joint: usize,
+        /// The limit it hit (rad).
+        limit: f64,
+    },
+    /// Joint `joint` commanded `tau` beyond `tau_max` (only with `reflex_on_limit_violation`).
+    TorqueLimit {
+        /// Joint index, 0-based.
+        joint: usize,
+        /// Commanded torque (Nm).
+        tau: f64,
+    },
+    /// Joint `joint` commanded a torque step beyond the rate limit (only with `reflex_on_limit_violation`).
+    TorqueRateLimit {
+        /// Joint index, 0-based.
+        joint: usize,
+        /// Commanded rate (Nm/s).
+        rate: f64,
+    },
+    /// Joint `joint` exceeded its velocity limit (only with `reflex_on_limit_violation`).
+    VelocityLimit {
+        /// Joint index, 0-based.
+        joint: usize,
+        /// Joint velocity (rad/s).
+        dq: f64,
+    },
+    /// A command had a NaN or infinite torque (always a reflex, as libfranka rejects it).
+    NonFiniteCommand,
+}
+
+/// What went wrong in one tick, per joint.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickViolations {
+    /// |tau_cmd| > tau_max (the torque was saturated).
+    pub torque: [bool; N],
+    /// |tau_cmd - tau_prev| / dt > dtau_max.
+    pub torque_rate: [bool; N],
+    /// The joint reached its position stop.
+    pub joint_position: [bool; N],
+    /// |dq| > dq_max after the step.
+    pub joint_velocity: [bool; N],
+    /// The command contained NaN or infinity.
+    pub non_finite: bool,
+}
+
+impl TickViolations {
+    /// True if anything was violated.
+    pub fn any(&self) -> bool {
+        self.non_finite
+            || self.torque.iter().any(|&b| b)
+            || self.torque_rate.iter().any(|&b| b)
+            || self.joint_position.iter().any(|&b| b)
+            || self.joint_velocity.iter().any(|&b| b)
+    }
+}
+
+/// Cumulative counts of ticks with a violation, per kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ViolationCounts {
+    /// Ticks with a torque above tau_max.
+    pub torque: u64,
+    /// Ticks with a torque rate above dtau_max.
+    pub torque_rate: u64,
+    /// Ticks with a joint at its position stop.
+    pub joint_position: u64,
+    /// Ticks with a joint above its velocity limit.
+    pub joint_velocity: u64,
+    /// Ticks with a non-finite command.
+    pub non_finite: u64,
+}
+
+/// control_command_success_rate bookkeeping: the fraction of the last
+/// `WINDOW` ticks whose command arrived in time (1.0 before any tick).
+#[derive(Debug, Clone)]
+pub struct SuccessRate {
+    ring: [bool; Self::WINDOW],
+    next: usize,
+    filled: usize,
+    hits: usize,
+}
+
+impl Default for SuccessRate {
+    fn default() -> Self {
+        Self {
+            ring: [false; Self::WINDOW],
+            next: 0,
+            filled: 0,
+            hits: 0,
+        }
+    }
+}
+
+impl SuccessRate {
+    /// Window length (ticks).
+    pub const WINDOW: usize = 100;
+
+    /// Records whether this tick's command arrived in time.
+    pub fn record(&mut self, arrived: bool) {
+        if self.filled == Self::WINDOW {
+            if self.ring[self.next] {
+                self.hits -= 1;
+            }
+        } else {
+            self.filled += 1;
+        }
+        self.ring[self.next] = arrived;
+        if arrived {
+            self.hits += 1;
+        }
+        self.next = (self.next + 1) % Self::WINDOW;
+    }
+
+    /// Fraction of the window's ticks that had their command in time.
+    pub fn rate(&self) -> f64 {
+        if self.filled == 0 {
+            1.0
+        } else {
+            self.hits as f64 / self.filled as f64
+        }
+    }
+}
+
+/// Arm parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmParams {
+    /// Viscous joint friction (Nm s/rad) per joint.
+    pub friction: [f64; N],
+    /// FCI gravity compensation (true on the real arm). False: gravity acts on the
+    /// commanded torque (physics-test mode).
+    pub gravity_compensation: bool,
+    /// Cut-off of the tau_ext_hat_filtered low-pass (Hz).
+    pub tau_ext_cutoff_hz: f64,
+    /// Go into reflex on torque, torque-rate or velocity violations too (the real arm
+    /// does). False: saturate the torque, count and report, keep going.
+    pub reflex_on_limit_violation: bool,
+    /// Physics sub-steps per `World::step` (>= 1).
+    pub substeps: u32,
+    /// Hard joint stops with reflex (true on the real arm). False: the joints pass
+    /// through their limits freely (a physics-test mode, for energy checks).
+    pub joint_limits: bool,
+}
+
+impl Default for ArmParams {
+    fn default() -> Self {
+        Self {
+            friction: [0.1; N],
+            gravity_compensation: true,
+            tau_ext_cutoff_hz: 100.0,
+            reflex_on_limit_violation: false,
+            substeps: 1,
+            joint_limits: true,
+        }
+    }
+}
+
+/// A torque command for the arm (Nm), gravity excluded as on FCI.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ArmCommand {
+    /// Joint torques (Nm).
+    pub tau: [f64; N],
+}
+
+/// The lcmt_panda_status-like figures of the arm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmStatus {
+    /// Joint positions (rad).
+    pub q: [f64; N],
+    /// Joint velocities (rad/s).
+    pub dq: [f64; N],
+    /// Measured link-side joint torques (Nm), gravity included when compensated.
+    pub tau_j: [f64; N],
+    /// Commanded torques as applied (Nm), gravity excluded.
+    pub tau_j_d: [f64; N],
+    /// Filtered external torque estimate (Nm), libfranka's sign.
+    pub tau_ext_hat_filtered: [f64; N],
+    /// Fraction of the last 100 ticks whose command arrived in time.
+    pub control_command_success_rate: f64,
+    /// Robot mode.
+    pub robot_mode: RobotMode,
+    /// Sim time (s) since the start.
+    pub time: f64,
+}
+
+/// The stiff terms the world treats implicitly in one arm step: joint-space
+/// damping `D_q` and stiffness `K_q` of the coupling (`J^T D J`, `J^T K J`), plus
+/// the friction `B` from the parameters. The velocity update solves
+/// `(M + dt (B + D_q) + dt^2 K_q) dq' = M dq + dt (tau_net) + dt D_q dq`,
+/// where `tau_net` holds every force evaluated at the start of the step
+/// (command, coupling force, -C dq, gravity when not compensated).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ImplicitTerms {
+    /// Joint-space damping of the coupling (Nm s/rad).
+    pub damping: Mat7,
+    /// Joint-space stiffness of the coupling (Nm/rad).
+    pub stiffness: Mat7,
+}
+
+/// The arm's state and bookkeeping.
+#[derive(Debug, Clone)]
+pub struct Arm {
+    pub(crate) params: ArmParams,
+    pub(crate) q: Vec7,
+    pub(crate) dq: Vec7,
+    pub(crate) tau_prev: Vec7,
+    pub(crate) tau_j: Vec7,
+    pub(crate) tau_j_d: Vec7,
+    pub(crate) tau_ext_filtered: Vec7,
+    pub(crate) mode: RobotMode,
+    pub(crate) reflex: Option<ReflexReason>,
+    pub(crate) tick: TickViolations,
+    pub(crate) counts: ViolationCounts,
+    pub(crate) success: SuccessRate,
+}
+
+impl Arm {
+    /// An arm at `q`, `dq`, idle.
+    pub fn new(params: ArmParams, q: Vec7, dq: Vec7) -> Self {
+        Self {
+            params,
+            q,
+            dq,
+            tau_prev: Vec7::zeros(),
+            tau_j: Vec7::zeros(),
+            tau_j_d: Vec7::zeros(),
+            tau_ext_filtered: Vec7::zeros(),
+            mode: RobotMode::Idle,
+            reflex: None,
+            tick: TickViolations::default(),
+            counts: ViolationCounts::default(),
+            success: SuccessRate::default(),
+        }
+    }
+
+    /// Checks the command against the limits, updates the bookkeeping, and
+    /// returns the torque to apply (saturated to `tau_max`), or `None` when the
+    /// arm is not accepting torque (reflex).
+    pub(crate) fn admit_command(
+        &mut self,
+        cmd: &ArmCommand,
+        tau_max: &Vec7,
+        dtau_max: f64,
+        dt: f64,
+    ) -> Option<Vec7> {
+        self.tick = TickViolations::default();
+        if self.mode == RobotMode::Reflex {
+            return None;
+        }
+        if cmd.tau.iter().any(|t| !t.is_finite()) {
+            self.tick.non_finite = true;
+            self.counts.non_finite += 1;
+            self.enter_reflex(ReflexReason::NonFiniteCommand);
+            return None;
+        }
+        self.mode = RobotMode::Move;
+        let mut tau = Vec7::from_column_slice(&cmd.tau);
+        let mut first: Option<ReflexReason> = None;
+        // Small tolerance so a command saturated exactly at the limit passes.
+        let rate_tol = 1e-9;
+        for i in 0..N {
+            let rate = (tau[i] - self.tau_prev[i]) / dt;
+            if rate.abs() > dtau_max * (1.0 + rate_tol) {
+                self.tick.torque_rate[i] = true;
+                first.get_or_insert(ReflexReason::TorqueRateLimit { joint: i, rate });
+            }
+            if tau[i].abs() > tau_max[i] {
+                self.tick.torque[i] = true;
+                first.get_or_insert(ReflexReason::TorqueLimit {
+                    joint: i,
+                    tau: tau[i],
+                });
+                tau[i] = tau[i].clamp(-tau_max[i], tau_max[i]);
+            }
+        }
+        if self.tick.torque.iter().any(|&b| b) {
+            self.counts.torque += 1;
+        }
+        if self.tick.torque_rate.iter().any(|&b| b) {
+            self.counts.torque_rate += 1;
+        }
+        if let (true, Some(r)) = (self.params.reflex_on_limit_violation, first) {
+            self.enter_reflex(r);
+            return None;
+        }
+        self.tau_prev = tau;
+        Some(tau)
+    }
+
+    pub(crate) fn enter_reflex(&mut self, reason: ReflexReason) {
+        if self.mode != RobotMode::Reflex {
+            self.reflex = Some(reason);
+        }
+        self.mode = RobotMode::Reflex;
+        self.dq = Vec7::zeros();
+        self.tau_prev = Vec7::zeros();
+        self.tau_j_d = Vec7::zeros();
+    }
+
+    /// Linearly implicit Euler velocity update, then the position update with the
+    /// new velocity (semi-implicit Euler). `mass` is M(q), `tau_net` every
+    /// explicit force (see [`ImplicitTerms`]).
+    pub(crate) fn integrate(
+        &mut self,
+        mass: &Mat7,
+        tau_net: &Vec7,
+        implicit: &ImplicitTerms,
+        dt: f64,
+    ) -> bool {
+        let mut a = mass + implicit.damping * dt + implicit.stiffness * (dt * dt);
+        for i in 0..N {
+            a[(i, i)] += dt * self.params.friction[i];
+        }
+        let rhs = mass * self.dq + tau_net * dt + implicit.damping * self.dq * dt;
+        match a.cholesky() {
+            Some(ch) => {
+                self.dq = ch.solve(&rhs);
+                self.q += self.dq * dt;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Hard stops: clamps q into [q_min, q_max], removes the velocity into the
+    /// stop and raises a reflex for the first joint found there.
+    pub(crate) fn enforce_limits(&mut self, q_min: &Vec7, q_max: &Vec7, dq_max: &Vec7) {
+        let mut hit = None;
+        for i in (0..N).filter(|_| self.params.joint_limits) {
+            if self.q[i] > q_max[i] {
+                self.q[i] = q_max[i];
+                self.tick.joint_position[i] = true;
+                hit.get_or_insert(ReflexReason::JointPositionLimit {
+                    joint: i,
+                    limit: q_max[i],
+                });
+            } else if self.q[i] < q_min[i] {
+                self.q[i] = q_min[i];
+                self.tick.joint_position[i] = true;
+                hit.get_or_insert(ReflexReason::JointPositionLimit {
+                    joint: i,
+                    limit: q_min[i],
+                });
+            }
+        }
+        let mut vel = None;
+        for i in 0..N {
+            if self.dq[i].abs() > dq_max[i] {
+                self.tick.joint_velocity[i] = true;
+                vel.get_or_insert(ReflexReason::VelocityLimit {
+                    joint: i,
+                    dq: self.dq[i],
+                });
+            }
+        }
+        if vel.is_some() {
+            self.counts.joint_velocity += 1;
+        }
+        if let Some(r) = hit {
+            self.counts.joint_position += 1;
+            self.enter_reflex(r);
+        } else if let (true, Some(r)) = (self.params.reflex_on_limit_violation, vel) {
+            self.enter_reflex(r);
+        }
+    }
+
+    /// First-order low-pass update of the external torque estimate.
+    pub(crate) fn filter_tau_ext(&mut self, raw: &Vec7, dt: f64) {
+        let fc = self.params.tau_ext_cutoff_hz;
+        let alpha = if fc > 0.0 {
+            let tc = 1.0 / (core::f64::consts::TAU * fc);
+            dt / (dt + tc)
+        } else {
+            1.0
+        };
+        self.tau_ext_filtered += (raw - self.tau_ext_filtered) * alpha;
+    }
+
+    /// Joint positions.
+    pub fn q(&self) -> &Vec7 {
+        &self.q
+    }
+
+    /// Joint velocities.
+    pub fn dq(&self) -> &Vec7 {
+        &self.dq
+    }
+
+    /// Robot mode.
+    pub fn mode(&self) -> RobotMode {
+        self.mode
+    }
+
+    /// Why the arm is (or last was) in reflex.
+    pub fn reflex_reason(&self) -> Option<ReflexReason> {
+        self.reflex
+    }
+
+    /// Violations of the last tick.
+    pub fn tick_violations(&self) -> &TickViolations {
+        &self.tick
+    }
+
+    /// Violation counts since the start.
+    pub fn violation_counts(&self) -> &ViolationCounts {
+        &self.counts
+    }
+
+    /// Parameters.
+    pub fn params(&self) -> &ArmParams {
+        &self.params
+    }
+
+    /// Success-rate bookkeeping.
+    pub fn success_rate(&mut self) -> &mut SuccessRate {
+        &mut self.success
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn success_rate_window() {
+        let mut s = SuccessRate::default();
+        assert_eq!(s.rate(), 1.0);
+        for _ in 0..50 {
+            s.record(true);
+        }
+        for _ in 0..50 {
+            s.record(false);
+        }
+        assert!((s.rate() - 0.5).abs() < 1e-12);
+        for _ in 0..100 {
+            s.record(true);
+        }
+        assert_eq!(s.rate(), 1.0);
+        s.record(false);
+        assert!((s.rate() - 0.99).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rate_and_torque_limits_are_reported() {
+        let mut a = Arm::new(ArmParams::default(), Vec7::zeros(), Vec7::zeros());
+        let tau_max = Vec7::from_column_slice(&[87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]);
+        let mut c = ArmCommand::default();
+        c.tau[0] = 0.5; // 500 Nm/s: fine
+        assert!(a.admit_command(&c, &tau_max, 1000.0, 1e-3).is_some());
+        assert!(!a.tick_violations().any());
+        c.tau[0] = 2.0; // 1500 Nm/s
+        c.tau[4] = 20.0; // beyond 12 Nm and beyond the rate
+        let t = a.admit_command(&c, &tau_max, 1000.0, 1e-3).unwrap();
+        assert!(a.tick_violations().torque_rate[0]);
+        assert!(a.tick_violations().torque[4]);
+        assert!(!a.tick_violations().torque[0]);
+        assert_eq!(t[4], 12.0);
+        assert_eq!(a.violation_counts().torque, 1);
+        assert_eq!(a.violation_counts().torque_rate, 1);
+        assert_eq!(a.mode(), RobotMode::Move);
+    }
+
+    #[test]
+    fn strict_mode_reflexes_on_violation_and_nan_always_does() {
+        let p = ArmParams {
+            reflex_on_limit_violation: true,
+            ..ArmParams::default()
+        };
+        let tau_max = Vec7::repeat(87.0);
+        let mut a = Arm::new(p, Vec7::zeros(), Vec7::zeros());
+        let mut c = ArmCommand::default();
+        c.tau[2] = 5.0;
+        assert!(a.admit_command(&c, &tau_max, 1000.0, 1e-3).is_none());
+        assert_eq!(a.mode(), RobotMode::Reflex);
+        assert!(matches!(
+            a.reflex_reason(),
+            Some(ReflexReason::TorqueRateLimit { joint: 2, .. })
+        ));
+
+        let mut b = Arm::new(ArmParams::default(), Vec7::zeros(), Vec7::zeros());
+        c.tau[2] = f64::NAN;
+        assert!(b.admit_command(&c, &tau_max, 1000.0, 1e-3).is_none());
+        assert_eq!(b.reflex_reason(), Some(ReflexReason::NonFiniteCommand));
+    }
+}

@@ -1,0 +1,260 @@
+//! The mobile base: four wheel drives with a first-order lag, an acceleration
+//! limit, encoder quantization, optional seeded velocity noise and wheel slip,
+//! and the mecanum forward kinematics integrating the base pose in the world.
+//!
+//! # Conventions
+//! - Wheel order: FL, FR, RL, RR (indices 0..4).
+//! - Base frame: x forward, y left, z up; yaw about world z, counter-clockwise positive.
+//! - A positive wheel speed (rad/s) rolls that wheel's contact point forward: all four
+//!   wheels at the same positive speed drive the base straight ahead (+x). Mirroring of
+//!   the right-hand motors is the drives' business, not the kinematics'.
+//! - Rollers at 45 degrees in the usual "X" (O-ring seen from above) layout: the
+//!   rollers of FL and RR lie along (1, 1), those of FR and RL along (1, -1) in the
+//!   ground plane, so that
+//!   `w_FL = (vx - vy - l wz)/r`, `w_FR = (vx + vy + l wz)/r`,
+//!   `w_RL = (vx + vy - l wz)/r`, `w_RR = (vx - vy + l wz)/r`, `l = lx + ly`.
+//!   Forward kinematics is the (exact) least-squares inverse of these four rows.
+//!
+//! The arm does not push the base (the paper's assumption): the base moves only
+//! by its wheels.
+
+use super::rng::Rng;
+
+/// Wheel order FL, FR, RL, RR.
+pub const FL: usize = 0;
+/// Front right.
+pub const FR: usize = 1;
+/// Rear left.
+pub const RL: usize = 2;
+/// Rear right.
+pub const RR: usize = 3;
+
+/// Mecanum geometry (defaults: SUMMIT-XL STEEL figures).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Mecanum {
+    /// Wheel radius (m).
+    pub radius: f64,
+    /// Half the wheelbase: |x| of the wheel centres (m).
+    pub lx: f64,
+    /// Half the track: |y| of the wheel centres (m).
+    pub ly: f64,
+}
+
+impl Default for Mecanum {
+    fn default() -> Self {
+        Self {
+            radius: 0.12,
+            lx: 0.2225,
+            ly: 0.2045,
+        }
+    }
+}
+
+impl Mecanum {
+    /// Base twist (vx, vy, wz) in the base frame from wheel speeds (rad/s, FL FR RL RR).
+    pub fn forward(&self, w: &[f64; 4]) -> [f64; 3] {
+        let r4 = self.radius / 4.0;
+        let l = self.lx + self.ly;
+        [
+            r4 * (w[FL] + w[FR] + w[RL] + w[RR]),
+            r4 * (-w[FL] + w[FR] + w[RL] - w[RR]),
+            r4 / l * (-w[FL] + w[FR] - w[RL] + w[RR]),
+        ]
+    }
+
+    /// Wheel speeds (rad/s, FL FR RL RR) that realise the base-frame twist (vx, vy, wz).
+    pub fn inverse(&self, t: &[f64; 3]) -> [f64; 4] {
+        let l = self.lx + self.ly;
+        let r = self.radius;
+        [
+            (t[0] - t[1] - l * t[2]) / r,
+            (t[0] + t[1] + l * t[2]) / r,
+            (t[0] + t[1] - l * t[2]) / r,
+            (t[0] - t[1] + l * t[2]) / r,
+        ]
+    }
+}
+
+/// Wheel-drive and ground parameters.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WheelParams {
+    /// First-order lag time constant of the velocity loop (s). Zero: no lag.
+    pub time_constant: f64,
+    /// Wheel acceleration limit (rad/s^2).
+    pub accel_limit: f64,
+    /// Encoder counts per wheel revolution (motor encoder counts x gear ratio).
+    pub counts_per_rev: u32,
+    /// Standard deviation of the velocity ripple added to each realised wheel speed (rad/s);
+    /// the encoder sees it too.
+    pub velocity_noise_std: f64,
+    /// Mean slip fraction between wheel and ground (0: none): the ground sees
+    /// `w (1 - s)`, the encoder sees `w`.
+    pub slip_mean: f64,
+    /// Standard deviation of the per-tick slip fraction (clamped to [0, 1]).
+    pub slip_std: f64,
+}
+
+impl Default for WheelParams {
+    fn default() -> Self {
+        Self {
+            time_constant: 0.05,
+            accel_limit: 30.0,
+            // 4096 quadrature counts per motor revolution, 24:1 gear.
+            counts_per_rev: 4096 * 24,
+            velocity_noise_std: 0.0,
+            slip_mean: 0.0,
+            slip_std: 0.0,
+        }
+    }
+}
+
+/// Base pose in the world: (x, y, yaw).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BasePose {
+    /// x (m).
+    pub x: f64,
+    /// y (m).
+    pub y: f64,
+    /// yaw (rad).
+    pub yaw: f64,
+}
+
+/// The four wheels and the base they move.
+#[derive(Debug, Clone)]
+pub struct Base {
+    params: WheelParams,
+    geometry: Mecanum,
+    /// Realised wheel speeds seen by the encoders (rad/s), before ripple.
+    omega: [f64; 4],
+    /// Realised wheel speeds including ripple (rad/s): what the encoders integrate.
+    omega_measured: [f64; 4],
+    /// Wheel angles (rad) as the encoders see them.
+    angle: [f64; 4],
+    /// Ground speeds of the wheels after slip (rad/s): what moves the base.
+    omega_ground: [f64; 4],
+    pose: BasePose,
+    /// World-frame base velocity (xdot, ydot, yawdot).
+    velocity_world: [f64; 3],
+    rng: Rng,
+}
+
+impl Base {
+    /// A base at `pose`, wheels at rest, noise drawn from `seed`.
+    pub fn new(params: WheelParams, geometry: Mecanum, pose: BasePose, seed: u64) -> Self {
+        Self {
+            params,
+            geometry,
+            omega: [0.0; 4],
+            omega_measured: [0.0; 4],
+            angle: [0.0; 4],
+            omega_ground: [0.0; 4],
+            pose,
+            velocity_world: [0.0; 3],
+            rng: Rng::seed_from_u64(seed),
+        }
+    }
+
+    /// Advances the wheels by `dt` towards `cmd` (rad/s, FL FR RL RR) and integrates the pose.
+    /// Non-finite commands are treated as zero.
+    #[allow(clippy::needless_range_loop)] // five per-wheel arrays indexed together
+    pub fn step(&mut self, cmd: &[f64; 4], dt: f64) {
+        let p = &self.params;
+        // Exact discretisation of the first-order lag over dt, then the acceleration limit.
+        let alpha = if p.time_constant > 0.0 {
+            1.0 - (-dt / p.time_constant).exp()
+        } else {
+            1.0
+        };
+        let max_dw = p.accel_limit * dt;
+        for i in 0..4 {
+            let c = if cmd[i].is_finite() { cmd[i] } else { 0.0 };
+            let dw = (alpha * (c - self.omega[i])).clamp(-max_dw, max_dw);
+            self.omega[i] += dw;
+            let ripple = if p.velocity_noise_std > 0.0 {
+                p.velocity_noise_std * self.rng.normal()
+            } else {
+                0.0
+            };
+            self.omega_measured[i] = self.omega[i] + ripple;
+            self.angle[i] += self.omega_measured[i] * dt;
+            let slip = if p.slip_mean > 0.0 || p.slip_std > 0.0 {
+                (p.slip_mean + p.slip_std * self.rng.normal()).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            self.omega_ground[i] = self.omega_measured[i] * (1.0 - slip);
+        }
+        let t = self.geometry.forward(&self.omega_ground);
+        // Midpoint yaw: second-order accurate for constant twist.
+        let yaw_mid = self.pose.yaw + 0.5 * t[2] * dt;
+        let (s, c) = yaw_mid.sin_cos();
+        let vx = c * t[0] - s * t[1];
+        let vy = s * t[0] + c * t[1];
+        self.velocity_world = [vx, vy, t[2]];
+        self.pose.x += vx * dt;
+        self.pose.y += vy * dt;
+        self.pose.yaw += t[2] * dt;
+    }
+
+    /// Ground-truth base pose in the world.
+    pub fn pose(&self) -> BasePose {
+        self.pose
+    }
+
+    /// Ground-truth world-frame base velocity (xdot, ydot, yawdot).
+    pub fn velocity_world(&self) -> [f64; 3] {
+        self.velocity_world
+    }
+
+    /// Realised wheel speeds (rad/s, FL FR RL RR) as the encoders see them (with ripple).
+    pub fn wheel_velocities(&self) -> [f64; 4] {
+        self.omega_measured
+    }
+
+    /// Lagged wheel speeds (rad/s) without ripple: the drives' velocity loop state.
+    pub fn wheel_velocities_ideal(&self) -> [f64; 4] {
+        self.omega
+    }
+
+    /// Wheel angles (rad) as integrated by the encoders (unquantized).
+    pub fn wheel_angles(&self) -> [f64; 4] {
+        self.angle
+    }
+
+    /// Encoder positions (counts, floor-quantized wheel angle).
+    pub fn encoder_counts(&self) -> [i64; 4] {
+        let k = self.params.counts_per_rev as f64 / core::f64::consts::TAU;
+        let mut c = [0i64; 4];
+        for (ci, a) in c.iter_mut().zip(self.angle.iter()) {
+            *ci = (a * k).floor() as i64;
+        }
+        c
+    }
+
+    /// Wheel parameters.
+    pub fn params(&self) -> &WheelParams {
+        &self.params
+    }
+
+    /// Mecanum geometry.
+    pub fn geometry(&self) -> &Mecanum {
+        &self.geometry
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inverse_then_forward_is_identity() {
+        let m = Mecanum::default();
+        let t = [0.3, -0.2, 0.7];
+        let back = m.forward(&m.inverse(&t));
+        for k in 0..3 {
+            assert!((back[k] - t[k]).abs() < 1e-12);
+        }
+    }
+}
