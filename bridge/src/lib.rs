@@ -1,6 +1,7 @@
 //! The onboard bridge: configuration, I/O, the control loop, safety.
 pub mod check;
 pub mod command;
+pub mod canopen_master;
 pub mod config;
 #[cfg(feature = "gpio")]
 pub mod gpio;

@@ -543,7 +543,7 @@ fn injected_heartbeat_stop_and_bus_silence() {
     assert!(b.read(0x6041, 0).is_ok(), "SDO still answers");
     b.d.set_heartbeat_stopped(false);
     b.tick(100);
-    assert!(b.heartbeats().len() >= n + 1);
+    assert!(b.heartbeats().len() > n);
     b.d.set_bus_silent(true);
     let n = b.log.len();
     b.tick(500);

@@ -1,0 +1,406 @@
+//! The CANopen master against four virtual drives (`sim::drive`) in-process: a frame exchange
+//! that behaves like one CAN bus (every frame reaches every other node, in order).
+
+use bridge::canopen_master::*;
+use protocol::can::cia402::State;
+use protocol::can::message::RawFrame;
+use protocol::can::NodeId;
+use sim::drive::{Drive, DriveConfig, MappingDefaults};
+use std::time::Duration;
+
+fn nodes() -> [NodeId; 4] {
+    [1, 2, 3, 4].map(|n| NodeId::new(n).unwrap())
+}
+
+struct Bus {
+    m: CanopenMaster<4>,
+    drives: Vec<Drive>,
+    t: Duration,
+    ticks: u64,
+    events: Vec<(Duration, MasterEvent)>,
+    frames: u64,
+    /// Frames from the drives with this id are lost on the way to the master.
+    drop_id: Option<u16>,
+}
+
+impl Bus {
+    fn new(mapping: MappingDefaults, cfg: MasterConfig<4>) -> Bus {
+        let drives = nodes()
+            .iter()
+            .map(|&n| {
+                let mut c = DriveConfig::new(n);
+                c.mapping = mapping;
+                Drive::new(c)
+            })
+            .collect();
+        Bus {
+            m: CanopenMaster::new(cfg),
+            drives,
+            t: Duration::ZERO,
+            ticks: 0,
+            events: vec![],
+            frames: 0,
+            drop_id: None,
+        }
+    }
+    fn product() -> Bus {
+        Bus::new(MappingDefaults::Product, MasterConfig::new(nodes()))
+    }
+    /// Deliver frames from the master to the drives and back until the bus is quiet.
+    fn deliver(&mut self, mut from_master: Vec<RawFrame>, mut from_drives: Vec<RawFrame>) {
+        for _ in 0..100 {
+            if from_master.is_empty() && from_drives.is_empty() {
+                return;
+            }
+            let mut next_drives = vec![];
+            for f in from_master.drain(..) {
+                self.frames += 1;
+                for d in &mut self.drives {
+                    next_drives.extend(d.on_frame(f.id, f.data(), self.t));
+                }
+            }
+            let mut next_master = vec![];
+            for f in from_drives.drain(..) {
+                self.frames += 1;
+                if Some(f.id) != self.drop_id {
+                    next_master.extend(self.m.on_frame(f.id, f.data(), self.t));
+                }
+                for d in &mut self.drives {
+                    next_drives.extend(d.on_frame(f.id, f.data(), self.t));
+                }
+            }
+            from_master = next_master;
+            from_drives = next_drives;
+        }
+        panic!("the bus never went quiet");
+    }
+    fn start(&mut self) {
+        let out = self.m.start(self.t).to_vec();
+        self.deliver(out, vec![]);
+    }
+    /// `n` loop ticks of 1 ms; a base cycle every 10th.
+    fn run(&mut self, n: usize) {
+        for _ in 0..n {
+            let mut from_drives = vec![];
+            for d in &mut self.drives {
+                from_drives.extend(d.tick(self.t, 0.001));
+            }
+            self.deliver(vec![], from_drives);
+            let mut out = self.m.tick(self.t).to_vec();
+            if self.ticks % 10 == 0 {
+                out.extend(self.m.cycle(self.t));
+            }
+            self.deliver(out, vec![]);
+            while let Some(e) = self.m.pop_event() {
+                self.events.push((self.t, e));
+            }
+            self.t += Duration::from_millis(1);
+            self.ticks += 1;
+        }
+    }
+    /// Run until `f` holds, at most `max_ms`; returns the time it took.
+    fn run_until(&mut self, max_ms: usize, f: impl Fn(&Bus) -> bool) -> Duration {
+        let t0 = self.t;
+        for _ in 0..max_ms {
+            if f(self) {
+                return self.t - t0;
+            }
+            self.run(1);
+        }
+        panic!(
+            "condition not reached in {max_ms} ms; events: {:#?}",
+            self.events
+        );
+    }
+    fn count(&self, p: impl Fn(&MasterEvent) -> bool) -> usize {
+        self.events.iter().filter(|(_, e)| p(e)).count()
+    }
+}
+
+fn enabled(b: &Bus) -> bool {
+    b.m.all_operation_enabled()
+        && b.drives
+            .iter()
+            .all(|d| d.state() == State::OperationEnabled)
+}
+
+#[test]
+fn boots_configures_and_reaches_operation_enabled() {
+    let mut b = Bus::product();
+    b.run(5); // the drives boot on their own first
+    b.start();
+    b.m.enable();
+    let t = b.run_until(2000, enabled);
+    println!("operation enabled after {t:?}, {} frames", b.frames);
+    assert_eq!(b.count(|e| matches!(e, MasterEvent::BootUp(_))), 4);
+    assert_eq!(b.count(|e| matches!(e, MasterEvent::Configured(_))), 4);
+    assert_eq!(b.count(|e| matches!(e, MasterEvent::Started)), 1);
+    for d in &b.drives {
+        assert_eq!(d.mode_of_operation(), 9);
+        assert_eq!(d.heartbeat_ms(), 20);
+        assert_eq!(d.nmt_state(), protocol::can::nmt::NmtState::Operational);
+    }
+    // the path is 402's: switch on disabled -> ready -> switched on -> operation enabled
+    let path: Vec<_> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::StateChanged { node, to, .. } if node.get() == 1 => *to,
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        path,
+        vec![
+            State::SwitchOnDisabled,
+            State::ReadyToSwitchOn,
+            State::SwitchedOn,
+            State::OperationEnabled
+        ]
+    );
+    assert!(b.m.first_fault().is_none());
+    assert_eq!(b.m.malformed_frames(), 0);
+}
+
+#[test]
+fn remaps_cia402_default_drives_and_follows_velocities() {
+    let mut b = Bus::new(MappingDefaults::Cia402, MasterConfig::new(nodes()));
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    let v = [10_000, -20_000, 30_000, -40_000];
+    b.m.set_target_velocities(v);
+    b.run(1000);
+    for (i, d) in b.drives.iter().enumerate() {
+        assert_eq!(d.target_velocity(), v[i]);
+        assert_eq!(d.velocity_actual(), v[i]);
+        assert_eq!(
+            b.m.drives()[i].velocity_actual,
+            v[i],
+            "master sees TPDO1 of node {}",
+            i + 1
+        );
+        // TPDO2 position is at most one base cycle old
+        let pos = b.m.drives()[i].position_actual as f64;
+        let truth = d.position_actual() as f64;
+        assert!(
+            (pos - truth).abs() <= (v[i].abs() as f64) * 0.011 + 1.0,
+            "{pos} vs {truth}"
+        );
+    }
+    assert!(b.m.drives().iter().all(|d| d.tpdo1_count > 90));
+}
+
+#[test]
+fn heartbeat_loss_is_detected_and_stops_the_base() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([50_000; 4]);
+    b.run(500);
+    b.drives[2].set_heartbeat_stopped(true);
+    let t = b.run_until(200, |b| b.m.first_fault().is_some());
+    println!("heartbeat loss detected after {t:?}");
+    // consumer 50 ms after the last heartbeat (sent every 20 ms): detection within 50..72 ms
+    assert!(t <= Duration::from_millis(72), "{t:?}");
+    assert_eq!(
+        b.m.first_fault(),
+        Some((nodes()[2], DriveFault::HeartbeatLost))
+    );
+    assert!(b.m.drives()[2].heartbeat_lost());
+    // every drive quick-stops and stands still
+    b.run(500);
+    for d in &b.drives {
+        assert_eq!(d.velocity_actual(), 0);
+        assert_ne!(d.state(), State::OperationEnabled);
+    }
+    // fault_reset does not clear a heartbeat that is still missing
+    assert!(!b.m.fault_reset());
+    b.drives[2].set_heartbeat_stopped(false);
+    b.run(50);
+    assert!(b.m.fault_reset());
+    b.run_until(1000, enabled);
+}
+
+#[test]
+fn bus_silence_is_a_heartbeat_loss() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.drives[0].set_bus_silent(true);
+    b.run_until(200, |b| {
+        b.m.first_fault() == Some((nodes()[0], DriveFault::HeartbeatLost))
+    });
+}
+
+#[test]
+fn emcy_is_decoded_latched_and_reset() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([20_000; 4]);
+    b.run(300);
+    b.drives[1].inject_fault(0x2310);
+    b.run_until(50, |b| b.m.first_fault().is_some());
+    let emcy = b
+        .events
+        .iter()
+        .find_map(|(_, e)| match e {
+            MasterEvent::Emcy { node, emcy } => Some((*node, *emcy)),
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(emcy.0, nodes()[1]);
+    assert_eq!(emcy.1.error_code, 0x2310);
+    assert_eq!(emcy.1.text(), "continuous over-current (motor side)");
+    assert_eq!(
+        b.m.first_fault(),
+        Some((nodes()[1], DriveFault::Emcy { error_code: 0x2310 }))
+    );
+    b.run(300);
+    assert_eq!(b.drives[1].state(), State::Fault);
+    for d in &b.drives {
+        assert_eq!(d.velocity_actual(), 0, "the whole base stops");
+    }
+    // on request: the two-step fault reset brings everything back
+    b.m.fault_reset();
+    let t = b.run_until(1000, enabled);
+    println!("back to operation enabled {t:?} after fault reset");
+    assert!(b
+        .events
+        .iter()
+        .any(|(_, e)| matches!(e, MasterEvent::Emcy { emcy, .. } if emcy.error_code == 0)));
+    b.run(1000);
+    assert_eq!(b.drives[1].velocity_actual(), 20_000);
+}
+
+#[test]
+fn quick_stop_and_resume() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([30_000; 4]);
+    b.run(500);
+    b.m.quick_stop();
+    b.run_until(100, |b| {
+        b.drives
+            .iter()
+            .all(|d| d.state() == State::QuickStopActive || d.state() == State::SwitchOnDisabled)
+    });
+    b.run(300);
+    assert!(b.drives.iter().all(|d| d.velocity_actual() == 0));
+    assert!(
+        b.m.first_fault().is_none(),
+        "a requested stop is not a fault"
+    );
+    b.m.enable();
+    b.run_until(1000, enabled);
+    assert!(
+        b.drives.iter().all(|d| d.target_velocity() == 0),
+        "targets were cleared by the stop"
+    );
+}
+
+#[test]
+fn boot_timeout_and_sdo_abort_fail_the_drive() {
+    let mut b = Bus::product();
+    b.drives[3].set_bus_silent(true);
+    b.start();
+    b.run(2100);
+    assert_eq!(
+        b.m.first_fault(),
+        Some((nodes()[3], DriveFault::BootTimeout))
+    );
+    assert_eq!(b.m.drives()[3].phase, DrivePhase::Failed);
+    assert!(!b.m.is_started(), "no NMT start without every drive");
+
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.mode_of_operation = 1; // profile position: the velocity drive refuses it
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
+    b.start();
+    b.run(100);
+    match b.m.first_fault() {
+        Some((
+            _,
+            DriveFault::SdoAbort {
+                index: 0x6060,
+                subindex: 0,
+                code,
+            },
+        )) => {
+            assert_eq!(code, protocol::can::sdo::AbortCode::InvalidValue)
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn unanswered_sdo_times_out_after_retries() {
+    let mut b = Bus::product();
+    b.drop_id = Some(0x582); // node 2's SDO answers are lost
+    b.start();
+    let t = b.run_until(1000, |b| b.m.first_fault().is_some());
+    // first request + 2 retries, each timing out after > 100 ms (checked every 1 ms tick)
+    assert!(
+        t > Duration::from_millis(300) && t <= Duration::from_millis(305),
+        "{t:?}"
+    );
+    match b.m.first_fault() {
+        Some((
+            n,
+            DriveFault::SdoTimeout {
+                index: 0x1017,
+                subindex: 0,
+            },
+        )) => assert_eq!(n, nodes()[1]),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(b.m.drives()[1].phase, DrivePhase::Failed);
+}
+
+#[test]
+fn config_sequence_is_the_cia301_remapping_procedure() {
+    let cfg = MasterConfig::new(nodes());
+    let n = nodes()[0];
+    let steps: Vec<_> = (0..).map_while(|i| config_step(&cfg, n, i)).collect();
+    // heartbeat, mode; RPDO1 and TPDO1: 5 + 2 entries; TPDO2: 5 + 1 entry; mode read-back
+    assert_eq!(steps.len(), 2 + 7 + 7 + 6 + 1);
+    // RPDO1: invalidate, clear, 2 entries, count, type, validate
+    let w = |index, subindex, data| ConfigOp::Write {
+        index,
+        subindex,
+        data,
+    };
+    use protocol::can::sdo::Expedited as E;
+    assert_eq!(steps[2], w(0x1400, 1, E::from_u32(0x8000_0201)));
+    assert_eq!(steps[3], w(0x1600, 0, E::from_u8(0)));
+    assert_eq!(steps[4], w(0x1600, 1, E::from_u32(0x6040_0010)));
+    assert_eq!(steps[5], w(0x1600, 2, E::from_u32(0x60FF_0020)));
+    assert_eq!(steps[6], w(0x1600, 0, E::from_u8(2)));
+    assert_eq!(steps[7], w(0x1400, 2, E::from_u8(0xFF)));
+    assert_eq!(steps[8], w(0x1400, 1, E::from_u32(0x201)));
+    assert_eq!(
+        *steps.last().unwrap(),
+        ConfigOp::Expect {
+            index: 0x6061,
+            subindex: 0,
+            value: 9
+        }
+    );
+}
+
+#[test]
+fn unknown_and_malformed_frames_are_counted() {
+    let mut m = CanopenMaster::new(MasterConfig::new(nodes()));
+    assert!(m.on_frame(0x100, &[1, 2, 3], Duration::ZERO).is_empty()); // TIME
+    assert!(m.on_frame(0x381, &[0; 8], Duration::ZERO).is_empty()); // TPDO3
+    assert!(m.on_frame(0x181, &[0; 3], Duration::ZERO).is_empty()); // short TPDO1
+    assert!(m.on_frame(0x701, &[0x42], Duration::ZERO).is_empty()); // bad NMT state
+    assert_eq!(m.unknown_frames(), 2);
+    assert_eq!(m.malformed_frames(), 2);
+    assert!(m.cycle(Duration::ZERO).is_empty(), "no PDOs before start");
+}
