@@ -141,6 +141,14 @@ fn interfaces(cfg: &Config, path: &Path, src: &str, r: &mut CheckReport) {
         }
     }
 
+    if let Err(e) = moca_lcm::Lcm::new(&cfg.lcm.url) {
+        r.problems.push(at(
+            path,
+            src,
+            "lcm.url",
+            &format!("liblcm cannot create an instance: {e}"),
+        ));
+    }
     if let Some(rest) = cfg.lcm.url.strip_prefix("udpm://") {
         let target = rest.split('?').next().unwrap_or("");
         let addr: std::net::SocketAddrV4 = target

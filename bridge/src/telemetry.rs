@@ -3,75 +3,39 @@
 //! control thread never waits on, and never allocates for, telemetry.
 //!
 //! When the publisher falls behind the queue fills up and the control thread
-//! drops the sample (counted in [`TelemetryProducer::dropped`]); it never blocks.
+//! drops the sample (counted in [`TelemetryProducer::dropped`]); it never
+//! blocks. The sample is the `moca.wholebody_status` message itself, so what
+//! the control thread records is exactly what MOCA_STATUS carries.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
+use std::time::Duration;
 
 use heapless::spsc::{Consumer, Producer, Queue};
+use protocol::lcm::moca::WholebodyStatus;
 
 /// Queue slots (a power of two; heapless keeps one slot free: 1023 usable).
 pub const QUEUE_LEN: usize = 1024;
 
-/// One tick's figures, fixed size, `Copy`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct TelemetrySample {
-    /// Monotonic time of the tick, µs.
-    pub t_us: u64,
-    /// Tick counter.
-    pub tick: u64,
-    /// q = (x, y, yaw, q1..q7).
-    pub q: [f64; 10],
-    /// dq.
-    pub dq: [f64; 10],
-    /// Arm torque command after limits, Nm.
-    pub tau_arm: [f64; 7],
-    /// Base velocity reference (world) vx, vy, wz.
-    pub base_velocity_ref: [f64; 3],
-    /// Wheel speed commands, rad/s (fl, fr, rl, rr).
-    pub wheel_speed_cmd: [f64; 4],
-    /// End-effector position (world), m.
-    pub ee_position: [f64; 3],
-    /// End-effector orientation (world), w x y z.
-    pub ee_quaternion_wxyz: [f64; 4],
-    /// Target position (world), m.
-    pub target_position: [f64; 3],
-    /// Target orientation (world), w x y z.
-    pub target_quaternion_wxyz: [f64; 4],
-    /// Mode index (clm 0, locomotion 1, manipulation 2, mlm 3) being blended to.
-    pub mode: u8,
-    /// Blend progress 0..1 of the current transition.
-    pub blend: f64,
-    /// sigma_min / sigma_max of the arm's translational Jacobian.
-    pub manipulability: f64,
-    /// Joint-limit index omega (eq. 34).
-    pub joint_limit_index: f64,
-    /// Mission phase index.
-    pub phase: u16,
-    /// Number of outputs clipped by a limit this tick.
-    pub limit_hits: u16,
-    /// A fault is latched.
-    pub faulted: bool,
-    /// Status received to command sent, µs.
-    pub latency_us: u32,
-}
+/// One tick's figures: the MOCA_STATUS message.
+pub type TelemetrySample = WholebodyStatus;
 
 /// The control thread's end.
-pub struct TelemetryProducer {
-    inner: Producer<'static, TelemetrySample, QUEUE_LEN>,
+pub struct TelemetryProducer<T: 'static = TelemetrySample> {
+    inner: Producer<'static, T, QUEUE_LEN>,
     dropped: Arc<AtomicU64>,
 }
 
 /// The publisher thread's end.
-pub struct TelemetryConsumer {
-    inner: Consumer<'static, TelemetrySample, QUEUE_LEN>,
+pub struct TelemetryConsumer<T: 'static = TelemetrySample> {
+    inner: Consumer<'static, T, QUEUE_LEN>,
     dropped: Arc<AtomicU64>,
 }
 
 /// Make a queue (allocated once, at start-up, and never freed: the two ends
 /// live as long as the process's threads).
-pub fn channel() -> (TelemetryProducer, TelemetryConsumer) {
-    let queue: &'static mut Queue<TelemetrySample, QUEUE_LEN> = Box::leak(Box::new(Queue::new()));
+pub fn channel<T>() -> (TelemetryProducer<T>, TelemetryConsumer<T>) {
+    let queue: &'static mut Queue<T, QUEUE_LEN> = Box::leak(Box::new(Queue::new()));
     let (p, c) = queue.split();
     let dropped = Arc::new(AtomicU64::new(0));
     (
@@ -83,9 +47,9 @@ pub fn channel() -> (TelemetryProducer, TelemetryConsumer) {
     )
 }
 
-impl TelemetryProducer {
+impl<T> TelemetryProducer<T> {
     /// Enqueue without waiting; a full queue drops the sample and returns false.
-    pub fn push(&mut self, sample: TelemetrySample) -> bool {
+    pub fn push(&mut self, sample: T) -> bool {
         match self.inner.enqueue(sample) {
             Ok(()) => true,
             Err(_) => {
@@ -101,9 +65,9 @@ impl TelemetryProducer {
     }
 }
 
-impl TelemetryConsumer {
+impl<T> TelemetryConsumer<T> {
     /// The oldest sample, if any.
-    pub fn pop(&mut self) -> Option<TelemetrySample> {
+    pub fn pop(&mut self) -> Option<T> {
         self.inner.dequeue()
     }
 
@@ -123,20 +87,80 @@ impl TelemetryConsumer {
     }
 }
 
+/// What the publisher did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct PublisherStats {
+    /// Samples taken from the queue.
+    pub received: u64,
+    /// Samples published.
+    pub published: u64,
+    /// Publishes that failed (liblcm refused the send).
+    pub failed: u64,
+    /// Samples the control thread dropped (queue full).
+    pub dropped: u64,
+}
+
+/// Spawn the (non-real-time) publisher: it drains the queue and publishes
+/// every `divider`-th sample on `channel` over a LCM instance of its own,
+/// until `stop` is set; then it drains what is left and returns its figures.
+/// `divider` 0 takes samples off the queue without publishing.
+pub fn spawn_publisher(
+    url: &str,
+    channel: &str,
+    mut rx: TelemetryConsumer<TelemetrySample>,
+    divider: u32,
+    stop: Arc<AtomicBool>,
+) -> Result<std::thread::JoinHandle<PublisherStats>, moca_lcm::Error> {
+    let lcm = moca_lcm::Lcm::new(url)?;
+    let chan = moca_lcm::Channel::new(channel)?;
+    let handle = std::thread::Builder::new()
+        .name("moca-telemetry".into())
+        .spawn(move || {
+            let mut buf = vec![0u8; WholebodyStatus::MAX_ENCODED_LEN];
+            let mut s = PublisherStats::default();
+            loop {
+                let stopping = stop.load(Ordering::Acquire);
+                let mut any = false;
+                while let Some(sample) = rx.pop() {
+                    any = true;
+                    s.received += 1;
+                    if divider > 0 && (s.received - 1) % divider as u64 == 0 {
+                        match lcm.publish_message(&chan, &sample, &mut buf) {
+                            Ok(_) => s.published += 1,
+                            Err(_) => s.failed += 1,
+                        }
+                    }
+                }
+                if stopping {
+                    s.dropped = rx.dropped();
+                    return s;
+                }
+                if !any {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+            }
+        })
+        .map_err(|_| moca_lcm::Error::Create {
+            url: format!("{url} (cannot spawn the telemetry thread)"),
+        })?;
+    Ok(handle)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::sync::Mutex;
 
     #[test]
     fn samples_cross_threads_in_order_without_loss_when_drained() {
-        let (mut p, mut c) = channel();
+        let (mut p, mut c) = channel::<(u64, [f64; 10])>();
         let n = 100_000u64;
         let consumer = std::thread::spawn(move || {
             let mut next = 0;
             while next < n {
-                if let Some(s) = c.pop() {
-                    assert_eq!(s.tick, next);
-                    assert_eq!(s.q[3], next as f64);
+                if let Some((tick, q)) = c.pop() {
+                    assert_eq!(tick, next);
+                    assert_eq!(q[3], next as f64);
                     next += 1;
                 } else {
                     std::thread::yield_now();
@@ -145,12 +169,9 @@ mod tests {
             c.dropped()
         });
         for i in 0..n {
-            let mut s = TelemetrySample {
-                tick: i,
-                ..Default::default()
-            };
-            s.q[3] = i as f64;
-            while !p.push(s) {
+            let mut q = [0.0; 10];
+            q[3] = i as f64;
+            while !p.push((i, q)) {
                 // The test retries; the control thread would drop instead.
                 std::thread::yield_now();
             }
@@ -161,19 +182,52 @@ mod tests {
 
     #[test]
     fn a_full_queue_drops_and_counts_instead_of_blocking() {
-        let (mut p, mut c) = channel();
+        let (mut p, mut c) = channel::<u64>();
         let cap = QUEUE_LEN - 1;
         for i in 0..cap as u64 {
-            assert!(p.push(TelemetrySample {
-                tick: i,
-                ..Default::default()
-            }));
+            assert!(p.push(i));
         }
-        assert!(!p.push(TelemetrySample::default()));
-        assert!(!p.push(TelemetrySample::default()));
+        assert!(!p.push(9999));
+        assert!(!p.push(9999));
         assert_eq!(p.dropped(), 2);
         assert_eq!(c.len(), cap);
-        assert_eq!(c.pop().unwrap().tick, 0);
-        assert!(p.push(TelemetrySample::default()));
+        assert_eq!(c.pop(), Some(0));
+        assert!(p.push(1));
+    }
+
+    #[test]
+    fn the_publisher_sends_every_nth_sample_over_lcm() {
+        // A port of its own, so parallel LCM tests do not cross.
+        let port = 17_000 + (std::process::id() % 1000) as u16;
+        let url = format!("udpm://239.255.76.67:{port}?ttl=0");
+        let got = Arc::new(Mutex::new(Vec::new()));
+        let mut sub = moca_lcm::Lcm::new(&url).unwrap();
+        let g = got.clone();
+        sub.subscribe_message::<WholebodyStatus, _>("TEST_MOCA_STATUS", move |m, _| {
+            g.lock().unwrap().push(m.expect("decodes").utime);
+        })
+        .unwrap();
+        let (mut tx, rx) = channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let h = spawn_publisher(&url, "TEST_MOCA_STATUS", rx, 10, stop.clone()).unwrap();
+        for i in 0..100 {
+            let s = WholebodyStatus {
+                utime: i,
+                ..Default::default()
+            };
+            assert!(tx.push(s));
+        }
+        let t0 = std::time::Instant::now();
+        while got.lock().unwrap().len() < 10 && t0.elapsed() < Duration::from_secs(5) {
+            sub.handle_timeout(Duration::from_millis(50)).unwrap();
+        }
+        stop.store(true, Ordering::Release);
+        let stats = h.join().unwrap();
+        assert_eq!(stats.received, 100);
+        assert_eq!(stats.published, 10);
+        assert_eq!(stats.failed, 0);
+        assert_eq!(stats.dropped, 0);
+        let got = got.lock().unwrap().clone();
+        assert_eq!(got, (0..10).map(|i| i * 10).collect::<Vec<_>>());
     }
 }
