@@ -10,6 +10,7 @@ pub mod model;
 
 // The weighted whole-body Cartesian impedance controller and its parts.
 pub mod base;
+pub mod controller;
 pub mod damping;
 pub mod impedance;
 pub mod limits;

@@ -12,9 +12,10 @@ use crate::wbc::{fm, Vector10, Vector7};
 use nalgebra::Vector3;
 
 /// The four motion modes of Table I.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Mode {
     /// Classical Loco-Manipulation: equal priority for base and arm.
+    #[default]
     Clm,
     /// Locomotion: CLM weights with a higher nullspace gain (Table II; the pure form does not exist).
     Locomotion,

@@ -12,7 +12,7 @@ fn v7(a: [f64; 7]) -> Vector7 {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(2000))]
+    #![proptest_config(ProptestConfig { cases: 2000, failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]
     fn arm_limits_hold(prev in prop::array::uniform7(-87.0f64..87.0),
