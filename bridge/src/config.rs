@@ -470,6 +470,24 @@ pub struct CanSection {
     pub sdo_timeout_ms: u32,
     /// Highest worst-case bus load allowed at the base cycle rate (0..1].
     pub max_bus_load: f64,
+    /// Retries of a timed-out SDO request before the drive is failed.
+    pub sdo_retries: u8,
+    /// Time from start to each drive's boot-up message, ms.
+    pub boot_timeout_ms: u32,
+    /// The drives' mode of operation (0x6060).
+    pub mode_of_operation: DriveMode,
+    /// Write the PDO mapping at start-up (off for drives that store theirs).
+    pub configure_pdo_mapping: bool,
+}
+
+/// CiA 402 velocity modes of operation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DriveMode {
+    /// 9: cyclic synchronous velocity (targets every SYNC).
+    CyclicSynchronousVelocity,
+    /// 3: profile velocity (the drive ramps itself).
+    ProfileVelocity,
 }
 
 impl Default for CanSection {
@@ -481,6 +499,10 @@ impl Default for CanSection {
             heartbeat_producer_ms: 20,
             sdo_timeout_ms: 100,
             max_bus_load: 0.5,
+            sdo_retries: 2,
+            boot_timeout_ms: 2000,
+            mode_of_operation: DriveMode::CyclicSynchronousVelocity,
+            configure_pdo_mapping: true,
         }
     }
 }
@@ -1114,6 +1136,9 @@ impl Config {
         if c.sdo_timeout_ms == 0 {
             e.push("can.sdo_timeout_ms", "must be > 0");
         }
+        if c.boot_timeout_ms == 0 {
+            e.push("can.boot_timeout_ms", "must be > 0");
+        }
         if !(c.max_bus_load > 0.0 && c.max_bus_load <= 1.0) {
             e.push(
                 "can.max_bus_load",
@@ -1396,6 +1421,36 @@ impl Config {
     }
 }
 
+impl Config {
+    /// The CANopen master's configuration for the four drives
+    /// (front left, front right, rear left, rear right). Call on a validated
+    /// configuration: node-ids are in 1..=127.
+    pub fn master_config(
+        &self,
+    ) -> Result<crate::canopen_master::MasterConfig<4>, protocol::can::Error> {
+        use protocol::can::NodeId;
+        let ids = self.base.node_ids.as_array();
+        let nodes = [
+            NodeId::new(ids[0])?,
+            NodeId::new(ids[1])?,
+            NodeId::new(ids[2])?,
+            NodeId::new(ids[3])?,
+        ];
+        let mut m = crate::canopen_master::MasterConfig::new(nodes);
+        m.heartbeat_producer_ms = self.can.heartbeat_producer_ms;
+        m.heartbeat_consumer_ms = self.watchdog.heartbeat_consumer_ms;
+        m.sdo_timeout_ms = self.can.sdo_timeout_ms;
+        m.sdo_retries = self.can.sdo_retries;
+        m.boot_timeout_ms = self.can.boot_timeout_ms;
+        m.mode_of_operation = match self.can.mode_of_operation {
+            DriveMode::CyclicSynchronousVelocity => protocol::can::od::MODE_CYCLIC_SYNC_VELOCITY,
+            DriveMode::ProfileVelocity => protocol::can::od::MODE_PROFILE_VELOCITY,
+        };
+        m.configure_pdo_mapping = self.can.configure_pdo_mapping;
+        Ok(m)
+    }
+}
+
 impl From<ModeName> for controller::modes::Mode {
     fn from(m: ModeName) -> Self {
         use controller::modes::Mode;
@@ -1564,6 +1619,28 @@ mod tests {
         assert_eq!(c.model_config(), controller::model::ModelConfig::default());
         let model = c.load_model().expect("the shipped URDF loads");
         assert_eq!(model.tcp_link.as_str(), controller::model::DEFAULT_TCP_LINK);
+    }
+
+    #[test]
+    fn master_config_follows_the_file() {
+        let c = parse(
+            "[can]\nheartbeat_producer_ms = 25\nmode_of_operation = \"profile_velocity\"\n\
+             [watchdog]\nheartbeat_consumer_ms = 80\n[base.node_ids]\nfront_left = 11\n\
+             front_right = 12\nrear_left = 13\nrear_right = 14\n",
+        )
+        .unwrap();
+        let m = c.master_config().unwrap();
+        assert_eq!(m.nodes.map(|n| n.get()), [11, 12, 13, 14]);
+        assert_eq!((m.heartbeat_producer_ms, m.heartbeat_consumer_ms), (25, 80));
+        assert_eq!(
+            m.mode_of_operation,
+            protocol::can::od::MODE_PROFILE_VELOCITY
+        );
+        let d = Config::default().master_config().unwrap();
+        assert_eq!(
+            d.mode_of_operation,
+            protocol::can::od::MODE_CYCLIC_SYNC_VELOCITY
+        );
     }
 
     #[test]

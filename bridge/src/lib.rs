@@ -1,7 +1,7 @@
 //! The onboard bridge: configuration, I/O, the control loop, safety.
+pub mod canopen_master;
 pub mod check;
 pub mod command;
-pub mod canopen_master;
 pub mod config;
 #[cfg(feature = "gpio")]
 pub mod gpio;
@@ -11,3 +11,4 @@ pub mod rt;
 pub mod safety;
 pub mod signals;
 pub mod telemetry;
+pub mod units;
