@@ -447,7 +447,7 @@ impl Default for BaseSection {
             ly: 0.2045,
             gear_ratio: 24.0,
             encoder_counts_per_rev: 4096,
-            velocity_unit: VelocityUnit::Rpm,
+            velocity_unit: VelocityUnit::CountsPerSecond,
             wheel_direction: [1, -1, 1, -1],
             node_ids: WheelNodeIds::default(),
         }
