@@ -87,7 +87,7 @@ impl Bus {
             }
             self.deliver(vec![], from_drives);
             let mut out = self.m.tick(self.t).to_vec();
-            if self.ticks % 10 == 0 {
+            if self.ticks.is_multiple_of(10) {
                 out.extend(self.m.cycle(self.t));
             }
             self.deliver(out, vec![]);
