@@ -7,6 +7,7 @@ pub mod config;
 pub mod gpio;
 pub mod inspect;
 pub mod mission;
+pub mod report;
 pub mod rt;
 pub mod safety;
 pub mod signals;
