@@ -20,7 +20,7 @@
 use crate::base::{
     external_base_torque, wheel_speeds, AdmittanceConfig, BaseAdmittance, MecanumGeometry,
 };
-use crate::damping::{double_diagonalization, DampingError, XI};
+use crate::damping::{double_diagonalization, double_diagonalization_warm, DampingError, XI};
 use crate::impedance::{pose_error, stiffness, K_ROT, K_TRA};
 use crate::kinematics::{arm_translational_jacobian, update as model_update, Data};
 use crate::limits::{limit_arm_torque, ArmLimits, BaseLimits, LimitFlags};
@@ -339,6 +339,7 @@ pub struct Controller {
     config: ControllerConfig,
     k: Matrix6<f64>,
     d: Matrix6<f64>,
+    damping_v: Option<Matrix6<f64>>,
     ws: WbcWorkspace,
     blend: ModeBlend,
     admittance: BaseAdmittance,
@@ -361,6 +362,7 @@ impl Controller {
             config,
             k,
             d,
+            damping_v: None,
             ws: WbcWorkspace::new(config.singularity),
             blend,
             admittance: BaseAdmittance::new(),
@@ -391,6 +393,7 @@ impl Controller {
     /// Back to rest: zero previous torque, base admittance at rest, settled in `mode`.
     pub fn reset(&mut self, mode: Mode) {
         self.prev_tau = Vector7::zeros();
+        self.damping_v = None;
         self.admittance.reset();
         self.blend = ModeBlend::new(mode);
         self.blend.steepness = self.config.sigmoid_steepness;
@@ -502,8 +505,17 @@ impl Controller {
 
         // Impedance.
         let mut damping_fallback = false;
-        match double_diagonalization(&self.ws.lambda, &self.k, &self.config.xi) {
-            Ok(design) => self.d = design.d,
+        // Warm-started from last tick's eigenvectors (same result, 1-2 Jacobi sweeps).
+        match double_diagonalization_warm(
+            &self.ws.lambda,
+            &self.k,
+            &self.config.xi,
+            self.damping_v.as_ref(),
+        ) {
+            Ok(design) => {
+                self.d = design.d;
+                self.damping_v = Some(design.v);
+            }
             Err(DampingError::InertiaNotPositiveDefinite)
             | Err(DampingError::StiffnessNotPositiveDefinite)
             | Err(DampingError::BadDampingRatio) => damping_fallback = true,

@@ -1,7 +1,7 @@
 //! Double diagonalization: D symmetric positive definite; Q Q^T = Lambda, Q K0 Q^T = K,
 //! and each mode gets damping ratio xi (Q^-1 D Q^-T = diag(2 xi sqrt(k0))).
 mod wbc_common;
-use controller::damping::{double_diagonalization, DampingError, XI};
+use controller::damping::{double_diagonalization, double_diagonalization_warm, DampingError, XI};
 use controller::impedance::default_stiffness;
 use nalgebra::{Matrix6, Vector6};
 use wbc_common::*;
@@ -91,4 +91,27 @@ fn bad_inputs_are_rejected() {
         double_diagonalization(&Matrix6::identity(), &k, &Vector6::repeat(f64::NAN)),
         Err(DampingError::BadDampingRatio)
     );
+}
+
+/// The warm start (from a previous design's eigenvectors) gives the same D as a cold start.
+#[test]
+fn warm_start_gives_the_same_design() {
+    let mut rng = Rng::new(21);
+    let xi = Vector6::repeat(XI);
+    let k = default_stiffness();
+    let mut lam = random_spd6(&mut rng, 0.05, 50.0);
+    let mut v = None;
+    for _ in 0..2000 {
+        let p = random_spd6(&mut rng, 1e-4, 1e-3);
+        lam += p; // small drift, as from one tick to the next
+        let cold = double_diagonalization(&lam, &k, &xi).unwrap();
+        let warm = double_diagonalization_warm(&lam, &k, &xi, v.as_ref()).unwrap();
+        assert!((cold.d - warm.d).norm() < 1e-11 * cold.d.norm());
+        v = Some(warm.v);
+    }
+    // Even from an unrelated start it converges to the same D.
+    let other = double_diagonalization(&random_spd6(&mut rng, 0.05, 50.0), &k, &xi).unwrap();
+    let warm = double_diagonalization_warm(&lam, &k, &xi, Some(&other.v)).unwrap();
+    let cold = double_diagonalization(&lam, &k, &xi).unwrap();
+    assert!((cold.d - warm.d).norm() < 1e-11 * cold.d.norm());
 }

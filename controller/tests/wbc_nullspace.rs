@@ -153,6 +153,8 @@ fn manipulability_matches_eigenvalues_of_j_jt() {
         let want = (lo.max(0.0) / hi).sqrt();
         let got = manipulability(&j);
         assert!((got - want).abs() < 1e-6, "{got} vs {want}");
+        let svd = manipulability_svd(&j);
+        assert!((got - svd).abs() < 1e-12, "Jacobi {got} vs SVD {svd}");
         assert!((0.0..=1.0).contains(&got));
     }
     assert_eq!(manipulability(&Matrix3x7::zeros()), 0.0);
