@@ -6,7 +6,8 @@
 //!
 //! Sequence per drive: NMT reset communication (all nodes) -> wait for the boot-up message ->
 //! expedited SDO configuration ([`config_step`]: producer heartbeat 0x1017, mode of operation
-//! 0x6060, the product's PDO mapping with the CiA 301 procedure, read-back of 0x6061) -> NMT start
+//! 0x6060, the product's PDO mapping with the CiA 301 procedure, the RPDO timeout 0x1400:05,
+//! read-back of 0x6061) -> NMT start
 //! once every drive is configured -> the CiA 402 path to operation enabled through RPDO1's
 //! controlword when enabling is requested -> velocity targets in operation enabled only.
 //! Heartbeat consumer: a drive whose heartbeat is older than the consumer time is lost. EMCY
@@ -50,6 +51,9 @@ pub struct MasterConfig<const N: usize> {
     pub mode_of_operation: i8,
     /// Write the product's PDO mapping (off for drives whose mapping is stored already).
     pub configure_pdo_mapping: bool,
+    /// RPDO timeout written to each drive's 0x1400:05, ms: a drive that hears no RPDO1 for
+    /// this long faults and stops (the master or its loop died). 0 leaves it unset.
+    pub rpdo_timeout_ms: u16,
 }
 
 impl<const N: usize> MasterConfig<N> {
@@ -63,6 +67,7 @@ impl<const N: usize> MasterConfig<N> {
             boot_timeout_ms: 2000,
             mode_of_operation: od::MODE_CYCLIC_SYNC_VELOCITY,
             configure_pdo_mapping: true,
+            rpdo_timeout_ms: 100,
         }
     }
 }
@@ -325,6 +330,13 @@ pub fn config_step<const N: usize>(cfg: &MasterConfig<N>, node: NodeId, i: u8) -
             push(w(comm, 2, Expedited::from_u8(ttype)));
             push(w(comm, 1, Expedited::from_u32(cob(base))));
         }
+    }
+    if cfg.rpdo_timeout_ms > 0 {
+        push(w(
+            od::RPDO1_COMMUNICATION,
+            5,
+            Expedited::from_u16(cfg.rpdo_timeout_ms),
+        ));
     }
     push(Some(ConfigOp::Expect {
         index: od::MODES_OF_OPERATION_DISPLAY,

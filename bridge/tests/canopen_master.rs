@@ -367,8 +367,17 @@ fn config_sequence_is_the_cia301_remapping_procedure() {
     let cfg = MasterConfig::new(nodes());
     let n = nodes()[0];
     let steps: Vec<_> = (0..).map_while(|i| config_step(&cfg, n, i)).collect();
-    // heartbeat, mode; RPDO1 and TPDO1: 5 + 2 entries; TPDO2: 5 + 1 entry; mode read-back
-    assert_eq!(steps.len(), 2 + 7 + 7 + 6 + 1);
+    // heartbeat, mode; RPDO1 and TPDO1: 5 + 2 entries; TPDO2: 5 + 1 entry; RPDO timeout;
+    // mode read-back
+    assert_eq!(steps.len(), 2 + 7 + 7 + 6 + 1 + 1);
+    assert_eq!(
+        steps[22],
+        ConfigOp::Write {
+            index: 0x1400,
+            subindex: 5,
+            data: protocol::can::sdo::Expedited::from_u16(100)
+        }
+    );
     // RPDO1: invalidate, clear, 2 entries, count, type, validate
     let w = |index, subindex, data| ConfigOp::Write {
         index,
@@ -403,4 +412,33 @@ fn unknown_and_malformed_frames_are_counted() {
     assert_eq!(m.unknown_frames(), 2);
     assert_eq!(m.malformed_frames(), 2);
     assert!(m.cycle(Duration::ZERO).is_empty(), "no PDOs before start");
+}
+
+#[test]
+fn drives_stop_when_the_master_stops_cycling() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([40_000; 4]);
+    b.run(1000);
+    assert!(b.drives.iter().all(|d| d.velocity_actual() == 40_000));
+    // the bridge's loop hangs: no more SYNC/RPDO (ticks go on, as drives' clocks do)
+    let t0 = b.t;
+    for _ in 0..150 {
+        let mut from_drives = vec![];
+        for d in &mut b.drives {
+            from_drives.extend(d.tick(b.t, 0.001));
+        }
+        b.deliver(vec![], from_drives);
+        b.t += Duration::from_millis(1);
+    }
+    for d in &b.drives {
+        assert_eq!(d.state(), State::Fault, "RPDO timeout after {:?}", b.t - t0);
+        assert_eq!(d.fault_code(), 0x8250);
+    }
+    assert!(matches!(
+        b.m.first_fault(),
+        Some((_, DriveFault::Emcy { error_code: 0x8250 }))
+    ));
 }

@@ -20,6 +20,9 @@
 //! - Wheel physics: first-order lag (time constant, default 50 ms) with an acceleration limit (the
 //!   lower of the physical limit and 0x6083 / 0x6084), integrated exactly over each tick; the
 //!   encoder quantizes the position (0x6064 = floor of counts); 0x606C is the rounded velocity.
+//! - RPDO timeout: with 0x1400:05 (event timer, ms) > 0, a powered drive in NMT operational that
+//!   receives no RPDO1 for longer than that (after the first one) faults with EMCY 0x8250 and
+//!   stops, instead of running on with the last target when the master dies.
 //! - Faults for tests: [`Drive::inject_fault`] (EMCY, fault reaction, fault), a stopped heartbeat,
 //!   bus silence (nothing received, nothing sent).
 //!
@@ -141,6 +144,8 @@ struct Rpdo {
     comm: PdoComm,
     map: PdoMap,
     pending: Option<RawFrame>,
+    /// Last reception, for the RPDO timeout (0x1400:05 event timer); armed by the first RPDO.
+    last_rx: Option<Duration>,
 }
 
 /// Direction a mapped object may go.
@@ -200,6 +205,7 @@ impl Drive {
                 comm: Self::comm(cob::RPDO1, &cfg, 0xFF),
                 map: PdoMap::new(&[]),
                 pending: None,
+                last_rx: None,
             },
             tpdo: [
                 Tpdo {
@@ -243,6 +249,7 @@ impl Drive {
             comm: Self::comm(cob::RPDO1, &cfg, 0xFF),
             map: PdoMap::new(&[]),
             pending: None,
+            last_rx: None,
         };
         self.tpdo[0].comm = Self::comm(cob::TPDO1, &cfg, 1);
         self.tpdo[1].comm = Self::comm(cob::TPDO2, &cfg, 1);
@@ -419,6 +426,21 @@ impl Drive {
             }
             _ => {}
         }
+        // RPDO timeout (CiA 301 event timer of an RPDO): the master stopped commanding; a drive
+        // that is powered faults (EMCY 0x8250) and stops rather than run on the last target.
+        let timer = self.rpdo1.comm.event_timer_ms;
+        if let Some(last) = self.rpdo1.last_rx {
+            let powered = matches!(self.state, State::OperationEnabled | State::QuickStopActive);
+            if timer > 0
+                && self.nmt == NmtState::Operational
+                && powered
+                && now.saturating_sub(last) > Duration::from_millis(timer as u64)
+            {
+                self.rpdo1.last_rx = None;
+                self.inject_fault(0x8250);
+                self.state = State::FaultReactionActive;
+            }
+        }
         if let Some(e) = self.pending_emcy.take() {
             let _ = out.push(RawFrame::from(Message::Emcy {
                 node: self.cfg.node,
@@ -525,6 +547,7 @@ impl Drive {
             self.rpdo_length_error(data.len(), out);
             return;
         }
+        self.rpdo1.last_rx = Some(self.now);
         if self.rpdo1.comm.transmission_type <= 240 {
             self.rpdo1.pending = RawFrame::new(id, data).ok();
         } else {
@@ -909,11 +932,11 @@ fn mappable(e: u32, dir: Dir) -> Option<()> {
 
 fn comm_read(c: &PdoComm, sub: u8, tx: bool) -> Result<Expedited, AbortCode> {
     match sub {
-        0 => Ok(Expedited::from_u8(if tx { 5 } else { 2 })),
+        0 => Ok(Expedited::from_u8(5)),
         1 => Ok(Expedited::from_u32(c.cob_id)),
         2 => Ok(Expedited::from_u8(c.transmission_type)),
         3 if tx => Ok(Expedited::from_u16(c.inhibit_100us)),
-        5 if tx => Ok(Expedited::from_u16(c.event_timer_ms)),
+        5 => Ok(Expedited::from_u16(c.event_timer_ms)),
         _ => Err(AbortCode::NoSubindex),
     }
 }

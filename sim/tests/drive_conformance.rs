@@ -589,3 +589,30 @@ fn reset_node_reboots_and_broadcast_nmt() {
     assert!(b.send_raw(0x601, &[1, 2, 3]).is_empty());
     assert!(b.send_raw(0x000, &[0x55, 0]).is_empty());
 }
+
+#[test]
+fn rpdo_timeout_faults_a_running_drive() {
+    let mut b = Bench::default();
+    assert_eq!(b.read(0x1400, 5).unwrap().as_u32(), 0, "off by default");
+    b.write(0x1400, 5, Expedited::from_u16(30)).unwrap();
+    b.enable_via_rpdo(0);
+    b.rpdo(0x0F, 40_000);
+    b.tick(25);
+    b.rpdo(0x0F, 40_000);
+    b.tick(25);
+    assert_eq!(
+        b.d.state(),
+        State::OperationEnabled,
+        "RPDOs every 25 ms keep it running"
+    );
+    let n0 = b.log.len();
+    b.tick(40); // no RPDO for 40 ms > 30 ms
+    assert_eq!(b.d.state(), State::Fault);
+    let emcy = b.log[n0..].iter().find_map(|(_, f)| match f.classify() {
+        Ok(Message::Emcy { emcy, .. }) => Some(emcy.error_code),
+        _ => None,
+    });
+    assert_eq!(emcy, Some(0x8250));
+    b.tick(500);
+    assert_eq!(b.d.velocity_actual(), 0);
+}
