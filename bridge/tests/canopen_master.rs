@@ -442,3 +442,48 @@ fn drives_stop_when_the_master_stops_cycling() {
         Some((_, DriveFault::Emcy { error_code: 0x8250 }))
     ));
 }
+
+#[test]
+fn random_frames_never_panic_the_master() {
+    // 200 000 random frames (identifiers biased to the drives') into a running master.
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    let mut s = 0x0F1E_2D3C_4B5A_6978u64;
+    let mut next = || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        s
+    };
+    let ids = [
+        0x181u16, 0x281, 0x581, 0x701, 0x081, 0x182, 0x702, 0x000, 0x080,
+    ];
+    for i in 0..200_000u32 {
+        let r = next();
+        let id = if r & 1 == 0 {
+            ids[(r >> 1) as usize % ids.len()]
+        } else {
+            ((r >> 8) & 0x7FF) as u16
+        };
+        let len = ((r >> 24) % 9) as usize;
+        let data = next().to_le_bytes();
+        let out = b.m.on_frame(id, &data[..len], b.t);
+        assert!(out.iter().all(|f| f.classify().is_ok()));
+        if i % 64 == 0 {
+            let out = b.m.tick(b.t);
+            assert!(out.iter().all(|f| f.classify().is_ok()));
+            let out = b.m.cycle(b.t);
+            assert!(out.iter().all(|f| f.classify().is_ok()));
+            b.t += Duration::from_millis(1);
+        }
+        while b.m.pop_event().is_some() {}
+    }
+    println!(
+        "master fuzz: 200000 frames, {} unknown, {} malformed",
+        b.m.unknown_frames(),
+        b.m.malformed_frames()
+    );
+    assert!(b.m.unknown_frames() > 0 && b.m.malformed_frames() > 0);
+}

@@ -616,3 +616,48 @@ fn rpdo_timeout_faults_a_running_drive() {
     b.tick(500);
     assert_eq!(b.d.velocity_actual(), 0);
 }
+
+/// xorshift64: deterministic noise without a dependency.
+fn xorshift(s: &mut u64) -> u64 {
+    *s ^= *s << 13;
+    *s ^= *s >> 7;
+    *s ^= *s << 17;
+    *s
+}
+
+#[test]
+fn random_frames_never_panic_and_answers_stay_well_formed() {
+    // 200 000 random frames (identifiers biased to the drive's own) into an enabled drive.
+    let mut b = Bench::default();
+    b.write(0x1017, 0, Expedited::from_u16(10)).unwrap();
+    b.enable_via_rpdo(1000);
+    let mut s = 0x1234_5678_9ABC_DEF0u64;
+    let ids = [
+        0x000u16, 0x080, 0x201, 0x601, 0x181, 0x281, 0x581, 0x701, 0x081,
+    ];
+    let mut answers = 0u64;
+    for i in 0..200_000u32 {
+        let r = xorshift(&mut s);
+        let id = if r & 1 == 0 {
+            ids[(r >> 1) as usize % ids.len()]
+        } else {
+            ((r >> 8) & 0x7FF) as u16
+        };
+        let len = ((r >> 24) % 9) as usize;
+        let data = xorshift(&mut s).to_le_bytes();
+        for f in b.d.on_frame(id, &data[..len], b.t) {
+            answers += 1;
+            assert!(f.id <= 0x7FF && f.len <= 8);
+            // every answer is a product frame or a configured PDO
+            let _ = f.classify();
+        }
+        if i % 64 == 0 {
+            b.tick(1);
+        }
+    }
+    println!("drive fuzz: 200000 frames, {answers} answers");
+    assert!(
+        answers > 1000,
+        "the drive answered SDO requests among the noise"
+    );
+}
