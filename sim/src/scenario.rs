@@ -72,6 +72,9 @@ pub struct ArmSection {
     /// Hard joint stops with reflex (keep true; false is a physics-test mode).
     #[serde(default = "default_true")]
     pub joint_limits: bool,
+    /// The base's acceleration and turning act on the arm (keep true).
+    #[serde(default = "default_true")]
+    pub base_inertial_effects: bool,
 }
 
 fn default_friction() -> [f64; 7] {
@@ -100,6 +103,7 @@ impl ArmSection {
             reflex_on_limit_violation: p.reflex_on_limit_violation,
             substeps: p.substeps,
             joint_limits: p.joint_limits,
+            base_inertial_effects: p.base_inertial_effects,
         }
     }
 
@@ -112,6 +116,7 @@ impl ArmSection {
             reflex_on_limit_violation: self.reflex_on_limit_violation,
             substeps: self.substeps,
             joint_limits: self.joint_limits,
+            base_inertial_effects: self.base_inertial_effects,
         }
     }
 }

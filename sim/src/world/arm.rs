@@ -4,7 +4,8 @@
 //! status figures libfranka reports.
 //!
 //! # Dynamics
-//! `M(q) ddq = tau_motor + tau_ext - C(q, dq) dq - g(q) - B dq`, with
+//! `M(q) ddq = tau_motor + tau_ext + tau_base - C(q, dq) dq - g(q) - B dq`
+//! (`tau_base`: the inertial forces of the moving base, see `world::inertial`), with
 //! `tau_motor = tau_cmd + g(q)` when gravity compensation is on (FCI: the
 //! commanded torque excludes gravity, the robot adds `g(q)` itself), so the two
 //! `g` cancel and the arm moves as if weightless under `tau_cmd`; with it off
@@ -203,6 +204,9 @@ pub struct ArmParams {
     /// Hard joint stops with reflex (true on the real arm). False: the joints pass
     /// through their limits freely (a physics-test mode, for energy checks).
     pub joint_limits: bool,
+    /// The base's acceleration and turning act on the arm's links (as on the real
+    /// robot). False: the arm's base is inertial.
+    pub base_inertial_effects: bool,
 }
 
 impl Default for ArmParams {
@@ -214,6 +218,7 @@ impl Default for ArmParams {
             reflex_on_limit_violation: false,
             substeps: 1,
             joint_limits: true,
+            base_inertial_effects: true,
         }
     }
 }

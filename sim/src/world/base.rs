@@ -18,6 +18,7 @@
 //! The arm does not push the base (the paper's assumption): the base moves only
 //! by its wheels.
 
+use super::inertial::BaseMotion;
 use super::rng::Rng;
 
 /// Wheel order FL, FR, RL, RR.
@@ -137,6 +138,9 @@ pub struct Base {
     pose: BasePose,
     /// World-frame base velocity (xdot, ydot, yawdot).
     velocity_world: [f64; 3],
+    /// World-frame velocity of the noise- and slip-free lagged wheel speeds.
+    smooth_velocity: [f64; 3],
+    motion: BaseMotion,
     rng: Rng,
 }
 
@@ -152,6 +156,8 @@ impl Base {
             omega_ground: [0.0; 4],
             pose,
             velocity_world: [0.0; 3],
+            smooth_velocity: [0.0; 3],
+            motion: BaseMotion::default(),
             rng: Rng::seed_from_u64(seed),
         }
     }
@@ -193,9 +199,29 @@ impl Base {
         let vx = c * t[0] - s * t[1];
         let vy = s * t[0] + c * t[1];
         self.velocity_world = [vx, vy, t[2]];
+        // The motion the arm feels: from the drives' lagged speeds without the
+        // velocity ripple and slip (the white ripple, differentiated at 1 kHz,
+        // would shake the arm with an unphysical tens of m/s^2; the ripple models
+        // odometry and ground noise, not forces).
+        let ts = self.geometry.forward(&self.omega);
+        let smooth = [c * ts[0] - s * ts[1], s * ts[0] + c * ts[1], ts[2]];
+        self.motion = BaseMotion {
+            accel: [
+                (smooth[0] - self.smooth_velocity[0]) / dt,
+                (smooth[1] - self.smooth_velocity[1]) / dt,
+            ],
+            yaw_rate: smooth[2],
+            yaw_accel: (smooth[2] - self.smooth_velocity[2]) / dt,
+        };
+        self.smooth_velocity = smooth;
         self.pose.x += vx * dt;
         self.pose.y += vy * dt;
         self.pose.yaw += t[2] * dt;
+    }
+
+    /// The base's (smooth) acceleration and turning over the last step, as the arm feels them.
+    pub fn motion(&self) -> BaseMotion {
+        self.motion
     }
 
     /// Ground-truth base pose in the world.

@@ -17,6 +17,7 @@
 pub mod arm;
 pub mod base;
 pub mod door;
+pub mod inertial;
 pub mod rng;
 
 use controller::kinematics::{update, Data};
@@ -278,6 +279,9 @@ impl World {
         let h = dt / n as f64;
         let (k, d) = (self.grasp.stiffness, self.grasp.damping);
         for _ in 0..n {
+            // The base moves by its wheels alone; its motion over this sub-step
+            // shakes the arm (see `inertial`).
+            self.base.step(wheel_cmd, h);
             // Coupling force at the current state (the model data is current).
             let p = self.tcp();
             let v = [self.ee_twist[0], self.ee_twist[1], self.ee_twist[2]];
@@ -301,6 +305,14 @@ impl World {
             match tau {
                 Some(tau) => {
                     let mut tau_net = tau + tau_ext - self.data.coriolis_arm;
+                    if self.arm.params.base_inertial_effects {
+                        tau_net += inertial::base_inertial_torque(
+                            &self.model,
+                            &self.data,
+                            &self.base.motion(),
+                            &self.arm.dq,
+                        );
+                    }
                     if !self.arm.params.gravity_compensation {
                         tau_net -= g;
                     }
@@ -345,7 +357,6 @@ impl World {
             } else {
                 self.door.step(0.0, h);
             }
-            self.base.step(wheel_cmd, h);
             if tau.is_some() {
                 self.arm
                     .enforce_limits(&self.model.q_min, &self.model.q_max, &self.model.dq_max);
