@@ -2,7 +2,7 @@
 //! socket (the `socketcan` crate). The caller owns the clock: call [`CanEndpoint::step`] once per
 //! sim tick.
 
-use crate::drive::{Drive, DriveConfig};
+use crate::drive::{Drive, DriveSet};
 use protocol::can::frame::{raw_from_frame, raw_to_frame};
 use protocol::can::message::RawFrame;
 use protocol::can::NodeId;
@@ -69,7 +69,7 @@ pub struct EndpointStats {
 pub struct CanEndpoint {
     name: String,
     socket: CanSocket,
-    drives: Vec<Drive>,
+    drives: DriveSet,
     stats: EndpointStats,
 }
 
@@ -95,13 +95,7 @@ fn open_error(name: &str, e: io::Error) -> EndpointError {
 impl CanEndpoint {
     /// Open `ifname` with drives at `nodes` (default configuration each).
     pub fn open_nodes(ifname: &str, nodes: &[NodeId]) -> Result<CanEndpoint, EndpointError> {
-        Self::open(
-            ifname,
-            nodes
-                .iter()
-                .map(|&n| Drive::new(DriveConfig::new(n)))
-                .collect(),
-        )
+        Self::open(ifname, DriveSet::with_nodes(nodes).drives().to_vec())
     }
 
     /// Open `ifname` with these drives. The interface must exist; the error says how to create it.
@@ -122,16 +116,16 @@ impl CanEndpoint {
         Ok(CanEndpoint {
             name: ifname.into(),
             socket,
-            drives,
+            drives: DriveSet::new(drives),
             stats: EndpointStats::default(),
         })
     }
 
     pub fn drives(&self) -> &[Drive] {
-        &self.drives
+        self.drives.drives()
     }
     pub fn drives_mut(&mut self) -> &mut [Drive] {
-        &mut self.drives
+        self.drives.drives_mut()
     }
     pub fn stats(&self) -> EndpointStats {
         self.stats
@@ -151,9 +145,7 @@ impl CanEndpoint {
                     match raw {
                         Some(raw) => {
                             self.stats.rx += 1;
-                            for d in &mut self.drives {
-                                out.extend(d.on_frame(raw.id, raw.data(), now));
-                            }
+                            self.drives.on_frame(raw.id, raw.data(), now, &mut out);
                         }
                         None => self.stats.rx_ignored += 1,
                     }
@@ -169,9 +161,7 @@ impl CanEndpoint {
                 }
             }
         }
-        for d in &mut self.drives {
-            out.extend(d.tick(now, dt));
-        }
+        self.drives.tick(now, dt, &mut out);
         for raw in out {
             self.send(&raw)?;
         }

@@ -70,6 +70,11 @@ pub struct DriveConfig {
     /// Default of 0x6083 and 0x6084, counts/s^2 (default 300 000).
     pub profile_accel: u32,
     pub mapping: MappingDefaults,
+    /// Standard deviation of the noise on the measured velocity 0x606C, counts/s (default 0).
+    /// Gaussian, one sample per tick, from a xorshift generator seeded with `noise_seed`, so a
+    /// run is reproducible. The true wheel velocity and the encoder position are not affected.
+    pub velocity_noise: f64,
+    pub noise_seed: u64,
 }
 
 impl DriveConfig {
@@ -83,6 +88,8 @@ impl DriveConfig {
             heartbeat_ms: 0,
             profile_accel: 300_000,
             mapping: MappingDefaults::Product,
+            velocity_noise: 0.0,
+            noise_seed: 0x9E37_79B9_7F4A_7C15,
         }
     }
     /// Counts/s per wheel rad/s.
@@ -177,6 +184,8 @@ pub struct Drive {
     // physics, in counts and counts/s
     velocity: f64,
     position: f64,
+    velocity_noise_sample: f64,
+    rng: u64,
     // faults for tests
     heartbeat_stopped: bool,
     silent: bool,
@@ -223,6 +232,8 @@ impl Drive {
             ],
             velocity: 0.0,
             position: 0.0,
+            velocity_noise_sample: 0.0,
+            rng: seed_rng(cfg.noise_seed),
             heartbeat_stopped: false,
             silent: false,
             pending_emcy: None,
@@ -325,9 +336,9 @@ impl Drive {
     pub fn heartbeat_ms(&self) -> u16 {
         self.heartbeat_ms
     }
-    /// 0x606C: the velocity rounded to counts/s.
+    /// 0x606C: the measured velocity (true velocity plus the configured noise), rounded to counts/s.
     pub fn velocity_actual(&self) -> i32 {
-        self.velocity
+        (self.velocity + self.velocity_noise_sample)
             .round()
             .clamp(i32::MIN as f64, i32::MAX as f64) as i32
     }
@@ -640,6 +651,21 @@ impl Drive {
         };
         self.position += 0.5 * (v0 + new_v) * dt;
         self.velocity = new_v;
+        if self.cfg.velocity_noise > 0.0 {
+            self.velocity_noise_sample = self.cfg.velocity_noise * self.gaussian();
+        }
+    }
+
+    /// A standard normal sample (Box-Muller over xorshift64): deterministic for a seed.
+    fn gaussian(&mut self) -> f64 {
+        let mut uniform = || {
+            self.rng ^= self.rng << 13;
+            self.rng ^= self.rng >> 7;
+            self.rng ^= self.rng << 17;
+            ((self.rng >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let (u1, u2) = (uniform(), uniform());
+        (-2.0 * u1.ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
     }
 
     // ---- object dictionary ----
@@ -894,6 +920,19 @@ impl Drive {
     }
 }
 
+/// A non-zero xorshift state from any seed (splitmix64's finaliser).
+fn seed_rng(seed: u64) -> u64 {
+    let mut z = seed.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    if z == 0 {
+        1
+    } else {
+        z
+    }
+}
+
 fn ramp_to_zero(v: f64, max_dv: f64) -> f64 {
     if v.abs() <= max_dv {
         0.0
@@ -946,5 +985,57 @@ fn map_read(m: &PdoMap, sub: u8) -> Result<Expedited, AbortCode> {
         0 => Ok(Expedited::from_u8(m.count)),
         1..=8 => Ok(Expedited::from_u32(m.entries[sub as usize - 1])),
         _ => Err(AbortCode::NoSubindex),
+    }
+}
+
+/// Several drives on one in-process bus (no CAN, no I/O): a frame goes to every drive, and what
+/// they answer is appended to `out`. Drives do not listen to each other's frames (none of their
+/// objects reacts to another drive's), so those need no loop-back. Used by [`crate::can_endpoint`]
+/// and by in-process runs (a CANopen master and the drives in one process).
+#[derive(Debug, Clone)]
+pub struct DriveSet {
+    drives: std::vec::Vec<Drive>,
+}
+
+impl DriveSet {
+    pub fn new(drives: std::vec::Vec<Drive>) -> DriveSet {
+        DriveSet { drives }
+    }
+    /// Drives with the default configuration at these node-ids.
+    pub fn with_nodes(nodes: &[NodeId]) -> DriveSet {
+        DriveSet::new(
+            nodes
+                .iter()
+                .map(|&n| Drive::new(DriveConfig::new(n)))
+                .collect(),
+        )
+    }
+    pub fn drives(&self) -> &[Drive] {
+        &self.drives
+    }
+    pub fn drives_mut(&mut self) -> &mut [Drive] {
+        &mut self.drives
+    }
+    /// The drive with this node-id.
+    pub fn drive_mut(&mut self, node: NodeId) -> Option<&mut Drive> {
+        self.drives.iter_mut().find(|d| d.node() == node)
+    }
+    /// A frame on the bus at `now`: every drive sees it; answers are appended to `out`.
+    pub fn on_frame(
+        &mut self,
+        id: u16,
+        data: &[u8],
+        now: Duration,
+        out: &mut std::vec::Vec<RawFrame>,
+    ) {
+        for d in &mut self.drives {
+            out.extend(d.on_frame(id, data, now));
+        }
+    }
+    /// Time passes for every drive; what they send is appended to `out`.
+    pub fn tick(&mut self, now: Duration, dt: f64, out: &mut std::vec::Vec<RawFrame>) {
+        for d in &mut self.drives {
+            out.extend(d.tick(now, dt));
+        }
     }
 }

@@ -661,3 +661,70 @@ fn random_frames_never_panic_and_answers_stay_well_formed() {
         "the drive answered SDO requests among the noise"
     );
 }
+
+fn noisy_run(seed: u64) -> Vec<i32> {
+    let mut cfg = DriveConfig::new(node());
+    cfg.velocity_noise = 100.0;
+    cfg.noise_seed = seed;
+    let mut b = Bench::new(cfg);
+    b.enable_via_rpdo(10_000);
+    b.tick(1500); // settled
+    let mut v = vec![];
+    for _ in 0..5000 {
+        b.tick(1);
+        v.push(b.d.velocity_actual());
+    }
+    assert!(
+        (b.d.wheel_velocity() * DriveConfig::new(node()).counts_per_wheel_rad() - 10_000.0).abs()
+            < 1e-6,
+        "truth is noise-free"
+    );
+    v
+}
+
+#[test]
+fn seeded_velocity_noise_has_the_configured_statistics() {
+    let v = noisy_run(42);
+    let n = v.len() as f64;
+    let mean = v.iter().map(|&x| x as f64).sum::<f64>() / n;
+    let sd = (v.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    // mean within 5 standard errors, sd within 5 %
+    assert!(
+        (mean - 10_000.0).abs() < 5.0 * 100.0 / n.sqrt(),
+        "mean {mean}"
+    );
+    assert!((sd - 100.0).abs() < 5.0, "sd {sd}");
+    assert!(v == noisy_run(42), "same seed, same run");
+    assert!(v != noisy_run(43), "another seed, another run");
+}
+
+#[test]
+fn drive_set_fans_frames_out() {
+    use sim::drive::DriveSet;
+    let ids: Vec<NodeId> = (1..=4).map(|n| NodeId::new(n).unwrap()).collect();
+    let mut set = DriveSet::with_nodes(&ids);
+    let mut out = vec![];
+    set.tick(Duration::ZERO, 0.001, &mut out);
+    assert_eq!(out.len(), 4, "four boot-up messages");
+    out.clear();
+    let upload = RawFrame::from(Message::SdoRequest {
+        node: ids[2],
+        sdo: SdoRequest::Upload {
+            index: 0x6041,
+            subindex: 0,
+        },
+    });
+    set.on_frame(upload.id, upload.data(), Duration::ZERO, &mut out);
+    assert_eq!(out.len(), 1);
+    assert_eq!(out[0].id, 0x583);
+    let start = RawFrame::from(Message::Nmt(NmtRepr {
+        command: NmtCommand::Start,
+        target: NmtTarget::All,
+    }));
+    set.on_frame(start.id, start.data(), Duration::ZERO, &mut out);
+    assert!(set
+        .drives()
+        .iter()
+        .all(|d| d.nmt_state() == NmtState::Operational));
+    assert!(set.drive_mut(ids[3]).is_some());
+}
