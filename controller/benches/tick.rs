@@ -1,8 +1,9 @@
 //! Controller timing. Two parts:
-//! 1. a per-call sampler printing median and p99 (and max) over 20 000 single calls, for
-//!    the model update alone, each component, and the full tick in each mode and in a
-//!    transition (criterion reports means/medians, not p99);
-//! 2. criterion groups for the same calls.
+//! - a per-call sampler printing median and p99 (and max) over 20 000 single calls, for
+//!   the model update alone, each component, and the full tick in each mode and in a
+//!   transition (criterion reports means/medians, not p99);
+//! - criterion groups for the same calls.
+//!
 //! Run: `cargo bench -p controller --bench tick` (add `-- --quick` for a short run,
 //! or `-- percentiles` to print only part 1).
 use controller::controller::{Controller, ControllerConfig, ControllerInput};

@@ -307,6 +307,21 @@ pub struct ControllerOutput {
     pub status: Status,
 }
 
+/// What [`Controller::evaluate`] is asked for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvaluationRequest {
+    /// Configuration (x, y, yaw, q1..q7).
+    pub q: Vector10,
+    /// Velocity.
+    pub dq: Vector10,
+    /// Mode whose weights are used.
+    pub mode: Mode,
+    /// Target pose (None: F_c = 0).
+    pub target: Option<Isometry3<f64>>,
+    /// tau_0 to use (None: computed as on the tick path).
+    pub tau0: Option<Vector10>,
+}
+
 /// Everything the WBC computes at one configuration for one mode (for inspection tools
 /// such as `moca inspect`; not on the tick path).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -621,12 +636,10 @@ impl Controller {
         &mut self,
         model: &Model,
         data: &mut Data,
-        q: &Vector10,
-        dq: &Vector10,
-        mode: Mode,
-        target: Option<&Isometry3<f64>>,
-        tau0: Option<&Vector10>,
+        req: &EvaluationRequest,
     ) -> Result<Evaluation, WbcError> {
+        let (q, dq, mode) = (&req.q, &req.dq, req.mode);
+        let (target, tau0) = (req.target.as_ref(), req.tau0.as_ref());
         if !q.iter().chain(dq.iter()).all(|x| x.is_finite()) {
             return Err(WbcError::Singular);
         }

@@ -235,9 +235,7 @@ impl ModeBlend {
 
     /// Current blend factor s.
     pub fn s(&self) -> f64 {
-        if self.settled() {
-            1.0
-        } else if self.duration <= 0.0 {
+        if self.settled() || self.duration <= 0.0 {
             1.0
         } else {
             sigmoid(self.elapsed / self.duration, self.steepness)

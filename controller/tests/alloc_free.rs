@@ -62,7 +62,7 @@ fn ten_thousand_ticks_allocate_nothing() {
         UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.1, 0.2)) * data.ee_pose.rotation,
     );
     let modes = [Mode::Locomotion, Mode::Manipulation, Mode::Mlm, Mode::Clm];
-    let mut run = |c: &mut Controller, data: &mut Data, k: usize| {
+    let run = |c: &mut Controller, data: &mut Data, k: usize| {
         let mut q = q0;
         let t = k as f64 * 1e-3;
         for i in 3..10 {

@@ -281,8 +281,10 @@ proptest! {
                                     far in 0.0f64..2.0, ticks in 20usize..120) {
         let model = Model::moca_default();
         let mut data = Data::new(&model);
-        let mut cfg = ControllerConfig::default();
-        cfg.base_limits = BaseLimits { v_max: 0.5, w_max: 0.5, a_max: 0.8, alpha_max: 1.5 };
+        let cfg = ControllerConfig {
+            base_limits: BaseLimits { v_max: 0.5, w_max: 0.5, a_max: 0.8, alpha_max: 1.5 },
+            ..ControllerConfig::default()
+        };
         let mut c = Controller::new(&model, cfg).unwrap();
         c.reset(Mode::ALL[mode_i]);
         let mut rng = TestRng::new(seed);
@@ -311,4 +313,107 @@ proptest! {
             prev_vb = v;
         }
     }
+}
+
+/// At q_r = 0 (arm stretched straight up, joints 1, 3, 5, 7 aligned) the whole-body
+/// Jacobian loses rank (no wx): the controller reports `singular`, stays finite and
+/// within limits.
+#[test]
+fn singular_configuration_is_reported_and_stays_finite() {
+    let model = Model::moca_default();
+    let mut data = Data::new(&model);
+    let mut c = Controller::new(&model, ControllerConfig::default()).unwrap();
+    c.reset(Mode::Clm);
+    let q = Vector10::zeros();
+    model_update(&model, &mut data, &q, &Vector10::zeros());
+    let target = offset_target(
+        &data.ee_pose,
+        Vector3::new(0.05, 0.05, -0.05),
+        Vector3::new(0.2, 0.0, 0.0),
+    );
+    let mut out = ControllerOutput::default();
+    for _ in 0..100 {
+        out = c.update(
+            &model,
+            &mut data,
+            &ControllerInput::new(q, target, Mode::Clm),
+            1e-3,
+        );
+        assert_eq!(out.status, Status::Ok);
+        assert!(out.tau_arm.iter().all(|x| x.is_finite()));
+        assert!(out.base_velocity_world.iter().all(|x| x.is_finite()));
+    }
+    assert!(
+        out.telemetry.singular,
+        "pivot ratio {}",
+        out.telemetry.pivot_ratio
+    );
+    // A regular pose is not flagged.
+    let q = q_home();
+    model_update(&model, &mut data, &q, &Vector10::zeros());
+    let hold = data.ee_pose;
+    let out = c.update(
+        &model,
+        &mut data,
+        &ControllerInput::new(q, hold, Mode::Clm),
+        1e-3,
+    );
+    assert!(
+        !out.telemetry.singular,
+        "pivot ratio {}",
+        out.telemetry.pivot_ratio
+    );
+}
+
+/// `evaluate` (for `moca inspect`): CLM's tau_task is exactly J^T F_c (24), its projector
+/// is the general (12), and a given tau_0 is used as given.
+#[test]
+fn evaluate_matches_the_reference_forms() {
+    use controller::wbc::{tau_null, tau_task_clm_limit, weighted_projector_general};
+    let model = Model::moca_default();
+    let mut data = Data::new(&model);
+    let mut c = Controller::new(&model, ControllerConfig::default()).unwrap();
+    let q = q_home();
+    model_update(&model, &mut data, &q, &Vector10::zeros());
+    let target = offset_target(
+        &data.ee_pose,
+        Vector3::new(0.05, 0.0, 0.02),
+        Vector3::new(0.0, 0.1, 0.0),
+    );
+    let tau0 = Vector10::from_fn(|i, _| 0.01 * i as f64);
+    for mode in Mode::ALL {
+        let req = EvaluationRequest {
+            q,
+            dq: Vector10::zeros(),
+            mode,
+            target: Some(target),
+            tau0: Some(tau0),
+        };
+        let ev = c.evaluate(&model, &mut data, &req).unwrap();
+        let p = c.config().modes.get(mode);
+        let mv = c.config().admittance.m_v;
+        let pg =
+            weighted_projector_general(&data.jacobian, &mv, &data.mass_arm, &p.s_v_null, &p.s_r)
+                .unwrap();
+        assert!((ev.projector - pg).norm() < 1e-9 * pg.norm());
+        assert_eq!(ev.tau0, tau0);
+        let tn = tau_null(&pg, &p.k_n, &tau0);
+        assert!((ev.tau_null - tn).norm() < 1e-9 * tn.norm().max(1e-12));
+        assert!((ev.tau - ev.tau_task - ev.tau_null).norm() < 1e-12);
+        if mode == Mode::Clm {
+            let t = tau_task_clm_limit(&data.jacobian, &ev.wrench);
+            assert!((ev.tau_task - t).norm() < 1e-9 * t.norm());
+        }
+        assert!(ev.wrench.norm() > 1.0);
+    }
+    let req = EvaluationRequest {
+        q,
+        dq: Vector10::zeros(),
+        mode: Mode::Clm,
+        target: None,
+        tau0: None,
+    };
+    let ev = c.evaluate(&model, &mut data, &req).unwrap();
+    assert_eq!(ev.wrench, nalgebra::Vector6::zeros());
+    assert_eq!(ev.tau_task, Vector10::zeros());
 }

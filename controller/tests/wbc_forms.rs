@@ -3,7 +3,7 @@
 mod wbc_common;
 use controller::modes::{Mode, ModeParams};
 use controller::wbc::*;
-use nalgebra::{Cholesky, Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use wbc_common::*;
 
 fn rel_mat<const R: usize, const C: usize>(

@@ -38,8 +38,8 @@ fn fk_arm(q: &Vector7) -> (Matrix3<f64>, Vector3<f64>) {
     for i in 0..7 {
         let (xyz, rpy) = JOINTS[i];
         p += r * Vector3::from(xyz);
-        r = r * Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).into_inner();
-        r = r * Rotation3::from_axis_angle(&Vector3::z_axis(), q[i]).into_inner();
+        r *= Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).into_inner();
+        r *= Rotation3::from_axis_angle(&Vector3::z_axis(), q[i]).into_inner();
     }
     p += r * Vector3::new(0.0, 0.0, TCP_Z);
     (r, p)
@@ -108,7 +108,8 @@ fn joint_limit_index_gradient_matches_finite_differences() {
         let q = random_q(&mut rng);
         let g = joint_limit_index_gradient(&q, &lo, &hi);
         let w = joint_limit_index(&q, &lo, &hi);
-        assert!(w <= 0.0 && w >= -1.0 / 14.0 * 7.0 * 0.25 - 1e-12);
+        // Inside the limits every term is at most (1/2)^2: omega in [-1/8, 0].
+        assert!((-0.125 - 1e-12..=0.0).contains(&w));
         for i in 0..7 {
             let h = 1e-6;
             let mut qp = q;
