@@ -11,9 +11,16 @@ use sim::world::{ArmCommand, World};
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    // Only this test's thread counts (the test harness allocates on its own threads).
+    static WATCHED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        if WATCHED.with(|w| w.get()) {
+            ALLOCS.fetch_add(1, Ordering::SeqCst);
+        }
         System.alloc(l)
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
@@ -36,6 +43,7 @@ fn step_does_not_allocate() {
     sc.arm.substeps = 2;
     let mut w = World::new(Model::moca_default(), &sc).unwrap();
     let cmd = ArmCommand { tau: [0.2; 7] };
+    WATCHED.with(|w| w.set(true));
     let before = ALLOCS.load(Ordering::SeqCst);
     w.grasp().unwrap();
     for _ in 0..500 {

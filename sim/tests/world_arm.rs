@@ -402,6 +402,12 @@ fn torque_and_rate_violations_are_reported_and_saturated() {
 #[test]
 fn missed_commands_lower_the_success_rate() {
     let mut w = world(ArmSection::at(Q0));
+    // Before the first command the arm is idle and stays so on missed ticks.
+    w.step_missed(&[0.0; 4], DT).unwrap();
+    assert_eq!(w.arm_status().robot_mode, RobotMode::Idle);
+    w.step(&ArmCommand::default(), &[0.0; 4], DT).unwrap();
+    assert_eq!(w.arm_status().robot_mode, RobotMode::Move);
+    let mut w = world(ArmSection::at(Q0));
     let cmd = ArmCommand { tau: [0.3; 7] };
     for _ in 0..90 {
         w.step(&cmd, &[0.0; 4], DT).unwrap();

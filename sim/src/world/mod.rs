@@ -255,26 +255,31 @@ impl World {
         }
         self.arm.success.record(true);
         self.last_cmd = *cmd;
-        self.advance(cmd, wheel_cmd, dt);
+        self.advance(cmd, true, wheel_cmd, dt);
         Ok(())
     }
 
     /// One tick whose arm command did not arrive in time: the previous command is
-    /// applied again (as FCI does) and the success rate drops.
+    /// applied again (as FCI does) and the success rate drops. While the arm is
+    /// idle (no command yet, or just recovered) it stays idle and held.
     pub fn step_missed(&mut self, wheel_cmd: &[f64; 4], dt: f64) -> Result<(), StepError> {
         if !(dt.is_finite() && dt > 0.0) {
             return Err(StepError::InvalidTimeStep(dt));
         }
         self.arm.success.record(false);
         let cmd = self.last_cmd;
-        self.advance(&cmd, wheel_cmd, dt);
+        self.advance(&cmd, false, wheel_cmd, dt);
         Ok(())
     }
 
-    fn advance(&mut self, cmd: &ArmCommand, wheel_cmd: &[f64; 4], dt: f64) {
-        let tau = self
-            .arm
-            .admit_command(cmd, &self.model.tau_max, self.model.dtau_max, dt);
+    fn advance(&mut self, cmd: &ArmCommand, fresh: bool, wheel_cmd: &[f64; 4], dt: f64) {
+        let tau = if !fresh && self.arm.mode == RobotMode::Idle {
+            self.arm.tick = TickViolations::default();
+            None
+        } else {
+            self.arm
+                .admit_command(cmd, &self.model.tau_max, self.model.dtau_max, dt)
+        };
         let n = self.arm.params.substeps.max(1);
         let h = dt / n as f64;
         let (k, d) = (self.grasp.stiffness, self.grasp.damping);
