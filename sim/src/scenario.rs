@@ -306,6 +306,7 @@ impl Scenario {
             ));
         }
         nonneg("base.wheels.velocity_noise_std", w.velocity_noise_std)?;
+        nonneg("base.wheels.velocity_noise_tau", w.velocity_noise_tau)?;
         nonneg("base.wheels.slip_std", w.slip_std)?;
         nonneg("base.wheels.slip_mean", w.slip_mean)?;
         if w.slip_mean >= 1.0 {

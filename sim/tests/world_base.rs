@@ -182,6 +182,7 @@ fn encoders_quantize_the_wheel_angle() {
 fn noise_and_slip_are_seeded_and_sized_as_configured() {
     let p = WheelParams {
         velocity_noise_std: 0.2,
+        velocity_noise_tau: 0.0,
         slip_mean: 0.1,
         slip_std: 0.02,
         ..ideal()
@@ -224,4 +225,53 @@ fn non_finite_wheel_commands_are_zero() {
     let mut b = Base::new(ideal(), Mecanum::default(), BasePose::default(), 0);
     run(&mut b, [f64::NAN, f64::INFINITY, 0.0, 0.0], 0.1);
     assert_eq!(b.pose(), BasePose::default());
+}
+
+#[test]
+fn correlated_ripple_has_its_std_and_correlation_time() {
+    let p = WheelParams {
+        velocity_noise_std: 0.1,
+        velocity_noise_tau: 0.05,
+        ..ideal()
+    };
+    let mut b = Base::new(p, Mecanum::default(), BasePose::default(), 5);
+    let n = 400_000;
+    let lag = 50; // one correlation time
+    let mut e = Vec::with_capacity(n);
+    for _ in 0..n {
+        b.step(&[1.0; 4], DT);
+        e.push(b.wheel_velocities()[1] - b.wheel_velocities_ideal()[1]);
+    }
+    let var = e.iter().map(|x| x * x).sum::<f64>() / n as f64;
+    let cov = e.windows(lag + 1).map(|w| w[0] * w[lag]).sum::<f64>() / (n - lag) as f64;
+    let std = var.sqrt();
+    let corr = cov / var;
+    assert!((std - 0.1).abs() < 0.01, "std {std}");
+    // exp(-1) at one correlation time.
+    assert!(
+        (corr - (-1.0f64).exp()).abs() < 0.05,
+        "correlation at tau {corr}"
+    );
+    // A white ripple of the same size barely moves a base told to stand still;
+    // the correlated one wanders by millimetres, like a real base.
+    let wander = |tau: f64| {
+        let p = WheelParams {
+            velocity_noise_std: 0.05,
+            velocity_noise_tau: tau,
+            ..ideal()
+        };
+        let mut b = Base::new(p, Mecanum::default(), BasePose::default(), 8);
+        let mut max = 0.0f64;
+        for _ in 0..10_000 {
+            b.step(&[0.0; 4], DT);
+            max = max.max(b.pose().x.hypot(b.pose().y));
+        }
+        max
+    };
+    let (white, coloured) = (wander(0.0), wander(0.2));
+    eprintln!("10 s standing still, ripple 0.05 rad/s: white {white:.2e} m, tau 0.2 s {coloured:.2e} m");
+    assert!(
+        white < 1e-3 && coloured > 1e-3,
+        "white {white} m, coloured {coloured} m"
+    );
 }

@@ -90,6 +90,11 @@ pub struct WheelParams {
     /// Standard deviation of the velocity ripple added to each realised wheel speed (rad/s);
     /// the encoder sees it too.
     pub velocity_noise_std: f64,
+    /// Correlation time of the velocity ripple (s): a first-order Gauss-Markov
+    /// (Ornstein-Uhlenbeck) process with stationary standard deviation
+    /// `velocity_noise_std`. 0: white noise, drawn afresh every step (which
+    /// averages out within milliseconds and barely moves the base).
+    pub velocity_noise_tau: f64,
     /// Mean slip fraction between wheel and ground (0: none): the ground sees
     /// `w (1 - s)`, the encoder sees `w`.
     pub slip_mean: f64,
@@ -105,6 +110,7 @@ impl Default for WheelParams {
             // 4096 quadrature counts per motor revolution, 24:1 gear.
             counts_per_rev: 4096 * 24,
             velocity_noise_std: 0.0,
+            velocity_noise_tau: 0.2,
             slip_mean: 0.0,
             slip_std: 0.0,
         }
@@ -141,6 +147,8 @@ pub struct Base {
     /// World-frame velocity of the noise- and slip-free lagged wheel speeds.
     smooth_velocity: [f64; 3],
     motion: BaseMotion,
+    /// Current ripple per wheel (rad/s).
+    ripple: [f64; 4],
     rng: Rng,
 }
 
@@ -158,6 +166,7 @@ impl Base {
             velocity_world: [0.0; 3],
             smooth_velocity: [0.0; 3],
             motion: BaseMotion::default(),
+            ripple: [0.0; 4],
             rng: Rng::seed_from_u64(seed),
         }
     }
@@ -174,16 +183,21 @@ impl Base {
             1.0
         };
         let max_dw = p.accel_limit * dt;
+        // Exact discretisation of the Ornstein-Uhlenbeck ripple over dt.
+        let (rho, kick) = if p.velocity_noise_tau > 0.0 {
+            let rho = (-dt / p.velocity_noise_tau).exp();
+            (rho, p.velocity_noise_std * (1.0 - rho * rho).sqrt())
+        } else {
+            (0.0, p.velocity_noise_std)
+        };
         for i in 0..4 {
             let c = if cmd[i].is_finite() { cmd[i] } else { 0.0 };
             let dw = (alpha * (c - self.omega[i])).clamp(-max_dw, max_dw);
             self.omega[i] += dw;
-            let ripple = if p.velocity_noise_std > 0.0 {
-                p.velocity_noise_std * self.rng.normal()
-            } else {
-                0.0
-            };
-            self.omega_measured[i] = self.omega[i] + ripple;
+            if p.velocity_noise_std > 0.0 {
+                self.ripple[i] = rho * self.ripple[i] + kick * self.rng.normal();
+            }
+            self.omega_measured[i] = self.omega[i] + self.ripple[i];
             self.angle[i] += self.omega_measured[i] * dt;
             let slip = if p.slip_mean > 0.0 || p.slip_std > 0.0 {
                 (p.slip_mean + p.slip_std * self.rng.normal()).clamp(0.0, 1.0)
@@ -200,7 +214,7 @@ impl Base {
         let vy = s * t[0] + c * t[1];
         self.velocity_world = [vx, vy, t[2]];
         // The motion the arm feels: from the drives' lagged speeds without the
-        // velocity ripple and slip (the white ripple, differentiated at 1 kHz,
+        // velocity ripple and slip (a white ripple, differentiated at 1 kHz,
         // would shake the arm with an unphysical tens of m/s^2; the ripple models
         // odometry and ground noise, not forces).
         let ts = self.geometry.forward(&self.omega);
