@@ -290,6 +290,31 @@ impl Default for NullspaceSection {
     }
 }
 
+/// `[wbc]`: numerical options of the whole-body controller.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WbcSection {
+    /// Pivot ratio of chol(Lambda^-1) below which J counts as singular (damped inverse then).
+    pub singularity_threshold: f64,
+    /// Relative Tikhonov damping reached at a pivot ratio of zero.
+    pub singularity_max_damping: f64,
+    /// Steepness of the transition sigmoid (Sec. IV).
+    pub sigmoid_steepness: f64,
+    /// Add C_r(q, dq) dq to the arm command (FCI compensates gravity, not Coriolis).
+    pub coriolis_compensation: bool,
+}
+
+impl Default for WbcSection {
+    fn default() -> Self {
+        WbcSection {
+            singularity_threshold: 1e-6,
+            singularity_max_damping: 1e-3,
+            sigmoid_steepness: 10.0,
+            coriolis_compensation: true,
+        }
+    }
+}
+
 /// `[base_admittance]`: the base's admittance (eq. 2, Table III).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -300,6 +325,8 @@ pub struct AdmittanceSection {
     pub d_v: [f64; 3],
     /// Gain on the external wrench estimated from the arm (0 disables it).
     pub external_wrench_gain: f64,
+    /// Damping of the pseudo-inverse that estimates that wrench from tau_ext.
+    pub external_wrench_damping: f64,
 }
 
 impl Default for AdmittanceSection {
@@ -308,6 +335,7 @@ impl Default for AdmittanceSection {
             m_v: [40.0, 40.0, 8.0],
             d_v: [128.0, 128.0, 25.6],
             external_wrench_gain: 0.0,
+            external_wrench_damping: 1e-2,
         }
     }
 }
@@ -693,6 +721,7 @@ pub struct Config {
     pub modes: ModesSection,
     pub impedance: ImpedanceSection,
     pub nullspace: NullspaceSection,
+    pub wbc: WbcSection,
     pub base_admittance: AdmittanceSection,
     pub limits: LimitsSection,
     pub base: BaseSection,
@@ -1009,12 +1038,36 @@ impl Config {
             e.push("nullspace.gradient_step", "must be > 0");
         }
 
+        let w = &self.wbc;
+        e.in_range(
+            "wbc.singularity_threshold",
+            w.singularity_threshold,
+            0.0,
+            1.0,
+        );
+        if w.singularity_threshold == 0.0 {
+            e.push("wbc.singularity_threshold", "must be > 0");
+        }
+        e.in_range(
+            "wbc.singularity_max_damping",
+            w.singularity_max_damping,
+            0.0,
+            1.0,
+        );
+        e.in_range("wbc.sigmoid_steepness", w.sigmoid_steepness, 1e-3, 100.0);
+
         let ad = &self.base_admittance;
         e.positive_all("base_admittance.m_v", &ad.m_v);
         e.positive_all("base_admittance.d_v", &ad.d_v);
         e.in_range(
             "base_admittance.external_wrench_gain",
             ad.external_wrench_gain,
+            0.0,
+            1.0,
+        );
+        e.in_range(
+            "base_admittance.external_wrench_damping",
+            ad.external_wrench_damping,
             0.0,
             1.0,
         );
@@ -1451,6 +1504,45 @@ impl Config {
     }
 }
 
+impl Config {
+    /// The controller's configuration, starting in `initial_mode`.
+    pub fn controller_config(
+        &self,
+        initial_mode: ModeName,
+    ) -> controller::controller::ControllerConfig {
+        use controller::base::{AdmittanceConfig, MecanumGeometry};
+        use controller::controller::ControllerConfig;
+        use controller::wbc::SingularityConfig;
+        ControllerConfig {
+            modes: self.mode_table(),
+            k_tra: self.impedance.k_tra.0.into(),
+            k_rot: self.impedance.k_rot.0.into(),
+            xi: nalgebra::Vector6::repeat(self.impedance.damping_ratio),
+            admittance: AdmittanceConfig {
+                m_v: self.base_admittance.m_v.into(),
+                d_v: self.base_admittance.d_v.into(),
+            },
+            base_limits: self.base_limits(),
+            arm_limits: self.arm_limits(),
+            nullspace: self.nullspace_config(),
+            singularity: SingularityConfig {
+                threshold: self.wbc.singularity_threshold,
+                max_damping: self.wbc.singularity_max_damping,
+            },
+            mecanum: MecanumGeometry {
+                wheel_radius: self.base.wheel_radius,
+                lx: self.base.lx,
+                ly: self.base.ly,
+            },
+            external_wrench_gain: self.base_admittance.external_wrench_gain,
+            external_wrench_damping: self.base_admittance.external_wrench_damping,
+            coriolis_compensation: self.wbc.coriolis_compensation,
+            initial_mode: initial_mode.into(),
+            sigmoid_steepness: self.wbc.sigmoid_steepness,
+        }
+    }
+}
+
 impl From<ModeName> for controller::modes::Mode {
     fn from(m: ModeName) -> Self {
         use controller::modes::Mode;
@@ -1617,6 +1709,16 @@ mod tests {
         assert_eq!(c.arm_limits(), controller::limits::ArmLimits::default());
         assert_eq!(c.stiffness(), controller::impedance::default_stiffness());
         assert_eq!(c.model_config(), controller::model::ModelConfig::default());
+        let cc = c.controller_config(ModeName::Mlm);
+        let want = controller::controller::ControllerConfig {
+            initial_mode: controller::modes::Mode::Mlm,
+            // The paper's bridge default feeds no external wrench to the base.
+            external_wrench_gain: 0.0,
+            base_limits: cc.base_limits,
+            ..Default::default()
+        };
+        assert_eq!(cc, want);
+        assert!(cc.validate().is_ok());
         let model = c.load_model().expect("the shipped URDF loads");
         assert_eq!(model.tcp_link.as_str(), controller::model::DEFAULT_TCP_LINK);
     }

@@ -1,11 +1,11 @@
 //! `moca inspect`: the model and the controller at one configuration, as JSON.
 //!
-//! The figures come from the controller crate's reference (general) forms:
-//! Lambda and J_bar (Sec. II-B), tau_task by eq. (9), P_W by eq. (12),
-//! tau_null = P_W K_n tau0, so that they can be checked independently of the
-//! block forms the 1 kHz loop may use.
+//! The figures come from the controller's own evaluation at one state
+//! (`Controller::evaluate`: the block forms (15), (19)-(23) that run the
+//! robot); the process tests recheck them from the JSON against the general
+//! forms (J_bar^T tau_task = F_c, J_bar^T tau_null = 0, P_W K_n tau0 = tau_null).
 
-use nalgebra::{Isometry3, Quaternion, SMatrix, SVector, Translation3, UnitQuaternion, Vector6};
+use nalgebra::{Isometry3, Quaternion, SMatrix, SVector, Translation3, UnitQuaternion};
 use serde_json::{json, Value};
 
 use crate::config::{Config, ModeName};
@@ -61,12 +61,10 @@ pub fn parse_target(s: &str) -> Result<[f64; 7], String> {
 /// Why inspect could not compute.
 #[derive(Debug, thiserror::Error)]
 pub enum InspectError {
-    #[error("the URDF cannot be loaded: {0}")]
-    Model(String),
-    #[error("--q: the configuration is singular ({0}): J M^-1 J^T cannot be inverted")]
-    Singular(&'static str),
-    #[error("the damping design failed: {0:?}")]
-    Damping(controller::damping::DampingError),
+    #[error("--config: the controller refuses the configuration: {0}")]
+    Config(String),
+    #[error("--q: the controller cannot evaluate this configuration: {0}")]
+    Singular(String),
 }
 
 fn rows<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> Value {
@@ -87,77 +85,34 @@ fn pad_arm(v: &SVector<f64, 7>) -> SVector<f64, 10> {
     o
 }
 
-/// Compute the inspect JSON for `args` with `cfg` and the model built from it.
+/// Compute the inspect JSON for `args` with `cfg` and the model built from it,
+/// through [`controller::controller::Controller::evaluate`] (the forms that run the robot).
 pub fn inspect(cfg: &Config, model: &Model, args: &InspectArgs) -> Result<Value, InspectError> {
-    use controller::{damping, impedance, kinematics, nullspace, wbc};
+    use controller::controller::{whole_body_mass, Controller, EvaluationRequest};
+    use controller::kinematics::Data;
 
     let q = SVector::<f64, 10>::from(args.q);
     let dq = SVector::<f64, 10>::from(args.dq);
-    let mut data = kinematics::Data::new(model);
-    kinematics::update(model, &mut data, &q, &dq);
-
-    let m_v = cfg.m_v();
-    let m_r = data.mass_arm;
-    let j = data.jacobian;
-    let params = cfg.mode_params(args.mode);
-
-    let lambda = wbc::lambda(&j, &m_v, &m_r).ok_or(InspectError::Singular("Lambda"))?;
-
-    let wrench = match args.target {
-        None => Vector6::zeros(),
-        Some(t) => {
-            let target = Isometry3::from_parts(
-                Translation3::new(t[0], t[1], t[2]),
-                UnitQuaternion::from_quaternion(Quaternion::new(t[3], t[4], t[5], t[6])),
-            );
-            let k = cfg.stiffness();
-            let xi = Vector6::repeat(cfg.impedance.damping_ratio);
-            let d = damping::double_diagonalization(&lambda, &k, &xi)
-                .map_err(InspectError::Damping)?
-                .d;
-            impedance::wrench(
-                &data.ee_pose,
-                &target,
-                &data.ee_twist,
-                &Vector6::zeros(),
-                &k,
-                &d,
-            )
-        }
+    let target = args.target.map(|t| {
+        Isometry3::from_parts(
+            Translation3::new(t[0], t[1], t[2]),
+            UnitQuaternion::from_quaternion(Quaternion::new(t[3], t[4], t[5], t[6])),
+        )
+    });
+    let tau0 = args.tau0.map(SVector::<f64, 10>::from);
+    let mut ctl = Controller::new(model, cfg.controller_config(args.mode))
+        .map_err(|e| InspectError::Config(format!("{e:?}")))?;
+    let mut data = Data::new(model);
+    let req = EvaluationRequest {
+        q,
+        dq,
+        mode: args.mode.into(),
+        target,
+        tau0,
     };
-
-    let q_r = q.fixed_rows::<7>(3).into_owned();
-    let tau0 = match args.tau0 {
-        Some(t) => SVector::<f64, 10>::from(t),
-        None => {
-            let ns = cfg.nullspace_config();
-            let j_r = j.fixed_columns::<7>(3).into_owned();
-            let p_base = data.base_pose.translation.vector;
-            let r_mr = data.ee_pose.translation.vector - p_base;
-            let grad_base = nullspace::base_manipulability_gradient(
-                &q_r,
-                &j_r,
-                &r_mr,
-                ns.step,
-                ns.pinv_damping,
-                |qr| kinematics::arm_translational_jacobian(model, qr),
-            );
-            let grad_omega =
-                nullspace::joint_limit_index_gradient(&q_r, &model.q_min, &model.q_max);
-            nullspace::tau0(&ns, &grad_base, &grad_omega, &dq)
-        }
-    };
-
-    let tau_task = wbc::tau_task_general(&j, &m_v, &m_r, &params.s_v_task, &params.s_r, &wrench)
-        .ok_or(InspectError::Singular("tau_task"))?;
-    let projector = wbc::weighted_projector_general(&j, &m_v, &m_r, &params.s_v_null, &params.s_r)
-        .ok_or(InspectError::Singular("projector"))?;
-    let tau_null = wbc::tau_null(&projector, &params.k_n, &tau0);
-    let tau = tau_task + tau_null;
-
-    let jt: SMatrix<f64, 3, 7> = data.jacobian_arm.fixed_rows::<3>(0).into_owned();
-    let manipulability = nullspace::manipulability(&jt);
-    let omega = nullspace::joint_limit_index(&q_r, &model.q_min, &model.q_max);
+    let ev = ctl
+        .evaluate(model, &mut data, &req)
+        .map_err(|e| InspectError::Singular(format!("{e:?}")))?;
 
     let urdf = model
         .urdf_path
@@ -172,19 +127,19 @@ pub fn inspect(cfg: &Config, model: &Model, args: &InspectArgs) -> Result<Value,
         "mode": args.mode.as_str(),
         "ee_position": vec_json(&data.ee_pose.translation.vector),
         "ee_quaternion_wxyz": [rq.w, rq.i, rq.j, rq.k],
-        "jacobian": rows(&j),
-        "mass_matrix": rows(&wbc::mass_matrix(&m_v, &m_r)),
+        "jacobian": rows(&data.jacobian),
+        "mass_matrix": rows(&whole_body_mass(&cfg.m_v(), &data)),
         "coriolis": vec_json(&pad_arm(&data.coriolis_arm)),
         "gravity": vec_json(&pad_arm(&data.gravity_arm)),
-        "lambda": rows(&lambda),
-        "wrench": vec_json(&wrench),
-        "tau0": vec_json(&tau0),
-        "projector": rows(&projector),
-        "tau_task": vec_json(&tau_task),
-        "tau_null": vec_json(&tau_null),
-        "tau": vec_json(&tau),
-        "manipulability": manipulability,
-        "joint_limit_index": omega,
+        "lambda": rows(&ev.lambda),
+        "wrench": vec_json(&ev.wrench),
+        "tau0": vec_json(&ev.tau0),
+        "projector": rows(&ev.projector),
+        "tau_task": vec_json(&ev.tau_task),
+        "tau_null": vec_json(&ev.tau_null),
+        "tau": vec_json(&ev.tau),
+        "manipulability": ev.manipulability,
+        "joint_limit_index": ev.joint_limit_index,
     }))
 }
 
