@@ -49,12 +49,28 @@ pub fn check(path: &Path, opts: CheckOptions) -> CheckReport {
     let src = std::fs::read_to_string(path).unwrap_or_default();
 
     match cfg.load_model() {
-        Ok(m) => r.notes.push(format!(
-            "URDF {}: root link {}, TCP link {}",
-            m.urdf_path.as_ref().unwrap_or(&cfg.model.urdf).display(),
-            m.root_link.as_str(),
-            m.tcp_link.as_str()
-        )),
+        Ok(m) => {
+            for i in 0..7 {
+                let (t, max) = (cfg.limits.arm.tau_max[i], m.tau_max[i]);
+                if t > max {
+                    r.problems.push(at(
+                        path,
+                        &src,
+                        &format!("limits.arm.tau_max[{i}]"),
+                        &format!(
+                            "{t} Nm exceeds the URDF's effort limit {max} Nm of joint {}",
+                            i + 1
+                        ),
+                    ));
+                }
+            }
+            r.notes.push(format!(
+                "URDF {}: root link {}, TCP link {}",
+                m.urdf_path.as_ref().unwrap_or(&cfg.model.urdf).display(),
+                m.root_link.as_str(),
+                m.tcp_link.as_str()
+            ))
+        }
         Err(e) => r
             .problems
             .push(at(path, &src, "model.urdf", &e.to_string())),
