@@ -169,6 +169,7 @@ fn quat(q: [f64; 4]) -> UnitQuaternion<f64> {
 pub struct Commander {
     mission: Option<Mission>,
     manual: bool,
+    live: bool,
     started: bool,
     mode: ModeName,
     pending_mode: Option<f64>,
@@ -196,6 +197,7 @@ impl Commander {
         Commander {
             manual: mission.is_none(),
             mission,
+            live: false,
             started: false,
             mode: idle_mode,
             pending_mode: None,
@@ -242,6 +244,7 @@ impl Commander {
     }
 
     fn take_over(&mut self) {
+        self.live = true;
         if !self.manual {
             self.manual = true;
             self.start = self.last;
@@ -349,10 +352,7 @@ impl Commander {
             target_quaternion_wxyz: [pose.q.w, pose.q.i, pose.q.j, pose.q.k],
             target_twist: twist,
             gripper: self.gripper,
-            phase_code: if self.mission.is_some()
-                || self.t0.is_some()
-                || self.pending_mode.is_some()
-            {
+            phase_code: if self.live || self.mission.is_some() {
                 WholebodyStatus::PHASE_MANUAL
             } else {
                 WholebodyStatus::PHASE_IDLE
@@ -484,7 +484,28 @@ mod tests {
         );
         let s = c.tick(4.0, &fb(here));
         assert_eq!((s.mode, s.mode_switch), (ModeName::Mlm, Some(1.5)));
+        assert_eq!(s.phase_code, WholebodyStatus::PHASE_MANUAL);
         assert_eq!(c.tick(4.001, &fb(here)).mode_switch, None);
+    }
+
+    #[test]
+    fn a_mode_command_alone_makes_the_phase_manual() {
+        let mut c = Commander::new(None, ModeName::Clm);
+        let here = [0.7, 0.0, 0.9];
+        assert_eq!(
+            c.tick(0.0, &fb(here)).phase_code,
+            WholebodyStatus::PHASE_IDLE
+        );
+        c.command(
+            LiveCommand::Mode {
+                mode: ModeName::Manipulation,
+                transition_s: 0.5,
+            },
+            0.1,
+        );
+        let s = c.tick(0.1, &fb(here));
+        assert_eq!(s.phase_code, WholebodyStatus::PHASE_MANUAL);
+        assert_eq!(s.target_position, here);
     }
 
     #[test]

@@ -805,7 +805,8 @@ pub fn render(file: &Path, errors: &[FieldError]) -> String {
 /// 1-based line and column of a byte offset.
 pub fn line_col(src: &str, offset: usize) -> (usize, usize) {
     let offset = offset.min(src.len());
-    let before = &src[..offset];
+    let before = src.get(..offset).unwrap_or(src);
+    let offset = before.len();
     let line = before.matches('\n').count() + 1;
     let col = before.rfind('\n').map_or(offset, |p| offset - p - 1) + 1;
     (line, col)
