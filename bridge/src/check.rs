@@ -76,6 +76,16 @@ pub fn check(path: &Path, opts: CheckOptions) -> CheckReport {
             .push(at(path, &src, "model.urdf", &e.to_string())),
     }
 
+    if let Err(e) = cfg
+        .controller_config(crate::config::ModeName::Clm)
+        .validate()
+    {
+        r.problems.push(format!(
+            "{}: the controller refuses this configuration: {e:?}",
+            path.display()
+        ));
+    }
+
     match &cfg.mission.file {
         Some(f) => match Mission::from_file(f) {
             Ok(m) => r.notes.push(format!(
