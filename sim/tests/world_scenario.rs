@@ -191,3 +191,13 @@ fn out_of_limit_initial_q_is_refused_by_the_world() {
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn a_scenario_built_in_code_is_checked_too() {
+    let mut sc = Scenario::door();
+    sc.door.inertia = f64::NAN;
+    match World::new(Model::moca_default(), &sc) {
+        Err(WorldError::InvalidScenario { field, .. }) => assert_eq!(field, "door.inertia"),
+        other => panic!("{other:?}"),
+    }
+}

@@ -102,6 +102,14 @@ pub enum WorldError {
     /// A scenario number is not finite.
     #[error("scenario field `{0}` is not a finite number")]
     NonFinite(&'static str),
+    /// A scenario built in code fails the checks a scenario file gets.
+    #[error("scenario field `{field}`: {reason}")]
+    InvalidScenario {
+        /// Dotted path of the field.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
 }
 
 /// Why a step was refused.
@@ -170,6 +178,9 @@ fn finite(x: f64, field: &'static str) -> Result<(), WorldError> {
 impl World {
     /// Builds the world of `scenario` around the arm `model`.
     pub fn new(model: Model, scenario: &Scenario) -> Result<World, WorldError> {
+        scenario
+            .validate()
+            .map_err(|(field, reason)| WorldError::InvalidScenario { field, reason })?;
         let q = Vec7::from_column_slice(&scenario.arm.q);
         let dq = Vec7::from_column_slice(&scenario.arm.dq);
         for i in 0..arm::N {
