@@ -86,7 +86,7 @@ fn master_over_socketcan_against_virtual_drives() {
             }
             let out = m.tick(now);
             send(&sock, out);
-            if ticks % 10 == 0 {
+            if ticks.is_multiple_of(10) {
                 let out = m.cycle(now);
                 send(&sock, out);
             }
