@@ -3,10 +3,13 @@ pub mod canopen_master;
 pub mod check;
 pub mod command;
 pub mod config;
+pub mod core;
+pub mod demo;
 #[cfg(feature = "gpio")]
 pub mod gpio;
 pub mod inspect;
 pub mod mission;
+pub mod plot;
 pub mod report;
 pub mod rt;
 pub mod safety;

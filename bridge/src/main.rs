@@ -62,6 +62,23 @@ enum Command {
         #[arg(long, value_name = "\"10 numbers\"", allow_hyphen_values = true, value_parser = parse_numbers::<10>)]
         tau0: Option<[f64; 10]>,
     },
+    /// Run a demonstration in-process against the sim's world (no CAN, no LCM, no root).
+    Demo {
+        #[command(subcommand)]
+        demo: DemoCommand,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum DemoCommand {
+    /// The door mission of Sec. IV at 1 kHz simulated time, as fast as possible:
+    /// progress per phase on stderr, a summary on stdout, and summary.json,
+    /// comparisons.json, Fig. 3-7 PNGs and CSVs in the output directory.
+    Door {
+        /// Output directory.
+        #[arg(long, value_name = "DIR", default_value = "out/demo")]
+        out: PathBuf,
+    },
 }
 
 /// Print a clap error as one line (help and version are printed as they are).
@@ -89,6 +106,32 @@ fn one_line(e: clap::Error) -> ExitCode {
     }
     eprintln!("{}", parts.join(" "));
     ExitCode::from(2)
+}
+
+fn demo_door(out: PathBuf) -> ExitCode {
+    let mut opts = bridge::demo::DemoOptions::door(out);
+    opts.progress = true;
+    match bridge::demo::run_door(&opts) {
+        Ok(r) => {
+            print!("{}", r.summary.text());
+            if let Some(c) = &r.comparisons {
+                println!(
+                    "{}",
+                    serde_json::to_string(&c.to_json()).unwrap_or_default()
+                );
+            }
+            println!("wrote {} files to {}", r.files.len(), opts.out.display());
+            if r.summary.faults.is_empty() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            }
+        }
+        Err(e) => {
+            eprintln!("error: moca demo door: {e}");
+            ExitCode::from(2)
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -170,5 +213,8 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Command::Demo {
+            demo: DemoCommand::Door { out },
+        } => demo_door(out),
     }
 }
