@@ -440,7 +440,8 @@ impl WbcWorkspace {
             return Err(WbcError::Singular);
         }
         // Pivot ratio from a Cholesky of Lambda^-1 (rank loss shows as a vanishing pivot).
-        let ratio = match Cholesky::new(self.lambda_inv) {
+        let chol = Cholesky::new(self.lambda_inv);
+        let ratio = match &chol {
             Some(c) => {
                 let l = c.l_dirty();
                 let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
@@ -467,8 +468,12 @@ impl WbcWorkspace {
             self.damping = 0.0;
             self.singular = false;
         }
-        let a = damp6(&self.lambda_inv, self.damping);
-        self.lambda = Cholesky::new(a).ok_or(WbcError::Singular)?.inverse();
+        self.lambda = match chol {
+            Some(c) if self.damping == 0.0 => c.inverse(),
+            _ => Cholesky::new(damp6(&self.lambda_inv, self.damping))
+                .ok_or(WbcError::Singular)?
+                .inverse(),
+        };
         Ok(())
     }
 

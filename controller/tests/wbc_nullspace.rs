@@ -155,10 +155,23 @@ fn manipulability_matches_eigenvalues_of_j_jt() {
         let got = manipulability(&j);
         assert!((got - want).abs() < 1e-6, "{got} vs {want}");
         let svd = manipulability_svd(&j);
-        assert!((got - svd).abs() < 1e-12, "Jacobi {got} vs SVD {svd}");
+        assert!((got - svd).abs() < 1e-10, "closed form {got} vs SVD {svd}");
         assert!((0.0..=1.0).contains(&got));
     }
     assert_eq!(manipulability(&Matrix3x7::zeros()), 0.0);
+    // Degenerate spectra: isotropic (ratio 1), rank 2 (ratio 0), near-repeated.
+    let mut iso = Matrix3x7::zeros();
+    for i in 0..3 {
+        iso[(i, i)] = 0.7;
+    }
+    assert!((manipulability(&iso) - 1.0).abs() < 1e-12);
+    let mut r2 = iso;
+    r2[(2, 2)] = 0.0;
+    assert!(manipulability(&r2) < 1e-7);
+    let mut near = iso;
+    near[(1, 1)] = 0.7 * (1.0 + 1e-9);
+    assert!((manipulability(&near) - manipulability_svd(&near)).abs() < 1e-8);
+    assert_eq!(manipulability(&Matrix3x7::repeat(f64::NAN)), 0.0);
 }
 
 /// Move the base by `d` along dof k (x, y, yaw) and re-solve the arm so that the TCP's
