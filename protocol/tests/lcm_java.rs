@@ -1,5 +1,5 @@
-//! Issue 7: the jar that `scripts/build-lcm-jar.sh` builds (lcm-gen --java
-//! + javac against /usr/share/java/lcm.jar) decodes Rust-encoded messages
+//! Issue 7: the jar that `scripts/build-lcm-jar.sh` builds (lcm-gen --java,
+//! then javac against /usr/share/java/lcm.jar) decodes Rust-encoded messages
 //! of every type field for field (`tests/peers/lcm/LcmDump.java` prints the
 //! fields the generated classes decoded, by reflection).
 

@@ -60,6 +60,7 @@ fn python_fingerprints_equal_rust() {
         let hex = String::from_utf8(peer(&dir, "fingerprint", M::LCM_TYPE, b"")).unwrap();
         assert_eq!(hex.trim(), format!("{:016x}", M::FINGERPRINT), "{}", M::LCM_TYPE);
     });
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Rust encodes, lcm-gen's Python decodes: every field equal, bit for bit.
@@ -89,6 +90,7 @@ fn rust_to_python() {
         }
     });
     println!("rust -> python: {n} messages");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// lcm-gen's Python encodes the fields of a Rust value; Rust decodes the
@@ -119,4 +121,5 @@ fn python_to_rust() {
         }
     });
     println!("python -> rust: {n} messages");
+    let _ = std::fs::remove_dir_all(&dir);
 }
