@@ -5,6 +5,10 @@
 //     stdin: one hex-encoded message per line
 //     stdout: one JSON object per line (fields by name, via reflection)
 //   java ... LcmDump --fingerprint TYPE   prints LCM_FINGERPRINT (16 hex digits)
+//   java ... LcmDump --listen URL CHANNEL TYPE COUNT
+//     subscribes with lcm.jar's own LCM client (as lcm-spy does), prints
+//     READY, then one JSON line per message received, and exits after COUNT
+//     (status 2 if COUNT messages did not arrive within 30 s)
 //
 // TYPE is package.struct (drake.lcmt_panda_status). Doubles are printed as
 // {"f64":"<16 hex digits of the IEEE bits>"} for a bit-exact comparison.
@@ -52,6 +56,18 @@ public class LcmDump {
         throw new IllegalArgumentException("unsupported field value " + v);
     }
 
+    static String json(Class<?> cls, Object msg) throws Exception {
+        StringBuilder b = new StringBuilder("{");
+        boolean first = true;
+        for (Field f : cls.getFields()) {
+            if (Modifier.isStatic(f.getModifiers())) continue;
+            if (!first) b.append(',');
+            first = false;
+            b.append(str(f.getName())).append(':').append(value(f.get(msg)));
+        }
+        return b.append('}').toString();
+    }
+
     static byte[] unhex(String h) {
         byte[] out = new byte[h.length() / 2];
         for (int i = 0; i < out.length; i++)
@@ -60,11 +76,34 @@ public class LcmDump {
     }
 
     public static void main(String[] args) throws Exception {
-        PrintStream out = new PrintStream(System.out, true, "UTF-8");
+        final PrintStream out = new PrintStream(System.out, true, "UTF-8");
         if (args[0].equals("--fingerprint")) {
             long fp = Class.forName(args[1]).getField("LCM_FINGERPRINT").getLong(null);
             out.println(String.format("%016x", fp));
             return;
+        }
+        if (args[0].equals("--listen")) {
+            final Class<?> cls = Class.forName(args[3]);
+            final int count = Integer.parseInt(args[4]);
+            final java.util.concurrent.CountDownLatch left = new java.util.concurrent.CountDownLatch(count);
+            lcm.lcm.LCM lcm = new lcm.lcm.LCM(args[1]);
+            lcm.subscribe(args[2], new lcm.lcm.LCMSubscriber() {
+                public synchronized void messageReceived(lcm.lcm.LCM l, String channel, lcm.lcm.LCMDataInputStream ins) {
+                    if (left.getCount() == 0) return;
+                    try {
+                        Object msg = cls.getConstructor(java.io.DataInput.class).newInstance(ins);
+                        out.println(json(cls, msg));
+                    } catch (Exception e) {
+                        out.println("{\"error\":" + str(e.toString()) + "}");
+                    }
+                    left.countDown();
+                }
+            });
+            out.println("READY");
+            // Fail rather than hang when messages are lost.
+            boolean all = left.await(30, java.util.concurrent.TimeUnit.SECONDS);
+            out.flush();
+            System.exit(all ? 0 : 2);
         }
         Class<?> cls = Class.forName(args[0]);
         BufferedReader in = new BufferedReader(new InputStreamReader(System.in, StandardCharsets.US_ASCII));
@@ -72,15 +111,7 @@ public class LcmDump {
         while ((line = in.readLine()) != null) {
             if (line.isEmpty()) continue;
             Object msg = cls.getConstructor(byte[].class).newInstance((Object) unhex(line.trim()));
-            StringBuilder b = new StringBuilder("{");
-            boolean first = true;
-            for (Field f : cls.getFields()) {
-                if (Modifier.isStatic(f.getModifiers())) continue;
-                if (!first) b.append(',');
-                first = false;
-                b.append(str(f.getName())).append(':').append(value(f.get(msg)));
-            }
-            out.println(b.append('}'));
+            out.println(json(cls, msg));
         }
     }
 }
