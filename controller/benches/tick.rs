@@ -7,7 +7,7 @@
 //! Run: `cargo bench -p controller --bench tick` (add `-- --quick` for a short run,
 //! or `-- percentiles` to print only part 1).
 use controller::controller::{Controller, ControllerConfig, ControllerInput};
-use controller::damping::double_diagonalization;
+use controller::damping::{double_diagonalization, double_diagonalization_warm};
 use controller::impedance::default_stiffness;
 use controller::kinematics::{arm_translational_jacobian, update as model_update, Data};
 use controller::model::Model;
@@ -178,8 +178,18 @@ fn percentiles() {
     sample("damping (double diagonalization)", n, || {
         black_box(double_diagonalization(black_box(&lam), &k, &xi).unwrap());
     });
+    // Warm start as on the tick path: Lambda drifts a little between calls.
+    let mut v = double_diagonalization(&lam, &k, &xi).unwrap().v;
+    let mut i = 0u32;
+    sample("damping, warm-started", n, || {
+        i = i.wrapping_add(1);
+        let l = lam * (1.0 + 1e-4 * ((i % 64) as f64));
+        let d = double_diagonalization_warm(black_box(&l), &k, &xi, Some(&v)).unwrap();
+        v = d.v;
+        black_box(d);
+    });
     let jt = fx.data.jacobian_arm.fixed_rows::<3>(0).into_owned();
-    sample("manipulability (3x7 SVD)", n, || {
+    sample("manipulability (closed form)", n, || {
         black_box(manipulability(black_box(&jt)));
     });
     let qr: Vector7 = fx.q.fixed_rows::<7>(3).into_owned();
