@@ -16,10 +16,11 @@
 //! Cholesky, one 6x6 Cholesky (Lambda) and one 6x6 LU per task and mode, and never
 //! forms a 10x10 matrix; the general forms (9) and (12) need 10x10 products, a 10x10
 //! inverse of M and three 6x6 inverses per call, and are kept as the references the
-//! tests check the block forms against. Measured (`cargo bench -p controller --bench tick
-//! -- percentiles`, medians on the 2-core dev machine): prepare 0.93 us + tau_task 0.34 us
-//! + tau_null 0.34 us = 1.6 us per tick and mode, against 3.35 us for (9) and 4.9 us for
-//! (12). Both agree to < 1e-9 for any positive diagonal weights (`tests/wbc_forms.rs`).
+//! tests check the block forms against. Measured medians on the 2-core dev machine
+//! (`cargo bench -p controller --bench tick -- percentiles`): prepare 0.93 us, tau_task
+//! 0.34 us and tau_null 0.34 us, i.e. 1.6 us per tick and mode, against 3.35 us for (9)
+//! and 4.9 us for (12). Both agree to < 1e-9 for any positive diagonal weights
+//! (`tests/wbc_forms.rs`).
 //!
 //! # Singularities and damping
 //!
