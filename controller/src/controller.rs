@@ -17,6 +17,13 @@
 //!
 //! `update` never allocates and never panics; its time is bounded (fixed-size
 //! algebra, capped iterations).
+//!
+//! Conventions: a refused or faulted tick does not advance the mode blend (the
+//! transition pauses), keeps the base admittance state and rate-limits the arm torque
+//! towards zero. `tau_ext` is the joint torque the environment applies to the arm, so
+//! F_ext = (J_r^T)^+ tau_ext is the wrench the environment applies at the TCP (a source
+//! with the opposite sign must be negated by the caller). The mode command is sent
+//! every tick; see [`ModeBlend::command`] for reversals and latching.
 use crate::base::{
     external_base_torque, wheel_speeds, AdmittanceConfig, BaseAdmittance, MecanumGeometry,
 };
