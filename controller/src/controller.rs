@@ -235,11 +235,11 @@ impl ControllerInput {
 /// Why an input was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InputError {
-    /// q[index] is not finite.
+    /// `q[index]` is not finite.
     NonFiniteQ { index: usize },
-    /// dq[index] is not finite.
+    /// `dq[index]` is not finite.
     NonFiniteDq { index: usize },
-    /// tau_ext[index] is not finite.
+    /// `tau_ext[index]` is not finite.
     NonFiniteTauExt { index: usize },
     /// The target pose is not finite (or its quaternion is not unit).
     BadTarget,

@@ -1,4 +1,4 @@
-//! Impedance damping by double diagonalization (Table III, ref. [19] Albu-Schaeffer et al.).
+//! Impedance damping by double diagonalization (Table III, ref. \[19\] Albu-Schaeffer et al.).
 //!
 //! Find Q with Lambda = Q Q^T and K = Q K0 Q^T, K0 diagonal: Cholesky Lambda = L L^T,
 //! symmetric eigendecomposition L^-1 K L^-T = V K0 V^T, Q = L V; then
@@ -113,7 +113,7 @@ pub struct DampingDesign {
     pub v: Matrix6<f64>,
 }
 
-/// Double diagonalization damping design (Table III, ref. [19]).
+/// Double diagonalization damping design (Table III, ref. \[19\]).
 pub fn double_diagonalization(
     lambda: &Matrix6<f64>,
     k: &Matrix6<f64>,
