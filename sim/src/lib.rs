@@ -4,3 +4,7 @@ pub mod scenario;
 pub mod world;
 pub mod drive;
 pub mod can_endpoint;
+pub mod clock;
+pub mod panda_lcm;
+pub mod ground_truth;
+pub mod runner;

@@ -1,4 +1,227 @@
-fn main() {
-    eprintln!("moca-sim: not yet implemented");
-    std::process::exit(2);
+//! moca-sim: the virtual MOCA on the same wires as the real one (the fake Panda on LCM, four
+//! CiA 402 wheel drives on SocketCAN, a door), see `sim::runner`.
+//!
+//! ```text
+//! moca-sim --can vcan0 --lcm 'udpm://239.255.76.67:7667?ttl=0' [--scenario FILE] --clock realtime|lockstep [--no-base]
+//! ```
+//! Exit status: 0 after a clean stop (SIGINT, SIGTERM, `--duration`), 2 for bad arguments, a bad
+//! scenario, a missing CAN interface or LCM, 1 for a failure while running.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+use clap::{Parser, ValueEnum};
+use controller::model::Model;
+use protocol::can::NodeId;
+use sim::can_endpoint::EndpointError;
+use sim::runner::{world_for, BaseConfig, ClockMode, FaultSpec, RunConfig, RunError, Runner};
+use sim::scenario::Scenario;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Clock {
+    /// 1 kHz by the wall clock (absolute deadlines), late ticks reported.
+    Realtime,
+    /// One tick per bridge command answering the last status.
+    Lockstep,
+}
+
+/// The virtual MOCA: a fake Panda (drake-franka-driver's LCM types), four CiA 402 wheel drives
+/// on SocketCAN and a door, stepped at 1 kHz.
+#[derive(Debug, Parser)]
+#[command(name = "moca-sim", version)]
+struct Args {
+    /// SocketCAN interface of the wheel drives; `none` runs without a base.
+    #[arg(long, default_value = "vcan0", value_name = "IFACE")]
+    can: String,
+    /// Run without the base on CAN: the wheels are commanded to zero and the base stays put.
+    #[arg(long)]
+    no_base: bool,
+    /// liblcm provider URL (`ttl=0` keeps packets on this machine).
+    #[arg(
+        long,
+        default_value = "udpm://239.255.76.67:7667?ttl=0",
+        value_name = "URL"
+    )]
+    lcm: String,
+    /// Scenario file (TOML); default: the shipped door scenario of Sec. IV.
+    #[arg(long, value_name = "FILE")]
+    scenario: Option<PathBuf>,
+    /// How the sim keeps time.
+    #[arg(long, value_enum, default_value = "realtime")]
+    clock: Clock,
+    /// Stop after this much sim time (s).
+    #[arg(long, value_name = "S", alias = "exit-after")]
+    duration: Option<f64>,
+    /// drake-franka-driver's expire_sec: commands whose utime differs more from the wall clock are dropped.
+    #[arg(long, default_value_t = 0.1, value_name = "S")]
+    expire_sec: f64,
+    /// Lockstep: longest wait for one command before the tick runs as missed (ms).
+    #[arg(long, default_value_t = 500, value_name = "MS")]
+    lockstep_timeout_ms: u64,
+    /// Realtime: a tick waking later than this after its deadline is late (us).
+    #[arg(long, default_value_t = 200, value_name = "US")]
+    late_threshold_us: u64,
+    /// Drive node-ids: front left, front right, rear left, rear right.
+    #[arg(long, value_delimiter = ',', num_args = 4, default_values_t = [1u8, 2, 3, 4], value_name = "ID")]
+    nodes: Vec<u8>,
+    /// Mounting direction per wheel (+1 / -1), as the bridge's base.wheel_direction.
+    #[arg(long, value_delimiter = ',', num_args = 4, default_values_t = [1i8, -1, 1, -1], allow_negative_numbers = true, value_name = "D")]
+    wheel_direction: Vec<i8>,
+    /// Producer heartbeat of the drives from boot (ms; 0: off until a master writes 0x1017).
+    #[arg(long, default_value_t = 0, value_name = "MS")]
+    heartbeat_ms: u16,
+    /// Fault injection KIND:NODE@SECONDS (repeatable): fault[=CODE], heartbeat-stop,
+    /// heartbeat-resume, silence, silence-end; NODE a node-id or all. E.g. fault=0x2310:2@1.5
+    #[arg(long, value_name = "SPEC")]
+    inject: Vec<FaultSpec>,
+    /// Ground truth rate (Hz) on the truth channel; 0 turns it off.
+    #[arg(long, default_value_t = 100, value_name = "HZ")]
+    truth_hz: u32,
+    /// Channel of drake.lcmt_panda_status.
+    #[arg(long, default_value = "PANDA_STATUS")]
+    status_channel: String,
+    /// Channel of drake.lcmt_panda_command.
+    #[arg(long, default_value = "PANDA_COMMAND")]
+    command_channel: String,
+    /// Channel of moca.gripper_command.
+    #[arg(long, default_value = "MOCA_GRIPPER_CMD")]
+    gripper_channel: String,
+    /// Channel for moca.event.
+    #[arg(long, default_value = "MOCA_EVENT")]
+    event_channel: String,
+    /// Channel of moca.sim_ground_truth.
+    #[arg(long, default_value = "MOCA_SIM_TRUTH")]
+    truth_channel: String,
+}
+
+fn fail(code: u8, msg: impl std::fmt::Display) -> ExitCode {
+    eprintln!("moca-sim: error: {msg}");
+    ExitCode::from(code)
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    if !(args.expire_sec.is_finite() && args.expire_sec > 0.0) {
+        return fail(
+            2,
+            format!("--expire-sec {} must be a positive number", args.expire_sec),
+        );
+    }
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d >= 0.0) {
+            return fail(
+                2,
+                format!("--duration {d} must be a number of seconds >= 0"),
+            );
+        }
+    }
+    let mut nodes = [NodeId::new(1).expect("node-id"); 4];
+    for (i, &n) in args.nodes.iter().enumerate().take(4) {
+        match NodeId::new(n) {
+            Ok(id) => nodes[i] = id,
+            Err(_) => return fail(2, format!("--nodes: {n} is not a node-id (1-127)")),
+        }
+    }
+    if let Some(&d) = args.wheel_direction.iter().find(|&&d| d != 1 && d != -1) {
+        return fail(2, format!("--wheel-direction: {d} is not +1 or -1"));
+    }
+    let scenario = match &args.scenario {
+        Some(p) => match Scenario::from_file(p) {
+            Ok(s) => s,
+            Err(e) => return fail(2, e),
+        },
+        None => Scenario::door(),
+    };
+    let with_base = !(args.no_base || args.can == "none");
+    let world = match world_for(Model::moca_default(), &scenario, with_base) {
+        Ok(w) => w,
+        Err(e) => {
+            let file = args
+                .scenario
+                .as_ref()
+                .map_or("the shipped door scenario".to_string(), |p| {
+                    p.display().to_string()
+                });
+            return fail(2, format!("scenario {file}: {e}"));
+        }
+    };
+
+    let mut cfg = RunConfig::new(&args.lcm);
+    cfg.panda.status_channel = args.status_channel;
+    cfg.panda.command_channel = args.command_channel;
+    cfg.panda.gripper_channel = args.gripper_channel;
+    cfg.panda.event_channel = args.event_channel;
+    cfg.panda.expire = Duration::from_secs_f64(args.expire_sec);
+    cfg.truth_channel = args.truth_channel;
+    cfg.truth_divider = if args.truth_hz == 0 {
+        0
+    } else {
+        (1000 / args.truth_hz).max(1)
+    };
+    cfg.clock = match args.clock {
+        Clock::Realtime => ClockMode::Realtime {
+            late_threshold: Duration::from_micros(args.late_threshold_us),
+        },
+        Clock::Lockstep => ClockMode::Lockstep {
+            timeout: Duration::from_millis(args.lockstep_timeout_ms.max(1)),
+        },
+    };
+    cfg.duration = args.duration;
+    cfg.faults = args.inject;
+    if with_base {
+        let mut b = BaseConfig::new(&args.can);
+        b.nodes = nodes;
+        for (i, &d) in args.wheel_direction.iter().enumerate().take(4) {
+            b.wheel_direction[i] = d as f64;
+        }
+        b.heartbeat_ms = args.heartbeat_ms;
+        cfg.base = Some(b);
+    }
+
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // a second signal while the first is pending ends the process at once
+        if let Err(e) = signal_hook::flag::register_conditional_shutdown(sig, 1, stop.clone())
+            .and_then(|_| signal_hook::flag::register(sig, stop.clone()))
+        {
+            return fail(1, format!("cannot install the signal handlers: {e}"));
+        }
+    }
+
+    let mut runner = match Runner::new(world, &scenario, cfg.clone()) {
+        Ok(r) => r,
+        Err(RunError::Can(e @ EndpointError::NoInterface { .. })) => {
+            return fail(
+                2,
+                format!(
+                    "{e}\n  (on a kernel without SocketCAN, like this project's dev and CI machines, run it under \
+                     scripts/hil-run, which provides vcan0; or run without the base: --no-base)"
+                ),
+            )
+        }
+        Err(e) => return fail(2, e),
+    };
+    eprintln!(
+        "moca-sim: scenario '{}', clock {:?}, LCM {}, base {}",
+        scenario.name,
+        args.clock,
+        cfg.lcm_url,
+        cfg.base
+            .as_ref()
+            .map_or("none (wheels still)".to_string(), |b| format!(
+                "on {} nodes {:?}",
+                b.iface,
+                b.nodes.map(|n| n.get())
+            ))
+    );
+    match runner.run(&stop) {
+        Ok(report) => {
+            eprintln!("{report}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => fail(1, e),
+    }
 }

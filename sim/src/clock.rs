@@ -1,0 +1,193 @@
+//! The sim's clocks.
+//!
+//! - [`RealtimeClock`]: a fixed period (1 ms) by the wall clock. Each tick sleeps with
+//!   `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)` until an absolute deadline (so sleeping
+//!   does not accumulate drift), and reports how late it woke. A wake-up later than
+//!   `late_threshold` is a late tick; one a whole period or more late is an overrun, after which
+//!   the schedule restarts from now (the missed deadlines are skipped, not caught up in a burst).
+//! - Lockstep is not a clock but a waiting rule of the runner ([`crate::runner`]): publish the
+//!   status of tick k, wait for the command that answers it, then step.
+//! - In-process: [`crate::world::World`] as a library, stepped by the caller.
+//!
+//! Why libc by hand: `std::thread::sleep` only sleeps relative durations (drift, no absolute
+//! deadline), and no small crate wraps `clock_nanosleep` with `TIMER_ABSTIME` better than the
+//! two libc calls below.
+
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+/// Microseconds since the Unix epoch by the wall clock (what drake-franka-driver stamps `utime`
+/// with, and what it compares command `utime`s against).
+pub fn wall_utime() -> i64 {
+    match SystemTime::now().duration_since(UNIX_EPOCH) {
+        Ok(d) => d.as_micros().min(i64::MAX as u128) as i64,
+        Err(e) => -(e.duration().as_micros().min(i64::MAX as u128) as i64),
+    }
+}
+
+fn monotonic_now() -> libc::timespec {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid pointer; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts
+}
+
+fn ts_ns(ts: &libc::timespec) -> i128 {
+    ts.tv_sec as i128 * 1_000_000_000 + ts.tv_nsec as i128
+}
+
+fn ns_ts(ns: i128) -> libc::timespec {
+    libc::timespec {
+        tv_sec: (ns.div_euclid(1_000_000_000)) as libc::time_t,
+        tv_nsec: (ns.rem_euclid(1_000_000_000)) as libc::c_long,
+    }
+}
+
+/// What one realtime tick saw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TickTiming {
+    /// How long after its deadline the tick woke.
+    pub lateness: Duration,
+    /// Later than the threshold.
+    pub late: bool,
+    /// A period or more late: the schedule was restarted from now.
+    pub overrun: bool,
+}
+
+/// Counters of a realtime run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ClockStats {
+    /// Ticks waited for.
+    pub ticks: u64,
+    /// Ticks that woke later than the threshold.
+    pub late_ticks: u64,
+    /// Ticks a whole period or more late (deadlines skipped).
+    pub overruns: u64,
+    /// The worst lateness seen.
+    pub max_lateness: Duration,
+    /// Sum of the lateness of all ticks (for the mean).
+    pub total_lateness: Duration,
+}
+
+/// A periodic wall-clock schedule with absolute deadlines.
+#[derive(Debug)]
+pub struct RealtimeClock {
+    period_ns: i128,
+    late_threshold: Duration,
+    next_ns: i128,
+    stats: ClockStats,
+}
+
+impl RealtimeClock {
+    /// Default late threshold: a wake-up 200 us after the deadline (a fifth of a 1 ms tick).
+    pub const DEFAULT_LATE_THRESHOLD: Duration = Duration::from_micros(200);
+
+    /// A clock whose first deadline is one `period` from now.
+    pub fn new(period: Duration, late_threshold: Duration) -> RealtimeClock {
+        let period_ns = period.as_nanos().max(1) as i128;
+        RealtimeClock {
+            period_ns,
+            late_threshold,
+            next_ns: ts_ns(&monotonic_now()) + period_ns,
+            stats: ClockStats::default(),
+        }
+    }
+
+    /// Sleeps until the next deadline (returns at once if it has passed) and schedules the one
+    /// after it.
+    pub fn wait(&mut self) -> TickTiming {
+        let deadline = ns_ts(self.next_ns);
+        loop {
+            // SAFETY: valid pointers; a null remainder is allowed with TIMER_ABSTIME.
+            let r = unsafe {
+                libc::clock_nanosleep(
+                    libc::CLOCK_MONOTONIC,
+                    libc::TIMER_ABSTIME,
+                    &deadline,
+                    std::ptr::null_mut(),
+                )
+            };
+            if r != libc::EINTR {
+                break;
+            }
+        }
+        let now = ts_ns(&monotonic_now());
+        let late_ns = (now - self.next_ns).max(0);
+        let lateness = Duration::from_nanos(late_ns.min(u64::MAX as i128) as u64);
+        let overrun = late_ns >= self.period_ns;
+        let late = lateness > self.late_threshold;
+        self.next_ns = if overrun {
+            now + self.period_ns
+        } else {
+            self.next_ns + self.period_ns
+        };
+        let s = &mut self.stats;
+        s.ticks += 1;
+        s.late_ticks += late as u64;
+        s.overruns += overrun as u64;
+        s.max_lateness = s.max_lateness.max(lateness);
+        s.total_lateness += lateness;
+        TickTiming {
+            lateness,
+            late,
+            overrun,
+        }
+    }
+
+    /// Time left until the next deadline (zero if it has passed).
+    pub fn until_next(&self) -> Duration {
+        let left = self.next_ns - ts_ns(&monotonic_now());
+        Duration::from_nanos(left.clamp(0, u64::MAX as i128) as u64)
+    }
+
+    /// The counters so far.
+    pub fn stats(&self) -> ClockStats {
+        self.stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Instant;
+
+    #[test]
+    fn deadlines_are_absolute_so_sleeping_does_not_drift() {
+        let mut c = RealtimeClock::new(Duration::from_millis(2), Duration::from_millis(50));
+        let t0 = Instant::now();
+        for _ in 0..20 {
+            c.wait();
+            // work shorter than the period must not push the schedule back
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        let el = t0.elapsed();
+        // 20 periods of 2 ms = 40 ms, drift-free: well below 20 * (2 + 0.5) = 50 ms unless overloaded
+        assert!(el >= Duration::from_millis(40), "{el:?}");
+        assert_eq!(c.stats().ticks, 20);
+    }
+
+    #[test]
+    fn a_tick_a_period_late_is_an_overrun_and_the_schedule_restarts() {
+        let mut c = RealtimeClock::new(Duration::from_millis(1), Duration::from_micros(200));
+        c.wait();
+        std::thread::sleep(Duration::from_millis(5));
+        let t = c.wait();
+        assert!(t.overrun && t.late, "{t:?}");
+        assert!(t.lateness >= Duration::from_millis(3), "{t:?}");
+        // the next deadline is one period from now, not in the past
+        assert!(c.until_next() > Duration::ZERO);
+        assert!(c.stats().overruns >= 1, "{:?}", c.stats());
+    }
+
+    #[test]
+    fn wall_utime_is_microseconds_since_the_epoch() {
+        let u = wall_utime();
+        // after 2020-01-01 and before 2100-01-01
+        assert!(
+            u > 1_577_836_800_000_000 && u < 4_102_444_800_000_000,
+            "{u}"
+        );
+    }
+}

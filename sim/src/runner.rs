@@ -1,0 +1,683 @@
+//! The loop that ties the [`World`], the fake Panda on LCM ([`PandaLcm`]), the virtual base on
+//! SocketCAN ([`CanEndpoint`]), the ground truth and a clock together.
+//!
+//! One tick (dt, normally 1 ms):
+//! 1. wait: `realtime` sleeps to the next absolute 1 kHz deadline; `lockstep` waits until the
+//!    bridge's command answering the last status has arrived (a command whose `utime` is >= that
+//!    status' `utime`: the bridge stamps its commands with the wall clock after it read the status,
+//!    or copies the status' utime; either passes. Status utimes stay wall-clock based so the
+//!    bridge's staleness checks pass). If none arrives within the lockstep timeout the tick runs
+//!    as a missed one (previous command repeated, success rate down), and the timeout is counted
+//!    and logged, so the sim never hangs;
+//! 2. every LCM message waiting is handled; the newest arm command is judged as
+//!    drake-franka-driver does ([`crate::panda_lcm`]); gripper commands grasp or release;
+//! 3. fault injections that are due (sim time) are applied to the drives;
+//! 4. the drives take their CAN frames and advance (their velocity loop, lag and acceleration
+//!    limits, and the CiA 402 state machine: a wheel turns only in operation enabled); their
+//!    wheel speeds (times the mounting direction, +1 / -1) drive the world's wheels;
+//! 5. the world steps; the status (and every N-th tick the ground truth) is published.
+//!
+//! Without a base (`--no-base` / `--can none`) the wheels are commanded to zero: the base stays
+//! where the scenario puts it.
+//!
+//! With a base, the drives' own velocity loop is the wheels' lag and acceleration limit (the
+//! scenario's `base.wheels.time_constant` and `accel_limit` configure the drives, and the world's
+//! wheels follow the drives' speed without a second lag); the world adds the scenario's velocity
+//! ripple and slip to the ground truth. Known gap: the drives' 0x606C / 0x6064 come from their
+//! own integration, so the ripple does not reach the encoder values the bridge reads.
+
+use std::fmt;
+use std::str::FromStr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use protocol::can::NodeId;
+
+use crate::can_endpoint::{CanEndpoint, EndpointError, EndpointStats};
+use crate::clock::{wall_utime, ClockStats, RealtimeClock};
+use crate::drive::{Drive, DriveConfig};
+use crate::ground_truth::GroundTruthPublisher;
+use crate::panda_lcm::{CommandVerdict, PandaConfig, PandaError, PandaLcm, PandaStats};
+use crate::scenario::Scenario;
+use crate::world::{ArmCommand, RobotMode, StepError, World};
+
+/// How the sim keeps time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ClockMode {
+    /// 1 kHz by the wall clock; a wake-up later than `late_threshold` counts as late.
+    Realtime {
+        /// Lateness that makes a tick late.
+        late_threshold: Duration,
+    },
+    /// One tick per answered status; `timeout` bounds each wait.
+    Lockstep {
+        /// Longest wait for the command of one tick.
+        timeout: Duration,
+    },
+}
+
+/// What to inject into a drive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultKind {
+    /// A drive fault with this EMCY error code (fault reaction, then fault).
+    DriveFault(u16),
+    /// The heartbeat stops.
+    HeartbeatStop,
+    /// The heartbeat resumes.
+    HeartbeatResume,
+    /// The drive neither receives nor sends.
+    BusSilence,
+    /// Bus silence ends.
+    BusSilenceEnd,
+}
+
+/// A fault injection: `kind` on drive `node` (all drives if `None`) at sim time `at` (s).
+///
+/// Text form (the `--inject` flag): `KIND:NODE@SECONDS`, NODE a node-id or `all`, KIND one of
+/// `fault` (optionally `fault=0x2310`, default 0x2310 over-current), `heartbeat-stop`,
+/// `heartbeat-resume`, `silence`, `silence-end`. Example: `fault=0x7300:2@1.5`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultSpec {
+    /// What.
+    pub kind: FaultKind,
+    /// Which drive (`None`: all).
+    pub node: Option<NodeId>,
+    /// When (sim time, s).
+    pub at: f64,
+}
+
+/// Why a fault specification does not parse.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("fault injection '{text}': {reason} (form: KIND:NODE@SECONDS, KIND fault[=CODE] | heartbeat-stop | heartbeat-resume | silence | silence-end, NODE 1-127 or all)")]
+pub struct FaultSpecError {
+    /// The text given.
+    pub text: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+impl FromStr for FaultSpec {
+    type Err = FaultSpecError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let err = |reason: String| FaultSpecError {
+            text: s.into(),
+            reason,
+        };
+        let (what, at) = s
+            .split_once('@')
+            .ok_or_else(|| err("no '@SECONDS'".into()))?;
+        let at: f64 = at
+            .trim()
+            .parse()
+            .map_err(|_| err(format!("'{at}' is not a number of seconds")))?;
+        if !(at.is_finite() && at >= 0.0) {
+            return Err(err(format!("time {at} must be finite and >= 0")));
+        }
+        let (kind, node) = what
+            .split_once(':')
+            .ok_or_else(|| err("no ':NODE'".into()))?;
+        let node = match node.trim() {
+            "all" => None,
+            n => {
+                let v: u8 = n
+                    .parse()
+                    .map_err(|_| err(format!("node '{n}' is not a number")))?;
+                Some(NodeId::new(v).map_err(|_| err(format!("node-id {v} is not in 1-127")))?)
+            }
+        };
+        let (kname, code) = match kind.split_once('=') {
+            Some((k, c)) => (k, Some(c)),
+            None => (kind, None),
+        };
+        let kind = match (kname.trim(), code) {
+            ("fault", c) => {
+                let code = match c {
+                    None => 0x2310,
+                    Some(c) => {
+                        let c = c.trim();
+                        let r = match c.strip_prefix("0x").or_else(|| c.strip_prefix("0X")) {
+                            Some(h) => u16::from_str_radix(h, 16),
+                            None => c.parse(),
+                        };
+                        r.map_err(|_| err(format!("error code '{c}' is not a u16")))?
+                    }
+                };
+                FaultKind::DriveFault(code)
+            }
+            ("heartbeat-stop", None) => FaultKind::HeartbeatStop,
+            ("heartbeat-resume", None) => FaultKind::HeartbeatResume,
+            ("silence", None) => FaultKind::BusSilence,
+            ("silence-end", None) => FaultKind::BusSilenceEnd,
+            (k, Some(_)) if k != "fault" => return Err(err(format!("'{k}' takes no =CODE"))),
+            (k, _) => return Err(err(format!("unknown kind '{k}'"))),
+        };
+        Ok(FaultSpec { kind, node, at })
+    }
+}
+
+/// The virtual base's configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaseConfig {
+    /// SocketCAN interface.
+    pub iface: String,
+    /// Node-ids, front left, front right, rear left, rear right (default 1-4).
+    pub nodes: [NodeId; 4],
+    /// +1 or -1 per wheel: -1 where a drive is mounted mirrored (default 1, -1, 1, -1, as the
+    /// bridge's `base.wheel_direction`): wheel rad/s = direction x drive velocity.
+    pub wheel_direction: [f64; 4],
+    /// Producer heartbeat time of the drives after boot (ms, 0 = off until a master sets 0x1017).
+    pub heartbeat_ms: u16,
+}
+
+impl BaseConfig {
+    /// Defaults on `iface`.
+    pub fn new(iface: &str) -> BaseConfig {
+        let n = |i| NodeId::new(i).expect("1-4 are node-ids");
+        BaseConfig {
+            iface: iface.into(),
+            nodes: [n(1), n(2), n(3), n(4)],
+            wheel_direction: [1.0, -1.0, 1.0, -1.0],
+            heartbeat_ms: 0,
+        }
+    }
+}
+
+/// Everything the runner needs besides the world.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunConfig {
+    /// liblcm provider URL.
+    pub lcm_url: String,
+    /// The fake arm's channels and expiry.
+    pub panda: PandaConfig,
+    /// Ground-truth channel.
+    pub truth_channel: String,
+    /// Ground truth every this many ticks (10: 100 Hz at 1 kHz; 0: off).
+    pub truth_divider: u32,
+    /// The clock.
+    pub clock: ClockMode,
+    /// Tick (s), default 0.001.
+    pub dt: f64,
+    /// Stop after this much sim time (s).
+    pub duration: Option<f64>,
+    /// The base on CAN (`None`: no base, wheels still).
+    pub base: Option<BaseConfig>,
+    /// Fault injections.
+    pub faults: Vec<FaultSpec>,
+}
+
+impl RunConfig {
+    /// Defaults: realtime clock, 1 kHz, ground truth at 100 Hz, no base.
+    pub fn new(lcm_url: &str) -> RunConfig {
+        RunConfig {
+            lcm_url: lcm_url.into(),
+            panda: PandaConfig::default(),
+            truth_channel: crate::ground_truth::CHANNEL.into(),
+            truth_divider: 10,
+            clock: ClockMode::Realtime {
+                late_threshold: RealtimeClock::DEFAULT_LATE_THRESHOLD,
+            },
+            dt: 0.001,
+            duration: None,
+            base: None,
+            faults: Vec::new(),
+        }
+    }
+}
+
+/// Why the runner could not start or go on.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The LCM side.
+    #[error(transparent)]
+    Lcm(#[from] PandaError),
+    /// The CAN side.
+    #[error(transparent)]
+    Can(#[from] EndpointError),
+    /// The ground-truth channel name.
+    #[error("ground-truth channel: {0}")]
+    Truth(moca_lcm::Error),
+    /// The world refused a step.
+    #[error(transparent)]
+    Step(#[from] StepError),
+    /// A fault injection names a node that is not one of the drives.
+    #[error(
+        "fault injection at {at} s names node {node}, which is not one of the drives {nodes:?}"
+    )]
+    UnknownNode {
+        /// The node.
+        node: u8,
+        /// When.
+        at: f64,
+        /// The drives' node-ids.
+        nodes: Vec<u8>,
+    },
+    /// A fault injection needs the base.
+    #[error(
+        "fault injections need the base on CAN (they are given, but the sim runs without a base)"
+    )]
+    FaultsWithoutBase,
+    /// dt is not a positive finite number.
+    #[error("tick dt = {0} s is not a positive finite number")]
+    BadDt(f64),
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunReport {
+    /// Ticks stepped.
+    pub ticks: u64,
+    /// Sim time at the end (s).
+    pub sim_time: f64,
+    /// Wall time of the loop.
+    pub wall: Duration,
+    /// Realtime clock counters (zero in lockstep).
+    pub clock: ClockStats,
+    /// Lockstep waits that timed out.
+    pub lockstep_timeouts: u64,
+    /// The fake arm's counters.
+    pub panda: PandaStats,
+    /// The CAN endpoint's counters (zero without a base).
+    pub can: EndpointStats,
+    /// Ground-truth messages published.
+    pub truth_published: u64,
+    /// Times the arm went into reflex.
+    pub reflexes: u64,
+    /// Fault injections applied.
+    pub faults_applied: u64,
+}
+
+impl RunReport {
+    /// Ticks per wall second.
+    pub fn ticks_per_second(&self) -> f64 {
+        self.ticks as f64 / self.wall.as_secs_f64().max(1e-9)
+    }
+}
+
+impl fmt::Display for RunReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let p = &self.panda;
+        let c = &self.clock;
+        let mean_late_us = if c.ticks > 0 {
+            c.total_lateness.as_secs_f64() * 1e6 / c.ticks as f64
+        } else {
+            0.0
+        };
+        writeln!(
+            f,
+            "moca-sim: {} ticks, sim time {:.3} s, wall {:.3} s, {:.0} ticks/s",
+            self.ticks,
+            self.sim_time,
+            self.wall.as_secs_f64(),
+            self.ticks_per_second()
+        )?;
+        writeln!(
+            f,
+            "moca-sim: clock: late ticks {} (> threshold), overruns {}, max lateness {} us, mean {:.1} us; lockstep timeouts {}",
+            c.late_ticks,
+            c.overruns,
+            c.max_lateness.as_micros(),
+            mean_late_us,
+            self.lockstep_timeouts
+        )?;
+        writeln!(
+            f,
+            "moca-sim: arm: status {} (publish errors {}), commands received {} applied {} missing {} expired {} mode errors {} decode errors {} superseded {}, reflexes {}",
+            p.status_published,
+            p.publish_errors,
+            p.commands_received,
+            p.commands_applied,
+            p.commands_missing,
+            p.commands_expired,
+            p.mode_errors,
+            p.decode_errors,
+            p.commands_superseded,
+            self.reflexes
+        )?;
+        write!(
+            f,
+            "moca-sim: gripper commands {} grasps {} failures {}; ground truth {}; CAN rx {} tx {} dropped {}; faults applied {}",
+            p.gripper_commands,
+            p.grasps,
+            p.gripper_failures,
+            self.truth_published,
+            self.can.rx,
+            self.can.tx,
+            self.can.tx_dropped,
+            self.faults_applied
+        )
+    }
+}
+
+struct BaseLink {
+    ep: CanEndpoint,
+    direction: [f64; 4],
+}
+
+impl BaseLink {
+    /// The drives take their frames and advance; returns the wheel speeds (rad/s) they realise.
+    fn step(&mut self, now: Duration, dt: f64) -> Result<[f64; 4], EndpointError> {
+        self.ep.step(now, dt)?;
+        let mut w = [0.0; 4];
+        for (i, d) in self.ep.drives().iter().enumerate().take(4) {
+            w[i] = self.direction[i] * d.wheel_velocity();
+        }
+        Ok(w)
+    }
+}
+
+/// The drives configured from the scenario's wheels: their velocity loop is the wheels' lag and
+/// acceleration limit; counts per wheel revolution as the scenario's encoder.
+pub fn drive_configs(base: &BaseConfig, scenario: &Scenario) -> [DriveConfig; 4] {
+    let w = &scenario.base.wheels;
+    base.nodes.map(|n| {
+        let mut c = DriveConfig::new(n);
+        c.time_constant_s = w.time_constant.max(0.0);
+        if w.counts_per_rev % 24 == 0 {
+            c.gear_ratio = 24.0;
+            c.counts_per_rev = w.counts_per_rev / 24;
+        } else {
+            c.gear_ratio = 1.0;
+            c.counts_per_rev = w.counts_per_rev;
+        }
+        c.max_accel = w.accel_limit * c.counts_per_wheel_rad();
+        c.heartbeat_ms = base.heartbeat_ms;
+        c
+    })
+}
+
+/// The world of `scenario` as the runner needs it: with a base on CAN the drives do the wheels'
+/// lag and acceleration limit, so the world's wheels follow them directly.
+pub fn world_for(
+    model: controller::model::Model,
+    scenario: &Scenario,
+    with_base: bool,
+) -> Result<World, crate::world::WorldError> {
+    let mut sc = scenario.clone();
+    if with_base {
+        sc.base.wheels.time_constant = 0.0;
+        sc.base.wheels.accel_limit = f64::MAX;
+    }
+    World::new(model, &sc)
+}
+
+/// The sim loop.
+pub struct Runner {
+    world: World,
+    cfg: RunConfig,
+    panda: PandaLcm,
+    truth: GroundTruthPublisher,
+    base: Option<BaseLink>,
+    faults: Vec<(FaultSpec, bool)>,
+    report: RunReport,
+}
+
+impl Runner {
+    /// Opens LCM (and CAN when `cfg.base` is set) around `world` (build it with [`world_for`]).
+    pub fn new(world: World, scenario: &Scenario, cfg: RunConfig) -> Result<Runner, RunError> {
+        if !(cfg.dt.is_finite() && cfg.dt > 0.0) {
+            return Err(RunError::BadDt(cfg.dt));
+        }
+        let base = match &cfg.base {
+            Some(b) => {
+                let drives: Vec<Drive> = drive_configs(b, scenario)
+                    .into_iter()
+                    .map(Drive::new)
+                    .collect();
+                let ep = CanEndpoint::open(&b.iface, drives)?;
+                Some(BaseLink {
+                    ep,
+                    direction: b.wheel_direction,
+                })
+            }
+            None => None,
+        };
+        if base.is_none() && !cfg.faults.is_empty() {
+            return Err(RunError::FaultsWithoutBase);
+        }
+        if let Some(b) = &cfg.base {
+            for f in &cfg.faults {
+                if let Some(n) = f.node {
+                    if !b.nodes.contains(&n) {
+                        return Err(RunError::UnknownNode {
+                            node: n.get(),
+                            at: f.at,
+                            nodes: b.nodes.iter().map(|n| n.get()).collect(),
+                        });
+                    }
+                }
+            }
+        }
+        let panda = PandaLcm::new(&cfg.lcm_url, cfg.panda.clone())?;
+        let truth = GroundTruthPublisher::new(&cfg.truth_channel, cfg.truth_divider)
+            .map_err(RunError::Truth)?;
+        let faults = cfg.faults.iter().map(|&f| (f, false)).collect();
+        Ok(Runner {
+            world,
+            cfg,
+            panda,
+            truth,
+            base,
+            faults,
+            report: RunReport {
+                ticks: 0,
+                sim_time: 0.0,
+                wall: Duration::ZERO,
+                clock: ClockStats::default(),
+                lockstep_timeouts: 0,
+                panda: PandaStats::default(),
+                can: EndpointStats::default(),
+                truth_published: 0,
+                reflexes: 0,
+                faults_applied: 0,
+            },
+        })
+    }
+
+    /// The world.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// Runs until `stop` is set or the duration has passed.
+    pub fn run(&mut self, stop: &AtomicBool) -> Result<RunReport, RunError> {
+        let t0 = Instant::now();
+        let r = match self.cfg.clock {
+            ClockMode::Realtime { late_threshold } => self.run_realtime(stop, late_threshold),
+            ClockMode::Lockstep { timeout } => self.run_lockstep(stop, timeout),
+        };
+        self.report.wall = t0.elapsed();
+        self.report.sim_time = self.world.time();
+        self.report.panda = self.panda.stats();
+        self.report.truth_published = self.truth.published();
+        if let Some(b) = &self.base {
+            self.report.can = b.ep.stats();
+        }
+        r.map(|()| self.report)
+    }
+
+    fn done(&self, stop: &AtomicBool) -> bool {
+        stop.load(Ordering::Relaxed)
+            || self
+                .cfg
+                .duration
+                .is_some_and(|d| self.world.time() >= d - 0.5 * self.cfg.dt)
+    }
+
+    fn run_realtime(&mut self, stop: &AtomicBool, late: Duration) -> Result<(), RunError> {
+        let mut clock = RealtimeClock::new(Duration::from_secs_f64(self.cfg.dt), late);
+        self.publish();
+        while !self.done(stop) {
+            clock.wait();
+            self.tick()?;
+        }
+        self.report.clock = clock.stats();
+        Ok(())
+    }
+
+    fn run_lockstep(&mut self, stop: &AtomicBool, timeout: Duration) -> Result<(), RunError> {
+        let mut status_utime = self.publish();
+        while !self.done(stop) {
+            let deadline = Instant::now() + timeout;
+            loop {
+                if self
+                    .panda
+                    .newest_command_utime()
+                    .is_some_and(|u| u >= status_utime)
+                {
+                    break;
+                }
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(());
+                }
+                let now = Instant::now();
+                if now >= deadline {
+                    self.report.lockstep_timeouts += 1;
+                    let n = self.report.lockstep_timeouts;
+                    if n <= 3 || n.is_power_of_two() {
+                        eprintln!(
+                            "moca-sim: lockstep: no command for the status of t = {:.3} s within {} ms; stepping as a missed tick ({n} timeouts so far)",
+                            self.world.time(),
+                            timeout.as_millis()
+                        );
+                    }
+                    break;
+                }
+                // liblcm waits in whole milliseconds; a message ends the wait at once
+                let left = (deadline - now).max(Duration::from_millis(1));
+                self.panda.poll(left.min(Duration::from_millis(100)))?;
+            }
+            status_utime = self.tick()?;
+        }
+        Ok(())
+    }
+
+    /// Publishes the status now; returns its utime.
+    fn publish(&mut self) -> i64 {
+        let u = wall_utime();
+        self.panda.publish_status(&self.world, u);
+        let g = self.world.ground_truth();
+        self.truth.tick(self.panda.lcm(), &g);
+        u
+    }
+
+    /// One tick after the wait; returns the utime of the status it published.
+    fn tick(&mut self) -> Result<i64, RunError> {
+        let dt = self.cfg.dt;
+        self.panda.drain()?;
+        let wall = wall_utime();
+        let verdict = self.panda.take_command(wall);
+        self.panda.apply_gripper(&mut self.world, wall);
+        let now = Duration::from_secs_f64(self.world.time());
+        self.apply_faults(now)?;
+        let wheels = match &mut self.base {
+            Some(b) => b.step(now, dt)?,
+            None => [0.0; 4],
+        };
+        let before = self.world.arm().mode();
+        match verdict {
+            CommandVerdict::Apply(c) => self.world.step(&c, &wheels, dt)?,
+            CommandVerdict::Missing => self.world.step_missed(&wheels, dt)?,
+            CommandVerdict::Expired { .. } | CommandVerdict::ModeMismatch { .. } => {
+                self.world.step(&ArmCommand::default(), &wheels, dt)?
+            }
+        }
+        let after = self.world.arm().mode();
+        if after == RobotMode::Reflex && before != RobotMode::Reflex {
+            self.report.reflexes += 1;
+            let msg = format!(
+                "moca-sim: arm reflex at t = {:.3} s: {:?}",
+                self.world.time(),
+                self.world.arm().reflex_reason()
+            );
+            eprintln!("{msg}");
+            self.panda
+                .publish_event(protocol::lcm::Event::SEVERITY_FAULT, 0, &msg, wall);
+        }
+        self.report.ticks += 1;
+        Ok(self.publish())
+    }
+
+    fn apply_faults(&mut self, now: Duration) -> Result<(), RunError> {
+        let Some(b) = &mut self.base else {
+            return Ok(());
+        };
+        let t = now.as_secs_f64();
+        for (f, done) in self.faults.iter_mut() {
+            if *done || f.at > t + 1e-9 {
+                continue;
+            }
+            *done = true;
+            self.report.faults_applied += 1;
+            for d in b.ep.drives_mut() {
+                if f.node.is_some_and(|n| n != d.node()) {
+                    continue;
+                }
+                match f.kind {
+                    FaultKind::DriveFault(code) => d.inject_fault(code),
+                    FaultKind::HeartbeatStop => d.set_heartbeat_stopped(true),
+                    FaultKind::HeartbeatResume => d.set_heartbeat_stopped(false),
+                    FaultKind::BusSilence => d.set_bus_silent(true),
+                    FaultKind::BusSilenceEnd => d.set_bus_silent(false),
+                }
+            }
+            eprintln!(
+                "moca-sim: injected {:?} on {} at t = {:.3} s",
+                f.kind,
+                f.node
+                    .map_or("all drives".to_string(), |n| format!("node {}", n.get())),
+                t
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fault_specs_parse() {
+        let f: FaultSpec = "fault=0x7300:2@1.5".parse().unwrap();
+        assert_eq!(f.kind, FaultKind::DriveFault(0x7300));
+        assert_eq!(f.node.map(|n| n.get()), Some(2));
+        assert_eq!(f.at, 1.5);
+        let f: FaultSpec = "fault:1@0".parse().unwrap();
+        assert_eq!(f.kind, FaultKind::DriveFault(0x2310));
+        let f: FaultSpec = "silence:all@3".parse().unwrap();
+        assert_eq!((f.kind, f.node), (FaultKind::BusSilence, None));
+        let f: FaultSpec = "heartbeat-stop:4@2.25".parse().unwrap();
+        assert_eq!(f.kind, FaultKind::HeartbeatStop);
+    }
+
+    #[test]
+    fn bad_fault_specs_say_why() {
+        for (s, why) in [
+            ("fault:1", "no '@SECONDS'"),
+            ("fault@1", "no ':NODE'"),
+            ("fault:0@1", "node-id 0 is not in 1-127"),
+            ("fault:x@1", "node 'x' is not a number"),
+            ("boom:1@1", "unknown kind 'boom'"),
+            ("silence=3:1@1", "'silence' takes no =CODE"),
+            ("fault=0xZZ:1@1", "error code '0xZZ' is not a u16"),
+            ("fault:1@-2", "must be finite and >= 0"),
+        ] {
+            let e = s.parse::<FaultSpec>().unwrap_err();
+            assert!(e.to_string().contains(why), "{s}: {e}");
+        }
+    }
+
+    #[test]
+    fn drives_take_the_scenario_wheel_units() {
+        let sc = Scenario::door();
+        let c = drive_configs(&BaseConfig::new("vcan0"), &sc);
+        let w = &sc.base.wheels;
+        for (i, c) in c.iter().enumerate() {
+            assert_eq!(c.node.get(), i as u8 + 1);
+            let per_rev = c.counts_per_wheel_rad() * std::f64::consts::TAU;
+            assert!((per_rev - w.counts_per_rev as f64).abs() < 1e-6);
+            assert!((c.max_accel / c.counts_per_wheel_rad() - w.accel_limit).abs() < 1e-9);
+            assert_eq!(c.time_constant_s, w.time_constant);
+        }
+    }
+}
