@@ -61,10 +61,7 @@ impl Default for PandaConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum PandaError {
     /// liblcm could not create the instance (no multicast route, bad URL).
-    #[error(
-        "cannot open LCM at '{url}': {source}. On a machine without a network: \
-         `ip link set lo multicast on; ip route add 224.0.0.0/4 dev lo`"
-    )]
+    #[error("cannot open LCM: {source}")]
     Create {
         /// The provider URL.
         url: String,

@@ -1,0 +1,170 @@
+#!/bin/sh
+''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
+"""moca-sim on vcan0, a standard CANopen master against it: the Python `canopen` package
+(PyPI, python-can's socketcan, needs can-bcm) drives the front-left drive (node 1) to operation
+enabled (NMT reset communication -> boot-up, heartbeat 0x1017, SDO 0x6060 = 3 profile velocity,
+controlword 0x06 / 0x07 / 0x0F by SDO, NMT start), sets a target velocity by RPDO1, reads it back
+by SDO (0x606C) and by TPDO1 after SYNC, sees the wheel move the simulated base (ground truth on
+LCM), quick-stops it, and ends moca-sim with SIGTERM (clean exit, report printed).
+
+moca-sim must be built on the host first (cargo build -p sim); the binary is taken from
+$MOCA_SIM, else $CARGO_TARGET_DIR/debug, else target/debug. Exit 77 (skip) if there is none.
+"""
+import os
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+import canopen
+import lcm
+
+IFACE = os.environ.get("HIL_IFACE", "vcan0")
+REPO = os.environ.get("HIL_REPO", os.path.abspath(os.path.join(os.path.dirname(__file__), "../../..")))
+URL = "udpm://239.255.76.67:7681?ttl=0"  # a port of its own
+NODE = 1
+TARGET = 15646  # counts/s: 1 wheel rad/s with the default 4096 counts x 24:1
+
+
+def find_sim():
+    cands = []
+    if os.environ.get("MOCA_SIM"):
+        cands.append(os.environ["MOCA_SIM"])
+    if os.environ.get("CARGO_TARGET_DIR"):
+        cands.append(os.path.join(os.environ["CARGO_TARGET_DIR"], "debug", "moca-sim"))
+    cands.append(os.path.join(REPO, "target", "debug", "moca-sim"))
+    for c in cands:
+        if os.access(c, os.X_OK):
+            return c
+    return None
+
+
+sim_bin = find_sim()
+if sim_bin is None:
+    print("SKIP: moca-sim is not built (cargo build -p sim, or set MOCA_SIM)")
+    sys.exit(77)
+print("moca-sim:", sim_bin)
+
+# ground truth: base pose x, y, yaw (moca.sim_ground_truth: fingerprint, int64 utime, double[3] base_pose, ...)
+truth = []
+lc = lcm.LCM(URL)
+
+
+def on_truth(channel, data):
+    utime, x, y, yaw = struct.unpack(">q3d", data[8:40])
+    truth.append((utime, x, y, yaw))
+
+
+lc.subscribe("MOCA_SIM_TRUTH", on_truth)
+lcm_stop = threading.Event()
+
+
+def lcm_loop():
+    while not lcm_stop.is_set():
+        lc.handle_timeout(50)
+
+
+threading.Thread(target=lcm_loop, daemon=True).start()
+
+err_path = "/tmp/hil-25-sim-%d.stderr" % os.getpid()
+err = open(err_path, "w+")
+sim = subprocess.Popen(
+    [sim_bin, "--can", IFACE, "--lcm", URL, "--clock", "realtime", "--duration", "120"],
+    stdout=subprocess.DEVNULL,
+    stderr=err,
+)
+net = canopen.Network()
+ok = False
+try:
+    net.connect(interface="socketcan", channel=IFACE)
+    node = canopen.RemoteNode(NODE, canopen.ObjectDictionary())
+    net.add_node(node)
+    node.sdo.RESPONSE_TIMEOUT = 2.0
+    time.sleep(0.5)
+    assert sim.poll() is None, "moca-sim exited early"
+
+    node.nmt.send_command(0x82)  # reset communication: boot-up again
+    node.nmt.wait_for_bootup(10)
+    print("boot-up received from node", NODE)
+
+    def write(index, sub, fmt, value):
+        node.sdo.download(index, sub, struct.pack(fmt, value))
+
+    def read(index, sub, fmt):
+        return struct.unpack(fmt, node.sdo.upload(index, sub))[0]
+
+    write(0x1017, 0, "<H", 100)
+    state = node.nmt.wait_for_heartbeat(5)
+    assert state == "PRE-OPERATIONAL", state
+    print("heartbeat:", state)
+
+    write(0x6060, 0, "<b", 3)  # profile velocity
+    assert read(0x6061, 0, "<b") == 3
+    sw = read(0x6041, 0, "<H")
+    assert sw & 0x4F == 0x40, hex(sw)  # switch on disabled
+    for cw, want in ((0x06, 0x21), (0x07, 0x23), (0x0F, 0x27)):
+        write(0x6040, 0, "<H", cw)
+        sw = read(0x6041, 0, "<H")
+        assert sw & 0x6F == want, (hex(cw), hex(sw))
+    print("operation enabled, statusword", hex(sw))
+
+    node.nmt.state = "OPERATIONAL"
+    time.sleep(0.2)
+    base0 = truth[-1] if truth else None
+    # RPDO1 (product mapping): controlword u16 + target velocity i32, acts on reception
+    net.send_message(0x200 + NODE, struct.pack("<Hi", 0x0F, TARGET))
+    time.sleep(1.5)
+    v = read(0x606C, 0, "<i")
+    print("velocity actual by SDO:", v)
+    assert v == TARGET, v
+    assert read(0x60FF, 0, "<i") == TARGET
+
+    got = []
+    ev = threading.Event()
+
+    def on_tpdo1(cob_id, data, ts):
+        got.append(bytes(data))
+        ev.set()
+
+    net.subscribe(0x180 + NODE, on_tpdo1)
+    net.sync.transmit()
+    assert ev.wait(5), "no TPDO1 after SYNC"
+    sw, v = struct.unpack("<Hi", got[0][:6])
+    print("TPDO1: statusword", hex(sw), "velocity", v)
+    assert sw & 0x6F == 0x27 and v == TARGET, (hex(sw), v)
+
+    # the wheel moved the simulated base: FL alone at +1 rad/s gives vx = r/4 = 0.03 m/s
+    # forward and a clockwise yaw rate (mecanum forward kinematics)
+    assert base0 is not None and len(truth) > 100, "no ground truth on LCM"
+    base1 = truth[-1]
+    dx, dyaw = base1[1] - base0[1], base1[3] - base0[3]
+    print("base moved: dx %.4f m, dyaw %.4f rad in %.2f s sim" % (dx, dyaw, (base1[0] - base0[0]) / 1e6))
+    assert dx > 0.01 and dyaw < -0.02, (dx, dyaw)
+
+    write(0x6040, 0, "<H", 0x02)  # quick stop
+    time.sleep(0.5)
+    assert read(0x606C, 0, "<i") == 0
+    print("quick stop: stopped")
+    ok = True
+finally:
+    net.disconnect()
+    sim.send_signal(signal.SIGTERM)
+    try:
+        rc = sim.wait(20)
+    except subprocess.TimeoutExpired:
+        sim.kill()
+        rc = "killed"
+    lcm_stop.set()
+    err.seek(0)
+    log = err.read()
+    err.close()
+    os.unlink(err_path)
+    print(log.rstrip())
+    print("moca-sim exit status:", rc)
+
+assert ok
+assert rc == 0, rc
+assert "ticks" in log and "CAN rx" in log, "no run report from moca-sim"
+print("sim canopen: 1 passed, 0 failed")
