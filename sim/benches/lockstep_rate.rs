@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use controller::model::Model;
 use moca_lcm::{Channel, Lcm};
-use protocol::lcm::{LcmMessage, PandaCommand, PandaStatusView};
+use protocol::lcm::{PandaCommand, PandaStatusView};
 use sim::runner::{world_for, ClockMode, RunConfig, Runner};
 use sim::scenario::Scenario;
 

@@ -156,11 +156,8 @@ fn main() -> ExitCode {
     cfg.panda.event_channel = args.event_channel;
     cfg.panda.expire = Duration::from_secs_f64(args.expire_sec);
     cfg.truth_channel = args.truth_channel;
-    cfg.truth_divider = if args.truth_hz == 0 {
-        0
-    } else {
-        (1000 / args.truth_hz).max(1)
-    };
+    // ticks per ground-truth message at 1 kHz; 0 Hz turns it off
+    cfg.truth_divider = 1000u32.checked_div(args.truth_hz).map_or(0, |d| d.max(1));
     cfg.clock = match args.clock {
         Clock::Realtime => ClockMode::Realtime {
             late_threshold: Duration::from_micros(args.late_threshold_us),

@@ -15,6 +15,7 @@
 //!     arm gets zero torque;
 //!   - no command since the last tick: missing; the world repeats the previous command (as FCI
 //!     does) and the success rate drops.
+//!
 //!   Commands are decoded with non-finite values allowed, so a NaN torque reaches the world,
 //!   which goes into reflex as libfranka does; undecodable bytes are counted and ignored.
 //! - Gripper: `moca.gripper_command` on `MOCA_GRIPPER_CMD`; a grasp closes the hand on the door
@@ -259,13 +260,20 @@ impl PandaLcm {
     }
 
     /// Waits up to `timeout` for one message and handles it; true if one was handled.
+    /// A signal interrupting the wait (EINTR) is no error: it returns false.
     pub fn poll(&mut self, timeout: Duration) -> Result<bool, PandaError> {
-        self.lcm
-            .handle_timeout(timeout)
-            .map_err(|source| PandaError::Lcm {
+        match self.lcm.handle_timeout(timeout) {
+            Ok(b) => Ok(b),
+            Err(moca_lcm::Error::Handle { .. })
+                if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted =>
+            {
+                Ok(false)
+            }
+            Err(source) => Err(PandaError::Lcm {
                 what: "handle",
                 source,
-            })
+            }),
+        }
     }
 
     /// The highest command utime received so far (lockstep waits for it to reach a status utime).

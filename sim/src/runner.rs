@@ -71,6 +71,18 @@ pub enum FaultKind {
     BusSilenceEnd,
 }
 
+impl fmt::Display for FaultKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            FaultKind::DriveFault(c) => write!(f, "drive fault 0x{c:04X}"),
+            FaultKind::HeartbeatStop => write!(f, "heartbeat stop"),
+            FaultKind::HeartbeatResume => write!(f, "heartbeat resume"),
+            FaultKind::BusSilence => write!(f, "bus silence"),
+            FaultKind::BusSilenceEnd => write!(f, "end of bus silence"),
+        }
+    }
+}
+
 /// A fault injection: `kind` on drive `node` (all drives if `None`) at sim time `at` (s).
 ///
 /// Text form (the `--inject` flag): `KIND:NODE@SECONDS`, NODE a node-id or `all`, KIND one of
@@ -372,7 +384,7 @@ pub fn drive_configs(base: &BaseConfig, scenario: &Scenario) -> [DriveConfig; 4]
     base.nodes.map(|n| {
         let mut c = DriveConfig::new(n);
         c.time_constant_s = w.time_constant.max(0.0);
-        if w.counts_per_rev % 24 == 0 {
+        if w.counts_per_rev.checked_rem(24) == Some(0) {
             c.gear_ratio = 24.0;
             c.counts_per_rev = w.counts_per_rev / 24;
         } else {
@@ -621,7 +633,7 @@ impl Runner {
                 }
             }
             eprintln!(
-                "moca-sim: injected {:?} on {} at t = {:.3} s",
+                "moca-sim: injected {} on {} at t = {:.3} s",
                 f.kind,
                 f.node
                     .map_or("all drives".to_string(), |n| format!("node {}", n.get())),

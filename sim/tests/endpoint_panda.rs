@@ -22,7 +22,7 @@ fn url(port: u16) -> String {
 }
 
 enum Msg {
-    Status(PandaStatus),
+    Status(Box<PandaStatus>),
     Event(Event),
     Truth(SimGroundTruth),
 }
@@ -43,7 +43,7 @@ impl Peer {
         let t = tx.clone();
         let s = lcm
             .subscribe("PANDA_STATUS", move |m| {
-                let _ = t.send(Msg::Status(PandaStatus::decode(m.data).unwrap()));
+                let _ = t.send(Msg::Status(Box::new(PandaStatus::decode(m.data).unwrap())));
             })
             .unwrap();
         lcm.set_queue_capacity(&s, 0).unwrap();
@@ -106,7 +106,7 @@ impl Peer {
         loop {
             while let Ok(m) = self.rx.try_recv() {
                 match m {
-                    Msg::Status(s) => return Some(s),
+                    Msg::Status(s) => return Some(*s),
                     m => other.push(m),
                 }
             }
@@ -173,7 +173,7 @@ fn status_is_published_every_tick_like_the_driver() {
     let st: Vec<&PandaStatus> = msgs
         .iter()
         .filter_map(|m| match m {
-            Msg::Status(s) => Some(s),
+            Msg::Status(s) => Some(&**s),
             _ => None,
         })
         .collect();
@@ -259,10 +259,9 @@ fn expired_commands_are_dropped_and_torque_falls_to_zero() {
     let tau = [1.0; 7];
     let mut other = Vec::new();
     let mut statuses = Vec::new();
-    // first 150 ms: fresh commands; then commands stamped 150 ms in the past
-    let t0 = Instant::now();
+    // the first 150 ticks (sim time): fresh commands; then commands stamped 150 ms in the past
     while let Some(s) = peer.next_status(Duration::from_millis(500), &mut other) {
-        let stale = t0.elapsed() > Duration::from_millis(150);
+        let stale = s.robot_utime >= 150_000;
         let u = if stale {
             wall_utime() - 150_000
         } else {
@@ -272,8 +271,9 @@ fn expired_commands_are_dropped_and_torque_falls_to_zero() {
         statuses.push((stale, s));
     }
     let rep = sim.join();
-    assert!(rep.panda.commands_expired > 100, "{rep}");
+    assert!(rep.panda.commands_expired > 150, "{rep}");
     assert!(rep.panda.commands_applied > 50, "{rep}");
+    assert!(rep.panda.commands_applied <= 151, "{rep}");
     // a fresh phase had the torque on; the end of the stale phase has zero torque
     assert!(statuses
         .iter()
@@ -345,7 +345,7 @@ fn missing_commands_lower_the_success_rate() {
     let port = 7715;
     let mut peer = Peer::new(port);
     let (w, sc) = door_world();
-    let sim = Sim::start(w, &sc, lockstep(port, 20));
+    let sim = Sim::start(w, &sc, lockstep(port, 150));
     let mut other = Vec::new();
     let mut rates = Vec::new();
     for k in 0..=200i64 {
