@@ -480,8 +480,8 @@ impl Arm {
     }
 
     /// Success-rate bookkeeping.
-    pub fn success_rate(&mut self) -> &mut SuccessRate {
-        &mut self.success
+    pub fn success_rate(&self) -> &SuccessRate {
+        &self.success
     }
 }
 
