@@ -269,7 +269,9 @@ fn correlated_ripple_has_its_std_and_correlation_time() {
         max
     };
     let (white, coloured) = (wander(0.0), wander(0.2));
-    eprintln!("10 s standing still, ripple 0.05 rad/s: white {white:.2e} m, tau 0.2 s {coloured:.2e} m");
+    eprintln!(
+        "10 s standing still, ripple 0.05 rad/s: white {white:.2e} m, tau 0.2 s {coloured:.2e} m"
+    );
     assert!(
         white < 1e-3 && coloured > 1e-3,
         "white {white} m, coloured {coloured} m"
