@@ -115,8 +115,12 @@ try:
     base0 = truth[-1] if truth else None
     # RPDO1 (product mapping): controlword u16 + target velocity i32, acts on reception
     net.send_message(0x200 + NODE, struct.pack("<Hi", 0x0F, TARGET))
-    time.sleep(1.5)
-    v = read(0x606C, 0, "<i")
+    # the wheel follows with the drive's lag (50 ms) by sim time; under UML on a loaded host the
+    # sim can run slower than the wall clock, so poll (bounded)
+    v, end = None, time.time() + 20
+    while v != TARGET and time.time() < end:
+        time.sleep(0.2)
+        v = read(0x606C, 0, "<i")
     print("velocity actual by SDO:", v)
     assert v == TARGET, v
     assert read(0x60FF, 0, "<i") == TARGET
@@ -138,14 +142,20 @@ try:
     # the wheel moved the simulated base: FL alone at +1 rad/s gives vx = r/4 = 0.03 m/s
     # forward and a clockwise yaw rate (mecanum forward kinematics)
     assert base0 is not None and len(truth) > 100, "no ground truth on LCM"
+    end = time.time() + 20
+    while truth[-1][1] - base0[1] < 0.012 and time.time() < end:
+        time.sleep(0.2)
     base1 = truth[-1]
     dx, dyaw = base1[1] - base0[1], base1[3] - base0[3]
     print("base moved: dx %.4f m, dyaw %.4f rad in %.2f s sim" % (dx, dyaw, (base1[0] - base0[0]) / 1e6))
     assert dx > 0.01 and dyaw < -0.02, (dx, dyaw)
 
     write(0x6040, 0, "<H", 0x02)  # quick stop
-    time.sleep(0.5)
-    assert read(0x606C, 0, "<i") == 0
+    v, end = None, time.time() + 20
+    while v != 0 and time.time() < end:
+        time.sleep(0.2)
+        v = read(0x606C, 0, "<i")
+    assert v == 0, v
     print("quick stop: stopped")
     ok = True
 finally:
