@@ -3,8 +3,11 @@
 //! - [`RealtimeClock`]: a fixed period (1 ms) by the wall clock. Each tick sleeps with
 //!   `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)` until an absolute deadline (so sleeping
 //!   does not accumulate drift), and reports how late it woke. A wake-up later than
-//!   `late_threshold` is a late tick; one a whole period or more late is an overrun, after which
-//!   the schedule restarts from now (the missed deadlines are skipped, not caught up in a burst).
+//!   `late_threshold` is a late tick; one a whole period or more late is an overrun. After an
+//!   overrun the clock catches up (the next ticks start at once, so sim time keeps pace with the
+//!   wall clock, which the drives' heartbeats and the bridge's watchdogs rely on) as long as it is
+//!   less than `catch_up` behind (default 100 ms); further behind, the schedule restarts from
+//!   now and the missed deadlines are counted as skipped.
 //! - Lockstep is not a clock but a waiting rule of the runner ([`crate::runner`]): publish the
 //!   status of tick k, wait for the command that answers it, then step.
 //! - In-process: [`crate::world::World`] as a library, stepped by the caller.
@@ -65,6 +68,8 @@ pub struct ClockStats {
     pub late_ticks: u64,
     /// Ticks a whole period or more late (deadlines skipped).
     pub overruns: u64,
+    /// Deadlines given up (not caught up) after falling more than the catch-up limit behind.
+    pub skipped: u64,
     /// The worst lateness seen.
     pub max_lateness: Duration,
     /// Sum of the lateness of all ticks (for the mean).
@@ -76,6 +81,7 @@ pub struct ClockStats {
 pub struct RealtimeClock {
     period_ns: i128,
     late_threshold: Duration,
+    catch_up_ns: i128,
     next_ns: i128,
     stats: ClockStats,
 }
@@ -84,12 +90,25 @@ impl RealtimeClock {
     /// Default late threshold: a wake-up 200 us after the deadline (a fifth of a 1 ms tick).
     pub const DEFAULT_LATE_THRESHOLD: Duration = Duration::from_micros(200);
 
-    /// A clock whose first deadline is one `period` from now.
+    /// Default catch-up limit.
+    pub const DEFAULT_CATCH_UP: Duration = Duration::from_millis(100);
+
+    /// A clock whose first deadline is one `period` from now (catch-up limit 100 ms).
     pub fn new(period: Duration, late_threshold: Duration) -> RealtimeClock {
+        Self::with_catch_up(period, late_threshold, Self::DEFAULT_CATCH_UP)
+    }
+
+    /// As [`RealtimeClock::new`] with a catch-up limit (zero: never catch up, always restart).
+    pub fn with_catch_up(
+        period: Duration,
+        late_threshold: Duration,
+        catch_up: Duration,
+    ) -> RealtimeClock {
         let period_ns = period.as_nanos().max(1) as i128;
         RealtimeClock {
             period_ns,
             late_threshold,
+            catch_up_ns: catch_up.as_nanos() as i128,
             next_ns: ts_ns(&monotonic_now()) + period_ns,
             stats: ClockStats::default(),
         }
@@ -118,11 +137,13 @@ impl RealtimeClock {
         let lateness = Duration::from_nanos(late_ns.min(u64::MAX as i128) as u64);
         let overrun = late_ns >= self.period_ns;
         let late = lateness > self.late_threshold;
-        self.next_ns = if overrun {
-            now + self.period_ns
+        let restart = overrun && late_ns >= self.catch_up_ns;
+        if restart {
+            self.stats.skipped += (late_ns / self.period_ns) as u64;
+            self.next_ns = now + self.period_ns;
         } else {
-            self.next_ns + self.period_ns
-        };
+            self.next_ns += self.period_ns;
+        }
         let s = &mut self.stats;
         s.ticks += 1;
         s.late_ticks += late as u64;
@@ -169,8 +190,28 @@ mod tests {
     }
 
     #[test]
-    fn a_tick_a_period_late_is_an_overrun_and_the_schedule_restarts() {
-        let mut c = RealtimeClock::new(Duration::from_millis(1), Duration::from_micros(200));
+    fn a_tick_a_period_late_is_an_overrun_and_is_caught_up() {
+        let p = Duration::from_millis(1);
+        let mut c =
+            RealtimeClock::with_catch_up(p, Duration::from_micros(200), Duration::from_secs(1));
+        c.wait();
+        std::thread::sleep(Duration::from_millis(20));
+        let t = c.wait();
+        assert!(t.overrun && t.late, "{t:?}");
+        // the missed deadlines are due at once (18 or so of them): no sleep before the next tick
+        assert_eq!(c.until_next(), Duration::ZERO);
+        c.wait();
+        assert_eq!(c.until_next(), Duration::ZERO);
+        assert_eq!(c.stats().skipped, 0);
+    }
+
+    #[test]
+    fn a_tick_further_behind_than_the_catch_up_limit_restarts_the_schedule() {
+        let mut c = RealtimeClock::with_catch_up(
+            Duration::from_millis(1),
+            Duration::from_micros(200),
+            Duration::ZERO,
+        );
         c.wait();
         std::thread::sleep(Duration::from_millis(5));
         let t = c.wait();
@@ -179,6 +220,7 @@ mod tests {
         // the next deadline is one period from now, not in the past
         assert!(c.until_next() > Duration::ZERO);
         assert!(c.stats().overruns >= 1, "{:?}", c.stats());
+        assert!(c.stats().skipped >= 3, "{:?}", c.stats());
     }
 
     #[test]

@@ -296,6 +296,10 @@ pub struct RunReport {
     pub reflexes: u64,
     /// Fault injections applied.
     pub faults_applied: u64,
+    /// Longest tick computation (wake-up or command to status published).
+    pub compute_max: Duration,
+    /// Sum of the tick computations (for the mean).
+    pub compute_total: Duration,
 }
 
 impl RunReport {
@@ -324,12 +328,15 @@ impl fmt::Display for RunReport {
         )?;
         writeln!(
             f,
-            "moca-sim: clock: late ticks {} (> threshold), overruns {}, max lateness {} us, mean {:.1} us; lockstep timeouts {}",
+            "moca-sim: clock: late ticks {} (> threshold), overruns {}, skipped {}, max lateness {} us, mean {:.1} us; lockstep timeouts {}; tick compute max {} us, mean {:.1} us",
             c.late_ticks,
             c.overruns,
+            c.skipped,
             c.max_lateness.as_micros(),
             mean_late_us,
-            self.lockstep_timeouts
+            self.lockstep_timeouts,
+            self.compute_max.as_micros(),
+            self.compute_total.as_secs_f64() * 1e6 / self.ticks.max(1) as f64
         )?;
         writeln!(
             f,
@@ -481,6 +488,8 @@ impl Runner {
                 truth_published: 0,
                 reflexes: 0,
                 faults_applied: 0,
+                compute_max: Duration::ZERO,
+                compute_total: Duration::ZERO,
             },
         })
     }
@@ -574,6 +583,15 @@ impl Runner {
 
     /// One tick after the wait; returns the utime of the status it published.
     fn tick(&mut self) -> Result<i64, RunError> {
+        let t0 = Instant::now();
+        let u = self.tick_inner()?;
+        let c = t0.elapsed();
+        self.report.compute_max = self.report.compute_max.max(c);
+        self.report.compute_total += c;
+        Ok(u)
+    }
+
+    fn tick_inner(&mut self) -> Result<i64, RunError> {
         let dt = self.cfg.dt;
         self.panda.drain()?;
         let wall = wall_utime();
