@@ -8,6 +8,7 @@ pub mod demo;
 #[cfg(feature = "gpio")]
 pub mod gpio;
 pub mod inspect;
+pub mod lcmlog;
 pub mod mission;
 pub mod plot;
 pub mod report;
