@@ -62,6 +62,28 @@ enum Command {
         #[arg(long, value_name = "\"10 numbers\"", allow_hyphen_values = true, value_parser = parse_numbers::<10>)]
         tau0: Option<[f64; 10]>,
     },
+    /// Run the robot: the 1 kHz loop driven by the arm's status on LCM, the wheel drives on
+    /// CAN, the mission (or live commands), safety. SIGINT/SIGTERM stop the robot in a
+    /// controlled way before exit.
+    ///
+    /// On a terminal a live status line (mode, phase, loop rate, late commands, faults);
+    /// otherwise plain log lines (systemd's journal). Exit status: 0 after a controlled stop or
+    /// a completed mission, 1 on a fault or a failed mission (with --exit-after-mission) or a
+    /// stop before the mission completed, 2 when set-up fails (configuration, LCM, CAN, drives).
+    Run {
+        /// The configuration file (TOML), e.g. config/moca-robot.toml.
+        #[arg(long, value_name = "FILE")]
+        config: PathBuf,
+        /// Exit 0 once the mission has completed; non-zero with the reason on a fault.
+        #[arg(long)]
+        exit_after_mission: bool,
+        /// Run without the base (no CAN): the arm over LCM only, the wheels stay still.
+        #[arg(long)]
+        no_base: bool,
+        /// Ignore mission.file: hold the start pose and follow live commands only.
+        #[arg(long, conflicts_with = "exit_after_mission")]
+        no_mission: bool,
+    },
     /// Run a demonstration in-process against the sim's world (no CAN, no LCM, no root).
     Demo {
         #[command(subcommand)]
@@ -216,5 +238,16 @@ fn main() -> ExitCode {
         Command::Demo {
             demo: DemoCommand::Door { out },
         } => demo_door(out),
+        Command::Run {
+            config,
+            exit_after_mission,
+            no_base,
+            no_mission,
+        } => ExitCode::from(bridge::run::app::run(&bridge::run::app::RunArgs {
+            config,
+            exit_after_mission,
+            no_base,
+            no_mission,
+        })),
     }
 }

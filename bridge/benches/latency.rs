@@ -1,0 +1,257 @@
+//! Latency of `moca run`'s loop over real LCM on loopback (`udpm://...?ttl=0`, a port of its
+//! own): the bench plays the arm in a second thread, publishing `lcmt_panda_status` at 1 kHz by
+//! absolute deadlines and receiving `lcmt_panda_command`; the bridge's [`RunLoop`] (the door
+//! mission, no base) answers each status. Two figures, each p50 / p99 / max:
+//! - in the loop: status handled -> command published (`RunLoop`'s own histogram), the figure
+//!   the target (p99 <= 200 us) is about;
+//! - round trip at the arm: status published -> command received (two LCM hops more).
+//!
+//! `cargo bench -p bridge --bench latency [-- TICKS]` (default 60 000 ticks after start-up).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use bridge::config::{Config, ModeName};
+use bridge::core::{controller_config, Core};
+use bridge::mission::Mission;
+use bridge::run::lcm_link::LcmArm;
+use bridge::run::{BaseBus, BusRx, LinkError, RunLoop, RunOptions, Stage, SystemClock};
+use bridge::safety::NoPin;
+use bridge::units::DriveUnits;
+use moca_lcm::{Channel, Lcm};
+use protocol::can::message::RawFrame;
+use protocol::lcm::drake::{PandaCommand, PandaStatus};
+use protocol::lcm::moca::{Event, ResumeCommand};
+
+/// No base in this bench.
+struct NoBus;
+impl BaseBus for NoBus {
+    fn recv(&mut self) -> Result<Option<BusRx>, LinkError> {
+        Ok(None)
+    }
+    fn send(&mut self, _: &RawFrame) -> Result<(), LinkError> {
+        Ok(())
+    }
+}
+
+fn wall_us() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_micros() as i64
+}
+
+fn pct(v: &mut [u64], p: f64) -> u64 {
+    if v.is_empty() {
+        return 0;
+    }
+    v.sort_unstable();
+    let i = ((v.len() as f64 * p).ceil() as usize).clamp(1, v.len()) - 1;
+    v[i]
+}
+
+fn main() {
+    let ticks: u64 = std::env::args()
+        .skip(1)
+        .find_map(|a| a.parse().ok())
+        .unwrap_or(60_000);
+    let port = 7800 + (std::process::id() % 150);
+    let url = format!("udpm://239.255.76.67:{port}?ttl=0");
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/moca-sim.toml");
+    let mut cfg = Config::load(&path).expect("config/moca-sim.toml");
+    cfg.lcm.url = url.clone();
+    let model = cfg.load_model().expect("model");
+    let mission = Mission::from_file(cfg.mission.file.as_ref().unwrap()).expect("mission");
+    let mut cc = controller_config(&cfg, &model);
+    cc.initial_mode = ModeName::Locomotion.into();
+    let core = Core::new(&cfg, model, cc, Some(mission), NoPin, NoPin, [0.0; 3]).expect("core");
+    let arm = LcmArm::open(&url, &cfg.lcm.channels).expect("LCM (is the multicast route set?)");
+    let lp: RunLoop<LcmArm, NoBus, SystemClock, NoPin, NoPin> = RunLoop::new(
+        core,
+        arm,
+        None,
+        SystemClock::new(),
+        DriveUnits::new(&cfg.base),
+        cfg.base.node_ids.as_array(),
+        RunOptions::default(),
+    );
+    let (etx, mut erx) = bridge::telemetry::channel::<Event>();
+    let mut lp = lp.with_events(etx);
+    let mut faults: Vec<String> = Vec::new();
+
+    // The arm.
+    let stop = Arc::new(AtomicBool::new(false));
+    let rtts = Arc::new(Mutex::new(Vec::<u64>::with_capacity(
+        ticks as usize + 10_000,
+    )));
+    let arm_thread = {
+        let (stop, rtts, url) = (stop.clone(), rtts.clone(), url.clone());
+        let status_ch = cfg.lcm.channels.panda_status.clone();
+        let command_ch = cfg.lcm.channels.panda_command.clone();
+        let resume_ch = cfg.lcm.channels.moca_resume.clone();
+        std::thread::spawn(move || {
+            // The arm's driver runs real-time on a robot: so does this stand-in, a step below
+            // the control thread (where permitted).
+            let p = libc::sched_param { sched_priority: 70 };
+            // SAFETY: the calling thread, a valid parameter.
+            let _ =
+                unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) };
+            let mut lcm = Lcm::new(&url).unwrap();
+            let resume = Channel::new(&resume_ch).unwrap();
+            let mut rbuf = vec![0u8; ResumeCommand::MAX_ENCODED_LEN];
+            let mut misses_in_a_row = 0u32;
+            let mut resumes = 0u64;
+            let got = Arc::new(Mutex::new(None::<(i64, Instant)>));
+            let g = got.clone();
+            lcm.subscribe(&command_ch, move |m| {
+                if let Ok(c) = PandaCommand::decode(m.data) {
+                    *g.lock().unwrap() = Some((c.utime, Instant::now()));
+                }
+            })
+            .unwrap();
+            let chan = Channel::new(&status_ch).unwrap();
+            let mut s = PandaStatus {
+                robot_mode: PandaStatus::K_MOVE,
+                control_mode: PandaStatus::CONTROL_MODE_TORQUE,
+                control_command_success_rate: 1.0,
+                ..Default::default()
+            };
+            let q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+            for qi in q {
+                let _ = s.joint_position.push(qi);
+                for a in [
+                    &mut s.joint_position_desired,
+                    &mut s.joint_velocity,
+                    &mut s.joint_velocity_desired,
+                    &mut s.joint_acceleration_desired,
+                    &mut s.joint_torque,
+                    &mut s.joint_torque_desired,
+                    &mut s.joint_torque_external,
+                ] {
+                    let _ = a.push(0.0);
+                }
+            }
+            let mut buf = vec![0u8; PandaStatus::MAX_ENCODED_LEN];
+            let period = Duration::from_millis(1);
+            let mut next = Instant::now() + period;
+            let mut missing = 0u64;
+            while !stop.load(Ordering::Relaxed) {
+                let now = Instant::now();
+                if next > now {
+                    std::thread::sleep(next - now);
+                }
+                next += period;
+                s.utime = wall_us();
+                s.robot_utime = s.utime;
+                let t_pub = Instant::now();
+                lcm.publish_message(&chan, &s, &mut buf).unwrap();
+                // Wait for the answer until the next tick.
+                let deadline = next;
+                loop {
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        missing += 1;
+                        misses_in_a_row += 1;
+                        // The bridge stopped (a fault): resume as an operator would, and go on.
+                        if misses_in_a_row == 50 {
+                            let r = ResumeCommand {
+                                utime: wall_us(),
+                                acknowledge_faults: 1,
+                            };
+                            let _ = lcm.publish_message(&resume, &r, &mut rbuf);
+                            resumes += 1;
+                            misses_in_a_row = 0;
+                        }
+                        break;
+                    }
+                    let mut fds = [libc::pollfd {
+                        fd: lcm.fileno(),
+                        events: libc::POLLIN,
+                        revents: 0,
+                    }];
+                    let ts = libc::timespec {
+                        tv_sec: 0,
+                        tv_nsec: left.as_nanos() as libc::c_long,
+                    };
+                    // SAFETY: one valid pollfd and timespec.
+                    let r = unsafe { libc::ppoll(fds.as_mut_ptr(), 1, &ts, core::ptr::null()) };
+                    if r > 0 {
+                        lcm.handle().unwrap();
+                    }
+                    if let Some((u, t)) = got.lock().unwrap().take() {
+                        if u >= s.utime {
+                            misses_in_a_row = 0;
+                            rtts.lock().unwrap().push((t - t_pub).as_micros() as u64);
+                            break;
+                        }
+                    }
+                }
+            }
+            (missing, resumes)
+        })
+    };
+
+    let rt = bridge::rt::apply(&cfg.realtime);
+    eprintln!("real-time: {rt}");
+    lp.begin();
+    let t0 = Instant::now();
+    while *lp.stage() == Stage::Starting {
+        if lp.step().is_some() || t0.elapsed() > Duration::from_secs(10) {
+            panic!("did not start: {:?}", lp.stage());
+        }
+    }
+    // Measure from here.
+    let warm = lp.stats().clone();
+    rtts.lock().unwrap().clear();
+    let start = Instant::now();
+    while lp.stats().status_ticks - warm.status_ticks < ticks {
+        if let Some(e) = lp.step() {
+            panic!("loop exited: {e:?}");
+        }
+        if lp.stats().ticks % 500 == 0 {
+            while let Some(e) = erx.pop() {
+                if e.severity == Event::SEVERITY_FAULT && faults.len() < 5 {
+                    faults.push(e.reason.as_str().to_string());
+                }
+            }
+        }
+    }
+    let wall = start.elapsed();
+    stop.store(true, Ordering::Relaxed);
+    let (missing, resumes) = arm_thread.join().unwrap();
+    let st = lp.stats();
+    let l = &st.latency;
+    let mut r = rtts.lock().unwrap().clone();
+    let n_rtt = r.len();
+    println!(
+        "latency: {} ticks in {:.1} s ({}), faults {} (each resumed by the bench: {resumes})",
+        st.status_ticks - warm.status_ticks,
+        wall.as_secs_f64(),
+        url,
+        lp.shared().faults.load(Ordering::Relaxed)
+    );
+    println!(
+        "  in the loop (status handled -> command published): p50 {} us, p99 {} us, max {} us over {} commands (10 us bins, start-up included); late (> 1 ms) {}",
+        l.quantile_us(0.5),
+        l.quantile_us(0.99),
+        l.max_us(),
+        l.count(),
+        st.late
+    );
+    let (p50, p99, max) = (pct(&mut r, 0.5), pct(&mut r, 0.99), pct(&mut r, 1.0));
+    println!(
+        "  round trip at the arm (status published -> command received): p50 {p50} us, p99 {p99} us, max {max} us over {n_rtt}; no answer within the tick: {missing}"
+    );
+    for f in &faults {
+        println!("  {f}");
+    }
+    println!(
+        "  target p99 <= 200 us (in the loop): {}",
+        if l.quantile_us(0.99) <= 200 {
+            "met"
+        } else {
+            "NOT met"
+        }
+    );
+}

@@ -1,0 +1,59 @@
+//! [`BaseBus`] over SocketCAN (the socketcan crate): a raw socket, non-blocking, with every
+//! error class enabled (`CAN_RAW_ERR_FILTER`), so bus-off and controller errors arrive as
+//! error frames the loop turns into faults.
+
+use protocol::can::frame::{raw_from_frame, raw_to_frame};
+use protocol::can::message::RawFrame;
+use socketcan::{CanFrame, CanSocket, Socket, SocketOptions};
+
+use super::io::{BaseBus, BusRx, LinkError};
+
+/// The drives' bus.
+pub struct SocketCanBus {
+    sock: CanSocket,
+    iface: String,
+}
+
+impl SocketCanBus {
+    /// Open `iface` (e.g. `can0`, `vcan0`).
+    pub fn open(iface: &str) -> Result<SocketCanBus, LinkError> {
+        let sock = CanSocket::open(iface).map_err(|e| {
+            LinkError::Can(format!(
+                "cannot open CAN interface {iface}: {e} (does it exist and is it up? \
+                 `ip link set {iface} up type can bitrate 1000000`)"
+            ))
+        })?;
+        sock.set_nonblocking(true)
+            .map_err(|e| LinkError::Can(format!("{iface}: non-blocking: {e}")))?;
+        sock.set_error_filter_accept_all()
+            .map_err(|e| LinkError::Can(format!("{iface}: error frames: {e}")))?;
+        Ok(SocketCanBus {
+            sock,
+            iface: iface.to_string(),
+        })
+    }
+}
+
+impl BaseBus for SocketCanBus {
+    fn recv(&mut self) -> Result<Option<BusRx>, LinkError> {
+        match self.sock.read_frame() {
+            Ok(CanFrame::Error(e)) => Ok(Some(BusRx::Error(e.error_bits()))),
+            Ok(f @ CanFrame::Data(_)) => Ok(Some(match raw_from_frame(&f) {
+                Ok(raw) => BusRx::Frame(raw),
+                Err(_) => BusRx::Ignored,
+            })),
+            Ok(CanFrame::Remote(_)) => Ok(Some(BusRx::Ignored)),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(None),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => Ok(None),
+            Err(e) => Err(LinkError::Can(format!("{}: read: {e}", self.iface))),
+        }
+    }
+
+    fn send(&mut self, frame: &RawFrame) -> Result<(), LinkError> {
+        let f: CanFrame = raw_to_frame(frame)
+            .map_err(|e| LinkError::Can(format!("frame 0x{:03X}: {e:?}", frame.id)))?;
+        self.sock
+            .write_frame(&f)
+            .map_err(|e| LinkError::Can(format!("{}: send 0x{:03X}: {e}", self.iface, frame.id)))
+    }
+}
