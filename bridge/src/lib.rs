@@ -11,6 +11,7 @@ pub mod inspect;
 pub mod lcmlog;
 pub mod mission;
 pub mod plot;
+pub mod plot_log;
 pub mod report;
 pub mod rt;
 pub mod run;

@@ -84,6 +84,25 @@ enum Command {
         #[arg(long, conflicts_with = "exit_after_mission")]
         no_mission: bool,
     },
+    /// Plot a recorded LCM event log (from lcm-logger): the figures of `moca demo`
+    /// (Fig. 3 with phase bands, mode and blend, indices, joints, wheels, loop timing;
+    /// Figs. 4-7 when the log holds runs in the modes they compare), CSV and
+    /// plot_stats.json (samples drawn per series) in DIR.
+    ///
+    /// Malformed status messages are counted and skipped. Exit status: 0 when the
+    /// files are written, 1 when the log has no decodable status sample, 2 when
+    /// the log cannot be read or the files cannot be written.
+    Plot {
+        /// The LCM event log, e.g. run.lcmlog.
+        #[arg(value_name = "LOGFILE")]
+        log: PathBuf,
+        /// Output directory (created).
+        #[arg(long, value_name = "DIR", default_value = "out/plot")]
+        out: PathBuf,
+        /// The status channel (moca.wholebody_status).
+        #[arg(long, value_name = "CHANNEL", default_value = bridge::plot_log::DEFAULT_CHANNEL)]
+        channel: String,
+    },
     /// Run a demonstration in-process against the sim's world (no CAN, no LCM, no root).
     Demo {
         #[command(subcommand)]
@@ -151,6 +170,23 @@ fn demo_door(out: PathBuf) -> ExitCode {
         }
         Err(e) => {
             eprintln!("error: moca demo door: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn plot_cmd(log: PathBuf, out: PathBuf, channel: String) -> ExitCode {
+    match bridge::plot_log::plot_log(&log, &out, &channel) {
+        Ok(r) => {
+            print!("{}", r.text());
+            ExitCode::SUCCESS
+        }
+        Err(e @ bridge::plot_log::PlotLogError::NoSamples { .. }) => {
+            eprintln!("error: moca plot: {e}");
+            ExitCode::from(1)
+        }
+        Err(e) => {
+            eprintln!("error: moca plot: {e}");
             ExitCode::from(2)
         }
     }
@@ -235,6 +271,7 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Command::Plot { log, out, channel } => plot_cmd(log, out, channel),
         Command::Demo {
             demo: DemoCommand::Door { out },
         } => demo_door(out),

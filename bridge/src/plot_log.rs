@@ -1,0 +1,1026 @@
+//! `moca plot LOGFILE --out DIR`: the plots of `moca demo` from a recorded LCM
+//! event log (`lcm-logger`), for runs on the robot or against the sim.
+//!
+//! The log is read with [`crate::lcmlog`] (resynchronising over corrupt
+//! bytes; a truncated last event, as when the logger is killed, ends the log
+//! without failing). Every event on the status channel (default
+//! `MOCA_STATUS`) is decoded as `moca.wholebody_status`; events that do not
+//! decode (wrong type, short, non-finite values) are counted as malformed with
+//! their reason and skipped.
+//!
+//! # Runs
+//! The samples (in log order) are split into runs; a new run starts at a
+//! sample whose `utime` is earlier than the previous sample's (a restarted
+//! bridge or sim clock), more than [`RUN_GAP_US`] later than it, or whose
+//! mission phase goes back to IDLE or LOCOMOTION after REACH_GRASP,
+//! DOOR_OPENING or DONE (the next mission started). Time in a run is
+//! `utime - utime(first sample)` in seconds. The phases of a run are its
+//! stretches of constant `phase`; a phase's mode is the `mode_to` of its last
+//! sample (the mode the phase ran in, or was changing into).
+//!
+//! # Files
+//! Per run (in DIR for one run, in `DIR/runK/` for several): `fig3.png`
+//! ([`crate::demo::plot_fig3`]: end effector in the world and robot frames,
+//! base pose, phase bands), `mode.png` (mode, transition target, blend),
+//! `indices.png` (manipulability, joint-limit index), `joints.png` (q1..q7),
+//! `wheels.png` (targets, actuals), `timing.png` (period, compute time, late
+//! ticks), `status.csv` (every sample) and `summary.json`
+//! ([`crate::demo::Summary`]). The robot frame is the base's: EE minus base
+//! position, rotated by -yaw; z unchanged.
+//!
+//! With several runs, the comparisons of Figs. 4-7 between runs whose phase
+//! ran in different modes (the first run per mode is used), each drawn only
+//! when the log has the modes it compares: Fig. 4 joint ranges in the
+//! LOCOMOTION phase (at least two modes), Fig. 5 high-passed tracking error in
+//! REACH_GRASP after the transition (at least two modes), Fig. 6 door opening
+//! MLM vs Manipulation, Fig. 7 door opening MLM vs CLM; `comparisons.json` and
+//! a CSV per figure. `plot_stats.json` lists, per PNG, the samples given and
+//! drawn per series (so tests check the plots are not empty without looking).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use protocol::lcm::WholebodyStatus;
+use serde_json::{json, Value};
+
+use crate::config::ModeName;
+use crate::demo::{self, Comparisons, PhaseRecord, Run, Sample, Summary};
+use crate::lcmlog::LogReader;
+use crate::plot::{self, Band, Panel, PlotStats, Series};
+
+/// The status channel.
+pub const DEFAULT_CHANNEL: &str = "MOCA_STATUS";
+/// A gap in `utime` longer than this starts a new run, µs.
+pub const RUN_GAP_US: i64 = 1_000_000;
+/// Window of Fig. 5's moving average, s (as `moca demo`).
+pub const FIG5_WINDOW_S: f64 = 0.5;
+
+/// Why `moca plot` could not produce its files.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotLogError {
+    #[error("cannot read {path}: {source}")]
+    Open {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: no decodable {channel} sample ({events} events, {malformed} malformed)")]
+    NoSamples {
+        path: PathBuf,
+        channel: String,
+        events: u64,
+        malformed: u64,
+    },
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("plot: {0}")]
+    Plot(#[from] plot::PlotError),
+}
+
+/// The status samples of a log.
+#[derive(Debug, Clone, Default)]
+pub struct StatusLog {
+    /// Events read.
+    pub events: u64,
+    /// Events on the status channel that did not decode, by reason.
+    pub malformed: BTreeMap<String, u64>,
+    /// Events per other channel.
+    pub other_channels: BTreeMap<String, u64>,
+    /// Corrupt bytes skipped.
+    pub skipped_bytes: u64,
+    /// The error that ended the log early (e.g. a truncated last event).
+    pub log_error: Option<String>,
+    /// Decoded samples, split into runs (see the module documentation).
+    pub runs: Vec<Vec<WholebodyStatus>>,
+}
+
+impl StatusLog {
+    /// Malformed status events.
+    pub fn malformed_count(&self) -> u64 {
+        self.malformed.values().sum()
+    }
+
+    /// Decoded status samples.
+    pub fn sample_count(&self) -> usize {
+        self.runs.iter().map(Vec::len).sum()
+    }
+}
+
+/// Read the status samples on `channel` from the log at `path`.
+pub fn read_status_log(path: &Path, channel: &str) -> Result<StatusLog, PlotLogError> {
+    let reader = LogReader::open(path).map_err(|e| PlotLogError::Open {
+        path: path.to_path_buf(),
+        source: match e {
+            crate::lcmlog::LogError::Io(io) => io,
+            other => std::io::Error::other(other.to_string()),
+        },
+    })?;
+    let mut reader = reader.resync(true);
+    let mut log = StatusLog::default();
+    let mut samples = Vec::new();
+    for ev in reader.by_ref() {
+        let ev = match ev {
+            Ok(ev) => ev,
+            Err(e) => {
+                log.log_error = Some(e.to_string());
+                break;
+            }
+        };
+        log.events += 1;
+        if ev.channel != channel {
+            *log.other_channels.entry(ev.channel).or_default() += 1;
+            continue;
+        }
+        match WholebodyStatus::decode(&ev.data) {
+            Ok(s) => samples.push(s),
+            Err(e) => {
+                // Grouped by the error's kind (its variant name).
+                let d = format!("{e:?}");
+                let kind = d.split([' ', '{', '(']).next().unwrap_or("").to_string();
+                *log.malformed.entry(kind).or_default() += 1
+            }
+        }
+    }
+    log.skipped_bytes = reader.skipped_bytes();
+    log.runs = split_runs(samples);
+    Ok(log)
+}
+
+/// Split samples into runs (see the module documentation).
+pub fn split_runs(samples: Vec<WholebodyStatus>) -> Vec<Vec<WholebodyStatus>> {
+    let mut runs: Vec<Vec<WholebodyStatus>> = Vec::new();
+    for s in samples {
+        let new = match runs.last().and_then(|r| r.last()) {
+            None => true,
+            Some(p) => {
+                let later = matches!(
+                    p.phase,
+                    WholebodyStatus::PHASE_REACH_GRASP
+                        | WholebodyStatus::PHASE_DOOR_OPENING
+                        | WholebodyStatus::PHASE_DONE
+                );
+                let early = matches!(
+                    s.phase,
+                    WholebodyStatus::PHASE_IDLE | WholebodyStatus::PHASE_LOCOMOTION
+                );
+                s.utime < p.utime || s.utime - p.utime > RUN_GAP_US || (later && early)
+            }
+        };
+        if new {
+            runs.push(Vec::new());
+        }
+        if let Some(r) = runs.last_mut() {
+            r.push(s);
+        }
+    }
+    runs
+}
+
+/// The mode constant as a [`ModeName`] (unknown values: CLM, the default mode).
+pub fn mode_name(m: i8) -> ModeName {
+    match m {
+        WholebodyStatus::MODE_LOCOMOTION => ModeName::Locomotion,
+        WholebodyStatus::MODE_MANIPULATION => ModeName::Manipulation,
+        WholebodyStatus::MODE_MLM => ModeName::Mlm,
+        _ => ModeName::Clm,
+    }
+}
+
+/// The phase constant's name.
+pub fn phase_name(p: i8) -> String {
+    match p {
+        WholebodyStatus::PHASE_IDLE => "idle".into(),
+        WholebodyStatus::PHASE_LOCOMOTION => "locomotion".into(),
+        WholebodyStatus::PHASE_REACH_GRASP => "reach_grasp".into(),
+        WholebodyStatus::PHASE_DOOR_OPENING => "door_opening".into(),
+        WholebodyStatus::PHASE_DONE => "done".into(),
+        WholebodyStatus::PHASE_MANUAL => "manual".into(),
+        other => format!("phase{other}"),
+    }
+}
+
+/// EE position in the robot frame: rotate (ee - base) by -yaw about z.
+pub fn ee_robot(s: &WholebodyStatus) -> [f64; 3] {
+    let (dx, dy) = (
+        s.ee_position[0] - s.base_pose[0],
+        s.ee_position[1] - s.base_pose[1],
+    );
+    let (sy, cy) = s.base_pose[2].sin_cos();
+    [cy * dx + sy * dy, -sy * dx + cy * dy, s.ee_position[2]]
+}
+
+fn t_of(s: &WholebodyStatus, t0: i64) -> f64 {
+    (s.utime - t0) as f64 * 1e-6
+}
+
+/// A run of log samples as the demo's [`Run`] (for its figures); `phase` of
+/// each sample is the index of its phase record. Door angle and contact force
+/// are not in the status: NaN.
+pub fn to_demo_run(samples: &[WholebodyStatus]) -> Run {
+    let t0 = samples.first().map_or(0, |s| s.utime);
+    let mut phases: Vec<PhaseRecord> = Vec::new();
+    let mut out = Vec::with_capacity(samples.len());
+    let mut last_phase = None;
+    let mut limit_hits = 0;
+    for s in samples {
+        let t = t_of(s, t0);
+        if last_phase != Some(s.phase) {
+            phases.push(PhaseRecord {
+                name: phase_name(s.phase),
+                mode: mode_name(s.mode_to),
+                start_s: t,
+                end_s: t,
+            });
+            last_phase = Some(s.phase);
+        }
+        if let Some(p) = phases.last_mut() {
+            p.end_s = t;
+            p.mode = mode_name(s.mode_to);
+        }
+        if s.limit_flags != 0 {
+            limit_hits += 1;
+        }
+        out.push(Sample {
+            t,
+            phase: phases.len() - 1,
+            ee_world: s.ee_position,
+            ee_robot: ee_robot(s),
+            target: s.ee_target_position,
+            base: s.base_pose,
+            odometry: s.base_pose,
+            q: std::array::from_fn(|i| s.q[3 + i]),
+            manipulability: s.manipulability,
+            joint_limit_index: s.joint_limit_index,
+            door_angle: f64::NAN,
+            contact_force: f64::NAN,
+            blend: s.blend,
+            limit_flags: s.limit_flags,
+        });
+    }
+    let faults = samples
+        .iter()
+        .map(|s| s.fault_flags)
+        .filter(|&f| f != 0)
+        .fold(0, |a, f| a | f);
+    Run {
+        mission: String::new(),
+        samples: out,
+        phases,
+        faults: if faults != 0 {
+            vec![format!("fault_flags {faults:#x} seen in the status")]
+        } else {
+            Vec::new()
+        },
+        done: samples
+            .last()
+            .is_some_and(|s| s.phase == WholebodyStatus::PHASE_DONE),
+        door_angle_deg: f64::NAN,
+        limit_hits,
+        ticks: samples.len() as u64,
+    }
+}
+
+/// One PNG written: the samples given and drawn per series.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlotFile {
+    pub path: PathBuf,
+    pub stats: PlotStats,
+    /// (panel, series name, points given), in the order of `stats.series`.
+    pub given: Vec<(usize, String, usize)>,
+}
+
+/// One run found in the log.
+#[derive(Debug, Clone)]
+pub struct RunInfo {
+    pub samples: usize,
+    pub start_utime: i64,
+    pub span_s: f64,
+    pub phases: Vec<PhaseRecord>,
+    /// Where its files went.
+    pub dir: PathBuf,
+}
+
+/// What `moca plot` did.
+#[derive(Debug, Clone)]
+pub struct PlotLogReport {
+    pub log: PathBuf,
+    pub channel: String,
+    pub events: u64,
+    pub samples: usize,
+    pub malformed: BTreeMap<String, u64>,
+    pub other_channels: BTreeMap<String, u64>,
+    pub skipped_bytes: u64,
+    pub log_error: Option<String>,
+    pub runs: Vec<RunInfo>,
+    /// Comparison figures drawn (fig4 .. fig7).
+    pub comparisons: Vec<String>,
+    pub files: Vec<PathBuf>,
+    pub plots: Vec<PlotFile>,
+}
+
+impl PlotLogReport {
+    /// `plot_stats.json`.
+    pub fn to_json(&self) -> Value {
+        json!({
+            "log": self.log.display().to_string(),
+            "channel": self.channel,
+            "events": self.events,
+            "samples": self.samples,
+            "malformed": self.malformed.values().sum::<u64>(),
+            "malformed_reasons": self.malformed,
+            "other_channels": self.other_channels,
+            "skipped_bytes": self.skipped_bytes,
+            "log_error": self.log_error,
+            "runs": self.runs.iter().map(|r| json!({
+                "samples": r.samples, "start_utime": r.start_utime, "span_s": r.span_s,
+                "dir": r.dir.display().to_string(),
+                "phases": r.phases.iter().map(|p| json!({
+                    "name": p.name, "mode": p.mode.as_str(), "start_s": p.start_s, "end_s": p.end_s,
+                })).collect::<Vec<_>>(),
+            })).collect::<Vec<_>>(),
+            "comparisons": self.comparisons,
+            "plots": self.plots.iter().map(|p| json!({
+                "file": p.path.display().to_string(),
+                "bands": p.stats.bands,
+                "series": p.stats.series.iter().zip(&p.given).map(|(d, g)| json!({
+                    "panel": d.0, "name": d.1, "drawn": d.2, "given": g.2,
+                })).collect::<Vec<_>>(),
+            })).collect::<Vec<_>>(),
+        })
+    }
+
+    /// The summary for people.
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        let malformed: u64 = self.malformed.values().sum();
+        let _ = writeln!(
+            s,
+            "{}: {} events, {} {} samples, {} malformed, {} runs",
+            self.log.display(),
+            self.events,
+            self.samples,
+            self.channel,
+            malformed,
+            self.runs.len()
+        );
+        for (why, n) in &self.malformed {
+            let _ = writeln!(s, "  malformed: {n} x {why}");
+        }
+        for (c, n) in &self.other_channels {
+            let _ = writeln!(s, "  other channel {c}: {n} events");
+        }
+        if self.skipped_bytes > 0 {
+            let _ = writeln!(s, "  skipped {} corrupt bytes", self.skipped_bytes);
+        }
+        if let Some(e) = &self.log_error {
+            let _ = writeln!(s, "  log ends early: {e}");
+        }
+        for (k, r) in self.runs.iter().enumerate() {
+            let phases: Vec<String> = r
+                .phases
+                .iter()
+                .map(|p| {
+                    format!(
+                        "{} ({}) {:.3}-{:.3} s",
+                        p.name,
+                        p.mode.as_str(),
+                        p.start_s,
+                        p.end_s
+                    )
+                })
+                .collect();
+            let _ = writeln!(
+                s,
+                "run {}: {} samples over {:.3} s -> {}; phases: {}",
+                k + 1,
+                r.samples,
+                r.span_s,
+                r.dir.display(),
+                phases.join(", ")
+            );
+        }
+        if !self.comparisons.is_empty() {
+            let _ = writeln!(s, "comparisons: {}", self.comparisons.join(", "));
+        }
+        for p in &self.plots {
+            let series: Vec<String> = p
+                .stats
+                .series
+                .iter()
+                .map(|(panel, name, n)| format!("{panel}:{name}={n}"))
+                .collect();
+            let _ = writeln!(s, "{}: drawn {}", p.path.display(), series.join(" "));
+        }
+        let _ = writeln!(s, "wrote {} files", self.files.len());
+        s
+    }
+}
+
+fn write(path: &Path, text: &str, files: &mut Vec<PathBuf>) -> Result<(), PlotLogError> {
+    std::fs::write(path, text).map_err(|source| PlotLogError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    files.push(path.to_path_buf());
+    Ok(())
+}
+
+fn mkdir(path: &Path) -> Result<(), PlotLogError> {
+    std::fs::create_dir_all(path).map_err(|source| PlotLogError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn bands(run: &Run) -> Vec<Band> {
+    run.phases
+        .iter()
+        .map(|p| Band {
+            start: p.start_s,
+            end: p.end_s,
+            label: format!("{} ({})", p.name, p.mode.as_str()),
+            color: demo::mode_index(p.mode),
+        })
+        .collect()
+}
+
+fn ts(name: &str, s: &[WholebodyStatus], f: impl Fn(&WholebodyStatus) -> f64) -> Series {
+    let t0 = s.first().map_or(0, |s| s.utime);
+    Series {
+        name: name.to_string(),
+        points: s.iter().map(|x| (t_of(x, t0), f(x))).collect(),
+    }
+}
+
+fn given(panels: &[Panel]) -> Vec<(usize, String, usize)> {
+    panels
+        .iter()
+        .enumerate()
+        .flat_map(|(k, p)| {
+            p.series
+                .iter()
+                .map(move |s| (k, s.name.clone(), s.points.len()))
+        })
+        .collect()
+}
+
+struct Sink<'a> {
+    files: &'a mut Vec<PathBuf>,
+    plots: &'a mut Vec<PlotFile>,
+}
+
+impl Sink<'_> {
+    fn chart(
+        &mut self,
+        path: PathBuf,
+        title: &str,
+        x_label: &str,
+        panels: Vec<Panel>,
+        size: (u32, u32),
+    ) -> Result<(), PlotLogError> {
+        let stats = plot::line_chart(&path, title, x_label, &panels, size)?;
+        self.push(path, stats, given(&panels));
+        Ok(())
+    }
+
+    fn push(&mut self, path: PathBuf, stats: PlotStats, given: Vec<(usize, String, usize)>) {
+        self.files.push(path.clone());
+        self.plots.push(PlotFile { path, stats, given });
+    }
+}
+
+/// `status.csv`: every sample of a run.
+pub fn status_csv(samples: &[WholebodyStatus]) -> String {
+    let mut s = String::from(
+        "t_s,utime,phase,mode,mode_from,mode_to,blend,ee_x,ee_y,ee_z,ee_robot_x,ee_robot_y,ee_robot_z,\
+         target_x,target_y,target_z,base_x,base_y,base_yaw,q1,q2,q3,q4,q5,q6,q7,manipulability,\
+         joint_limit_index,wheel_target_fl,wheel_target_fr,wheel_target_rl,wheel_target_rr,\
+         wheel_actual_fl,wheel_actual_fr,wheel_actual_rl,wheel_actual_rr,period_us,compute_us,\
+         late_ticks,run_state,fault_flags,limit_flags\n",
+    );
+    let t0 = samples.first().map_or(0, |s| s.utime);
+    for x in samples {
+        let r = ee_robot(x);
+        let _ = write!(
+            s,
+            "{:.6},{},{},{},{},{},{}",
+            t_of(x, t0),
+            x.utime,
+            x.phase,
+            x.mode,
+            x.mode_from,
+            x.mode_to,
+            x.blend
+        );
+        for v in x
+            .ee_position
+            .iter()
+            .chain(&r)
+            .chain(&x.ee_target_position)
+            .chain(&x.base_pose)
+            .chain(&x.q[3..])
+            .chain([&x.manipulability, &x.joint_limit_index])
+            .chain(&x.wheel_target)
+            .chain(&x.wheel_actual)
+        {
+            let _ = write!(s, ",{v}");
+        }
+        let _ = writeln!(
+            s,
+            ",{},{},{},{},{},{}",
+            x.period_us, x.compute_us, x.late_ticks, x.run_state, x.fault_flags, x.limit_flags
+        );
+    }
+    s
+}
+
+fn plot_run(samples: &[WholebodyStatus], dir: &Path, sink: &mut Sink) -> Result<Run, PlotLogError> {
+    mkdir(dir)?;
+    let run = to_demo_run(samples);
+    write(&dir.join("status.csv"), &status_csv(samples), sink.files)?;
+    write(
+        &dir.join("summary.json"),
+        &serde_json::to_string_pretty(&Summary::of(&run).to_json()).unwrap_or_default(),
+        sink.files,
+    )?;
+    // Fig. 3 through the demo's own function (the same picture as `moca demo`).
+    let p = dir.join("fig3.png");
+    let stats = demo::plot_fig3(&run, &p).map_err(|e| match e {
+        demo::DemoError::Plot(p) => PlotLogError::Plot(p),
+        other => PlotLogError::Plot(plot::PlotError::Draw {
+            path: p.clone(),
+            reason: other.to_string(),
+        }),
+    })?;
+    let n = samples.len();
+    let fig3_given = ["x", "y", "z", "x", "y", "z", "x", "y", "yaw"]
+        .iter()
+        .enumerate()
+        .map(|(i, name)| (i / 3, name.to_string(), n))
+        .collect();
+    sink.push(p, stats, fig3_given);
+
+    let b = bands(&run);
+    let panel = |title: &str, y: &str, series: Vec<Series>| Panel {
+        title: title.into(),
+        y_label: y.into(),
+        series,
+        bands: b.clone(),
+    };
+    let s = samples;
+    sink.chart(
+        dir.join("mode.png"),
+        "Motion mode and transition blend",
+        "time (s)",
+        vec![
+            panel(
+                "mode (0 CLM, 1 Locomotion, 2 Manipulation, 3 MLM)",
+                "-",
+                vec![
+                    ts("mode", s, |x| x.mode as f64),
+                    ts("mode_to", s, |x| x.mode_to as f64),
+                ],
+            ),
+            panel("blend s", "-", vec![ts("blend", s, |x| x.blend)]),
+        ],
+        (1200, 700),
+    )?;
+    sink.chart(
+        dir.join("indices.png"),
+        "Manipulability (eq. 33) and joint-limit index (eq. 34)",
+        "time (s)",
+        vec![
+            panel(
+                "manipulability sigma_min / sigma_max",
+                "-",
+                vec![ts("manipulability", s, |x| x.manipulability)],
+            ),
+            panel(
+                "joint-limit index omega(q_r)",
+                "-",
+                vec![ts("omega", s, |x| x.joint_limit_index)],
+            ),
+        ],
+        (1200, 800),
+    )?;
+    sink.chart(
+        dir.join("joints.png"),
+        "Arm joint positions",
+        "time (s)",
+        vec![panel(
+            "q1..q7",
+            "rad",
+            (0..7)
+                .map(|i| ts(&format!("q{}", i + 1), s, move |x| x.q[3 + i]))
+                .collect(),
+        )],
+        (1200, 600),
+    )?;
+    let wheels = ["FL", "FR", "RL", "RR"];
+    sink.chart(
+        dir.join("wheels.png"),
+        "Wheel speeds",
+        "time (s)",
+        vec![
+            panel(
+                "targets",
+                "rad/s",
+                (0..4)
+                    .map(|i| ts(wheels[i], s, move |x| x.wheel_target[i]))
+                    .collect(),
+            ),
+            panel(
+                "actuals",
+                "rad/s",
+                (0..4)
+                    .map(|i| ts(wheels[i], s, move |x| x.wheel_actual[i]))
+                    .collect(),
+            ),
+        ],
+        (1200, 800),
+    )?;
+    sink.chart(
+        dir.join("timing.png"),
+        "Loop timing",
+        "time (s)",
+        vec![
+            panel(
+                "period and compute time",
+                "us",
+                vec![
+                    ts("period", s, |x| x.period_us as f64),
+                    ts("compute", s, |x| x.compute_us as f64),
+                ],
+            ),
+            panel(
+                "late ticks since start",
+                "-",
+                vec![ts("late_ticks", s, |x| x.late_ticks as f64)],
+            ),
+        ],
+        (1200, 800),
+    )?;
+    Ok(run)
+}
+
+/// The samples of the first phase `phase` of a run, with its mode.
+fn phase_of(samples: &[WholebodyStatus], phase: i8) -> Option<(ModeName, &[WholebodyStatus])> {
+    let a = samples.iter().position(|s| s.phase == phase)?;
+    let len = samples[a..]
+        .iter()
+        .position(|s| s.phase != phase)
+        .unwrap_or(samples.len() - a);
+    let seg = &samples[a..a + len];
+    Some((mode_name(seg.last()?.mode_to), seg))
+}
+
+/// Per mode, the first run's samples of `phase`.
+fn by_mode(
+    runs: &[Vec<WholebodyStatus>],
+    phase: i8,
+) -> BTreeMap<&'static str, (usize, &[WholebodyStatus])> {
+    let mut m = BTreeMap::new();
+    for (k, r) in runs.iter().enumerate() {
+        if let Some((mode, seg)) = phase_of(r, phase) {
+            m.entry(mode.as_str()).or_insert((k, seg));
+        }
+    }
+    m
+}
+
+/// |e - centred moving average of e over `window_s`| per sample, by sample
+/// time (dropped messages do not shift the window). The demo's own
+/// `metrics::high_pass` is private to its module and assumes a fixed tick.
+pub fn high_pass_timed(t: &[f64], e: &[[f64; 3]], window_s: f64) -> Vec<f64> {
+    let n = e.len().min(t.len());
+    let mut pre = vec![[0.0; 3]; n + 1];
+    for i in 0..n {
+        for a in 0..3 {
+            pre[i + 1][a] = pre[i][a] + e[i][a];
+        }
+    }
+    let (mut lo, mut hi) = (0usize, 0usize);
+    (0..n)
+        .map(|i| {
+            while t[lo] < t[i] - 0.5 * window_s {
+                lo += 1;
+            }
+            while hi < n && t[hi] <= t[i] + 0.5 * window_s {
+                hi += 1;
+            }
+            let k = (hi - lo) as f64;
+            (0..3)
+                .map(|a| (e[i][a] - (pre[hi][a] - pre[lo][a]) / k).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .collect()
+}
+
+fn rel(seg: &[WholebodyStatus]) -> Vec<f64> {
+    let t0 = seg.first().map_or(0, |s| s.utime);
+    seg.iter().map(|s| t_of(s, t0)).collect()
+}
+
+fn long_csv(x: &str, y: &str, series: &[Series]) -> String {
+    let mut s = format!("series,{x},{y}\n");
+    for se in series {
+        for (a, b) in &se.points {
+            let _ = writeln!(s, "{},{a},{b}", se.name);
+        }
+    }
+    s
+}
+
+fn plot_comparisons(
+    runs: &[Vec<WholebodyStatus>],
+    out: &Path,
+    sink: &mut Sink,
+    drawn: &mut Vec<String>,
+) -> Result<Comparisons, PlotLogError> {
+    let mut c = Comparisons::default();
+    let label = |mode: &str, k: usize| format!("{mode} (run {})", k + 1);
+
+    // Fig. 4: joint ranges in the locomotion phase.
+    let loco = by_mode(runs, WholebodyStatus::PHASE_LOCOMOTION);
+    if loco.len() >= 2 {
+        let mut series = Vec::new();
+        for (mode, (k, seg)) in &loco {
+            let q: Vec<[f64; 7]> = seg
+                .iter()
+                .map(|s| std::array::from_fn(|i| s.q[3 + i]))
+                .collect();
+            let r = demo::joint_ranges(q.iter());
+            c.fig4_joint_range_rad.insert(mode.to_string(), r);
+            series.push(Series {
+                name: label(mode, *k),
+                points: r
+                    .iter()
+                    .enumerate()
+                    .map(|(i, v)| ((i + 1) as f64, *v))
+                    .collect(),
+            });
+        }
+        write(
+            &out.join("fig4.csv"),
+            &long_csv("joint", "range_rad", &series),
+            sink.files,
+        )?;
+        sink.chart(
+            out.join("fig4.png"),
+            "Fig. 4: arm joint ranges in the locomotion phase",
+            "joint",
+            vec![Panel {
+                title: "range max(q) - min(q)".into(),
+                y_label: "rad".into(),
+                series,
+                bands: vec![],
+            }],
+            (900, 600),
+        )?;
+        drawn.push("fig4".into());
+    }
+
+    // Fig. 5: high-passed tracking error in the reach phase, after the transition.
+    let reach = by_mode(runs, WholebodyStatus::PHASE_REACH_GRASP);
+    if reach.len() >= 2 {
+        let mut series = Vec::new();
+        for (mode, (k, seg)) in &reach {
+            let settled = seg
+                .iter()
+                .position(|s| s.mode_from == s.mode_to && s.blend == 0.0)
+                .unwrap_or(0);
+            let seg = &seg[settled..];
+            let t = rel(seg);
+            let e: Vec<[f64; 3]> = seg
+                .iter()
+                .map(|s| std::array::from_fn(|a| s.ee_position[a] - s.ee_target_position[a]))
+                .collect();
+            let h = high_pass_timed(&t, &e, FIG5_WINDOW_S);
+            let rms = (h.iter().map(|x| x * x).sum::<f64>() / h.len().max(1) as f64).sqrt();
+            c.fig5_tracking_noise_m.insert(mode.to_string(), rms);
+            series.push(Series {
+                name: label(mode, *k),
+                points: t.into_iter().zip(h).collect(),
+            });
+        }
+        write(
+            &out.join("fig5.csv"),
+            &long_csv("t_in_phase_s", "highpassed_error_m", &series),
+            sink.files,
+        )?;
+        sink.chart(
+            out.join("fig5.png"),
+            "Fig. 5: end-effector tracking error (high-passed) in the manipulation phase",
+            "time in phase (s)",
+            vec![Panel {
+                title: "|e - moving average(e, 0.5 s)|".into(),
+                y_label: "m".into(),
+                series,
+                bands: vec![],
+            }],
+            (900, 600),
+        )?;
+        drawn.push("fig5".into());
+    }
+
+    // Figs. 6 and 7: indices over the door-opening phase.
+    let open = by_mode(runs, WholebodyStatus::PHASE_DOOR_OPENING);
+    for (fig, other, title) in [
+        (
+            "fig6",
+            ModeName::Manipulation,
+            "Fig. 6: indices during door opening, MLM vs Manipulation",
+        ),
+        (
+            "fig7",
+            ModeName::Clm,
+            "Fig. 7: indices under the interaction force, MLM vs CLM",
+        ),
+    ] {
+        let modes = [ModeName::Mlm, other];
+        if !modes.iter().all(|m| open.contains_key(m.as_str())) {
+            continue;
+        }
+        let (mut manip, mut omega) = (Vec::new(), Vec::new());
+        for m in modes {
+            let (k, seg) = open[m.as_str()];
+            let t = rel(seg);
+            let a: Vec<f64> = seg.iter().map(|s| s.manipulability).collect();
+            let b: Vec<f64> = seg.iter().map(|s| s.joint_limit_index).collect();
+            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+            let min = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+            if fig == "fig6" {
+                c.fig6_mean_manipulability
+                    .insert(m.as_str().into(), mean(&a));
+                c.fig6_mean_joint_limit_index
+                    .insert(m.as_str().into(), mean(&b));
+            } else {
+                c.fig7_min_manipulability.insert(m.as_str().into(), min(&a));
+                c.fig7_min_joint_limit_index
+                    .insert(m.as_str().into(), min(&b));
+            }
+            manip.push(Series {
+                name: label(m.as_str(), k),
+                points: t.iter().copied().zip(a).collect(),
+            });
+            omega.push(Series {
+                name: label(m.as_str(), k),
+                points: t.into_iter().zip(b).collect(),
+            });
+        }
+        let mut csv = long_csv("t_in_phase_s", "manipulability", &manip);
+        csv.push_str(&long_csv("t_in_phase_s", "joint_limit_index", &omega));
+        write(&out.join(format!("{fig}.csv")), &csv, sink.files)?;
+        sink.chart(
+            out.join(format!("{fig}.png")),
+            title,
+            "time in phase (s)",
+            vec![
+                Panel {
+                    title: "manipulability sigma_min / sigma_max".into(),
+                    y_label: "-".into(),
+                    series: manip,
+                    bands: vec![],
+                },
+                Panel {
+                    title: "joint-limit index omega(q_r)".into(),
+                    y_label: "-".into(),
+                    series: omega,
+                    bands: vec![],
+                },
+            ],
+            (900, 800),
+        )?;
+        drawn.push(fig.into());
+    }
+    Ok(c)
+}
+
+/// `moca plot`: read the log, write the files (see the module documentation).
+pub fn plot_log(log_path: &Path, out: &Path, channel: &str) -> Result<PlotLogReport, PlotLogError> {
+    let log = read_status_log(log_path, channel)?;
+    if log.sample_count() == 0 {
+        return Err(PlotLogError::NoSamples {
+            path: log_path.to_path_buf(),
+            channel: channel.to_string(),
+            events: log.events,
+            malformed: log.malformed_count(),
+        });
+    }
+    mkdir(out)?;
+    let mut files = Vec::new();
+    let mut plots = Vec::new();
+    let mut sink = Sink {
+        files: &mut files,
+        plots: &mut plots,
+    };
+    let several = log.runs.len() > 1;
+    let mut runs = Vec::new();
+    for (k, r) in log.runs.iter().enumerate() {
+        let dir = if several {
+            out.join(format!("run{}", k + 1))
+        } else {
+            out.to_path_buf()
+        };
+        let run = plot_run(r, &dir, &mut sink)?;
+        runs.push(RunInfo {
+            samples: r.len(),
+            start_utime: r.first().map_or(0, |s| s.utime),
+            span_s: run.samples.last().map_or(0.0, |s| s.t),
+            phases: run.phases,
+            dir,
+        });
+    }
+    let mut comparisons = Vec::new();
+    if several {
+        let c = plot_comparisons(&log.runs, out, &mut sink, &mut comparisons)?;
+        if !comparisons.is_empty() {
+            write(
+                &out.join("comparisons.json"),
+                &serde_json::to_string_pretty(&c.to_json()).unwrap_or_default(),
+                sink.files,
+            )?;
+        }
+    }
+    let mut report = PlotLogReport {
+        log: log_path.to_path_buf(),
+        channel: channel.to_string(),
+        events: log.events,
+        samples: log.sample_count(),
+        malformed: log.malformed,
+        other_channels: log.other_channels,
+        skipped_bytes: log.skipped_bytes,
+        log_error: log.log_error,
+        runs,
+        comparisons,
+        files,
+        plots,
+    };
+    let stats = out.join("plot_stats.json");
+    report.files.push(stats.clone());
+    std::fs::write(
+        &stats,
+        serde_json::to_string_pretty(&report.to_json()).unwrap_or_default(),
+    )
+    .map_err(|source| PlotLogError::Io {
+        path: stats,
+        source,
+    })?;
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn st(utime: i64, phase: i8) -> WholebodyStatus {
+        WholebodyStatus {
+            utime,
+            phase,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn runs_split_on_clock_reset_gap_and_phase_reset() {
+        let v = vec![
+            st(0, 1),
+            st(1000, 2),
+            st(2000, 3),
+            st(3000, 1), // phase reset
+            st(4000, 1),
+            st(500, 1),       // clock back
+            st(2_000_000, 1), // gap
+            st(2_001_000, 2),
+        ];
+        let r = split_runs(v);
+        assert_eq!(r.iter().map(Vec::len).collect::<Vec<_>>(), vec![3, 2, 1, 2]);
+    }
+
+    #[test]
+    fn robot_frame() {
+        let mut s = st(0, 1);
+        s.base_pose = [1.0, 2.0, std::f64::consts::FRAC_PI_2];
+        s.ee_position = [1.0, 3.0, 0.7];
+        let r = ee_robot(&s);
+        assert!((r[0] - 1.0).abs() < 1e-12 && r[1].abs() < 1e-12 && r[2] == 0.7);
+    }
+
+    #[test]
+    fn high_pass_of_a_line_is_small_inside_and_of_a_step_is_not() {
+        let t: Vec<f64> = (0..2000).map(|i| i as f64 * 1e-3).collect();
+        let line: Vec<[f64; 3]> = t.iter().map(|&x| [x, 0.0, 0.0]).collect();
+        let h = high_pass_timed(&t, &line, 0.5);
+        assert!(h[1000] < 1e-9);
+        let step: Vec<[f64; 3]> = t
+            .iter()
+            .map(|&x| [if x < 1.0 { 0.0 } else { 1.0 }, 0.0, 0.0])
+            .collect();
+        let h = high_pass_timed(&t, &step, 0.5);
+        assert!((h[1000] - 0.5).abs() < 0.01, "{}", h[1000]);
+    }
+}
