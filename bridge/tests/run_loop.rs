@@ -6,7 +6,7 @@
 mod run_common;
 
 use bridge::canopen_master::Request;
-use bridge::run::{RunOptions, Stage};
+use bridge::run::{Clock, RunOptions, Stage};
 use protocol::can::cob;
 use protocol::lcm::moca::Event;
 use run_common::*;
@@ -147,15 +147,13 @@ fn heartbeat_loss_emcy_and_bus_off_each_stop_the_robot() {
             }
         }
         let (t, reason) = t_fault.unwrap_or_else(|| panic!("{case}: no fault"));
-        let want = match case {
-            "heartbeat" => "heartbeat",
-            "emcy" => "EMCY",
-            _ => "bus-off",
+        // An injected drive fault sends EMCY and leaves operation enabled: either may come first.
+        let want: &[&str] = match case {
+            "heartbeat" => &["heartbeat"],
+            "emcy" => &["emergency", "left operation enabled"],
+            _ => &["bus-off"],
         };
-        assert!(
-            reason.to_lowercase().contains(&want.to_lowercase()),
-            "{case}: {reason}"
-        );
+        assert!(want.iter().any(|w| reason.contains(w)), "{case}: {reason}");
         // heartbeat consumer 50 ms + one producer period; the others at once
         let limit = if case == "heartbeat" { 80_000 } else { 3_000 };
         assert!(t - t0 <= limit, "{case}: fault after {} us", t - t0);

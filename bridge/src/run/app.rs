@@ -32,7 +32,13 @@ pub struct RunArgs {
     pub no_base: bool,
     /// Do not run the mission file: live commands only.
     pub no_mission: bool,
+    /// Override `watchdog.status_timeout_ms` beyond the configuration's [1, 10] ms, for test
+    /// benches that stall (user-mode-linux); logged as a warning. Never on a robot.
+    pub status_timeout_ms: Option<f64>,
 }
+
+/// Largest `--status-timeout-ms`.
+pub const MAX_STATUS_TIMEOUT_MS: f64 = 1000.0;
 
 fn level(l: LogLevel) -> &'static str {
     match l {
@@ -66,6 +72,20 @@ pub fn run(args: &RunArgs) -> u8 {
 }
 
 fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
+    let mut cfg = cfg.clone();
+    if let Some(t) = args.status_timeout_ms {
+        if !(t.is_finite() && (1.0..=MAX_STATUS_TIMEOUT_MS).contains(&t)) {
+            return Err(format!(
+                "--status-timeout-ms {t} must be in [1, {MAX_STATUS_TIMEOUT_MS}] ms"
+            ));
+        }
+        tracing::warn!(
+            "--status-timeout-ms {t}: the arm status watchdog is {t} ms instead of the              configuration's {} ms (for test benches only, never on a robot)",
+            cfg.watchdog.status_timeout_ms
+        );
+        cfg.watchdog.status_timeout_ms = t;
+    }
+    let cfg = &cfg;
     let model = cfg.load_model().map_err(|e| format!("model: {e}"))?;
     let mission = match (&cfg.mission.file, args.no_mission) {
         (Some(f), false) => {

@@ -584,7 +584,9 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         let wall = self.clock.wall_us();
         let mut sent = false;
         match &mut self.stage {
-            Stage::Running if out.arm_active => {
+            // Only in answer to a status (as libfranka's callback): a tick without one runs
+            // the watchdogs and the base, and sends nothing to the arm.
+            Stage::Running if out.arm_active && got => {
                 sent = self.arm.send_torque(wall, &out.tau).is_ok();
             }
             Stage::Starting if got => {

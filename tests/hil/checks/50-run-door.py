@@ -28,6 +28,8 @@ REPO = os.environ.get("HIL_REPO", os.path.abspath(os.path.join(os.path.dirname(_
 PORT = 7751  # a port of its own
 URL = f"udpm://239.255.76.67:{PORT}?ttl=0"
 TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "280"))
+STATUS_TIMEOUT_MS = 200
+HB_CONSUMER_MS = 400
 
 
 def find(name, env):
@@ -60,6 +62,9 @@ cfg = cfg.replace("udpm://239.255.76.67:7667?ttl=0", URL)
 cfg = cfg.replace(f'interface = "vcan0"', f'interface = "{IFACE}"')
 # Inside user-mode-linux SCHED_FIFO stalls the guest (vcan-in-uml.md): leave it off here.
 cfg = cfg.replace("sched_fifo_priority = 80", "# sched_fifo_priority = 80")
+# ... and threads stall for tens of ms: wider watchdogs (moca run --status-timeout-ms, the
+# heartbeat consumer time), so that the checks test behaviour, not the guest's timing.
+cfg = cfg.replace("heartbeat_consumer_ms = 50", f"heartbeat_consumer_ms = {HB_CONSUMER_MS}")
 cfg_path = os.path.join(tmp, "moca-sim.toml")
 open(cfg_path, "w").write(cfg)
 
@@ -98,7 +103,7 @@ simp = subprocess.Popen(
 time.sleep(0.5)
 t0 = time.time()
 env = dict(os.environ, RUST_LOG="info", NO_COLOR="1")
-run = subprocess.Popen([moca, "run", "--config", cfg_path, "--exit-after-mission"],
+run = subprocess.Popen([moca, "run", "--config", cfg_path, "--exit-after-mission", "--status-timeout-ms", str(STATUS_TIMEOUT_MS)],
                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
 try:
     out, _ = run.communicate(timeout=TIMEOUT_S)
