@@ -83,10 +83,6 @@ enum Command {
         /// Ignore mission.file: hold the start pose and follow live commands only.
         #[arg(long, conflicts_with = "exit_after_mission")]
         no_mission: bool,
-        /// Test benches only (e.g. user-mode-linux, which stalls for tens of ms): the arm
-        /// status watchdog in ms, beyond the configuration's 1-10 ms. Logged as a warning.
-        #[arg(long, value_name = "MS")]
-        status_timeout_ms: Option<f64>,
     },
     /// Plot a recorded LCM event log (from lcm-logger): the figures of `moca demo`
     /// (Fig. 3 with phase bands, mode and blend, indices, joints, wheels, loop timing;
@@ -123,6 +119,18 @@ enum DemoCommand {
         /// Output directory.
         #[arg(long, value_name = "DIR", default_value = "out/demo")]
         out: PathBuf,
+        /// Mission file (default: the shipped config/missions/door.toml).
+        #[arg(long, value_name = "FILE")]
+        mission: Option<PathBuf>,
+        /// Sim scenario file (default: the shipped sim/scenarios/door.toml).
+        #[arg(long, value_name = "FILE")]
+        scenario: Option<PathBuf>,
+        /// Skip the mode comparisons (Figs. 4-7).
+        #[arg(long)]
+        no_comparisons: bool,
+        /// Configuration (default: the shipped config/moca-sim.toml).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
     },
 }
 
@@ -153,9 +161,44 @@ fn one_line(e: clap::Error) -> ExitCode {
     ExitCode::from(2)
 }
 
-fn demo_door(out: PathBuf) -> ExitCode {
+fn demo_door(
+    out: PathBuf,
+    mission: Option<PathBuf>,
+    scenario: Option<PathBuf>,
+    no_comparisons: bool,
+    config: Option<PathBuf>,
+) -> ExitCode {
     let mut opts = bridge::demo::DemoOptions::door(out);
+    if let Some(c) = config {
+        match Config::load(&c) {
+            Ok(cfg) => opts.config = cfg,
+            Err(e) => {
+                let msg = e.to_string().lines().collect::<Vec<_>>().join("; ");
+                eprintln!("error: --config: {msg}");
+                return ExitCode::from(2);
+            }
+        }
+    }
     opts.progress = true;
+    opts.comparisons = !no_comparisons;
+    if let Some(m) = mission {
+        match std::fs::read_to_string(&m) {
+            Ok(t) => opts.mission_toml = t,
+            Err(e) => {
+                eprintln!("error: --mission {}: {e}", m.display());
+                return ExitCode::from(2);
+            }
+        }
+    }
+    if let Some(s) = scenario {
+        match sim::scenario::Scenario::from_file(&s) {
+            Ok(sc) => opts.scenario = sc,
+            Err(e) => {
+                eprintln!("error: --scenario: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
     match bridge::demo::run_door(&opts) {
         Ok(r) => {
             print!("{}", r.summary.text());
@@ -277,20 +320,25 @@ fn main() -> ExitCode {
         }
         Command::Plot { log, out, channel } => plot_cmd(log, out, channel),
         Command::Demo {
-            demo: DemoCommand::Door { out },
-        } => demo_door(out),
+            demo:
+                DemoCommand::Door {
+                    out,
+                    mission,
+                    scenario,
+                    no_comparisons,
+                    config,
+                },
+        } => demo_door(out, mission, scenario, no_comparisons, config),
         Command::Run {
             config,
             exit_after_mission,
             no_base,
             no_mission,
-            status_timeout_ms,
         } => ExitCode::from(bridge::run::app::run(&bridge::run::app::RunArgs {
             config,
             exit_after_mission,
             no_base,
             no_mission,
-            status_timeout_ms,
         })),
     }
 }

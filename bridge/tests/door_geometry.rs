@@ -43,9 +43,11 @@ fn mission_door_is_the_sim_scenario_door() {
         })
         .expect("a door_arc phase");
     assert!(angle > scenario.door.min_angle && angle < scenario.door.max_angle);
-    // Locomotion drives 1.312 m (paper Sec. IV).
+    // Locomotion: the end-effector target moves 1.2 m, the base then travels about
+    // the paper's 1.312 m (the nullspace pulls it further; see the mission file and
+    // bridge/tests/demo_door.rs).
     match &spec.phases[0].motion {
-        Motion::Waypoints { waypoints, .. } => assert_eq!(waypoints[0].position, [1.312, 0.0, 0.0]),
+        Motion::Waypoints { waypoints, .. } => assert_eq!(waypoints[0].position, [1.2, 0.0, 0.0]),
         m => panic!("{m:?}"),
     }
 }

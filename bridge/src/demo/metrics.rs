@@ -272,7 +272,24 @@ pub fn compare(
     }
     if let Some(i) = open {
         variant(i, ModeName::Manipulation, &mut runs)?;
-        variant(i, ModeName::Clm, &mut runs)?;
+        // Fig. 7: large interaction forces: the same door with FIG7_DOOR_LOAD x its
+        // hinge damping and closing spring, opened in MLM and in CLM.
+        let mut heavy = scenario.clone();
+        heavy.door.damping *= FIG7_DOOR_LOAD;
+        heavy.door.spring *= FIG7_DOOR_LOAD;
+        for m in [ModeName::Mlm, ModeName::Clm] {
+            let r = run_mission(
+                cfg,
+                model,
+                &heavy,
+                &MissionVariant::phase_in(mission, i, m),
+                opts,
+            )?;
+            runs.push((
+                format!("{}:{}:{}", nominal.phases[i].name, m.as_str(), HEAVY),
+                r,
+            ));
+        }
     }
     for (name, r) in &runs {
         // A comparison run that stops at its last phase is complete; only real faults count.
@@ -328,14 +345,34 @@ pub fn compare(
                     c.fig6_mean_joint_limit_index
                         .insert(m.as_str().into(), so / n);
                 }
-                if m != ModeName::Manipulation {
-                    c.fig7_min_manipulability.insert(m.as_str().into(), mm);
-                    c.fig7_min_joint_limit_index.insert(m.as_str().into(), mo);
+                let _ = (mm, mo);
+            }
+        }
+        for m in [ModeName::Mlm, ModeName::Clm] {
+            if let Some(r) = heavy_run(&runs, nominal, m) {
+                let t0 = r.phases.get(i).map_or(0.0, |p| p.start_s) + transition_s(&r.mission, i);
+                let (mut mm, mut mo) = (f64::INFINITY, f64::INFINITY);
+                for s in r.phase_samples(i).filter(|s| s.t >= t0) {
+                    mm = mm.min(s.manipulability);
+                    mo = mo.min(s.joint_limit_index);
                 }
+                c.fig7_min_manipulability.insert(m.as_str().into(), mm);
+                c.fig7_min_joint_limit_index.insert(m.as_str().into(), mo);
             }
         }
     }
     Ok((c, runs))
+}
+
+/// Factor on the door's hinge damping and closing spring for Fig. 7's runs.
+pub const FIG7_DOOR_LOAD: f64 = 10.0;
+const HEAVY: &str = "heavy_door";
+
+/// Fig. 7's run (heavy door) whose door-opening phase ran in `mode`.
+pub fn heavy_run<'a>(runs: &'a [(String, Run)], nominal: &Run, mode: ModeName) -> Option<&'a Run> {
+    let i = phase_of(nominal, ModeName::Mlm)?;
+    let name = format!("{}:{}:{}", nominal.phases[i].name, mode.as_str(), HEAVY);
+    runs.iter().find(|(n, _)| *n == name).map(|(_, r)| r)
 }
 
 /// The run whose door-opening phase ran in `mode`.
@@ -453,7 +490,12 @@ pub fn comparison_csvs(
     ] {
         let mut rows = Vec::new();
         for m in modes {
-            if let Some(r) = open_run(runs, nominal, m) {
+            let r = if fig == "fig7" {
+                heavy_run(runs, nominal, m)
+            } else {
+                open_run(runs, nominal, m)
+            };
+            if let Some(r) = r {
                 let i = r.phases.len().saturating_sub(1);
                 let t0 = r.phases.get(i).map_or(0.0, |p| p.start_s);
                 for x in r.phase_samples(i).step_by(10) {

@@ -365,7 +365,12 @@ fn plot_comparisons(
         let mut manip = Vec::new();
         let mut omega = Vec::new();
         for m in modes {
-            if let Some(r) = metrics::open_run(runs, nominal, m) {
+            let r = if fig == "fig7" {
+                metrics::heavy_run(runs, nominal, m)
+            } else {
+                metrics::open_run(runs, nominal, m)
+            };
+            if let Some(r) = r {
                 let (a, b) = metrics::open_series(r);
                 manip.push(Series {
                     name: m.as_str().into(),

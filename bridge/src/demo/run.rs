@@ -210,6 +210,7 @@ pub fn run_mission(
     let mut done = false;
     let mut tick: u64 = 0;
     let mut cur_phase = 0usize;
+    let mut reflex_seen = None;
     let wall = std::time::Instant::now();
     while tick < max_ticks {
         let now_us = tick * 1000;
@@ -226,6 +227,8 @@ pub fn run_mission(
         } else {
             None
         };
+        // The sim is the door's angle sensor (a real robot may estimate it from the hand).
+        input.door_angle_rad = Some(world.door().angle());
         let out = core.tick(&input, now_us);
         let t = tick as f64 * 1e-3;
         for e in &out.events {
@@ -307,6 +310,12 @@ pub fn run_mission(
                 limit_flags: tel.limit_flags,
             });
         }
+        if reflex_seen.is_none() {
+            if let Some(r) = world.arm().reflex_reason() {
+                reflex_seen = Some(r);
+                faults.push(format!("sim: arm reflex at {:.3} s: {r:?}", t));
+            }
+        }
         tick += 1;
         if done
             || faults
@@ -333,6 +342,13 @@ pub fn run_mission(
         + v.torque
         + v.torque_rate;
     let door_angle_deg = world.door().angle().to_degrees();
+    if opts.progress && limit_hits > 0 {
+        eprintln!(
+            "moca demo: limit hits: controller {:?}, sim {:?}",
+            core.limit_counts(),
+            v
+        );
+    }
     if opts.progress {
         eprintln!(
             "moca demo: {:7.3} s  {} (door at {:.1} deg, {:.2} s wall)",

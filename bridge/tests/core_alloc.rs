@@ -1,0 +1,107 @@
+//! `Core::tick` allocates nothing: a counting global allocator over 10 000
+//! ticks against the sim's world (door mission, base every 10th tick, live
+//! commands, a stop and a resume on the way).
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+use bridge::command::LiveCommand;
+use bridge::config::ModeName;
+use bridge::core::{controller_config, ArmState, Core, TickInput};
+use bridge::demo::demo_config;
+use bridge::mission::Mission;
+use bridge::safety::NoPin;
+use sim::scenario::Scenario;
+use sim::world::{ArmCommand, World};
+
+struct Counting;
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        System.alloc(l)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        System.dealloc(p, l)
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        System.realloc(p, l, n)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn ten_thousand_ticks_allocate_nothing() {
+    let cfg = demo_config();
+    let model = cfg.load_model().expect("model");
+    let scenario = Scenario::door();
+    let mut world = World::new(model.clone(), &scenario).expect("world");
+    let mut core = Core::new(
+        &cfg,
+        model.clone(),
+        controller_config(&cfg, &model),
+        Some(Mission::door()),
+        NoPin,
+        NoPin,
+        [0.0; 3],
+    )
+    .expect("core");
+    core.start(0).expect("start");
+    let mut input = TickInput::new(cfg.base.node_ids.as_array());
+    let mut wheels = [0.0; 4];
+    let mut ticks_run = 0u64;
+    let mut active = 0u64;
+    let mut stopped = 0u64;
+    for k in 0..10_000u64 {
+        // The test's own bookkeeping happens outside the counted window.
+        let st = world.arm_status();
+        input.arm = Some(ArmState {
+            q: st.q,
+            dq: st.dq,
+            tau_ext: st.tau_ext_hat_filtered,
+            robot_mode: st.robot_mode.as_i8(),
+            utime: (k * 1000) as i64,
+        });
+        input.base.wheel_velocities = (k % 10 == 0).then(|| world.wheel_velocities());
+        input.commands.clear();
+        if k == 9_000 {
+            let _ = input.commands.push(LiveCommand::Mode {
+                mode: ModeName::Clm,
+                transition_s: 0.5,
+            });
+        }
+        input.stop = (k == 9_500).then_some("test");
+        input.resume = k == 9_600;
+        COUNTING.store(true, Ordering::SeqCst);
+        let out = core.tick(&input, k * 1000);
+        COUNTING.store(false, Ordering::SeqCst);
+        ticks_run += 1;
+        if out.arm_active {
+            active += 1;
+        } else {
+            stopped += 1;
+        }
+        if out.base_due {
+            wheels = out.wheel_targets;
+        }
+        world
+            .step(&ArmCommand { tau: out.tau }, &wheels, 1e-3)
+            .expect("step");
+    }
+    assert_eq!(ticks_run, 10_000);
+    // The stop really stopped the robot for the 100 ticks until the resume.
+    assert_eq!(stopped, 100, "active {active}");
+    assert_eq!(
+        ALLOCS.load(Ordering::SeqCst),
+        0,
+        "allocations in Core::tick"
+    );
+}

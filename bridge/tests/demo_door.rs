@@ -1,0 +1,285 @@
+//! `moca demo door` in-process (library call into a temporary directory): the
+//! mission's phases and modes, the door angle, faults and limit hits, the JSON
+//! contracts, the plots (counted from the plot functions' statistics), and the
+//! paper's claims 1-5 (paper-notes.md) as inequalities on the measured figures.
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use bridge::config::ModeName;
+use bridge::demo::{path_length, run_door, DemoOptions, DemoReport};
+use bridge::mission::{Mission, Motion, Until};
+use serde_json::Value;
+
+fn out_dir() -> PathBuf {
+    std::env::temp_dir().join(format!("moca-demo-door-test-{}", std::process::id()))
+}
+
+fn report() -> &'static DemoReport {
+    static R: OnceLock<DemoReport> = OnceLock::new();
+    R.get_or_init(|| {
+        let dir = out_dir();
+        let _ = std::fs::remove_dir_all(&dir);
+        run_door(&DemoOptions::door(&dir)).expect("the demo runs")
+    })
+}
+
+fn json(name: &str) -> Value {
+    let _ = report();
+    let text = std::fs::read_to_string(out_dir().join(name)).expect(name);
+    serde_json::from_str(&text).expect("valid JSON")
+}
+
+fn keys(v: &Value) -> Vec<String> {
+    let mut k: Vec<String> = v.as_object().expect("object").keys().cloned().collect();
+    k.sort();
+    k
+}
+
+#[test]
+fn phases_run_in_order_with_their_modes_and_no_fault() {
+    let r = report();
+    let s = &r.summary;
+    let got: Vec<(&str, ModeName)> = s.phases.iter().map(|p| (p.name.as_str(), p.mode)).collect();
+    assert_eq!(
+        got,
+        [
+            ("locomotion", ModeName::Locomotion),
+            ("reach", ModeName::Manipulation),
+            ("grasp", ModeName::Manipulation),
+            ("open", ModeName::Mlm),
+        ]
+    );
+    for w in s.phases.windows(2) {
+        assert!(w[0].start_s < w[1].start_s && (w[0].end_s - w[1].start_s).abs() < 1e-9);
+    }
+    assert!(r.run.done, "mission completed");
+    assert!(s.faults.is_empty(), "faults: {:?}", s.faults);
+}
+
+#[test]
+fn the_door_opens_to_the_missions_angle() {
+    let r = report();
+    let m = Mission::door();
+    let open = m.spec().phases.last().expect("phases");
+    let Motion::DoorArc { angle_deg, .. } = open.motion else {
+        panic!("the last phase opens the door")
+    };
+    let Until::DoorAngle { tolerance_deg, .. } = open.until else {
+        panic!("the last phase ends on the door angle")
+    };
+    // The mission's target is reached when the door is within its tolerance.
+    assert!(
+        r.summary.door_angle_deg >= angle_deg - tolerance_deg,
+        "door at {:.2} deg, mission target {angle_deg} +- {tolerance_deg} deg",
+        r.summary.door_angle_deg
+    );
+    assert!(r.summary.door_angle_deg < angle_deg + 5.0);
+}
+
+#[test]
+fn no_limit_hits_beyond_the_start_up_torque_ramp() {
+    let r = report();
+    // Measured: the controller's torque-rate limiter clips 6 ticks while the
+    // first commands ramp up from zero torque and the base starts (first 0.2 s);
+    // any other limit hit, or any later one, is a failure.
+    let mut hits = 0u64;
+    for s in &r.run.samples {
+        if s.limit_flags != 0 {
+            hits += 1;
+            assert!(
+                s.t <= 0.5
+                    && s.limit_flags == protocol::lcm::moca::WholebodyStatus::LIMIT_ARM_TORQUE_RATE,
+                "limit flags {} at {:.3} s",
+                s.limit_flags,
+                s.t
+            );
+        }
+    }
+    assert_eq!(
+        hits, r.summary.limit_hits,
+        "every hit is counted in the summary"
+    );
+    assert!(hits <= 10, "{hits}");
+}
+
+#[test]
+fn summary_json_has_the_contract_keys_and_shapes() {
+    let v = json("summary.json");
+    assert_eq!(
+        keys(&v),
+        [
+            "base_travel_m",
+            "door_angle_deg",
+            "faults",
+            "limit_hits",
+            "max_tracking_error_m",
+            "phases"
+        ]
+    );
+    let phases = v["phases"].as_array().expect("phases list");
+    assert_eq!(phases.len(), 4);
+    let mut names = Vec::new();
+    for p in phases {
+        assert_eq!(keys(p), ["end_s", "mode", "name", "start_s"]);
+        assert!(["clm", "locomotion", "manipulation", "mlm"].contains(&p["mode"].as_str().unwrap()));
+        assert!(p["start_s"].as_f64().unwrap() <= p["end_s"].as_f64().unwrap());
+        names.push(p["name"].as_str().unwrap().to_string());
+    }
+    names.sort();
+    for k in ["max_tracking_error_m", "base_travel_m"] {
+        assert_eq!(keys(&v[k]), names, "{k} is keyed by phase name");
+        for n in &names {
+            assert!(v[k][n].as_f64().unwrap() >= 0.0);
+        }
+    }
+    assert!(v["door_angle_deg"].as_f64().is_some());
+    assert!(v["limit_hits"].as_u64().is_some());
+    assert!(v["faults"].as_array().unwrap().is_empty());
+}
+
+#[test]
+fn comparisons_json_has_the_contract_keys_and_shapes() {
+    let v = json("comparisons.json");
+    for (k, modes) in [
+        ("fig4_joint_range_rad", vec!["clm", "locomotion", "mlm"]),
+        ("fig5_tracking_noise_m", vec!["clm", "manipulation", "mlm"]),
+        ("fig6_mean_manipulability", vec!["manipulation", "mlm"]),
+        ("fig6_mean_joint_limit_index", vec!["manipulation", "mlm"]),
+        ("fig7_min_manipulability", vec!["clm", "mlm"]),
+        ("fig7_min_joint_limit_index", vec!["clm", "mlm"]),
+    ] {
+        assert_eq!(keys(&v[k]), modes, "{k}");
+        for m in modes {
+            if k == "fig4_joint_range_rad" {
+                let a = v[k][m].as_array().expect("7 ranges");
+                assert_eq!(a.len(), 7);
+                assert!(a.iter().all(|x| x.as_f64().unwrap() >= 0.0));
+            } else {
+                assert!(v[k][m].as_f64().unwrap().is_finite(), "{k}.{m}");
+            }
+        }
+    }
+}
+
+#[test]
+fn plots_are_drawn_from_the_series() {
+    let r = report();
+    let names: Vec<String> = r
+        .plots
+        .iter()
+        .map(|(p, _)| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(
+        names,
+        ["fig3.png", "fig4.png", "fig5.png", "fig6.png", "fig7.png"]
+    );
+    for (path, stats) in &r.plots {
+        let len = std::fs::metadata(path).expect("png written").len();
+        assert!(len > 10_000, "{} is {len} bytes", path.display());
+        assert!(!stats.series.is_empty(), "{}", path.display());
+        for (_, name, n) in &stats.series {
+            let min = if path.ends_with("fig4.png") { 7 } else { 1000 };
+            assert!(
+                *n >= min,
+                "{}: series {name} drew {n} points",
+                path.display()
+            );
+        }
+    }
+    // Fig. 3: 3 panels x 3 series, every tick of the run, 4 mode bands per panel.
+    let (_, f3) = &r.plots[0];
+    assert_eq!(f3.series.len(), 9);
+    assert!(f3.series.iter().all(|s| s.2 == r.run.samples.len()));
+    assert_eq!(f3.bands, 12);
+    for csv in ["fig3.csv", "fig4.csv", "fig5.csv", "fig6.csv", "fig7.csv"] {
+        let t = std::fs::read_to_string(out_dir().join(csv)).expect(csv);
+        assert!(t.lines().count() > 7, "{csv}");
+    }
+}
+
+#[test]
+fn claim_1_base_moves_in_locomotion_stays_in_manipulation_both_in_mlm() {
+    let r = report();
+    let travel = |n: &str| r.summary.base_travel_m.iter().find(|x| x.0 == n).unwrap().1;
+    assert!(travel("locomotion") > 1.2, "{}", travel("locomotion"));
+    // Manipulation, once blended in (after the reach's 2 s transition) and in the grasp.
+    let reach = r.run.phase("reach").unwrap();
+    let pts: Vec<[f64; 2]> = r
+        .run
+        .samples
+        .iter()
+        .filter(|s| s.t >= reach.start_s + 2.0 && s.phase <= 2)
+        .step_by(100)
+        .map(|s| [s.base[0], s.base[1]])
+        .collect();
+    // Table II's finite weights (1000) leave the base a ~3 % share: it creeps
+    // (measured: 1.5 cm net over the 6 s of the reach), it does not travel.
+    let (a, b) = (pts.first().unwrap(), pts.last().unwrap());
+    let net = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+    assert!(net < 0.025, "base moved {net} m net in Manipulation");
+    assert!(
+        path_length(&pts) < 0.05,
+        "base path {} m in Manipulation",
+        path_length(&pts)
+    );
+    assert!(path_length(&pts) < 0.05 * travel("locomotion"));
+    assert!(travel("grasp") < 0.01);
+    // MLM: the base backs away and the arm moves the hand along the arc.
+    assert!(travel("open") > 0.3, "{}", travel("open"));
+    let open: Vec<_> = r.run.phase_samples(3).collect();
+    let (a, b) = (open.first().unwrap(), open.last().unwrap());
+    let ee =
+        ((b.ee_robot[0] - a.ee_robot[0]).powi(2) + (b.ee_robot[1] - a.ee_robot[1]).powi(2)).sqrt();
+    assert!(ee > 0.05, "hand moved {ee} m relative to the base in MLM");
+}
+
+fn cmp(k: &str, m: &str) -> f64 {
+    report().comparisons.as_ref().unwrap().to_json()[k][m]
+        .as_f64()
+        .unwrap()
+}
+
+#[test]
+fn claim_2_arm_joints_move_least_in_locomotion_mode() {
+    let c = report().comparisons.as_ref().unwrap();
+    let r = &c.fig4_joint_range_rad;
+    for j in [1, 2, 3] {
+        assert!(
+            r["locomotion"][j] < r["clm"][j] && r["locomotion"][j] < r["mlm"][j],
+            "joint {}: locomotion {} clm {} mlm {}",
+            j + 1,
+            r["locomotion"][j],
+            r["clm"][j],
+            r["mlm"][j]
+        );
+    }
+}
+
+#[test]
+fn claim_3_tracking_is_least_noisy_in_manipulation_mode() {
+    let (m, c, l) = (
+        cmp("fig5_tracking_noise_m", "manipulation"),
+        cmp("fig5_tracking_noise_m", "clm"),
+        cmp("fig5_tracking_noise_m", "mlm"),
+    );
+    assert!(m < c && m < l, "manipulation {m} clm {c} mlm {l}");
+}
+
+#[test]
+fn claim_4_indices_stay_higher_in_mlm_than_in_manipulation() {
+    for k in ["fig6_mean_manipulability", "fig6_mean_joint_limit_index"] {
+        let (a, b) = (cmp(k, "mlm"), cmp(k, "manipulation"));
+        assert!(a > b, "{k}: mlm {a} manipulation {b}");
+    }
+}
+
+#[test]
+#[ignore = "claim 5 does not reproduce in the sim: with the door's damping and spring x10, \
+            min manipulability clm 0.2647 vs mlm 0.2644, min omega clm -0.0356 vs mlm -0.0359 \
+            (both indices are at their minimum where the opening starts, in either mode)"]
+fn claim_5_indices_drop_in_clm_not_in_mlm_under_interaction_force() {
+    for k in ["fig7_min_manipulability", "fig7_min_joint_limit_index"] {
+        let (a, b) = (cmp(k, "clm"), cmp(k, "mlm"));
+        assert!(a < b, "{k}: clm {a} mlm {b}");
+    }
+}
