@@ -83,6 +83,10 @@ enum Command {
         /// Ignore mission.file: hold the start pose and follow live commands only.
         #[arg(long, conflicts_with = "exit_after_mission")]
         no_mission: bool,
+        /// Test benches only (e.g. user-mode-linux, which stalls for tens of ms): the arm
+        /// status watchdog in ms, beyond the configuration's 1-10 ms. Logged as a warning.
+        #[arg(long, value_name = "MS")]
+        status_timeout_ms: Option<f64>,
     },
     /// Plot a recorded LCM event log (from lcm-logger): the figures of `moca demo`
     /// (Fig. 3 with phase bands, mode and blend, indices, joints, wheels, loop timing;
@@ -334,11 +338,13 @@ fn main() -> ExitCode {
             exit_after_mission,
             no_base,
             no_mission,
+            status_timeout_ms,
         } => ExitCode::from(bridge::run::app::run(&bridge::run::app::RunArgs {
             config,
             exit_after_mission,
             no_base,
             no_mission,
+            status_timeout_ms,
         })),
     }
 }
