@@ -20,6 +20,11 @@
 //! - Wheel physics: first-order lag (time constant, default 50 ms) with an acceleration limit (the
 //!   lower of the physical limit and 0x6083 / 0x6084), integrated exactly over each tick; the
 //!   encoder quantizes the position (0x6064 = floor of counts); 0x606C is the rounded velocity.
+//! - External encoder feedback ([`Drive::set_feedback`]): in the sim the drive's own
+//!   integration is the velocity loop only (what the motor is told to do), and the world's wheel
+//!   (with its velocity ripple and encoder quantization) is what the encoder measures. Once fed,
+//!   0x606C and 0x6064 (SDO and TPDOs) report the fed values instead of the drive's own; off by
+//!   default ([`Drive::clear_feedback`] turns it off again), so a drive alone behaves as above.
 //! - RPDO timeout: with 0x1400:05 (event timer, ms) > 0, a powered drive in NMT operational that
 //!   receives no RPDO1 for longer than that (after the first one) faults with EMCY 0x8250 and
 //!   stops, instead of running on with the last target when the master dies.
@@ -186,6 +191,8 @@ pub struct Drive {
     position: f64,
     velocity_noise_sample: f64,
     rng: u64,
+    /// External encoder feedback (velocity counts/s, position counts), see [`Drive::set_feedback`].
+    feedback: Option<(i32, i32)>,
     // faults for tests
     heartbeat_stopped: bool,
     silent: bool,
@@ -234,6 +241,7 @@ impl Drive {
             position: 0.0,
             velocity_noise_sample: 0.0,
             rng: seed_rng(cfg.noise_seed),
+            feedback: None,
             heartbeat_stopped: false,
             silent: false,
             pending_emcy: None,
@@ -336,21 +344,47 @@ impl Drive {
     pub fn heartbeat_ms(&self) -> u16 {
         self.heartbeat_ms
     }
-    /// 0x606C: the measured velocity (true velocity plus the configured noise), rounded to counts/s.
+    /// 0x606C: the measured velocity, counts/s. With external feedback ([`Drive::set_feedback`])
+    /// the fed velocity; otherwise the drive's own velocity plus the configured noise, rounded.
     pub fn velocity_actual(&self) -> i32 {
-        (self.velocity + self.velocity_noise_sample)
-            .round()
-            .clamp(i32::MIN as f64, i32::MAX as f64) as i32
+        match self.feedback {
+            Some((v, _)) => v,
+            None => (self.velocity + self.velocity_noise_sample)
+                .round()
+                .clamp(i32::MIN as f64, i32::MAX as f64) as i32,
+        }
     }
-    /// 0x6064: the encoder count (floor of the true position, wrapping in i32).
+    /// 0x6064: the encoder count. With external feedback the fed count; otherwise the floor of
+    /// the drive's own integrated position (wrapping in i32).
     pub fn position_actual(&self) -> i32 {
-        (self.position.floor() as i64) as i32
+        match self.feedback {
+            Some((_, p)) => p,
+            None => (self.position.floor() as i64) as i32,
+        }
     }
-    /// The true wheel velocity, rad/s (ground truth for the world).
+    /// External encoder: from now on 0x606C reports `velocity_counts` (counts/s) and 0x6064
+    /// `position_counts` (counts), in SDO answers and TPDOs, until the next call or
+    /// [`Drive::clear_feedback`]. The drive's own velocity loop (lag, acceleration limits,
+    /// statusword "target reached", [`Drive::wheel_velocity`]) is unchanged, and the configured
+    /// `velocity_noise` no longer applies (the feeder's measurement has its own noise).
+    /// The sim's runner feeds the world's wheel encoders here every tick.
+    pub fn set_feedback(&mut self, velocity_counts: i32, position_counts: i32) {
+        self.feedback = Some((velocity_counts, position_counts));
+    }
+    /// Back to the drive's own integration for 0x606C and 0x6064.
+    pub fn clear_feedback(&mut self) {
+        self.feedback = None;
+    }
+    /// The fed encoder values (velocity counts/s, position counts), if any.
+    pub fn feedback(&self) -> Option<(i32, i32)> {
+        self.feedback
+    }
+    /// The wheel velocity the drive's velocity loop realises, rad/s: what the motor is commanded
+    /// to turn (the sim's world wheels follow it); not a measurement.
     pub fn wheel_velocity(&self) -> f64 {
         self.velocity / self.cfg.counts_per_wheel_rad()
     }
-    /// The true wheel angle, rad.
+    /// The wheel angle integrated from [`Drive::wheel_velocity`], rad.
     pub fn wheel_angle(&self) -> f64 {
         self.position / self.cfg.counts_per_wheel_rad()
     }

@@ -15,7 +15,9 @@
 //! 4. the drives take their CAN frames and advance (their velocity loop, lag and acceleration
 //!    limits, and the CiA 402 state machine: a wheel turns only in operation enabled); their
 //!    wheel speeds (times the mounting direction, +1 / -1) drive the world's wheels;
-//! 5. the world steps; the status (and every N-th tick the ground truth) is published.
+//! 5. the world steps; its wheel encoders are fed back into the drives ([`feed_encoders`]), so the
+//!    next SYNC's TPDOs and SDO reads of 0x606C / 0x6064 report them; the status (and every N-th
+//!    tick the ground truth) is published.
 //!
 //! Without a base (`--no-base` / `--can none`) the wheels are commanded to zero: the base stays
 //! where the scenario puts it.
@@ -23,8 +25,17 @@
 //! With a base, the drives' own velocity loop is the wheels' lag and acceleration limit (the
 //! scenario's `base.wheels.time_constant` and `accel_limit` configure the drives, and the world's
 //! wheels follow the drives' speed without a second lag); the world adds the scenario's velocity
-//! ripple and slip to the ground truth. Known gap: the drives' 0x606C / 0x6064 come from their
-//! own integration, so the ripple does not reach the encoder values the bridge reads.
+//! ripple and slip.
+//!
+//! What is "true" and what is "measured":
+//! - true (ground truth, LCM ground-truth channel only): the base pose and velocity, moved by the
+//!   wheels' ground speeds, which carry the velocity ripple *and* the slip;
+//! - measured (what the bridge reads over CAN): 0x606C / 0x6064 of each drive are the world's
+//!   wheel encoders ([`World::wheel_velocities`], [`World::encoder_counts`], quantized by the
+//!   scenario's `counts_per_rev`), which carry the ripple but not the slip: slip is seen only by
+//!   the ground, so odometry from the encoders drifts from the ground truth as on the robot;
+//! - commanded (neither): the drives' own velocity loop ([`Drive::wheel_velocity`]), which the
+//!   world's wheels follow before ripple and slip.
 
 use std::fmt;
 use std::str::FromStr;
@@ -376,11 +387,60 @@ impl BaseLink {
     /// The drives take their frames and advance; returns the wheel speeds (rad/s) they realise.
     fn step(&mut self, now: Duration, dt: f64) -> Result<[f64; 4], EndpointError> {
         self.ep.step(now, dt)?;
-        let mut w = [0.0; 4];
-        for (i, d) in self.ep.drives().iter().enumerate().take(4) {
-            w[i] = self.direction[i] * d.wheel_velocity();
-        }
-        Ok(w)
+        Ok(wheel_commands(self.ep.drives(), &self.direction))
+    }
+}
+
+/// The world's wheel commands (rad/s, FL FR RL RR) from the drives' velocity loops:
+/// `direction[i] x` drive `i`'s [`Drive::wheel_velocity`]. Wheels without a drive get 0.
+pub fn wheel_commands(drives: &[Drive], direction: &[f64; 4]) -> [f64; 4] {
+    let mut w = [0.0; 4];
+    for (i, d) in drives.iter().enumerate().take(4) {
+        w[i] = direction[i] * d.wheel_velocity();
+    }
+    w
+}
+
+/// One wheel's encoder in a drive's units: (0x606C counts/s, 0x6064 counts) from the world's
+/// wheel speed `wheel_velocity` (rad/s, with ripple) and encoder count `encoder_count` (counts
+/// of `world_counts_per_rev` per wheel revolution, already quantized by the world). The drive
+/// counts the other way where it is mounted mirrored (`direction` < 0). When the drive's counts
+/// per wheel revolution (`counts_per_rev x gear_ratio`) equal the world's, as
+/// [`drive_configs`] makes them, the world's count is passed on as it is (wrapping in i32);
+/// otherwise it is rescaled and floored.
+pub fn drive_feedback(
+    cfg: &DriveConfig,
+    direction: f64,
+    wheel_velocity: f64,
+    encoder_count: i64,
+    world_counts_per_rev: u32,
+) -> (i32, i32) {
+    let sign: i64 = if direction < 0.0 { -1 } else { 1 };
+    let v = (sign as f64 * wheel_velocity * cfg.counts_per_wheel_rad()).round();
+    let v = if v.is_finite() {
+        v.clamp(i32::MIN as f64, i32::MAX as f64) as i32
+    } else {
+        0
+    };
+    let drive_per_rev = cfg.counts_per_rev as f64 * cfg.gear_ratio;
+    let count = if drive_per_rev == world_counts_per_rev as f64 || world_counts_per_rev == 0 {
+        sign.wrapping_mul(encoder_count)
+    } else {
+        (sign as f64 * encoder_count as f64 * drive_per_rev / world_counts_per_rev as f64).floor()
+            as i64
+    };
+    (v, count as i32)
+}
+
+/// Feeds the world's wheel encoders (with ripple, without slip) into the drives as their 0x606C
+/// and 0x6064 ([`Drive::set_feedback`]); drive `i` is wheel `i` (FL FR RL RR).
+pub fn feed_encoders(drives: &mut [Drive], direction: &[f64; 4], world: &World) {
+    let w = world.wheel_velocities();
+    let c = world.encoder_counts();
+    let per_rev = world.base().params().counts_per_rev;
+    for (i, d) in drives.iter_mut().enumerate().take(4) {
+        let (v, p) = drive_feedback(d.config(), direction[i], w[i], c[i], per_rev);
+        d.set_feedback(v, p);
     }
 }
 
@@ -438,10 +498,11 @@ impl Runner {
         }
         let base = match &cfg.base {
             Some(b) => {
-                let drives: Vec<Drive> = drive_configs(b, scenario)
+                let mut drives: Vec<Drive> = drive_configs(b, scenario)
                     .into_iter()
                     .map(Drive::new)
                     .collect();
+                feed_encoders(&mut drives, &b.wheel_direction, &world);
                 let ep = CanEndpoint::open(&b.iface, drives)?;
                 Some(BaseLink {
                     ep,
@@ -610,6 +671,9 @@ impl Runner {
             CommandVerdict::Expired { .. } | CommandVerdict::ModeMismatch { .. } => {
                 self.world.step(&ArmCommand::default(), &wheels, dt)?
             }
+        }
+        if let Some(b) = &mut self.base {
+            feed_encoders(b.ep.drives_mut(), &b.direction, &self.world);
         }
         let after = self.world.arm().mode();
         if after == RobotMode::Reflex && before != RobotMode::Reflex {

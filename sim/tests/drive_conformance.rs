@@ -728,3 +728,51 @@ fn drive_set_fans_frames_out() {
         .all(|d| d.nmt_state() == NmtState::Operational));
     assert!(set.drive_mut(ids[3]).is_some());
 }
+
+#[test]
+fn external_encoder_feedback_reaches_tpdos_and_sdo() {
+    let mut cfg = DriveConfig::new(node());
+    cfg.velocity_noise = 100.0; // the drive's own noise must not leak into fed values
+    let mut b = Bench::new(cfg);
+    b.enable_via_rpdo(5_000);
+    b.tick(1000); // 20 time constants: settled
+    let own_v = b.d.velocity_actual();
+    let own_p = b.d.position_actual();
+    assert!(own_p > 0 && own_v > 0, "moving on its own: {own_v} {own_p}");
+    assert_eq!(b.d.feedback(), None, "off by default");
+    // fed values, deliberately unlike the drive's own (sign, size, i32 extremes)
+    for (v, p) in [(-1234, 987_654), (7, -3), (i32::MAX, i32::MIN)] {
+        b.d.set_feedback(v, p);
+        assert_eq!(b.d.feedback(), Some((v, p)));
+        b.tick(1); // a tick (the drive's own physics and noise) does not overwrite them
+        let r = b.sync();
+        assert_eq!(r.len(), 2, "{r:?}");
+        match r[0] {
+            Message::Tpdo1 { pdo, .. } => {
+                assert_eq!(pdo.velocity_actual, v);
+                assert_eq!(pdo.statusword & 0x6F, 0x27, "still operation enabled");
+            }
+            ref o => panic!("{o:?}"),
+        }
+        match r[1] {
+            Message::Tpdo2 { pdo, .. } => assert_eq!(pdo.position_actual, p),
+            ref o => panic!("{o:?}"),
+        }
+        assert_eq!(b.read(0x606C, 0).unwrap().as_i32(), v);
+        assert_eq!(b.read(0x6064, 0).unwrap().as_i32(), p);
+    }
+    // the velocity loop is untouched: it still follows the target
+    let k = DriveConfig::new(node()).counts_per_wheel_rad();
+    assert!((b.d.wheel_velocity() * k - 5_000.0).abs() < 1.0);
+    // still read-only over SDO
+    assert_eq!(
+        b.write(0x606C, 0, Expedited::from_i32(1)),
+        Err(AbortCode::ReadOnly)
+    );
+    // and back to the drive's own integration
+    b.d.clear_feedback();
+    b.tick(1);
+    let v = b.read(0x606C, 0).unwrap().as_i32();
+    assert!((v - 5_000).abs() < 1_000, "own noisy velocity again: {v}");
+    assert!(b.read(0x6064, 0).unwrap().as_i32() > own_p);
+}
