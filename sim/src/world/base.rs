@@ -17,6 +17,15 @@
 //!
 //! The arm does not push the base (the paper's assumption): the base moves only
 //! by its wheels.
+//!
+//! # True vs measured
+//! - True (ground truth only: [`Base::pose`], [`Base::velocity_world`]): the base is
+//!   moved by the wheels' ground speeds, which carry the velocity ripple and the slip.
+//! - Measured (the encoders: [`Base::wheel_velocities`], [`Base::encoder_counts`],
+//!   quantized by `counts_per_rev`): the ripple but not the slip (slip is seen only by
+//!   the ground). The sim's runner reports these as the drives' 0x606C / 0x6064.
+//! - Neither: [`Base::wheel_velocities_ideal`] (the velocity loop's lagged speed,
+//!   before ripple) and [`Base::motion`] (what the arm feels, without ripple or slip).
 
 use super::inertial::BaseMotion;
 use super::rng::Rng;
