@@ -209,7 +209,7 @@ fn main() {
         if let Some(e) = lp.step() {
             panic!("loop exited: {e:?}");
         }
-        if lp.stats().ticks % 500 == 0 {
+        if matches!(lp.stats().ticks % 500, 0) {
             while let Some(e) = erx.pop() {
                 if e.severity == Event::SEVERITY_FAULT && faults.len() < 5 {
                     faults.push(e.reason.as_str().to_string());

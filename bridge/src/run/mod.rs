@@ -132,6 +132,8 @@ pub enum Stage {
         since_us: u64,
         zero_sent: u32,
         disabled_at_us: Option<u64>,
+        /// Base cycles sent since the drives were disabled.
+        disable_cycles: u32,
         exit: Exit,
     },
     /// Finished.
@@ -434,6 +436,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             since_us: now,
             zero_sent: 0,
             disabled_at_us: None,
+            disable_cycles: 0,
             exit,
         };
     }
@@ -504,10 +507,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             }
         }
         if let Some(t) = self.pending_resume {
-            let ready = self
-                .base
-                .as_ref()
-                .map_or(true, |(_, m)| m.all_operation_enabled());
+            let ready = self.drives_ready();
             if ready {
                 self.input.resume = true;
                 self.pending_resume = None;
@@ -532,10 +532,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
 
         // Starting -> running.
         if self.stage == Stage::Starting {
-            let ready = self
-                .base
-                .as_ref()
-                .map_or(true, |(_, m)| m.all_operation_enabled());
+            let ready = self.drives_ready();
             if ready && self.seen_status {
                 match self.core.start(now) {
                     Ok(()) => {
@@ -621,9 +618,13 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             if let Stage::Stopping {
                 since_us,
                 disabled_at_us,
+                disable_cycles,
                 ..
             } = &mut self.stage
             {
+                if disabled_at_us.is_some() && out.base_due {
+                    *disable_cycles += 1;
+                }
                 let mut counts = [0i32; N_DRIVES];
                 for (c, d) in counts.iter_mut().zip(m.drives()) {
                     *c = d.velocity_actual;
@@ -722,16 +723,13 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         if let Stage::Stopping {
             since_us,
             zero_sent,
-            disabled_at_us,
+            disable_cycles,
             exit,
+            ..
         } = &self.stage
         {
-            let base_done = match (&self.base, disabled_at_us) {
-                (None, _) => true,
-                // Three base cycles of disable voltage, then go.
-                (Some(_), Some(t)) => now.saturating_sub(*t) > 30_000,
-                (Some(_), None) => false,
-            };
+            // Three base cycles of disable voltage sent, then go.
+            let base_done = self.base.is_none() || *disable_cycles >= 3;
             let arm_done = *zero_sent >= self.opts.zero_ticks
                 || now.saturating_sub(*since_us) > self.opts.stop_timeout_us;
             if base_done && arm_done {
@@ -741,6 +739,14 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             }
         }
         None
+    }
+
+    /// No base, or every drive in operation enabled.
+    fn drives_ready(&self) -> bool {
+        match &self.base {
+            Some((_, m)) => m.all_operation_enabled(),
+            None => true,
+        }
     }
 
     fn finish(&mut self, exit: Exit) {
@@ -890,7 +896,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         let refused = c.status_refused();
         if refused > self.refused_reported {
             // One event per second of refusals at most: report the totals.
-            if self.refused_reported == 0 || self.stats.ticks % 1000 == 0 {
+            if self.refused_reported == 0 || matches!(self.stats.ticks % 1000, 0) {
                 self.event(
                     Event::SEVERITY_WARNING,
                     0,

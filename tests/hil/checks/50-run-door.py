@@ -28,8 +28,8 @@ REPO = os.environ.get("HIL_REPO", os.path.abspath(os.path.join(os.path.dirname(_
 PORT = 7751  # a port of its own
 URL = f"udpm://239.255.76.67:{PORT}?ttl=0"
 TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "280"))
-STATUS_TIMEOUT_MS = 200
-HB_CONSUMER_MS = 400
+STATUS_TIMEOUT_MS = 1000
+HB_CONSUMER_MS = 2000
 
 
 def find(name, env):

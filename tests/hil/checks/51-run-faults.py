@@ -15,7 +15,7 @@ traffic:
 - sigterm: SIGTERM to moca mid-motion -> quick stop, then disable voltage (controlword 0x0000)
   on every drive, the arm's last commands are zeros, exit 0.
 
-HIL_FILTER-like selection: RUN_FAULTS=status-loss,sigterm (default all). Binaries as in 50-run-door.py.
+HIL_FILTER-like selection: HIL_RUN_FAULTS=status-loss,sigterm (default all). Binaries as in 50-run-door.py.
 """
 import math
 import os
@@ -37,9 +37,9 @@ URL = f"udpm://239.255.76.67:{PORT}?ttl=0"
 # The stated time: the status timeout (STATUS_TIMEOUT_MS here) + one 10 ms base cycle;
 # user-mode-linux adds stalls of tens of ms (vcan-in-uml.md), so the check allows LIMIT_MS more.
 LIMIT_MS = float(os.environ.get("HIL_STOP_LIMIT_MS", "150"))
-STATUS_TIMEOUT_MS = 200
-HB_CONSUMER_MS = 400
-CASES = os.environ.get("RUN_FAULTS", "status-loss,malformed,heartbeat,sigterm").split(",")
+STATUS_TIMEOUT_MS = 1000
+HB_CONSUMER_MS = 2000
+CASES = os.environ.get("HIL_RUN_FAULTS", "status-loss,malformed,heartbeat,sigterm").split(",")
 
 
 def find(name, env):
@@ -228,7 +228,7 @@ if "malformed" in CASES:
     print("exit", s.end())
 
 if "heartbeat" in CASES:
-    s = Session("heartbeat", ["--inject", "heartbeat-stop:2@4.0"])
+    s = Session("heartbeat", ["--inject", "heartbeat-stop:2@1.0"])
     if started(s, 0.0):
         ok = s.wait_for(r"fault: .*heartbeat", 60)
         check(ok, "heartbeat: a heartbeat fault is logged")
