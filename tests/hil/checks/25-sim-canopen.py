@@ -11,6 +11,7 @@ moca-sim must be built on the host first (cargo build -p sim); the binary is tak
 $MOCA_SIM, else $CARGO_TARGET_DIR/debug, else target/debug. Exit 77 (skip) if there is none.
 """
 import os
+import re
 import signal
 import struct
 import subprocess
@@ -68,10 +69,22 @@ def lcm_loop():
 
 threading.Thread(target=lcm_loop, daemon=True).start()
 
+# The shipped door scenario puts a velocity ripple on the wheels, and the drives
+# report the world's encoders (0x606C, TPDO1): this check compares exact values,
+# so it runs the same scenario with the ripple off.
+repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+with open(os.path.join(repo, "sim", "scenarios", "door.toml")) as f:
+    scenario_text, n = re.subn(r"(?m)^velocity_noise_std\s*=\s*[0-9.eE+-]+", "velocity_noise_std = 0.0", f.read())
+assert n == 1, "velocity_noise_std not found in sim/scenarios/door.toml"
+scenario_path = "/tmp/hil-25-scenario-%d.toml" % os.getpid()
+with open(scenario_path, "w") as f:
+    f.write(scenario_text)
+
 err_path = "/tmp/hil-25-sim-%d.stderr" % os.getpid()
 err = open(err_path, "w+")
 sim = subprocess.Popen(
-    [sim_bin, "--can", IFACE, "--lcm", URL, "--clock", "realtime", "--duration", "120"],
+    [sim_bin, "--can", IFACE, "--lcm", URL, "--clock", "realtime", "--duration", "120",
+     "--scenario", scenario_path],
     stdout=subprocess.DEVNULL,
     stderr=err,
 )
