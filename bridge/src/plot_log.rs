@@ -9,12 +9,14 @@
 //! their reason and skipped.
 //!
 //! # Runs
-//! The samples (in log order) are split into runs; a new run starts at a
-//! sample whose `utime` is earlier than the previous sample's (a restarted
-//! bridge or sim clock), more than [`RUN_GAP_US`] later than it, or whose
-//! mission phase goes back to IDLE or LOCOMOTION after REACH_GRASP,
-//! DOOR_OPENING or DONE (the next mission started). Time in a run is
-//! `utime - utime(first sample)` in seconds. The phases of a run are its
+//! Time is the logger's receive time of each event (the log's timestamp):
+//! one clock for the whole log, whatever clock the publisher put into
+//! `utime` (kept in `status.csv`). The samples (in log order) are split into
+//! runs; a new run starts at a sample received more than [`RUN_GAP_US`] after
+//! the previous one (or before it: concatenated logs), or whose mission phase
+//! goes back to IDLE or LOCOMOTION after REACH_GRASP, DOOR_OPENING or DONE
+//! (the next mission started). Time in a run is seconds since its first
+//! sample. The phases of a run are its
 //! stretches of constant `phase`; a phase's mode is the `mode_to` of its last
 //! sample (the mode the phase ran in, or was changing into).
 //!
@@ -51,7 +53,7 @@ use crate::plot::{self, Band, Panel, PlotStats, Series};
 
 /// The status channel.
 pub const DEFAULT_CHANNEL: &str = "MOCA_STATUS";
-/// A gap in `utime` longer than this starts a new run, µs.
+/// A gap in receive time longer than this starts a new run, µs.
 pub const RUN_GAP_US: i64 = 1_000_000;
 /// Window of Fig. 5's moving average, s (as `moca demo`).
 pub const FIG5_WINDOW_S: f64 = 0.5;
@@ -80,6 +82,21 @@ pub enum PlotLogError {
     Plot(#[from] plot::PlotError),
 }
 
+/// A status sample and the time the logger received it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Logged {
+    /// The event's timestamp, µs since the Unix epoch.
+    pub t_us: i64,
+    pub status: WholebodyStatus,
+}
+
+impl std::ops::Deref for Logged {
+    type Target = WholebodyStatus;
+    fn deref(&self) -> &WholebodyStatus {
+        &self.status
+    }
+}
+
 /// The status samples of a log.
 #[derive(Debug, Clone, Default)]
 pub struct StatusLog {
@@ -94,7 +111,7 @@ pub struct StatusLog {
     /// The error that ended the log early (e.g. a truncated last event).
     pub log_error: Option<String>,
     /// Decoded samples, split into runs (see the module documentation).
-    pub runs: Vec<Vec<WholebodyStatus>>,
+    pub runs: Vec<Vec<Logged>>,
 }
 
 impl StatusLog {
@@ -135,7 +152,10 @@ pub fn read_status_log(path: &Path, channel: &str) -> Result<StatusLog, PlotLogE
             continue;
         }
         match WholebodyStatus::decode(&ev.data) {
-            Ok(s) => samples.push(s),
+            Ok(status) => samples.push(Logged {
+                t_us: ev.timestamp_us,
+                status,
+            }),
             Err(e) => {
                 // Grouped by the error's kind (its variant name).
                 let d = format!("{e:?}");
@@ -150,8 +170,8 @@ pub fn read_status_log(path: &Path, channel: &str) -> Result<StatusLog, PlotLogE
 }
 
 /// Split samples into runs (see the module documentation).
-pub fn split_runs(samples: Vec<WholebodyStatus>) -> Vec<Vec<WholebodyStatus>> {
-    let mut runs: Vec<Vec<WholebodyStatus>> = Vec::new();
+pub fn split_runs(samples: Vec<Logged>) -> Vec<Vec<Logged>> {
+    let mut runs: Vec<Vec<Logged>> = Vec::new();
     for s in samples {
         let new = match runs.last().and_then(|r| r.last()) {
             None => true,
@@ -166,7 +186,7 @@ pub fn split_runs(samples: Vec<WholebodyStatus>) -> Vec<Vec<WholebodyStatus>> {
                     s.phase,
                     WholebodyStatus::PHASE_IDLE | WholebodyStatus::PHASE_LOCOMOTION
                 );
-                s.utime < p.utime || s.utime - p.utime > RUN_GAP_US || (later && early)
+                s.t_us < p.t_us || s.t_us - p.t_us > RUN_GAP_US || (later && early)
             }
         };
         if new {
@@ -212,15 +232,15 @@ pub fn ee_robot(s: &WholebodyStatus) -> [f64; 3] {
     [cy * dx + sy * dy, -sy * dx + cy * dy, s.ee_position[2]]
 }
 
-fn t_of(s: &WholebodyStatus, t0: i64) -> f64 {
-    (s.utime - t0) as f64 * 1e-6
+fn t_of(s: &Logged, t0: i64) -> f64 {
+    (s.t_us - t0) as f64 * 1e-6
 }
 
 /// A run of log samples as the demo's [`Run`] (for its figures); `phase` of
 /// each sample is the index of its phase record. Door angle and contact force
 /// are not in the status: NaN.
-pub fn to_demo_run(samples: &[WholebodyStatus]) -> Run {
-    let t0 = samples.first().map_or(0, |s| s.utime);
+pub fn to_demo_run(samples: &[Logged]) -> Run {
+    let t0 = samples.first().map_or(0, |s| s.t_us);
     let mut phases: Vec<PhaseRecord> = Vec::new();
     let mut out = Vec::with_capacity(samples.len());
     let mut last_phase = None;
@@ -296,7 +316,8 @@ pub struct PlotFile {
 #[derive(Debug, Clone)]
 pub struct RunInfo {
     pub samples: usize,
-    pub start_utime: i64,
+    /// Receive time of its first sample, µs since the Unix epoch.
+    pub start_us: i64,
     pub span_s: f64,
     pub phases: Vec<PhaseRecord>,
     /// Where its files went.
@@ -335,7 +356,7 @@ impl PlotLogReport {
             "skipped_bytes": self.skipped_bytes,
             "log_error": self.log_error,
             "runs": self.runs.iter().map(|r| json!({
-                "samples": r.samples, "start_utime": r.start_utime, "span_s": r.span_s,
+                "samples": r.samples, "start_us": r.start_us, "span_s": r.span_s,
                 "dir": r.dir.display().to_string(),
                 "phases": r.phases.iter().map(|p| json!({
                     "name": p.name, "mode": p.mode.as_str(), "start_s": p.start_s, "end_s": p.end_s,
@@ -447,8 +468,8 @@ fn bands(run: &Run) -> Vec<Band> {
         .collect()
 }
 
-fn ts(name: &str, s: &[WholebodyStatus], f: impl Fn(&WholebodyStatus) -> f64) -> Series {
-    let t0 = s.first().map_or(0, |s| s.utime);
+fn ts(name: &str, s: &[Logged], f: impl Fn(&Logged) -> f64) -> Series {
+    let t0 = s.first().map_or(0, |s| s.t_us);
     Series {
         name: name.to_string(),
         points: s.iter().map(|x| (t_of(x, t0), f(x))).collect(),
@@ -493,7 +514,7 @@ impl Sink<'_> {
 }
 
 /// `status.csv`: every sample of a run.
-pub fn status_csv(samples: &[WholebodyStatus]) -> String {
+pub fn status_csv(samples: &[Logged]) -> String {
     let mut s = String::from(
         "t_s,utime,phase,mode,mode_from,mode_to,blend,ee_x,ee_y,ee_z,ee_robot_x,ee_robot_y,ee_robot_z,\
          target_x,target_y,target_z,base_x,base_y,base_yaw,q1,q2,q3,q4,q5,q6,q7,manipulability,\
@@ -501,7 +522,7 @@ pub fn status_csv(samples: &[WholebodyStatus]) -> String {
          wheel_actual_fl,wheel_actual_fr,wheel_actual_rl,wheel_actual_rr,period_us,compute_us,\
          late_ticks,run_state,fault_flags,limit_flags\n",
     );
-    let t0 = samples.first().map_or(0, |s| s.utime);
+    let t0 = samples.first().map_or(0, |s| s.t_us);
     for x in samples {
         let r = ee_robot(x);
         let _ = write!(
@@ -537,7 +558,7 @@ pub fn status_csv(samples: &[WholebodyStatus]) -> String {
     s
 }
 
-fn plot_run(samples: &[WholebodyStatus], dir: &Path, sink: &mut Sink) -> Result<Run, PlotLogError> {
+fn plot_run(samples: &[Logged], dir: &Path, sink: &mut Sink) -> Result<Run, PlotLogError> {
     mkdir(dir)?;
     let run = to_demo_run(samples);
     write(&dir.join("status.csv"), &status_csv(samples), sink.files)?;
@@ -667,7 +688,7 @@ fn plot_run(samples: &[WholebodyStatus], dir: &Path, sink: &mut Sink) -> Result<
 }
 
 /// The samples of the first phase `phase` of a run, with its mode.
-fn phase_of(samples: &[WholebodyStatus], phase: i8) -> Option<(ModeName, &[WholebodyStatus])> {
+fn phase_of(samples: &[Logged], phase: i8) -> Option<(ModeName, &[Logged])> {
     let a = samples.iter().position(|s| s.phase == phase)?;
     let len = samples[a..]
         .iter()
@@ -678,10 +699,7 @@ fn phase_of(samples: &[WholebodyStatus], phase: i8) -> Option<(ModeName, &[Whole
 }
 
 /// Per mode, the first run's samples of `phase`.
-fn by_mode(
-    runs: &[Vec<WholebodyStatus>],
-    phase: i8,
-) -> BTreeMap<&'static str, (usize, &[WholebodyStatus])> {
+fn by_mode(runs: &[Vec<Logged>], phase: i8) -> BTreeMap<&'static str, (usize, &[Logged])> {
     let mut m = BTreeMap::new();
     for (k, r) in runs.iter().enumerate() {
         if let Some((mode, seg)) = phase_of(r, phase) {
@@ -720,8 +738,8 @@ pub fn high_pass_timed(t: &[f64], e: &[[f64; 3]], window_s: f64) -> Vec<f64> {
         .collect()
 }
 
-fn rel(seg: &[WholebodyStatus]) -> Vec<f64> {
-    let t0 = seg.first().map_or(0, |s| s.utime);
+fn rel(seg: &[Logged]) -> Vec<f64> {
+    let t0 = seg.first().map_or(0, |s| s.t_us);
     seg.iter().map(|s| t_of(s, t0)).collect()
 }
 
@@ -736,7 +754,7 @@ fn long_csv(x: &str, y: &str, series: &[Series]) -> String {
 }
 
 fn plot_comparisons(
-    runs: &[Vec<WholebodyStatus>],
+    runs: &[Vec<Logged>],
     out: &Path,
     sink: &mut Sink,
     drawn: &mut Vec<String>,
@@ -929,7 +947,7 @@ pub fn plot_log(log_path: &Path, out: &Path, channel: &str) -> Result<PlotLogRep
         let run = plot_run(r, &dir, &mut sink)?;
         runs.push(RunInfo {
             samples: r.len(),
-            start_utime: r.first().map_or(0, |s| s.utime),
+            start_us: r.first().map_or(0, |s| s.t_us),
             span_s: run.samples.last().map_or(0.0, |s| s.t),
             phases: run.phases,
             dir,
@@ -977,11 +995,14 @@ pub fn plot_log(log_path: &Path, out: &Path, channel: &str) -> Result<PlotLogRep
 mod tests {
     use super::*;
 
-    fn st(utime: i64, phase: i8) -> WholebodyStatus {
-        WholebodyStatus {
-            utime,
-            phase,
-            ..Default::default()
+    fn st(t_us: i64, phase: i8) -> Logged {
+        Logged {
+            t_us,
+            status: WholebodyStatus {
+                utime: t_us,
+                phase,
+                ..Default::default()
+            },
         }
     }
 
@@ -1002,8 +1023,29 @@ mod tests {
     }
 
     #[test]
+    fn publisher_clocks_do_not_split_runs() {
+        // utime alternating between two clocks (as when a publisher stamps
+        // some ticks with the arm's time): one run by receive time.
+        let v: Vec<Logged> = (0..10)
+            .map(|k| {
+                let mut l = st(1_000_000 + 1000 * k, 1);
+                l.status.utime = if k % 2 == 0 {
+                    5 * k
+                } else {
+                    1_797_000_000_000_000 + k
+                };
+                l
+            })
+            .collect();
+        let r = split_runs(v);
+        assert_eq!(r.len(), 1);
+        let run = to_demo_run(&r[0]);
+        assert!((run.samples[9].t - 0.009).abs() < 1e-12);
+    }
+
+    #[test]
     fn robot_frame() {
-        let mut s = st(0, 1);
+        let mut s = st(0, 1).status;
         s.base_pose = [1.0, 2.0, std::f64::consts::FRAC_PI_2];
         s.ee_position = [1.0, 3.0, 0.7];
         let r = ee_robot(&s);
