@@ -19,6 +19,7 @@ APT_PACKAGES=(
 	iproute2 kmod                     # ip link / ip route, insmod/modprobe
 	python3 python3-venv python3-dev  # the test venv
 	ca-certificates                   # pip over https
+	fonts-dejavu-core                 # the plots' labels (moca demo, moca plot)
 )
 
 quiet() {
