@@ -56,6 +56,19 @@ if [ "${#missing[@]}" -gt 0 ]; then
 	quiet as_root apt-get install -y -q --no-install-recommends "${missing[@]}"
 fi
 
+# ---- Rust: rustup's stable toolchain when there is no cargo (Debian's own
+# rustc is too old for this workspace). Skipped where cargo exists.
+if ! command -v cargo >/dev/null && [ -x "$HOME/.cargo/bin/cargo" ]; then
+	export PATH="$HOME/.cargo/bin:$PATH"
+fi
+if ! command -v cargo >/dev/null; then
+	echo "setup-deps: no cargo: installing the Rust toolchain with rustup into ~/.cargo"
+	command -v curl >/dev/null || quiet as_root apt-get install -y -q --no-install-recommends curl
+	curl --proto '=https' --tlsv1.2 -sSf https://sh.rustup.rs | sh -s -- -y --profile minimal -c rustfmt -c clippy
+	export PATH="$HOME/.cargo/bin:$PATH"
+	echo "setup-deps: add ~/.cargo/bin to PATH (source ~/.cargo/env) in new shells"
+fi
+
 # ---- Python venv
 if [ ! -x "$venv/bin/python" ]; then
 	echo "setup-deps: creating $venv"
