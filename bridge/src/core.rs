@@ -423,6 +423,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
     }
 
     /// One tick at `now_us` (monotonic µs). See the module documentation.
+    #[allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
     pub fn tick(&mut self, input: &TickInput, now_us: u64) -> TickOutput {
         let mut events: heapless::Vec<CoreEvent, MAX_EVENTS> = heapless::Vec::new();
         let dt = match self.last_us {
@@ -578,10 +579,14 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             self.limits.arm_torque_rate += l.arm_torque_rate as u64;
             self.limits.base_velocity += l.base_velocity as u64;
             self.limits.base_acceleration += l.base_acceleration as u64;
-            tel.limit_flags = (l.arm_torque as i32) * WholebodyStatus::LIMIT_ARM_TORQUE
-                | (l.arm_torque_rate as i32) * WholebodyStatus::LIMIT_ARM_TORQUE_RATE
-                | (l.base_velocity as i32) * WholebodyStatus::LIMIT_BASE_VELOCITY
-                | (l.base_acceleration as i32) * WholebodyStatus::LIMIT_BASE_ACCELERATION;
+            let flag = |on: bool, bit: i32| if on { bit } else { 0 };
+            tel.limit_flags = flag(l.arm_torque, WholebodyStatus::LIMIT_ARM_TORQUE)
+                | flag(l.arm_torque_rate, WholebodyStatus::LIMIT_ARM_TORQUE_RATE)
+                | flag(l.base_velocity, WholebodyStatus::LIMIT_BASE_VELOCITY)
+                | flag(
+                    l.base_acceleration,
+                    WholebodyStatus::LIMIT_BASE_ACCELERATION,
+                );
             self.prev_tau = co.tau_arm;
             for i in 0..7 {
                 out.tau[i] = co.tau_arm[i];

@@ -364,6 +364,9 @@ pub fn compare(
     Ok((c, runs))
 }
 
+/// (x, y) points of a plotted series.
+pub type Points = Vec<(f64, f64)>;
+
 /// Factor on the door's hinge damping and closing spring for Fig. 7's runs.
 pub const FIG7_DOOR_LOAD: f64 = 10.0;
 const HEAVY: &str = "heavy_door";
@@ -390,7 +393,7 @@ pub fn open_run<'a>(
 }
 
 /// Manipulability and omega over the door-opening phase, time from its start.
-pub fn open_series(r: &Run) -> (Vec<(f64, f64)>, Vec<(f64, f64)>) {
+pub fn open_series(r: &Run) -> (Points, Points) {
     let i = r.phases.len().saturating_sub(1);
     let t0 = r.phases.get(i).map_or(0.0, |p| p.start_s);
     let a = r

@@ -164,6 +164,7 @@ impl Run {
 
 /// Run `variant` of the mission against the world of `scenario`, 1 kHz, until
 /// it completes, fails, faults or `opts.max_s` passes.
+#[allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
 pub fn run_mission(
     cfg: &Config,
     model: &Model,
