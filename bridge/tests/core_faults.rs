@@ -1,0 +1,213 @@
+//! `Core::tick` on faults: the stop path (torque ramps to zero within the
+//! torque-rate limit, `arm_active` false, wheel targets zero, quick stop), the
+//! status watchdog, refused inputs, drive faults, and resume.
+use bridge::core::{controller_config, ArmState, Core, CoreEvent, TickInput, TickOutput};
+use bridge::demo::demo_config;
+use bridge::mission::Mission;
+use bridge::safety::{FaultKind, NoPin};
+use protocol::lcm::moca::WholebodyStatus as W;
+use sim::scenario::Scenario;
+use sim::world::{ArmCommand, World};
+
+struct Rig {
+    core: Core<NoPin, NoPin>,
+    world: World,
+    input: TickInput,
+    wheels: [f64; 4],
+    k: u64,
+}
+
+impl Rig {
+    fn new() -> Rig {
+        let cfg = demo_config();
+        let model = cfg.load_model().unwrap();
+        let world = World::new(model.clone(), &Scenario::door()).unwrap();
+        let mut core = Core::new(
+            &cfg,
+            model.clone(),
+            controller_config(&cfg, &model),
+            Some(Mission::door()),
+            NoPin,
+            NoPin,
+            [0.0; 3],
+        )
+        .unwrap();
+        core.start(0).unwrap();
+        Rig {
+            core,
+            world,
+            input: TickInput::new(cfg.base.node_ids.as_array()),
+            wheels: [0.0; 4],
+            k: 0,
+        }
+    }
+
+    /// One tick; `status` false: no arm status arrives.
+    fn tick(&mut self, status: bool) -> TickOutput {
+        let st = self.world.arm_status();
+        self.input.arm = status.then_some(ArmState {
+            q: st.q,
+            dq: st.dq,
+            tau_ext: st.tau_ext_hat_filtered,
+            robot_mode: st.robot_mode.as_i8(),
+            utime: (self.k * 1000) as i64,
+        });
+        self.input.base.wheel_velocities =
+            (self.k % 10 == 0).then(|| self.world.wheel_velocities());
+        let out = self.core.tick(&self.input, self.k * 1000);
+        if out.base_due {
+            self.wheels = out.wheel_targets;
+        }
+        self.world
+            .step(&ArmCommand { tau: out.tau }, &self.wheels, 1e-3)
+            .unwrap();
+        self.k += 1;
+        out
+    }
+}
+
+fn fault_of(out: &TickOutput) -> Option<FaultKind> {
+    out.events.iter().find_map(|e| match e {
+        CoreEvent::Fault(f) => Some(f.kind),
+        _ => None,
+    })
+}
+
+#[test]
+fn a_stop_ramps_the_torque_down_and_quick_stops_the_base() {
+    let mut r = Rig::new();
+    let mut last = r.tick(true);
+    for _ in 0..3000 {
+        last = r.tick(true);
+    }
+    assert!(last.arm_active);
+    let moving = last.wheel_targets.iter().map(|w| w.abs()).sum::<f64>();
+    assert!(
+        moving > 0.1,
+        "the base drives in the locomotion phase: {moving}"
+    );
+    let peak = last.tau.iter().map(|t| t.abs()).fold(0.0, f64::max);
+    assert!(peak > 0.0);
+    r.input.stop = Some("test");
+    let out = r.tick(true);
+    r.input.stop = None;
+    assert!(matches!(
+        fault_of(&out),
+        Some(FaultKind::StopRequested { by: "test" })
+    ));
+    assert!(!out.arm_active && out.quick_stop);
+    assert_eq!(out.wheel_targets, [0.0; 4]);
+    assert_eq!(out.telemetry.run_state, W::RUN_STOPPED);
+    // Torque ramps to zero at most 1000 Nm/s (1 Nm per tick).
+    let mut prev = last.tau;
+    let mut out = out;
+    for n in 0..200 {
+        for i in 0..7 {
+            assert!(
+                (out.tau[i] - prev[i]).abs() <= 1.0 + 1e-9,
+                "tick {n} joint {i}"
+            );
+        }
+        prev = out.tau;
+        if out.tau == [0.0; 7] {
+            break;
+        }
+        out = r.tick(true);
+        assert!(!out.arm_active && out.quick_stop);
+        assert!(fault_of(&out).is_none(), "the fault is announced once");
+    }
+    assert_eq!(out.tau, [0.0; 7]);
+    // Resume: commanding again from where the robot is.
+    r.input.resume = true;
+    let out = r.tick(true);
+    r.input.resume = false;
+    assert!(out.events.contains(&CoreEvent::Resumed));
+    assert!(out.arm_active && !out.quick_stop);
+}
+
+#[test]
+fn a_missing_status_trips_the_watchdog_within_the_timeout() {
+    let mut r = Rig::new();
+    for _ in 0..100 {
+        assert!(r.tick(true).arm_active);
+    }
+    let mut n = 0;
+    let kind = loop {
+        let out = r.tick(false);
+        n += 1;
+        if let Some(k) = fault_of(&out) {
+            assert!(!out.arm_active && out.quick_stop);
+            break k;
+        }
+        assert!(n < 50, "no fault after {n} ms without status");
+    };
+    assert!(matches!(kind, FaultKind::StatusTimeout { .. }), "{kind:?}");
+    // demo config: 10 ms timeout.
+    assert!((10..=12).contains(&n), "tripped after {n} ticks");
+}
+
+#[test]
+fn bad_inputs_and_drive_faults_are_refused_with_a_reason() {
+    let mut r = Rig::new();
+    r.tick(true);
+    // A NaN joint angle.
+    let st = r.world.arm_status();
+    let mut q = st.q;
+    q[3] = f64::NAN;
+    r.input.arm = Some(ArmState {
+        q,
+        dq: st.dq,
+        tau_ext: st.tau_ext_hat_filtered,
+        robot_mode: 2,
+        utime: 1000,
+    });
+    let out = r.core.tick(&r.input, 1000);
+    assert!(matches!(
+        fault_of(&out),
+        Some(FaultKind::NonFiniteInput { .. })
+    ));
+    assert!(!out.arm_active);
+    assert_eq!(
+        out.telemetry.fault_flags & W::FAULT_ARM_NON_FINITE,
+        W::FAULT_ARM_NON_FINITE
+    );
+
+    // A drive leaving operation enabled.
+    let mut r = Rig::new();
+    r.tick(true);
+    r.input.drives[2].operation_enabled = false;
+    r.input.drives[2].statusword = 0x0608;
+    let out = r.tick(true);
+    match fault_of(&out) {
+        Some(FaultKind::DriveNotEnabled {
+            node_id,
+            statusword,
+        }) => {
+            assert_eq!((node_id, statusword), (3, 0x0608))
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(out.quick_stop && out.wheel_targets == [0.0; 4]);
+    // DriveNotEnabled is latched: a resume succeeds once the drive is enabled again.
+    r.input.drives[2].operation_enabled = true;
+    r.input.resume = true;
+    let out = r.tick(true);
+    assert!(out.events.contains(&CoreEvent::Resumed));
+}
+
+#[test]
+fn a_reflex_is_a_fault() {
+    let mut r = Rig::new();
+    r.tick(true);
+    let st = r.world.arm_status();
+    r.input.arm = Some(ArmState {
+        q: st.q,
+        dq: st.dq,
+        tau_ext: st.tau_ext_hat_filtered,
+        robot_mode: 4,
+        utime: 1000,
+    });
+    let out = r.core.tick(&r.input, 1000);
+    assert!(matches!(fault_of(&out), Some(FaultKind::OutOfRange { .. })));
+    assert!(!out.arm_active);
+}
