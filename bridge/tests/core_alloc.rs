@@ -1,6 +1,7 @@
 //! `Core::tick` allocates nothing: a counting global allocator over 10 000
 //! ticks against the sim's world (door mission, base every 10th tick, live
 //! commands, a stop and a resume on the way).
+#![allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 

@@ -1,6 +1,7 @@
 //! `Core::tick` on faults: the stop path (torque ramps to zero within the
 //! torque-rate limit, `arm_active` false, wheel targets zero, quick stop), the
 //! status watchdog, refused inputs, drive faults, and resume.
+#![allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
 use bridge::core::{controller_config, ArmState, Core, CoreEvent, TickInput, TickOutput};
 use bridge::demo::demo_config;
 use bridge::mission::Mission;
@@ -102,11 +103,8 @@ fn a_stop_ramps_the_torque_down_and_quick_stops_the_base() {
     let mut prev = last.tau;
     let mut out = out;
     for n in 0..200 {
-        for i in 0..7 {
-            assert!(
-                (out.tau[i] - prev[i]).abs() <= 1.0 + 1e-9,
-                "tick {n} joint {i}"
-            );
+        for (i, (a, b)) in out.tau.iter().zip(prev.iter()).enumerate() {
+            assert!((a - b).abs() <= 1.0 + 1e-9, "tick {n} joint {i}");
         }
         prev = out.tau;
         if out.tau == [0.0; 7] {
