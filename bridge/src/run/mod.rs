@@ -267,6 +267,11 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     inbox: Inbox,
     refused_reported: u64,
     last_beat_us: [u64; N_DRIVES],
+    /// (robot_utime, control time) at the first status: the control clock's origin.
+    robot_base: Option<(i64, u64)>,
+    /// Control time and wall time of the last tick.
+    last_ctrl_us: u64,
+    last_wall_us: u64,
 }
 
 fn to_duration(us: u64) -> Duration {
@@ -310,6 +315,9 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             inbox: Inbox::default(),
             refused_reported: 0,
             last_beat_us: [0; N_DRIVES],
+            robot_base: None,
+            last_ctrl_us: 0,
+            last_wall_us: 0,
         }
     }
 
@@ -459,8 +467,27 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             }
         };
         let rx_us = self.clock.now_us();
-        let now = rx_us;
         let inbox = self.inbox.take();
+        // The control clock (what the core, the mission and the watchdogs see): on a status
+        // tick the arm's own clock (robot_utime, as libfranka hands its callback the robot's
+        // time step), between statuses the wall clock since the last tick. On a robot the two
+        // agree; against a lockstep sim the mission runs in the sim's time.
+        let wall_dt = rx_us.saturating_sub(self.last_wall_us);
+        let mut now = self.last_ctrl_us + wall_dt;
+        if let (true, Some(r)) = (got, inbox.robot_utime) {
+            let (r0, c0) = *self.robot_base.get_or_insert((r, now));
+            let c = c0.saturating_add(r.saturating_sub(r0).max(0) as u64);
+            if c > self.last_ctrl_us || self.last_ctrl_us == 0 {
+                now = c;
+            } else {
+                // The arm's clock fell behind the wall clock (a stall between statuses):
+                // re-base so the control clock stays monotonic.
+                now = self.last_ctrl_us + 1;
+                self.robot_base = Some((r, now));
+            }
+        }
+        self.last_ctrl_us = now;
+        self.last_wall_us = rx_us;
         self.input.arm = None;
         if got {
             self.input.arm = inbox.status;

@@ -108,6 +108,7 @@ impl ArmLink for FakeArm {
                 robot_mode: 2,
                 utime: self.clock.wall_us(),
             });
+            inbox.robot_utime = Some(self.clock.now_us() as i64);
         }
         let p = core::mem::take(&mut self.pending);
         for c in p.commands {
