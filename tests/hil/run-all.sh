@@ -23,8 +23,17 @@ export HIL_REPO="$repo"
 per_check="${HIL_CHECK_TIMEOUT:-300}"
 filter="${HIL_FILTER:-}"
 
-passed=0 failed=0 skipped=0
-failed_names=()
+passed=0 failed=0 skipped=0 xfailed=0
+failed_names=() xfail_names=()
+
+# Known failures: tests/hil/known-failures lists checks that fail today for a
+# reason recorded there (one "NAME<TAB>reason" a line). Such a check still
+# runs; its failure is reported as XFAIL (counted with the skipped, never as a
+# pass), and a pass as XPASS (counted as a pass: take it off the list).
+known_reason() {
+	[ -f "$here/known-failures" ] || return 1
+	awk -F '\t' -v n="$1" '$1 == n { print $2; found = 1 } END { exit !found }' "$here/known-failures"
+}
 
 run_check() {
 	local name="$1"; shift
@@ -37,6 +46,15 @@ run_check() {
 	t1=$(date +%s.%N)
 	local dt
 	dt=$(awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.2f", b - a }')
+	local why
+	if why="$(known_reason "$name")"; then
+		case "$rc" in
+		0) passed=$((passed + 1)); echo "hil: XPASS $name (${dt} s): listed in tests/hil/known-failures, remove it there" ;;
+		77) skipped=$((skipped + 1)); echo "hil: SKIP $name (${dt} s)" ;;
+		*) xfailed=$((xfailed + 1)); xfail_names+=("$name"); echo "hil: XFAIL $name (exit $rc, ${dt} s): known failure: $why" ;;
+		esac
+		return
+	fi
 	case "$rc" in
 	0) passed=$((passed + 1)); echo "hil: PASS $name (${dt} s)" ;;
 	77) skipped=$((skipped + 1)); echo "hil: SKIP $name (${dt} s)" ;;
@@ -64,5 +82,6 @@ if [ -n "${HIL_TEST_BINS:-}" ]; then
 fi
 
 [ "${#failed_names[@]}" -gt 0 ] && echo "hil: failed: ${failed_names[*]}"
-echo "hil: $passed passed, $failed failed, $skipped skipped"
+[ "${#xfail_names[@]}" -gt 0 ] && echo "hil: known failures (XFAIL, counted as skipped below): ${xfail_names[*]}"
+echo "hil: $passed passed, $failed failed, $((skipped + xfailed)) skipped"
 [ "$failed" = 0 ] && [ "$passed" -gt 0 ]
