@@ -72,7 +72,7 @@ threading.Thread(target=lcm_loop, daemon=True).start()
 # The shipped door scenario puts a velocity ripple on the wheels, and the drives
 # report the world's encoders (0x606C, TPDO1): this check compares exact values,
 # so it runs the same scenario with the ripple off.
-repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+repo = os.environ.get("HIL_REPO") or os.path.abspath(os.path.join(os.path.dirname(__file__), "../../.."))
 with open(os.path.join(repo, "sim", "scenarios", "door.toml")) as f:
     scenario_text, n = re.subn(r"(?m)^velocity_noise_std\s*=\s*[0-9.eE+-]+", "velocity_noise_std = 0.0", f.read())
 assert n == 1, "velocity_noise_std not found in sim/scenarios/door.toml"

@@ -39,6 +39,13 @@ URL = f"udpm://239.255.76.67:{PORT}?ttl=0"
 LIMIT_MS = float(os.environ.get("HIL_STOP_LIMIT_MS", "150"))
 STATUS_TIMEOUT_MS = 1000
 HB_CONSUMER_MS = 2000
+# The bridge times its watchdogs by the arm's clock (robot_utime, as libfranka
+# does), and inside user-mode-linux moca-sim's clock falls behind the wall
+# clock that stamps the CAN trace (80-600 sim ticks/s measured there). So in
+# UML a watchdog's 2 s of arm time may be up to ~30 % more on the trace: allow
+# for it there; natively the plain LIMIT_MS applies.
+CLOCK_SLACK = float(os.environ.get("HIL_CLOCK_SLACK", "0.35" if os.environ.get("HIL_RUNNER") == "uml" else "0"))
+HB_LIMIT_MS = HB_CONSUMER_MS * (1 + CLOCK_SLACK) + 10 + LIMIT_MS
 CASES = os.environ.get("HIL_RUN_FAULTS", "status-loss,malformed,heartbeat,sigterm").split(",")
 
 
@@ -241,8 +248,8 @@ if "heartbeat" in CASES:
             for node in range(1, 5):
                 q = first_quick_stop(fr, node, t_last)
                 dt = None if q is None else (q[0] - t_last) * 1e3
-                check(q is not None and dt <= HB_CONSUMER_MS + 10 + LIMIT_MS,
-                      f"heartbeat: node {node} quick stop {None if dt is None else round(dt, 1)} ms after drive 2's last heartbeat (limit {HB_CONSUMER_MS + 10 + LIMIT_MS})")
+                check(q is not None and HB_CONSUMER_MS * 0.9 <= dt <= HB_LIMIT_MS,
+                      f"heartbeat: node {node} quick stop {None if dt is None else round(dt, 1)} ms after drive 2's last heartbeat (window {HB_CONSUMER_MS * 0.9:.0f}..{HB_LIMIT_MS:.0f})")
         else:
             check(False, "heartbeat: no heartbeat of drive 2 in the trace")
     print("exit", s.end())
