@@ -41,10 +41,11 @@ STATUS_TIMEOUT_MS = 1000
 HB_CONSUMER_MS = 2000
 # The bridge times its watchdogs by the arm's clock (robot_utime, as libfranka
 # does), and inside user-mode-linux moca-sim's clock falls behind the wall
-# clock that stamps the CAN trace (80-600 sim ticks/s measured there). So in
-# UML a watchdog's 2 s of arm time may be up to ~30 % more on the trace: allow
-# for it there; natively the plain LIMIT_MS applies.
-CLOCK_SLACK = float(os.environ.get("HIL_CLOCK_SLACK", "0.35" if os.environ.get("HIL_RUNNER") == "uml" else "0"))
+# clock that stamps the CAN trace (80-600 sim ticks/s measured there; CI runs
+# saw 2576 and 3472 ms on the trace for 2000 ms of arm time). So in UML this
+# case checks behaviour (the stop comes, and not before the consumer time),
+# with a wide upper bound; natively the plain LIMIT_MS applies.
+CLOCK_SLACK = float(os.environ.get("HIL_CLOCK_SLACK", "1.5" if os.environ.get("HIL_RUNNER") == "uml" else "0"))
 HB_LIMIT_MS = HB_CONSUMER_MS * (1 + CLOCK_SLACK) + 10 + LIMIT_MS
 CASES = os.environ.get("HIL_RUN_FAULTS", "status-loss,malformed,heartbeat,sigterm").split(",")
 
