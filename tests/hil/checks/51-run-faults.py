@@ -188,7 +188,9 @@ if "status-loss" in CASES:
     if started(s, 3.0):
         t_pause = time.time()
         s.sim.send_signal(signal.SIGSTOP)
-        time.sleep(1.0)
+        # wait past the stated stop time before reading the trace (a 1.0 s wait
+        # raced the 1000 ms watchdog: the stop came after the trace was read)
+        time.sleep((STATUS_TIMEOUT_MS + 10 + LIMIT_MS) / 1e3 + 0.3)
         n_cmd_late = sum(1 for t, _ in cmd_times if t > t_pause + 0.05)  # the sim is paused: no status to answer
         fr = s.frames()
         for node in range(1, 5):
