@@ -8,86 +8,55 @@ by SDO (0x606C) and by TPDO1 after SYNC, sees the wheel move the simulated base 
 LCM), quick-stops it, and ends moca-sim with SIGTERM (clean exit, report printed).
 
 moca-sim must be built on the host first (cargo build -p sim); the binary is taken from
-$MOCA_SIM, else $CARGO_TARGET_DIR/debug, else target/debug. Exit 77 (skip) if there is none.
+$MOCA_SIM, else $CARGO_TARGET_DIR/{release,debug}, else target/{release,debug}
+(tests/hil/lib/hil.py find_bin). Exit 77 (skip) if there is none.
 """
 import os
 import re
-import signal
 import struct
-import subprocess
 import sys
+import tempfile
 import threading
 import time
 
 import canopen
-import lcm
 
-IFACE = os.environ.get("HIL_IFACE", "vcan0")
-REPO = os.environ.get("HIL_REPO", os.path.abspath(os.path.join(os.path.dirname(__file__), "../../..")))
-URL = "udpm://239.255.76.67:7681?ttl=0"  # a port of its own
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "lib"))
+import hil  # noqa: E402
+
+IFACE = hil.IFACE
+URL = hil.lcm_url(7681)  # a port of its own
 NODE = 1
 TARGET = 15646  # counts/s: 1 wheel rad/s with the default 4096 counts x 24:1
 
+(sim_bin,) = hil.need_bins(("moca-sim", "MOCA_SIM"))
+tmp = tempfile.mkdtemp(prefix="hil-25-")
 
-def find_sim():
-    cands = []
-    if os.environ.get("MOCA_SIM"):
-        cands.append(os.environ["MOCA_SIM"])
-    if os.environ.get("CARGO_TARGET_DIR"):
-        cands.append(os.path.join(os.environ["CARGO_TARGET_DIR"], "debug", "moca-sim"))
-    cands.append(os.path.join(REPO, "target", "debug", "moca-sim"))
-    for c in cands:
-        if os.access(c, os.X_OK):
-            return c
-    return None
+# ground truth: base pose x, y, yaw (moca.sim_ground_truth)
+rec = hil.LcmRecorder(URL, ["MOCA_SIM_TRUTH"])
 
 
-sim_bin = find_sim()
-if sim_bin is None:
-    print("SKIP: moca-sim is not built (cargo build -p sim, or set MOCA_SIM)")
-    sys.exit(77)
-print("moca-sim:", sim_bin)
+def truth():
+    """[(utime, x, y, yaw)] so far."""
+    out = []
+    for _, d in rec["MOCA_SIM_TRUTH"]:
+        g = hil.truth_decode(d)
+        out.append((g["utime"], *g["base_pose"]))
+    return out
 
-# ground truth: base pose x, y, yaw (moca.sim_ground_truth: fingerprint, int64 utime, double[3] base_pose, ...)
-truth = []
-lc = lcm.LCM(URL)
-
-
-def on_truth(channel, data):
-    utime, x, y, yaw = struct.unpack(">q3d", data[8:40])
-    truth.append((utime, x, y, yaw))
-
-
-lc.subscribe("MOCA_SIM_TRUTH", on_truth)
-lcm_stop = threading.Event()
-
-
-def lcm_loop():
-    while not lcm_stop.is_set():
-        lc.handle_timeout(50)
-
-
-threading.Thread(target=lcm_loop, daemon=True).start()
 
 # The shipped door scenario puts a velocity ripple on the wheels, and the drives
 # report the world's encoders (0x606C, TPDO1): this check compares exact values,
 # so it runs the same scenario with the ripple off.
-repo = os.environ.get("HIL_REPO") or os.path.abspath(os.path.join(os.path.dirname(__file__), "../../.."))
-with open(os.path.join(repo, "sim", "scenarios", "door.toml")) as f:
+with open(os.path.join(hil.REPO, "sim", "scenarios", "door.toml")) as f:
     scenario_text, n = re.subn(r"(?m)^velocity_noise_std\s*=\s*[0-9.eE+-]+", "velocity_noise_std = 0.0", f.read())
 assert n == 1, "velocity_noise_std not found in sim/scenarios/door.toml"
-scenario_path = "/tmp/hil-25-scenario-%d.toml" % os.getpid()
+scenario_path = os.path.join(tmp, "scenario.toml")
 with open(scenario_path, "w") as f:
     f.write(scenario_text)
 
-err_path = "/tmp/hil-25-sim-%d.stderr" % os.getpid()
-err = open(err_path, "w+")
-sim = subprocess.Popen(
-    [sim_bin, "--can", IFACE, "--lcm", URL, "--clock", "realtime", "--duration", "120",
-     "--scenario", scenario_path],
-    stdout=subprocess.DEVNULL,
-    stderr=err,
-)
+sim = hil.Proc([sim_bin, "--can", IFACE, "--lcm", URL, "--clock", "realtime", "--duration", "120",
+                "--scenario", scenario_path], os.path.join(tmp, "sim.log"))
 net = canopen.Network()
 ok = False
 try:
@@ -96,7 +65,7 @@ try:
     net.add_node(node)
     node.sdo.RESPONSE_TIMEOUT = 2.0
     time.sleep(0.5)
-    assert sim.poll() is None, "moca-sim exited early"
+    assert sim.alive(), "moca-sim exited early"
 
     node.nmt.send_command(0x82)  # reset communication: boot-up again
     node.nmt.wait_for_bootup(10)
@@ -125,7 +94,7 @@ try:
 
     node.nmt.state = "OPERATIONAL"
     time.sleep(0.2)
-    base0 = truth[-1] if truth else None
+    base0 = truth()[-1] if truth() else None
     # RPDO1 (product mapping): controlword u16 + target velocity i32, acts on reception
     net.send_message(0x200 + NODE, struct.pack("<Hi", 0x0F, TARGET))
     # the wheel follows with the drive's lag (50 ms) by sim time; under UML on a loaded host the
@@ -154,11 +123,11 @@ try:
 
     # the wheel moved the simulated base: FL alone at +1 rad/s gives vx = r/4 = 0.03 m/s
     # forward and a clockwise yaw rate (mecanum forward kinematics)
-    assert base0 is not None and len(truth) > 100, "no ground truth on LCM"
+    assert base0 is not None and len(truth()) > 100, "no ground truth on LCM"
     end = time.time() + 20
-    while truth[-1][1] - base0[1] < 0.012 and time.time() < end:
+    while truth()[-1][1] - base0[1] < 0.012 and time.time() < end:
         time.sleep(0.2)
-    base1 = truth[-1]
+    base1 = truth()[-1]
     dx, dyaw = base1[1] - base0[1], base1[3] - base0[3]
     print("base moved: dx %.4f m, dyaw %.4f rad in %.2f s sim" % (dx, dyaw, (base1[0] - base0[0]) / 1e6))
     assert dx > 0.01 and dyaw < -0.02, (dx, dyaw)
@@ -173,17 +142,9 @@ try:
     ok = True
 finally:
     net.disconnect()
-    sim.send_signal(signal.SIGTERM)
-    try:
-        rc = sim.wait(20)
-    except subprocess.TimeoutExpired:
-        sim.kill()
-        rc = "killed"
-    lcm_stop.set()
-    err.seek(0)
-    log = err.read()
-    err.close()
-    os.unlink(err_path)
+    rc = sim.end()
+    rec.close()
+    log = sim.text()
     print(log.rstrip())
     print("moca-sim exit status:", rc)
 

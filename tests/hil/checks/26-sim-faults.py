@@ -6,49 +6,29 @@ statusword fault), node 3's heartbeat stops, node 4 goes silent (no heartbeat, n
 node 1 carries on. moca-sim ends cleanly on SIGTERM.
 
 moca-sim must be built on the host first (cargo build -p sim): $MOCA_SIM, else
-$CARGO_TARGET_DIR/debug, else target/debug; exit 77 (skip) if there is none.
+$CARGO_TARGET_DIR/{release,debug}, else target/{release,debug} (tests/hil/lib/hil.py find_bin);
+exit 77 (skip) if there is none.
 """
 import os
-import signal
 import struct
-import subprocess
 import sys
+import tempfile
 import time
 
 import can
 
-IFACE = os.environ.get("HIL_IFACE", "vcan0")
-REPO = os.environ.get("HIL_REPO", os.path.abspath(os.path.join(os.path.dirname(__file__), "../../..")))
-URL = "udpm://239.255.76.67:7682?ttl=0"
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "lib"))
+import hil  # noqa: E402
 
+IFACE = hil.IFACE
+URL = hil.lcm_url(7682)
 
-def find_sim():
-    cands = []
-    if os.environ.get("MOCA_SIM"):
-        cands.append(os.environ["MOCA_SIM"])
-    if os.environ.get("CARGO_TARGET_DIR"):
-        cands.append(os.path.join(os.environ["CARGO_TARGET_DIR"], "debug", "moca-sim"))
-    cands.append(os.path.join(REPO, "target", "debug", "moca-sim"))
-    for c in cands:
-        if os.access(c, os.X_OK):
-            return c
-    return None
-
-
-sim_bin = find_sim()
-if sim_bin is None:
-    print("SKIP: moca-sim is not built (cargo build -p sim, or set MOCA_SIM)")
-    sys.exit(77)
-
+(sim_bin,) = hil.need_bins(("moca-sim", "MOCA_SIM"))
+tmp = tempfile.mkdtemp(prefix="hil-26-")
 bus = can.Bus(channel=IFACE, interface="socketcan")
-err_path = "/tmp/hil-26-sim-%d.stderr" % os.getpid()
-err = open(err_path, "w+")
-sim = subprocess.Popen(
-    [sim_bin, "--can", IFACE, "--lcm", URL, "--heartbeat-ms", "50", "--duration", "120",
-     "--inject", "fault=0x2310:2@1.0", "--inject", "heartbeat-stop:3@1.0", "--inject", "silence:4@1.0"],
-    stdout=subprocess.DEVNULL,
-    stderr=err,
-)
+sim = hil.Proc([sim_bin, "--can", IFACE, "--lcm", URL, "--heartbeat-ms", "50", "--duration", "120",
+                "--inject", "fault=0x2310:2@1.0", "--inject", "heartbeat-stop:3@1.0", "--inject", "silence:4@1.0"],
+               os.path.join(tmp, "sim.log"))
 
 
 def sdo_read(node, index, sub, timeout=1.0):
@@ -113,16 +93,8 @@ try:
     ok = True
 finally:
     bus.shutdown()
-    sim.send_signal(signal.SIGTERM)
-    try:
-        rc = sim.wait(20)
-    except subprocess.TimeoutExpired:
-        sim.kill()
-        rc = "killed"
-    err.seek(0)
-    log = err.read()
-    err.close()
-    os.unlink(err_path)
+    rc = sim.end()
+    log = sim.text()
     print(log.rstrip())
     print("moca-sim exit status:", rc)
 
