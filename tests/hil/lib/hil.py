@@ -237,11 +237,16 @@ class Candump:
     def __init__(self, path, iface=IFACE, settle_s=0.3):
         self.path = path
         self._out = open(path, "w")
-        self.proc = subprocess.Popen(["candump", "-L", iface], stdout=self._out, stderr=subprocess.DEVNULL)
+        # Line-buffered: candump writes through stdio, and a block-buffered file misses its last
+        # ~4 KB (about 100 ms of traffic) whenever it is read mid-run, and at the end if candump
+        # dies unflushed; stdbuf (coreutils) makes every frame reach the file at once.
+        self.proc = subprocess.Popen(["stdbuf", "-oL", "candump", "-L", iface], stdout=self._out,
+                                     stderr=subprocess.DEVNULL)
         time.sleep(settle_s)
 
     def frames(self):
-        self._out.flush()
+        if not self._out.closed:
+            self._out.flush()
         return parse_candump(self.path)
 
     def stop(self):
