@@ -4,7 +4,8 @@
 vcan0 + LCM, `moca run` on the door mission), each checked on a candump trace and on the LCM
 traffic:
 
-- status-loss: the sim is paused (SIGSTOP) mid-motion -> every drive gets an RPDO1 with the
+- status-loss: the sim is paused (SIGSTOP) mid-motion (heartbeat consumer 6000 ms here, see
+  cfg_status_loss) -> every drive gets an RPDO1 with the
   quick-stop controlword and target 0 within LIMIT_MS of the pause, no torque command is sent
   after the fault, the fault is logged; the sim continues (SIGCONT), MOCA_RESUME -> torque
   commands flow again and the drives are back in operation enabled (controlword 0x000F);
@@ -12,28 +13,30 @@ traffic:
   are counted and refused (the summary line), the robot keeps running (no fault);
 - heartbeat: drive 2's heartbeat stops (moca-sim --inject heartbeat-stop:2@T) -> quick stop of
   every drive within the consumer time + LIMIT_MS, "heartbeat" in the fault;
-- sigterm: SIGTERM to moca mid-motion -> quick stop, then disable voltage (controlword 0x0000)
-  on every drive, the arm's last commands are zeros, exit 0.
+- sigterm: SIGTERM to moca mid-motion -> quick stop with target 0 within 10 ms + LIMIT_MS,
+  then disable voltage (controlword 0x0000) on every drive, the arm's last commands are zeros,
+  none after the exit, exit 0.
 
-HIL_FILTER-like selection: HIL_RUN_FAULTS=status-loss,sigterm (default all). Binaries as in 50-run-door.py.
+In every case each torque command on PANDA_COMMAND (decoded with the lcm-gen class of
+drake.lcmt_panda_command) is finite, within Franka's |tau| limits and within 1000 Nm/s of the
+previous one over the arm time between the statuses they answered (1 Nm per 1 ms tick;
+protocols.md; in UML the lockstep sim misses ticks, and the bridge limits the rate by the arm's
+time step); the first command of a session and the first after a resume are compared with zero.
+
+HIL_FILTER-like selection: HIL_RUN_FAULTS=status-loss,sigterm (default all). Binaries: tests/hil/lib/hil.py find_bin.
 """
-import math
 import os
 import re
 import signal
-import struct
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 
-import lcm
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "lib"))
+import hil  # noqa: E402
 
-IFACE = os.environ.get("HIL_IFACE", "vcan0")
-REPO = os.environ.get("HIL_REPO", os.path.abspath(os.path.join(os.path.dirname(__file__), "../../..")))
 PORT = 7752
-URL = f"udpm://239.255.76.67:{PORT}?ttl=0"
+URL = hil.lcm_url(PORT)
 # The stated time: the status timeout (STATUS_TIMEOUT_MS here) + one 10 ms base cycle;
 # user-mode-linux adds stalls of tens of ms (vcan-in-uml.md), so the check allows LIMIT_MS more.
 LIMIT_MS = float(os.environ.get("HIL_STOP_LIMIT_MS", "150"))
@@ -45,175 +48,102 @@ HB_CONSUMER_MS = 2000
 # saw 2576 and 3472 ms on the trace for 2000 ms of arm time). So in UML this
 # case checks behaviour (the stop comes, and not before the consumer time),
 # with a wide upper bound; natively the plain LIMIT_MS applies.
-CLOCK_SLACK = float(os.environ.get("HIL_CLOCK_SLACK", "1.5" if os.environ.get("HIL_RUNNER") == "uml" else "0"))
+CLOCK_SLACK = float(os.environ.get("HIL_CLOCK_SLACK", "1.5" if hil.IN_UML else "0"))
+# SIGTERM: the signal is polled every tick, the quick stop goes out with the next base cycle (10 ms).
+SIGTERM_LIMIT_MS = 10 + LIMIT_MS
 HB_LIMIT_MS = HB_CONSUMER_MS * (1 + CLOCK_SLACK) + 10 + LIMIT_MS
 CASES = os.environ.get("HIL_RUN_FAULTS", "status-loss,malformed,heartbeat,sigterm").split(",")
 
-
-def find(name, env):
-    cands = [os.environ[env]] if os.environ.get(env) else []
-    for base in [os.environ.get("CARGO_TARGET_DIR"), os.path.join(REPO, "target")]:
-        if base:
-            cands += [os.path.join(base, p, name) for p in ["release", "debug"]]
-    return next((c for c in cands if os.access(c, os.X_OK)), None)
-
-
-moca = find("moca", "MOCA_BIN")
-sim = find("moca-sim", "MOCA_SIM")
-if moca is None or sim is None:
-    print(f"SKIP: moca ({moca}) or moca-sim ({sim}) is not built")
-    sys.exit(77)
-
+moca, sim = hil.need_bins(("moca", "MOCA_BIN"), ("moca-sim", "MOCA_SIM"))
 tmp = tempfile.mkdtemp(prefix="hil-run-faults-")
 # Python LCM types from the product's .lcm files (lcm-gen, liblcm-bin).
-subprocess.check_call(["lcm-gen", "--python", "--ppath", tmp]
-                      + [os.path.join(REPO, "protocol/lcm/moca", f) for f in os.listdir(os.path.join(REPO, "protocol/lcm/moca"))])
-sys.path.insert(0, tmp)
+hil.lcm_types(tmp)
+from drake import lcmt_panda_command  # noqa: E402
 from moca import resume_command  # noqa: E402
 
-cfg = open(os.path.join(REPO, "config", "moca-sim.toml")).read()
-cfg = cfg.replace("../controller/", os.path.join(REPO, "controller") + "/")
-cfg = cfg.replace("missions/door.toml", os.path.join(REPO, "config", "missions", "door.toml"))
-cfg = cfg.replace("udpm://239.255.76.67:7667?ttl=0", URL)
-cfg = cfg.replace('interface = "vcan0"', f'interface = "{IFACE}"')
-cfg = cfg.replace("sched_fifo_priority = 80", "# sched_fifo_priority = 80")
-# ... and threads stall for tens of ms: wider watchdogs (moca run --status-timeout-ms, the
+# Threads stall for tens of ms in UML: wider watchdogs (moca run --status-timeout-ms, the
 # heartbeat consumer time), so that the checks test behaviour, not the guest's timing.
-cfg = cfg.replace("heartbeat_consumer_ms = 50", f"heartbeat_consumer_ms = {HB_CONSUMER_MS}")
-cfg_path = os.path.join(tmp, "moca.toml")
-open(cfg_path, "w").write(cfg)
+cfg_path = hil.moca_sim_config(tmp, URL, hb_consumer_ms=HB_CONSUMER_MS)
+rec = hil.LcmRecorder(URL, ["PANDA_COMMAND", "PANDA_STATUS"])
+c = hil.Checker("checks/51-run-faults.py")
+check = c.check
 
-lc = lcm.LCM(URL)
-cmd_times = []
-lc.subscribe("PANDA_COMMAND", lambda ch, data: cmd_times.append((time.time(), data)))
-stop_lcm = threading.Event()
-threading.Thread(target=lambda: [lc.handle_timeout(50) for _ in iter(lambda: stop_lcm.is_set(), True)],
-                 daemon=True).start()
+
+def cmd_times():
+    """[(t, bytes)] of PANDA_COMMAND, t the command's own utime (the bridge's wall clock when it
+    sent it: the candump trace's clock), not when this process got it (it lags in UML)."""
+    return [(lcmt_panda_command.decode(d).utime * 1e-6, d) for _, d in rec["PANDA_COMMAND"]]
 
 
 def torques(data):
-    # lcmt_panda_command: fp, utime, n_pos, pos[], n_vel, vel[], n_tau, tau[], mode
-    o = 16
-    (n,) = struct.unpack(">i", data[o:o + 4]); o += 4 + 8 * n
-    (n,) = struct.unpack(">i", data[o:o + 4]); o += 4 + 8 * n
-    (n,) = struct.unpack(">i", data[o:o + 4]); o += 4
-    return struct.unpack(">%dd" % n, data[o:o + 8 * n])
+    return tuple(lcmt_panda_command.decode(data).joint_torque)
 
 
-class Session:
-    def __init__(self, name, sim_args=()):
-        self.name = name
-        self.dump_path = os.path.join(tmp, f"{name}.candump")
-        self.dump = subprocess.Popen(["candump", "-L", IFACE], stdout=open(self.dump_path, "w"),
-                                     stderr=subprocess.DEVNULL)
-        time.sleep(0.3)
-        self.sim_log = os.path.join(tmp, f"{name}.sim.log")
-        self.sim = subprocess.Popen([sim, "--can", IFACE, "--lcm", URL, "--clock", "lockstep",
-                                     "--lockstep-timeout-ms", "20", "--truth-hz", "0", *sim_args],
-                                    stdout=open(self.sim_log, "w"), stderr=subprocess.STDOUT)
-        time.sleep(0.5)
-        self.log_path = os.path.join(tmp, f"{name}.moca.log")
-        self.log = open(self.log_path, "w")
-        self.moca = subprocess.Popen([moca, "run", "--config", cfg_path, "--status-timeout-ms", str(STATUS_TIMEOUT_MS)], stdout=self.log,
-                                     stderr=subprocess.STDOUT, env=dict(os.environ, RUST_LOG="info"))
-
-    def text(self):
-        self.log.flush()
-        return open(self.log_path).read()
-
-    def wait_for(self, pattern, timeout):
-        t = time.time()
-        while time.time() - t < timeout:
-            if re.search(pattern, self.text()):
-                return True
-            if self.moca.poll() is not None:
-                return False
-            time.sleep(0.1)
-        return False
-
-    def end(self):
-        for p in [self.moca, self.sim]:
-            if p.poll() is None:
-                p.send_signal(signal.SIGCONT)
-                p.send_signal(signal.SIGTERM)
-        for p in [self.moca, self.sim]:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        self.dump.send_signal(signal.SIGINT)
-        self.dump.wait(timeout=5)
-        self.log.close()
-        return self.moca.returncode
-
-    def frames(self):
-        out = []
-        for l in open(self.dump_path):
-            m = re.match(r"\((\d+\.\d+)\)\s+\S+\s+([0-9A-Fa-f]+)#([0-9A-Fa-f]*)", l)
-            if m:
-                out.append((float(m.group(1)), int(m.group(2), 16), bytes.fromhex(m.group(3))))
-        return out
+def limits_ok(case, after=0.0, breaks=()):
+    hil.check_torques(c, rec, case, after, breaks)
 
 
-def rpdo1(frames, node, after):
-    return [(t, struct.unpack("<H", d[:2])[0], struct.unpack("<i", d[2:6])[0] if len(d) >= 6 else None)
-            for t, i, d in frames if i == 0x200 + node and t >= after and len(d) >= 2]
+# status-loss pauses the whole sim, whose drives then send no heartbeat either (and, after
+# SIGCONT, beat at ~1/20 of their rate until the bridge commands the arm again: the lockstep sim
+# then steps on its 20 ms timeout): a wider consumer time keeps that artifact (the arm's status
+# and the drives' heartbeats die together only because one process hosts both) out of this case.
+cfg_status_loss = hil.moca_sim_config(tmp, URL, hb_consumer_ms=3 * HB_CONSUMER_MS, name="status-loss.toml")
 
 
-def first_quick_stop(frames, node, after):
-    for t, cw, v in rpdo1(frames, node, after):
-        if cw & 0x6 == 0x2:
-            return t, v
-    return None
+def Session(name, sim_args=(), cfg=cfg_path):
+    return hil.RunSession(name, tmp, cfg, URL, moca, sim, sim_args=sim_args,
+                          status_timeout_ms=STATUS_TIMEOUT_MS)
 
 
-fails = []
-
-
-def check(cond, what):
-    print(("ok: " if cond else "FAIL: ") + what)
-    if not cond:
-        fails.append(what)
+rpdo1 = hil.rpdo1
+first_quick_stop = hil.first_quick_stop
 
 
 def started(s, extra_s):
-    ok = s.wait_for(r"phase 0 started", 120)
+    ok = s.moca.wait_for(r"phase 0 started", 120)
     check(ok, f"{s.name}: running, phase 0 started")
     time.sleep(extra_s)
     return ok
 
 
 if "status-loss" in CASES:
-    s = Session("status-loss")
+    s = Session("status-loss", cfg=cfg_status_loss)
     if started(s, 3.0):
         t_pause = time.time()
-        s.sim.send_signal(signal.SIGSTOP)
+        s.sim.signal(signal.SIGSTOP)
         # wait past the stated stop time before reading the trace (a 1.0 s wait
         # raced the 1000 ms watchdog: the stop came after the trace was read)
         time.sleep((STATUS_TIMEOUT_MS + 10 + LIMIT_MS) / 1e3 + 0.3)
-        n_cmd_late = sum(1 for t, _ in cmd_times if t > t_pause + 0.05)  # the sim is paused: no status to answer
+        n_cmd_late = sum(1 for t, _ in cmd_times() if t > t_pause + 0.05)  # the sim is paused: no status to answer
         fr = s.frames()
         for node in range(1, 5):
             q = first_quick_stop(fr, node, t_pause)
             check(q is not None and (q[0] - t_pause) * 1e3 <= STATUS_TIMEOUT_MS + 10 + LIMIT_MS and q[1] == 0,
                   f"status-loss: node {node} quick stop + target 0 at {None if q is None else round((q[0] - t_pause) * 1e3, 1)} ms (limit {STATUS_TIMEOUT_MS + 10 + LIMIT_MS})")
         check(n_cmd_late == 0, f"status-loss: {n_cmd_late} torque commands after the pause (want 0)")
-        check("no arm status" in s.text(), "status-loss: the fault is logged")
-        s.sim.send_signal(signal.SIGCONT)
-        time.sleep(0.5)
+        check("no arm status" in s.moca.text(), "status-loss: the fault is logged")
+        s.sim.signal(signal.SIGCONT)
+        # resume once the cause is gone: statuses again, and a heartbeat from every drive
+        t_cont = time.time()
+        end_t = t_cont + 20
+        while time.time() < end_t and not all(
+                any(i == 0x700 + n and t > t_cont for t, i, d in s.frames()) for n in range(1, 5)):
+            time.sleep(0.2)
+        time.sleep(0.2)
         t_resume = time.time()
         msg = resume_command()
         msg.utime = int(time.time() * 1e6)
         msg.acknowledge_faults = 1
-        lc.publish("MOCA_RESUME", msg.encode())
-        ok = s.wait_for(r"resumed", 20)
+        rec.publish("MOCA_RESUME", msg.encode())
+        ok = s.moca.wait_for(r"resumed", 20)
         check(ok, "status-loss: 'resumed' after MOCA_RESUME")
         time.sleep(1.0)
-        n_after = sum(1 for t, _ in cmd_times if t > t_resume)
+        n_after = sum(1 for t, _ in cmd_times() if t > t_resume)
         check(n_after > 50, f"status-loss: {n_after} torque commands after the resume")
         fr = s.frames()
         enabled = all(any(cw & 0x8F == 0x0F for t, cw, v in rpdo1(fr, n, t_resume)) for n in range(1, 5))
         check(enabled, "status-loss: every drive commanded to operation enabled again (0x000F)")
+        limits_ok("status-loss", s.t0, [t_resume])
     print("exit", s.end())
 
 if "malformed" in CASES:
@@ -222,25 +152,26 @@ if "malformed" in CASES:
         fp = bytes.fromhex("0123456789abcdef")
         junk = [b"", b"\x00" * 3, fp + b"\x00" * 40, os.urandom(200)]
         for i in range(40):
-            lc.publish("PANDA_STATUS", junk[i % len(junk)])
+            rec.publish("PANDA_STATUS", junk[i % len(junk)])
             time.sleep(0.01)
         time.sleep(1.0)
-        check(s.moca.poll() is None, "malformed: moca still running")
-        txt_before = s.text()
+        check(s.moca.alive(), "malformed: moca still running")
+        txt_before = s.moca.text()
         check("fault:" not in txt_before, "malformed: no fault")
-        s.moca.send_signal(signal.SIGTERM)
-        s.moca.wait(timeout=20)
-        txt = s.text()
+        s.moca.signal(signal.SIGTERM)
+        s.moca.wait(20)
+        txt = s.moca.text()
         m = re.search(r"status_refused=(\d+) status_fingerprint=(\d+) status_malformed=(\d+)", txt)
         check(m is not None and int(m.group(1)) >= 40 and int(m.group(2)) >= 10 and int(m.group(3)) >= 10,
               f"malformed: refused / fingerprint / malformed counted: {m.groups() if m else None}")
         check("PANDA_STATUS refused" in txt, "malformed: refusals logged")
+        limits_ok("malformed", s.t0)
     print("exit", s.end())
 
 if "heartbeat" in CASES:
     s = Session("heartbeat", ["--inject", "heartbeat-stop:2@1.0"])
     if started(s, 0.0):
-        ok = s.wait_for(r"fault: .*heartbeat", 60)
+        ok = s.moca.wait_for(r"fault: .*heartbeat", 60)
         check(ok, "heartbeat: a heartbeat fault is logged")
         time.sleep(0.5)
         fr = s.frames()
@@ -255,34 +186,40 @@ if "heartbeat" in CASES:
                       f"heartbeat: node {node} quick stop {None if dt is None else round(dt, 1)} ms after drive 2's last heartbeat (window {HB_CONSUMER_MS * 0.9:.0f}..{HB_LIMIT_MS:.0f})")
         else:
             check(False, "heartbeat: no heartbeat of drive 2 in the trace")
+        limits_ok("heartbeat", s.t0)
     print("exit", s.end())
 
 if "sigterm" in CASES:
     s = Session("sigterm")
     if started(s, 3.0):
         t_term = time.time()
-        s.moca.send_signal(signal.SIGTERM)
-        try:
-            rc = s.moca.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            rc = None
+        s.moca.signal(signal.SIGTERM)
+        rc = s.moca.wait(20)
         check(rc == 0, f"sigterm: moca exit {rc} (want 0)")
+        t_exit = time.time()
         fr = s.frames()
         for node in range(1, 5):
+            q = first_quick_stop(fr, node, t_term)
+            dt = None if q is None else (q[0] - t_term) * 1e3
+            check(q is not None and q[1] == 0 and dt <= SIGTERM_LIMIT_MS,
+                  f"sigterm: node {node} quick stop + target 0 at {None if dt is None else round(dt, 1)} ms after SIGTERM (limit {SIGTERM_LIMIT_MS:.0f})")
             r = rpdo1(fr, node, t_term)
             qi = next((k for k, (t, cw, v) in enumerate(r) if cw & 0x6 == 0x2), None)
             di = next((k for k, (t, cw, v) in enumerate(r) if cw & 0x2 == 0), None)
             check(qi is not None and di is not None and qi < di,
                   f"sigterm: node {node}: quick stop then disable voltage")
-        last = [torques(d) for t, d in cmd_times if t > t_term][-5:]
+        after = [torques(d) for t, d in cmd_times() if t > t_term]
+        last = after[-5:]
         check(len(last) == 5 and all(all(x == 0.0 for x in tau) for tau in last),
-              "sigterm: the last torque commands are zeros")
-        check("controlled stop" in s.text(), "sigterm: controlled stop logged")
+              f"sigterm: the last torque commands are zeros ({len(after)} after SIGTERM; max |tau| of the last"
+              f" five {max((max(map(abs, x)) for x in last), default=None)})")
+        n_late = sum(1 for t, _ in cmd_times() if t > t_exit + 0.05)
+        check(n_late == 0, f"sigterm: {n_late} torque commands after moca exited (want 0)")
+        check("controlled stop" in s.moca.text(), "sigterm: controlled stop logged")
+        limits_ok("sigterm", s.t0)
     print("exit", s.end())
 
-stop_lcm.set()
+rec.close()
+rec.save(os.path.join(tmp, "lcm.pickle"))
 print("logs in", tmp)
-if fails:
-    print(f"FAIL: {len(fails)} checks failed")
-    sys.exit(1)
-print("PASS: run faults", CASES)
+c.finish(f"run faults {CASES}")

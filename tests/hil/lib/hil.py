@@ -21,7 +21,7 @@ What is here (every name is used by at least one check):
   (packages ``moca`` and ``drake`` become importable). Prefer them to hand decoding: a field
   added at the end of a type changes its fingerprint, and the generated class follows.
 - ``LcmRecorder(url, channels)``: a thread that keeps ``(wall time, bytes)`` per channel
-  (``rec[channel]``); ``publish(channel, bytes)``; ``close()``.
+  (``rec[channel]``); ``publish(channel, bytes)``; ``close()``; ``save(path)`` (pickle).
 - CAN trace: ``Candump(path)`` starts ``candump -L IFACE`` into a file, ``.frames()`` parses it
   (``parse_candump(path)`` -> ``[(t, can_id, data)]``, t in seconds of the kernel's wall clock,
   the same clock as ``time.time()``), ``.stop()``. ``rpdo1(frames, node, after)`` ->
@@ -36,8 +36,10 @@ What is here (every name is used by at least one check):
 - ``Checker``: ``ok = c.check(cond, what)`` prints ``ok:``/``FAIL:`` lines, ``c.xfail(case)`` tells
   whether tests/hil/known-failures lists ``CHECK:CASE`` (a case that fails today for a recorded
   reason: reported as XFAIL, not as a failure), ``c.finish(name)`` exits 1 on failures.
-- ``FRANKA_TAU_MAX`` / ``FRANKA_TAU_RATE_MAX`` (protocols.md) and ``torque_violations(cmds,
-  breaks)`` (limits and the per-tick rate limit on a sequence of torque commands).
+- ``FRANKA_TAU_MAX`` / ``FRANKA_TAU_RATE_MAX`` (protocols.md), ``torque_violations(cmds, breaks,
+  dt_ms)`` (limits and the rate limit on a sequence of torque commands) and
+  ``torque_check(rec, after, breaks)`` (the same on what an LcmRecorder of PANDA_COMMAND +
+  PANDA_STATUS saw, with the arm time between the statuses each command answered).
 """
 import math
 import os
@@ -163,6 +165,12 @@ class LcmRecorder:
         self._stop.set()
         self._thread.join(timeout=2)
 
+    def save(self, path):
+        """Everything recorded, as a pickle {channel: [(t, bytes)]} (for a post-mortem)."""
+        import pickle
+        with self._lock, open(path, "wb") as f:
+            pickle.dump(self.msgs, f)
+
 
 def start_lcm_logger(url, log, channels="MOCA_.*", timeout_s=20):
     """`lcm-logger -c CHANNELS` into `log` (4 MB socket buffer, capped by net.core.rmem_max);
@@ -189,31 +197,91 @@ def truth_decode(data):
             "door_angle": v[11], "contact_wrench": v[12:18]}
 
 
-def torque_violations(cmds, breaks=(), tau_max=FRANKA_TAU_MAX, rate_max=FRANKA_TAU_RATE_MAX, tick_s=1e-3):
-    """cmds: [(t, tau)] in the order sent (tau: 7 floats). Returns a list of strings, one per
-    command that is not 7 finite numbers, exceeds |tau_i| <= tau_max_i, or differs on a joint by
-    more than rate_max * tick_s from the previous command (1 Nm per 1 ms tick, FCI's rate limit;
-    1e-9 Nm slack). The first command, and the first after each time in `breaks` (a stop after
-    which the arm got no torque, so FCI fell to zero), is compared with zero torque."""
-    bad = []
+def arm_steps_ms(cmd_times, status_msgs, robot_utime):
+    """For each command time in `cmd_times` (sorted), the arm time (ms) between the status it
+    answered and the status the previous command answered: `status_msgs` is [(t, bytes)] as
+    received by the same LcmRecorder (one socket: arrival order is kept), `robot_utime(bytes)`
+    decodes a status's robot_utime (us). 1.0 where it cannot be told."""
+    st = []
+    for t, d in status_msgs:
+        try:
+            st.append((t, robot_utime(d)))
+        except ValueError:
+            pass
+    out, k, prev = [], 0, None
+    cur = None
+    for t in cmd_times:
+        while k < len(st) and st[k][0] <= t:
+            cur = st[k][1]
+            k += 1
+        if cur is None or prev is None or cur <= prev:
+            out.append(1.0)
+        else:
+            out.append((cur - prev) / 1e3)
+        prev = cur
+    return out
+
+
+def torque_violations(cmds, breaks=(), dt_ms=None, tau_max=FRANKA_TAU_MAX, rate_max=FRANKA_TAU_RATE_MAX):
+    """cmds: [(t, tau)] in the order sent (tau: 7 floats). Returns three lists of strings:
+    - limit: a command that is not 7 finite numbers or exceeds |tau_i| <= tau_max_i;
+    - rate: a command that differs on a joint by more than rate_max * dt from the previous one,
+      dt = dt_ms[k] ms of arm time (default 1: 1 Nm per 1 ms tick, FCI's rate limit; 1e-9 Nm
+      slack); the session's first command is compared with zero;
+    - resume: the first command after each time in `breaks` (a stop after which the arm got no
+      torque, so FCI fell to zero) differs from zero by more than one tick's rate_max."""
+    limit, rate, resume = [], [], []
     prev = (0.0,) * 7
     breaks = sorted(breaks)
     last_t = None
     for k, (t, tau) in enumerate(cmds):
-        if last_t is not None and any(last_t < b <= t for b in breaks):
+        dt = 1.0 if dt_ms is None else max(1.0, dt_ms[k])
+        after_break = last_t is not None and any(last_t < b <= t for b in breaks)
+        if last_t is None or after_break:
             prev = (0.0,) * 7
+            dt = 1.0
         last_t = t
         if len(tau) != 7 or not all(math.isfinite(x) for x in tau):
-            bad.append(f"#{k}: not 7 finite torques: {tau}")
+            limit.append(f"#{k}: not 7 finite torques: {tau}")
             continue
         over = [i for i in range(7) if abs(tau[i]) > tau_max[i] + 1e-9]
         if over:
-            bad.append(f"#{k}: |tau| over the limit on joints {[i + 1 for i in over]}: {tau}")
+            limit.append(f"#{k}: |tau| over the limit on joints {[i + 1 for i in over]}: {tau}")
         d = max(abs(a - b) for a, b in zip(tau, prev))
-        if d > rate_max * tick_s + 1e-9:
-            bad.append(f"#{k} (t {t:.3f}): torque step {d:.4f} Nm > {rate_max * tick_s:g} Nm per tick")
+        if d > rate_max * dt * 1e-3 + 1e-9:
+            msg = f"#{k} (t {t:.3f}): torque step {d:.4f} Nm > {rate_max * dt * 1e-3:g} Nm in {dt:g} ms of arm time"
+            (resume if after_break else rate).append(msg + (" (first command after the resume, from zero)"
+                                                            if after_break else ""))
         prev = tau
-    return bad
+    return limit, rate, resume
+
+
+def torque_check(rec, after, breaks=()):
+    """(number of PANDA_COMMANDs since `after`, limit, rate, resume violations as
+    torque_violations, largest step between commands in Nm) from an LcmRecorder that records
+    PANDA_COMMAND and PANDA_STATUS (needs lcm_types first): the rate limit per ms of arm time
+    between the statuses the commands answered."""
+    from drake import lcmt_panda_command, lcmt_panda_status
+    cm = [(t, tuple(lcmt_panda_command.decode(d).joint_torque)) for t, d in rec["PANDA_COMMAND"] if t >= after]
+    steps = arm_steps_ms([t for t, _ in cm], [x for x in rec["PANDA_STATUS"] if x[0] >= after - 1.0],
+                         lambda d: lcmt_panda_status.decode(d).robot_utime)
+    limit, rate, resume = torque_violations(cm, breaks, steps)
+    big = max((max(abs(a - b) for a, b in zip(x[1], y[1])) for x, y in zip(cm, cm[1:])), default=0.0)
+    return len(cm), limit, rate, resume, big
+
+
+def check_torques(checker, rec, case, after, breaks=()):
+    """The three torque checks of a case on what `rec` recorded since `after` (see
+    torque_check): |tau| within Franka's limits; the rate limit between commands (known-failure
+    part "torque-rate"); the first command after each resume in `breaks` near zero (part
+    "resume-ramp")."""
+    n, limit, rate, resume, big = torque_check(rec, after, breaks)
+    checker.check(not limit, f"{case}: {n} torque commands finite and within Franka's |tau| limits: {limit[:3]}")
+    checker.check(not rate, f"{case}: torque steps within 1000 Nm/s of arm time (largest step {big:.2f} Nm,"
+                  f" {len(rate)} over): {rate[:3]}", case="torque-rate")
+    if breaks:
+        checker.check(not resume, f"{case}: the first torque command after the resume within 1 Nm of zero: {resume[:3]}",
+                      case="resume-ramp")
 
 
 # ------------------------------------------------------------------ CAN
