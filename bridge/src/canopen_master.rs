@@ -178,6 +178,8 @@ pub struct DriveStatus {
     pub position_actual: i32,
     /// TPDO1 frames received (freshness check for callers).
     pub tpdo1_count: u32,
+    /// TPDO2s received (wrapping): a new count means a fresh position actual value.
+    pub tpdo2_count: u32,
     pub last_emcy: Option<EmcyRepr>,
     /// An EMCY with a non-zero code that no error reset EMCY has cleared.
     pub emcy_active: bool,
@@ -204,6 +206,7 @@ impl DriveStatus {
             velocity_actual: 0,
             position_actual: 0,
             tpdo1_count: 0,
+            tpdo2_count: 0,
             last_emcy: None,
             emcy_active: false,
             fault: None,
@@ -547,7 +550,11 @@ impl<const N: usize> CanopenMaster<N> {
                     }
                 }
             }
-            Message::Tpdo2 { pdo, .. } => self.drives[i].position_actual = pdo.position_actual,
+            Message::Tpdo2 { pdo, .. } => {
+                let d = &mut self.drives[i];
+                d.tpdo2_count = d.tpdo2_count.wrapping_add(1);
+                d.position_actual = pdo.position_actual;
+            }
             Message::Emcy { emcy, .. } => {
                 let node = self.drives[i].node;
                 self.drives[i].last_emcy = Some(emcy);

@@ -64,8 +64,12 @@ pub struct ArmState {
     pub tau_ext: [f64; 7],
     /// libfranka robot mode (drake numbering).
     pub robot_mode: i8,
-    /// Timestamp of the status, µs.
+    /// Timestamp of the status, µs (the driver's wall clock: drake's `utime`).
     pub utime: i64,
+    /// The arm's own clock, µs (drake's `robot_utime`, libfranka's robot time): the control
+    /// clock. The mission, the controller's integrators and the arm torque ramp advance by its
+    /// steps, so a stalled or slowed arm (a lockstep sim) is followed, never outrun.
+    pub robot_utime: i64,
 }
 
 /// The base as read this tick.
@@ -74,6 +78,10 @@ pub struct BaseState {
     /// Wheel velocities FL, FR, RL, RR (rad/s, wheel frame, mirrored drives already
     /// corrected) when a fresh TPDO arrived this tick; the last ones are held otherwise.
     pub wheel_velocities: Option<[f64; 4]>,
+    /// Wheel angles turned since the last reading (rad, FL, FR, RL, RR, mirrored drives
+    /// corrected), from the encoders (0x6064), when fresh ones arrived this tick. Once any
+    /// arrive, the odometry integrates these instead of velocity x dt.
+    pub wheel_angle_deltas: Option<[f64; 4]>,
     /// An external pose estimate (x, y, yaw) that replaces the odometry this tick.
     pub pose_override: Option<[f64; 3]>,
 }
@@ -248,8 +256,16 @@ pub struct Core<E: InputPin, O: OutputPin> {
     mecanum: MecanumGeometry,
     base_divider: u64,
     ticks: u64,
-    t0_us: Option<u64>,
     last_us: Option<u64>,
+    /// The control clock: the arm's time (robot_utime steps) summed over accepted statuses, µs.
+    arm_t_us: u64,
+    last_robot_us: Option<i64>,
+    /// Encoder deltas have arrived: the odometry no longer integrates velocity x dt.
+    encoder_odometry: bool,
+    /// The wheel targets of the last controller update (held between arm statuses).
+    last_wheel_targets: [f64; 4],
+    /// The telemetry of the last controller update (the base of a tick without a status).
+    last_tel: WholebodyStatus,
     odometry: Odometry,
     wheels: Vector4<f64>,
     arm: Option<ArmState>,
@@ -298,8 +314,12 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             mecanum: controller_cfg.mecanum,
             base_divider: cfg.can.base_divider as u64,
             ticks: 0,
-            t0_us: None,
             last_us: None,
+            arm_t_us: 0,
+            last_robot_us: None,
+            encoder_odometry: false,
+            last_wheel_targets: [0.0; 4],
+            last_tel: WholebodyStatus::default(),
             odometry: Odometry::new(base_pose.into()),
             wheels: Vector4::zeros(),
             arm: None,
@@ -431,18 +451,35 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             _ => 1e-3,
         };
         self.last_us = Some(now_us);
-        let t0 = *self.t0_us.get_or_insert(now_us);
-        let t = now_us.saturating_sub(t0) as f64 * 1e-6;
         let base_due = self.ticks % self.base_divider == 0;
         self.ticks = self.ticks.wrapping_add(1);
 
         // 1. Safety: read what arrived.
+        // `fresh`: an accepted status arrived this tick. Only then do the mission, the
+        // controller and the torque ramp advance, by the arm's own time step (libfranka's
+        // callback runs once per robot state, with the robot's period).
+        let mut fresh = false;
         if let Some(a) = &input.arm {
             self.safety.on_status(now_us);
             if self.check_arm(a, now_us) {
                 self.arm = Some(*a);
+                fresh = true;
             }
         }
+        let arm_dt = match (fresh, self.arm) {
+            (true, Some(a)) => {
+                let step = match self.last_robot_us {
+                    Some(l) if a.robot_utime > l => ((a.robot_utime - l) as f64 * 1e-6).min(0.01),
+                    // The first status, or an arm clock that did not advance: one nominal tick.
+                    _ => 1e-3,
+                };
+                self.last_robot_us = Some(a.robot_utime);
+                self.arm_t_us = self.arm_t_us.saturating_add((step * 1e6).round() as u64);
+                step
+            }
+            _ => 0.0,
+        };
+        let t = self.arm_t_us as f64 * 1e-6;
         let running = matches!(self.safety.state(), crate::safety::State::Running);
         for d in &input.drives {
             if d.heartbeat {
@@ -504,11 +541,22 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
                 self.wheels = Vector4::from(w);
             }
         }
+        if let Some(d) = input.base.wheel_angle_deltas {
+            if d.iter().all(|x| x.is_finite()) {
+                self.encoder_odometry = true;
+                // Forward kinematics is linear in the wheel rates: the angles turned give the
+                // twist integrated over the interval, whatever its length.
+                self.odometry
+                    .integrate_wheels(&self.mecanum, &Vector4::from(d), 1.0);
+            }
+        }
         match input.base.pose_override {
             Some(p) if p.iter().all(|x| x.is_finite()) => self.odometry.pose = p.into(),
-            _ => self
-                .odometry
-                .integrate_wheels(&self.mecanum, &self.wheels, dt),
+            _ if !self.encoder_odometry => {
+                self.odometry
+                    .integrate_wheels(&self.mecanum, &self.wheels, dt)
+            }
+            _ => {}
         }
 
         // 3. + 4. Setpoint and control.
@@ -529,7 +577,24 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         };
         let arm = self.arm;
         let run = matches!(verdict, Verdict::Run) && arm.is_some();
-        if let (true, Some(arm)) = (run, arm) {
+        if run && !fresh {
+            // Running, but no new arm status this tick: nothing for the arm (the run loop
+            // answers statuses only), the base keeps the last targets, the mission waits.
+            out.tau = [
+                self.prev_tau[0],
+                self.prev_tau[1],
+                self.prev_tau[2],
+                self.prev_tau[3],
+                self.prev_tau[4],
+                self.prev_tau[5],
+                self.prev_tau[6],
+            ];
+            out.wheel_targets = self.last_wheel_targets;
+            tel = WholebodyStatus {
+                period_us: tel.period_us,
+                ..self.last_tel.clone()
+            };
+        } else if let (true, Some(arm)) = (run, arm) {
             let (q, dq) = self.q10(&arm);
             if self.ticks == 1 || self.setpoint.is_none() {
                 // First tick: the mission starts from the measured pose.
@@ -569,7 +634,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             ci.tau_ext = Vector7::from(arm.tau_ext);
             ci.target_twist = Vector6::from(sp.target_twist);
             ci.transition_time = self.transition;
-            let co = self.controller.update(&self.model, &mut self.data, &ci, dt);
+            let co = self.controller.update(&self.model, &mut self.data, &ci, arm_dt);
             if co.status != Status::Ok {
                 let _ = events.push(CoreEvent::Controller(co.status));
                 tel.fault_flags |= WholebodyStatus::FAULT_CONTROLLER;
@@ -596,6 +661,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
                 let w = co.wheel_speeds[i];
                 out.wheel_targets[i] = if w.is_finite() { w } else { 0.0 };
             }
+            self.last_wheel_targets = out.wheel_targets;
             if self.gripper != Some(sp.gripper) {
                 // The initial state is not an edge unless it differs from open.
                 if self.gripper.is_some() || sp.gripper != Gripper::Open {
@@ -630,8 +696,11 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         } else {
             // 5. The stop path: torque ramps to zero within the rate limit, base stops.
             let limits = self.controller.config().arm_limits;
-            let (tau, _, _) = limit_arm_torque(&self.prev_tau, &Vector7::zeros(), &limits, dt);
+            // One ramp step per arm status (the only ticks whose torque is sent).
+            let (tau, _, _) =
+                limit_arm_torque(&self.prev_tau, &Vector7::zeros(), &limits, arm_dt);
             self.prev_tau = tau;
+            self.last_wheel_targets = [0.0; 4];
             for i in 0..7 {
                 out.tau[i] = tau[i];
             }
@@ -678,6 +747,9 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             self.wheels[2],
             self.wheels[3],
         ];
+        if run && fresh {
+            self.last_tel = tel.clone();
+        }
         out.telemetry = tel;
         out.events = events;
         out

@@ -70,6 +70,7 @@ fn ten_thousand_ticks_allocate_nothing() {
             tau_ext: st.tau_ext_hat_filtered,
             robot_mode: st.robot_mode.as_i8(),
             utime: (k * 1000) as i64,
+            robot_utime: (k * 1000) as i64,
         });
         input.base.wheel_velocities = (k % 10 == 0).then(|| world.wheel_velocities());
         input.commands.clear();

@@ -52,6 +52,7 @@ impl Rig {
             tau_ext: st.tau_ext_hat_filtered,
             robot_mode: st.robot_mode.as_i8(),
             utime: (self.k * 1000) as i64,
+            robot_utime: (self.k * 1000) as i64,
         });
         self.input.base.wheel_velocities =
             (self.k % 10 == 0).then(|| self.world.wheel_velocities());
@@ -158,6 +159,7 @@ fn bad_inputs_and_drive_faults_are_refused_with_a_reason() {
         tau_ext: st.tau_ext_hat_filtered,
         robot_mode: 2,
         utime: 1000,
+        robot_utime: 1000,
     });
     let out = r.core.tick(&r.input, 1000);
     assert!(matches!(
@@ -204,6 +206,7 @@ fn a_reflex_is_a_fault() {
         tau_ext: st.tau_ext_hat_filtered,
         robot_mode: 4,
         utime: 1000,
+        robot_utime: 1000,
     });
     let out = r.core.tick(&r.input, 1000);
     assert!(matches!(fault_of(&out), Some(FaultKind::OutOfRange { .. })));

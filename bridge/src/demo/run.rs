@@ -222,6 +222,7 @@ pub fn run_mission(
             tau_ext: st.tau_ext_hat_filtered,
             robot_mode: st.robot_mode.as_i8(),
             utime: now_us as i64,
+            robot_utime: now_us as i64,
         });
         input.base.wheel_velocities = if tick % divider == 0 {
             Some(world.wheel_velocities())

@@ -78,6 +78,7 @@ fn accept_status(bytes: &[u8], s: &mut Shared, now_wall: i64) -> Option<ArmState
         tau_ext: [0.0; 7],
         robot_mode: v.robot_mode(),
         utime,
+        robot_utime: v.robot_utime(),
     };
     v.joint_position().copy_to(&mut a.q);
     v.joint_velocity().copy_to(&mut a.dq);

@@ -267,11 +267,9 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     inbox: Inbox,
     refused_reported: u64,
     last_beat_us: [u64; N_DRIVES],
-    /// (robot_utime, control time) at the first status: the control clock's origin.
-    robot_base: Option<(i64, u64)>,
-    /// Control time and wall time of the last tick.
-    last_ctrl_us: u64,
-    last_wall_us: u64,
+    tpdo2_counts: [u32; N_DRIVES],
+    /// Each drive's last position actual value (0x6064, counts): the odometry's reference.
+    last_positions: [Option<i32>; N_DRIVES],
 }
 
 fn to_duration(us: u64) -> Duration {
@@ -315,9 +313,8 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             inbox: Inbox::default(),
             refused_reported: 0,
             last_beat_us: [0; N_DRIVES],
-            robot_base: None,
-            last_ctrl_us: 0,
-            last_wall_us: 0,
+            tpdo2_counts: [0; N_DRIVES],
+            last_positions: [None; N_DRIVES],
         }
     }
 
@@ -468,26 +465,12 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         };
         let rx_us = self.clock.now_us();
         let inbox = self.inbox.take();
-        // The control clock (what the core, the mission and the watchdogs see): on a status
-        // tick the arm's own clock (robot_utime, as libfranka hands its callback the robot's
-        // time step), between statuses the wall clock since the last tick. On a robot the two
-        // agree; against a lockstep sim the mission runs in the sim's time.
-        let wall_dt = rx_us.saturating_sub(self.last_wall_us);
-        let mut now = self.last_ctrl_us + wall_dt;
-        if let (true, Some(r)) = (got, inbox.robot_utime) {
-            let (r0, c0) = *self.robot_base.get_or_insert((r, now));
-            let c = c0.saturating_add(r.saturating_sub(r0).max(0) as u64);
-            if c > self.last_ctrl_us || self.last_ctrl_us == 0 {
-                now = c;
-            } else {
-                // The arm's clock fell behind the wall clock (a stall between statuses):
-                // re-base so the control clock stays monotonic.
-                now = self.last_ctrl_us + 1;
-                self.robot_base = Some((r, now));
-            }
-        }
-        self.last_ctrl_us = now;
-        self.last_wall_us = rx_us;
+        // The loop's clock is the monotonic wall clock: the watchdogs, the base cycle and the
+        // stop timing run on it. The mission and the controller run on the arm's own clock
+        // (robot_utime, as libfranka hands its callback the robot's time step): the core
+        // advances them only on a fresh status, so against a slowed or stalled arm (a lockstep
+        // sim) the mission follows the arm instead of outrunning it.
+        let now = rx_us;
         self.input.arm = None;
         if got {
             self.input.arm = inbox.status;
@@ -793,6 +776,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
     fn read_base(&mut self, now: u64) {
         let mut health = self.node_ids.map(DriveHealth::healthy);
         self.input.base.wheel_velocities = None;
+        self.input.base.wheel_angle_deltas = None;
         let Some((bus, m)) = &mut self.base else {
             self.input.drives = health;
             return;
@@ -849,6 +833,22 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         if fresh {
             self.input.base.wheel_velocities = Some(self.units.from_drive(&counts));
         }
+        // Odometry from the encoders (TPDO2, 0x6064): the wheel angle turned since the last
+        // reading, whatever the clocks did meanwhile (velocity x dt overcounts whenever the
+        // loop's and the drives' time steps differ: a stall, a lockstep sim).
+        let mut turned = [0i32; N_DRIVES];
+        let mut moved = false;
+        for (i, d) in m.drives().iter().enumerate() {
+            if d.tpdo2_count != self.tpdo2_counts[i] {
+                self.tpdo2_counts[i] = d.tpdo2_count;
+                if let Some(last) = self.last_positions[i] {
+                    turned[i] = d.position_actual.wrapping_sub(last);
+                    moved = true;
+                }
+                self.last_positions[i] = Some(d.position_actual);
+            }
+        }
+        self.input.base.wheel_angle_deltas = moved.then(|| self.units.wheel_angles(&turned));
         // EMCYs of this tick (the master latches them; the events carry the code).
         while let Some(ev) = m.pop_event() {
             match ev {

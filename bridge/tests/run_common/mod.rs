@@ -107,6 +107,7 @@ impl ArmLink for FakeArm {
                 tau_ext: [0.0; 7],
                 robot_mode: 2,
                 utime: self.clock.wall_us(),
+                robot_utime: self.clock.now_us() as i64,
             });
             inbox.robot_utime = Some(self.clock.now_us() as i64);
         }
