@@ -25,32 +25,17 @@ import sys
 import tempfile
 import time
 
-REPO = os.environ.get("HIL_REPO", os.path.abspath(os.path.join(os.path.dirname(__file__), "../../..")))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "lib"))
+import hil  # noqa: E402
+
 PORT = 7761  # a port of its own
-URL = f"udpm://239.255.76.67:{PORT}?ttl=0"
+URL = hil.lcm_url(PORT)
 PER_PHASE = (300, 200)  # ticks per phase in run 1 and run 2
 MODES = ((1, 2, 3), (0, 0, 2))  # Locomotion/Manipulation/MLM, CLM/CLM/Manipulation
 
 
-def find(name, env):
-    cands = []
-    if os.environ.get(env):
-        cands.append(os.environ[env])
-    for base in [os.environ.get("CARGO_TARGET_DIR"), os.path.join(REPO, "target")]:
-        if base:
-            for prof in ["release", "debug"]:
-                cands.append(os.path.join(base, prof, name))
-    for c in cands:
-        if os.access(c, os.X_OK):
-            return c
-    return None
-
-
 def gen_types(tmp):
-    out = os.path.join(tmp, "py")
-    subprocess.run(["lcm-gen", "--python", "--ppath", out,
-                    os.path.join(REPO, "protocol", "lcm", "moca", "wholebody_status.lcm")], check=True)
-    sys.path.insert(0, out)
+    hil.lcm_types(tmp)
 
 
 def publish(tmp):
@@ -100,28 +85,18 @@ if len(sys.argv) > 2 and sys.argv[1] == "publish":
     publish(sys.argv[2])
     sys.exit(0)
 
-moca = find("moca", "MOCA_BIN")
-if moca is None:
-    print("SKIP: moca is not built (cargo build -p bridge, or set MOCA_BIN)")
-    sys.exit(77)
+(moca,) = hil.need_bins(("moca", "MOCA_BIN"))
 for tool in ["lcm-logger", "lcm-gen"]:
     if shutil.which(tool) is None:
         print(f"SKIP: {tool} is missing (apt-get install liblcm-bin)")
         sys.exit(77)
-print("moca:", moca)
+
+import lcm  # noqa: E402
 
 tmp = tempfile.mkdtemp(prefix="hil-plot-log-")
 log = os.path.join(tmp, "run.lcmlog")
-# A 4 MB socket buffer for the logger (capped by net.core.rmem_max): 1 kHz status.
-logger = subprocess.Popen(["lcm-logger", "-q", f"--lcm-url={URL}&recv_buf_size=4194304", "-c", "MOCA_.*", log])
+logger = hil.start_lcm_logger(URL, log)
 try:
-    import lcm
-    lc = lcm.LCM(URL)
-    deadline = time.monotonic() + 20
-    while not (os.path.exists(log) and os.path.getsize(log) > 0):
-        assert time.monotonic() < deadline, "lcm-logger recorded nothing"
-        lc.publish("MOCA_PROBE", b"probe")
-        time.sleep(0.05)
     pub = subprocess.run([sys.executable, __file__, "publish", tmp], timeout=120)
     assert pub.returncode == 0, f"publisher exited {pub.returncode}"
     time.sleep(0.5)
