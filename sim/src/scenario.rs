@@ -306,6 +306,10 @@ impl Scenario {
             ));
         }
         nonneg("base.wheels.velocity_noise_std", w.velocity_noise_std)?;
+        pos(
+            "base.wheels.velocity_noise_ref_speed",
+            w.velocity_noise_ref_speed,
+        )?;
         nonneg("base.wheels.velocity_noise_tau", w.velocity_noise_tau)?;
         nonneg("base.wheels.slip_std", w.slip_std)?;
         nonneg("base.wheels.slip_mean", w.slip_mean)?;

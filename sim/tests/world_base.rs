@@ -1,5 +1,6 @@
 //! The base: wheel lag and acceleration limit, mecanum forward kinematics of
-//! the pure patterns, pose integration, encoders, seeded noise and slip.
+//! the pure patterns, pose integration, encoders, seeded noise and slip, and
+//! the ripple's scaling with the wheel speed (none at standstill).
 
 use controller::base::{base_twist, wheel_speeds, MecanumGeometry};
 use nalgebra::{Vector3, Vector4};
@@ -232,6 +233,8 @@ fn correlated_ripple_has_its_std_and_correlation_time() {
     let p = WheelParams {
         velocity_noise_std: 0.1,
         velocity_noise_tau: 0.05,
+        // the wheels below turn at 1 rad/s: the full amplitude
+        velocity_noise_ref_speed: 1.0,
         ..ideal()
     };
     let mut b = Base::new(p, Mecanum::default(), BasePose::default(), 5);
@@ -252,28 +255,119 @@ fn correlated_ripple_has_its_std_and_correlation_time() {
         (corr - (-1.0f64).exp()).abs() < 0.05,
         "correlation at tau {corr}"
     );
-    // A white ripple of the same size barely moves a base told to stand still;
-    // the correlated one wanders by millimetres, like a real base.
-    let wander = |tau: f64| {
+}
+
+#[test]
+fn a_correlated_ripple_moves_the_base_off_its_path_a_white_one_does_not() {
+    // 10 s straight ahead at the reference speed (0.3 m/s): the ideal path ends at x = 3 m.
+    let off = |tau: f64| {
         let p = WheelParams {
             velocity_noise_std: 0.05,
             velocity_noise_tau: tau,
             ..ideal()
         };
         let mut b = Base::new(p, Mecanum::default(), BasePose::default(), 8);
+        let w = p.velocity_noise_ref_speed;
         let mut max = 0.0f64;
-        for _ in 0..10_000 {
-            b.step(&[0.0; 4], DT);
-            max = max.max(b.pose().x.hypot(b.pose().y));
+        for k in 1..=10_000 {
+            b.step(&[w; 4], DT);
+            let x_ideal = 0.12 * w * k as f64 * DT;
+            max = max.max((b.pose().x - x_ideal).hypot(b.pose().y));
         }
         max
     };
-    let (white, coloured) = (wander(0.0), wander(0.2));
-    eprintln!(
-        "10 s standing still, ripple 0.05 rad/s: white {white:.2e} m, tau 0.2 s {coloured:.2e} m"
-    );
+    let (white, coloured) = (off(0.0), off(0.2));
+    eprintln!("10 s at 0.3 m/s, ripple 0.05 rad/s: off the path white {white:.2e} m, tau 0.2 s {coloured:.2e} m");
     assert!(
         white < 1e-3 && coloured > 1e-3,
         "white {white} m, coloured {coloured} m"
     );
+}
+
+/// Encoder counts, measured speeds and the pose over `secs` of zero command.
+fn standstill_trace(b: &mut Base, secs: f64) -> Vec<([i64; 4], [f64; 4], BasePose)> {
+    (0..(secs / DT).round() as usize)
+        .map(|_| {
+            b.step(&[0.0; 4], DT);
+            (b.encoder_counts(), b.wheel_velocities(), b.pose())
+        })
+        .collect()
+}
+
+#[test]
+fn at_standstill_the_encoders_read_a_constant() {
+    // The door scenario's ripple and slip, correlated (the kind that used to wander).
+    let p = WheelParams {
+        velocity_noise_std: 0.05,
+        velocity_noise_tau: 0.2,
+        slip_std: 0.01,
+        ..WheelParams::default()
+    };
+    // From rest: nothing moves at all, exactly.
+    let mut b = Base::new(p, Mecanum::default(), BasePose::default(), 1);
+    let c0 = b.encoder_counts();
+    for (c, w, pose) in standstill_trace(&mut b, 10.0) {
+        assert_eq!(c, c0);
+        assert_eq!(w, [0.0; 4]);
+        assert_eq!(pose, BasePose::default());
+    }
+    // After driving and stopping (the lag decays exponentially): once the wheels have
+    // settled, the counts stay put for 10 s and the angles move by less than 1e-9 rad.
+    let mut b = Base::new(p, Mecanum::default(), BasePose::default(), 2);
+    run(&mut b, [3.0, -2.0, 1.0, 4.0], 2.0);
+    let moving = b.encoder_counts();
+    run(&mut b, [0.0; 4], 2.0);
+    let (c0, a0) = (b.encoder_counts(), b.wheel_angles());
+    assert_ne!(c0, moving, "the wheels did turn");
+    for (c, w, _) in standstill_trace(&mut b, 10.0) {
+        assert_eq!(c, c0);
+        assert!(w.iter().all(|w| w.abs() < 1e-12), "{w:?}");
+    }
+    for (a, a0) in b.wheel_angles().iter().zip(a0) {
+        assert!((a - a0).abs() < 1e-9, "drift {} rad", a - a0);
+    }
+}
+
+#[test]
+fn the_ripple_variance_scales_with_the_wheel_speed_and_saturates() {
+    // sigma(w) = 0.05 * min(|w| / 2.5, 1): the four wheels at 1/4, 1/2, 1 and 2 times the
+    // reference speed (one backwards) ripple with 0.0125, 0.025, 0.05 and 0.05 rad/s.
+    let p = WheelParams {
+        velocity_noise_std: 0.05,
+        velocity_noise_ref_speed: 2.5,
+        velocity_noise_tau: 0.2,
+        ..ideal()
+    };
+    let cmd = [0.625, -1.25, 2.5, 5.0];
+    let want_std = [0.0125, 0.025, 0.05, 0.05];
+    let mut b = Base::new(p, Mecanum::default(), BasePose::default(), 11);
+    let n = 400_000; // 400 s: 1000 correlation times, a variance to about 4.5 % (1 sigma)
+    let (mut s, mut s2) = ([0.0; 4], [0.0; 4]);
+    for _ in 0..n {
+        b.step(&cmd, DT);
+        let w = b.wheel_velocities();
+        for i in 0..4 {
+            // the measured (encoder) speed about the commanded one
+            let e = w[i] - cmd[i];
+            s[i] += e;
+            s2[i] += e * e;
+        }
+    }
+    for i in 0..4 {
+        let mean = s[i] / n as f64;
+        let var = s2[i] / n as f64 - mean * mean;
+        let want = want_std[i] * want_std[i];
+        eprintln!(
+            "wheel {i} at {} rad/s: ripple std {:.5} rad/s (want {}), mean {mean:.2e}",
+            cmd[i],
+            var.sqrt(),
+            want_std[i]
+        );
+        // 15 %: over 3 sigma of the estimate; a constant amplitude would be 16x off on wheel 0.
+        assert!(
+            (var / want - 1.0).abs() < 0.15,
+            "wheel {i}: variance {var:.3e}, want {want:.3e}"
+        );
+        assert!(mean.abs() < 0.3 * want_std[i], "wheel {i}: mean {mean}");
+    }
 }

@@ -17,6 +17,13 @@ fn the_shipped_door_scenario_parses_and_matches_the_task() {
     assert_eq!((sc.base.x, sc.base.y, sc.base.yaw), (0.0, 0.0, 0.0));
     assert_eq!(sc.arm.q, DOOR_Q0);
     assert_eq!(sc.base.wheels.time_constant, 0.05);
+    assert_eq!(
+        (
+            sc.base.wheels.velocity_noise_std,
+            sc.base.wheels.velocity_noise_ref_speed
+        ),
+        (0.05, 2.5)
+    );
     assert_eq!(sc.grasp.tolerance, 0.03);
     assert_eq!(sc.door, sim::world::DoorParams::default());
 
@@ -145,6 +152,16 @@ fn senseless_values_name_the_field() {
             "base.wheels.slip_mean",
         ),
         ("substeps = 1", "substeps = 0", "arm.substeps"),
+        (
+            "velocity_noise_ref_speed = 2.5",
+            "velocity_noise_ref_speed = 0.0",
+            "base.wheels.velocity_noise_ref_speed",
+        ),
+        (
+            "velocity_noise_std = 0.05",
+            "velocity_noise_std = -0.05",
+            "base.wheels.velocity_noise_std",
+        ),
         (
             "handle_offset = 0.07",
             "handle_offset = 2.0",

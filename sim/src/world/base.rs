@@ -2,6 +2,18 @@
 //! limit, encoder quantization, optional seeded velocity noise and wheel slip,
 //! and the mecanum forward kinematics integrating the base pose in the world.
 //!
+//! # Noise and slip scale with wheel speed
+//! A wheel standing still neither ripples nor slips: its encoder reads a constant.
+//! - Ripple: each wheel carries a unit Ornstein-Uhlenbeck process `x` (stationary
+//!   variance 1, correlation time `velocity_noise_tau`), scaled by the amplitude
+//!   `sigma(w) = velocity_noise_std * min(|w| / velocity_noise_ref_speed, 1)` of the
+//!   wheel's lagged speed `w`: the realised speed is `w + sigma(w) x`. At a steady
+//!   speed `w` the ripple is a stationary Gaussian with standard deviation `sigma(w)`
+//!   and autocorrelation `exp(-|t| / velocity_noise_tau)`; from `velocity_noise_ref_speed`
+//!   up it saturates at `velocity_noise_std` (see [`WheelParams::ripple_std`]).
+//! - Slip: a fraction `s` of the wheel speed (the ground sees `w (1 - s)`), so the
+//!   slip velocity `s w` scales with the speed by construction and is zero at rest.
+//!
 //! # Conventions
 //! - Wheel order: FL, FR, RL, RR (indices 0..4).
 //! - Base frame: x forward, y left, z up; yaw about world z, counter-clockwise positive.
@@ -96,13 +108,18 @@ pub struct WheelParams {
     pub accel_limit: f64,
     /// Encoder counts per wheel revolution (motor encoder counts x gear ratio).
     pub counts_per_rev: u32,
-    /// Standard deviation of the velocity ripple added to each realised wheel speed (rad/s);
-    /// the encoder sees it too.
+    /// Standard deviation of the velocity ripple (rad/s) added to a realised wheel speed at
+    /// or above `velocity_noise_ref_speed`; below it the ripple shrinks in proportion to the
+    /// wheel speed, down to none at standstill ([`WheelParams::ripple_std`]). The encoder
+    /// sees the ripple too. 0: no ripple.
     pub velocity_noise_std: f64,
+    /// Wheel speed (rad/s, > 0) from which the ripple has its full `velocity_noise_std`:
+    /// `sigma(w) = velocity_noise_std * min(|w| / velocity_noise_ref_speed, 1)`.
+    pub velocity_noise_ref_speed: f64,
     /// Correlation time of the velocity ripple (s): a first-order Gauss-Markov
-    /// (Ornstein-Uhlenbeck) process with stationary standard deviation
-    /// `velocity_noise_std`. 0: white noise, drawn afresh every step (which
-    /// averages out within milliseconds and barely moves the base).
+    /// (Ornstein-Uhlenbeck) process of unit stationary variance, scaled by
+    /// `sigma(w)`. 0: white noise, drawn afresh every step (which averages out
+    /// within milliseconds and barely moves the base).
     pub velocity_noise_tau: f64,
     /// Mean slip fraction between wheel and ground (0: none): the ground sees
     /// `w (1 - s)`, the encoder sees `w`.
@@ -119,10 +136,32 @@ impl Default for WheelParams {
             // 4096 quadrature counts per motor revolution, 24:1 gear.
             counts_per_rev: 4096 * 24,
             velocity_noise_std: 0.0,
+            // 0.3 m/s at the rim of a 0.12 m wheel: a brisk base speed.
+            velocity_noise_ref_speed: 2.5,
             velocity_noise_tau: 0.2,
             slip_mean: 0.0,
             slip_std: 0.0,
         }
+    }
+}
+
+impl WheelParams {
+    /// Standard deviation of the velocity ripple (rad/s) of a wheel turning at `w` (rad/s):
+    /// `velocity_noise_std * min(|w| / velocity_noise_ref_speed, 1)`; 0 at standstill.
+    /// A non-positive or non-finite reference speed gives the full `velocity_noise_std`
+    /// whenever the wheel turns.
+    pub fn ripple_std(&self, w: f64) -> f64 {
+        let a = w.abs();
+        if !a.is_finite() || a == 0.0 {
+            return 0.0;
+        }
+        let r = self.velocity_noise_ref_speed;
+        let scale = if r > 0.0 && r.is_finite() {
+            (a / r).min(1.0)
+        } else {
+            1.0
+        };
+        self.velocity_noise_std * scale
     }
 }
 
@@ -156,8 +195,9 @@ pub struct Base {
     /// World-frame velocity of the noise- and slip-free lagged wheel speeds.
     smooth_velocity: [f64; 3],
     motion: BaseMotion,
-    /// Current ripple per wheel (rad/s).
-    ripple: [f64; 4],
+    /// Unit Ornstein-Uhlenbeck state per wheel (stationary variance 1); the ripple is
+    /// this times [`WheelParams::ripple_std`] of the wheel's speed.
+    ripple_unit: [f64; 4],
     rng: Rng,
 }
 
@@ -175,7 +215,7 @@ impl Base {
             velocity_world: [0.0; 3],
             smooth_velocity: [0.0; 3],
             motion: BaseMotion::default(),
-            ripple: [0.0; 4],
+            ripple_unit: [0.0; 4],
             rng: Rng::seed_from_u64(seed),
         }
     }
@@ -192,21 +232,25 @@ impl Base {
             1.0
         };
         let max_dw = p.accel_limit * dt;
-        // Exact discretisation of the Ornstein-Uhlenbeck ripple over dt.
+        // Exact discretisation of the unit Ornstein-Uhlenbeck process over dt.
         let (rho, kick) = if p.velocity_noise_tau > 0.0 {
             let rho = (-dt / p.velocity_noise_tau).exp();
-            (rho, p.velocity_noise_std * (1.0 - rho * rho).sqrt())
+            (rho, (1.0 - rho * rho).sqrt())
         } else {
-            (0.0, p.velocity_noise_std)
+            (0.0, 1.0)
         };
         for i in 0..4 {
             let c = if cmd[i].is_finite() { cmd[i] } else { 0.0 };
             let dw = (alpha * (c - self.omega[i])).clamp(-max_dw, max_dw);
             self.omega[i] += dw;
+            // The process runs on at standstill (the seed's sequence does not depend on the
+            // speeds); its amplitude follows the wheel speed, so a still wheel does not ripple.
+            let mut ripple = 0.0;
             if p.velocity_noise_std > 0.0 {
-                self.ripple[i] = rho * self.ripple[i] + kick * self.rng.normal();
+                self.ripple_unit[i] = rho * self.ripple_unit[i] + kick * self.rng.normal();
+                ripple = p.ripple_std(self.omega[i]) * self.ripple_unit[i];
             }
-            self.omega_measured[i] = self.omega[i] + self.ripple[i];
+            self.omega_measured[i] = self.omega[i] + ripple;
             self.angle[i] += self.omega_measured[i] * dt;
             let slip = if p.slip_mean > 0.0 || p.slip_std > 0.0 {
                 (p.slip_mean + p.slip_std * self.rng.normal()).clamp(0.0, 1.0)
@@ -296,6 +340,25 @@ impl Base {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ripple_std_is_proportional_to_the_speed_then_saturates() {
+        let p = WheelParams {
+            velocity_noise_std: 0.05,
+            velocity_noise_ref_speed: 2.5,
+            ..WheelParams::default()
+        };
+        for (w, want) in [
+            (0.0, 0.0),
+            (1.25, 0.025),
+            (-1.25, 0.025),
+            (2.5, 0.05),
+            (10.0, 0.05),
+            (f64::NAN, 0.0),
+        ] {
+            assert!((p.ripple_std(w) - want).abs() < 1e-15, "w {w}");
+        }
+    }
 
     #[test]
     fn inverse_then_forward_is_identity() {
