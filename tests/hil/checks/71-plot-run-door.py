@@ -24,64 +24,31 @@ import time
 
 import lcm
 
-IFACE = os.environ.get("HIL_IFACE", "vcan0")
-REPO = os.environ.get("HIL_REPO", os.path.abspath(os.path.join(os.path.dirname(__file__), "../../..")))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "lib"))
+import hil  # noqa: E402
+
+IFACE = hil.IFACE
 PORT = 7771  # a port of its own
-URL = f"udpm://239.255.76.67:{PORT}?ttl=0"
+URL = hil.lcm_url(PORT)
 TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "240"))
-STATUS_TIMEOUT_MS = 200  # user-mode-linux stalls for tens of ms (as 50-run-door)
+# user-mode-linux stalls for tens of ms, and the lockstep sim's drives beat by its clock: the
+# watchdogs widened as in 50-run-door / 51-run-faults (a 50 ms consumer time ended runs at start-up
+# with "heartbeat lost" there)
+STATUS_TIMEOUT_MS = 1000
+HB_CONSUMER_MS = 2000
 
-
-def find(name, env):
-    cands = []
-    if os.environ.get(env):
-        cands.append(os.environ[env])
-    for base in [os.environ.get("CARGO_TARGET_DIR"), os.path.join(REPO, "target")]:
-        if base:
-            for prof in ["release", "debug"]:
-                cands.append(os.path.join(base, prof, name))
-    for c in cands:
-        if os.access(c, os.X_OK):
-            return c
-    return None
-
-
-moca = find("moca", "MOCA_BIN")
-sim = find("moca-sim", "MOCA_SIM")
-if moca is None or sim is None:
-    print(f"SKIP: moca ({moca}) or moca-sim ({sim}) is not built (cargo build --release -p bridge -p sim)")
-    sys.exit(77)
+moca, sim = hil.need_bins(("moca", "MOCA_BIN"), ("moca-sim", "MOCA_SIM"))
 if shutil.which("lcm-logger") is None:
     print("SKIP: lcm-logger is missing (apt-get install liblcm-bin)")
     sys.exit(77)
-print("moca:", moca)
-print("moca-sim:", sim)
 
 tmp = tempfile.mkdtemp(prefix="hil-plot-run-")
-cfg = open(os.path.join(REPO, "config", "moca-sim.toml")).read()
-cfg = cfg.replace("../controller/", os.path.join(REPO, "controller") + "/")
-cfg = cfg.replace("missions/door.toml", os.path.join(REPO, "config", "missions", "door.toml"))
-cfg = cfg.replace("udpm://239.255.76.67:7667?ttl=0", URL)
-cfg = cfg.replace('interface = "vcan0"', f'interface = "{IFACE}"')
-cfg = cfg.replace("sched_fifo_priority = 80", "# sched_fifo_priority = 80")
-cfg_path = os.path.join(tmp, "moca-sim.toml")
-open(cfg_path, "w").write(cfg)
+cfg_path = hil.moca_sim_config(tmp, URL, IFACE, hb_consumer_ms=HB_CONSUMER_MS)
 
 log = os.path.join(tmp, "run.lcmlog")
-logger = subprocess.Popen(["lcm-logger", "-q", f"--lcm-url={URL}&recv_buf_size=4194304", "-c", "MOCA_.*", log],
-                          stdout=subprocess.DEVNULL)
-lc = lcm.LCM(URL)
-deadline = time.monotonic() + 20
-while not (os.path.exists(log) and os.path.getsize(log) > 0):
-    assert time.monotonic() < deadline, "lcm-logger recorded nothing"
-    lc.publish("MOCA_PROBE", b"probe")
-    time.sleep(0.05)
-
-sim_log = open(os.path.join(tmp, "sim.log"), "w")
-simp = subprocess.Popen(
-    [sim, "--can", IFACE, "--lcm", URL, "--clock", "lockstep", "--lockstep-timeout-ms", "20", "--truth-hz", "20"],
-    stdout=sim_log, stderr=subprocess.STDOUT,
-)
+logger = hil.start_lcm_logger(URL, log)
+simp = hil.Proc([sim, "--can", IFACE, "--lcm", URL, "--clock", "lockstep", "--lockstep-timeout-ms", "20",
+                 "--truth-hz", "20"], os.path.join(tmp, "sim.log"))
 time.sleep(0.5)
 env = dict(os.environ, RUST_LOG="info", NO_COLOR="1")
 run = subprocess.Popen([moca, "run", "--config", cfg_path, "--exit-after-mission",
@@ -94,15 +61,10 @@ except subprocess.TimeoutExpired:
     out, _ = run.communicate(timeout=20)
 finally:
     time.sleep(0.3)
-    simp.send_signal(signal.SIGTERM)
-    try:
-        simp.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        simp.kill()
+    simp.end()
     time.sleep(0.3)
     logger.send_signal(signal.SIGINT)
     logger.wait(timeout=10)
-    sim_log.close()
 print(out[-3000:])
 # A failed run is 50-run-door's to report; here the partial recording must still
 # plot consistently, and the check is skipped (77) rather than passed.
