@@ -522,6 +522,11 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
                     // Resume where the robot is, not where the mission was.
                     if self.arm.is_some() {
                         let fb = self.feedback(input);
+                    // While stopped no torque was sent (the arm fell to zero torque) and the
+                    // base stood: the rate limiters restart from zero, the admittance at rest.
+                    self.controller.reset(Mode::from(self.mode));
+                    self.prev_tau = Vector7::zeros();
+                    self.last_wheel_targets = [0.0; 4];
                         self.commander.hold_here(&fb);
                     }
                 }
@@ -554,7 +559,9 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             Some(p) if p.iter().all(|x| x.is_finite()) => self.odometry.pose = p.into(),
             _ if !self.encoder_odometry => {
                 self.odometry
-                    .integrate_wheels(&self.mecanum, &self.wheels, dt)
+                    .integrate_wheels(&self.mecanum, &self.wheels, arm_dt)
+            // Without encoders (the in-process demo): velocity x the arm's time step, the
+            // clock the world (or the robot) moved by.
             }
             _ => {}
         }

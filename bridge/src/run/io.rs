@@ -7,12 +7,43 @@ use std::time::Duration;
 
 use protocol::can::message::RawFrame;
 
-use crate::command::LiveCommand;
+use crate::command::{CommandError, LiveCommand};
+use protocol::lcm::DecodeError;
 use crate::core::{ArmState, MAX_COMMANDS};
 use crate::mission::Gripper;
 
+/// Why a live command was refused (for the operator: logged by the loop).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RefusalReason {
+    /// Not a message of the channel's type (fingerprint), truncated, or with NaN/inf.
+    Decode(DecodeError),
+    /// Decoded, but its values are refused.
+    Invalid(CommandError),
+    /// More commands in one tick than the loop takes.
+    QueueFull,
+}
+
+/// The last refused live command: on which channel, and why.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandRefusal {
+    pub channel: &'static str,
+    pub why: RefusalReason,
+}
+
+impl core::fmt::Display for CommandRefusal {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match &self.why {
+            RefusalReason::Decode(e) => write!(f, "{}: not decodable: {e:?}", self.channel),
+            RefusalReason::Invalid(e) => write!(f, "{}: {e}", self.channel),
+            RefusalReason::QueueFull => {
+                write!(f, "{}: too many commands in one tick", self.channel)
+            }
+        }
+    }
+}
+
 /// Counters of what arrived on the arm link (monotonic since the start).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct LinkCounters {
     /// Statuses accepted.
     pub status_ok: u64,
@@ -30,6 +61,8 @@ pub struct LinkCounters {
     pub status_skipped: u64,
     /// Live commands refused (undecodable or out of range).
     pub commands_refused: u64,
+    /// The last refused live command.
+    pub last_refusal: Option<CommandRefusal>,
     /// Commands that could not be sent (the transport refused).
     pub send_failed: u64,
 }

@@ -19,7 +19,7 @@ use protocol::lcm::moca::{
 };
 use protocol::lcm::DecodeError;
 
-use super::io::{ArmLink, Inbox, LinkCounters, LinkError};
+use super::io::{ArmLink, CommandRefusal, Inbox, LinkCounters, LinkError, RefusalReason};
 use crate::command::LiveCommand;
 use crate::config::ChannelsSection;
 use crate::core::ArmState;
@@ -87,15 +87,21 @@ fn accept_status(bytes: &[u8], s: &mut Shared, now_wall: i64) -> Option<ArmState
     Some(a)
 }
 
-fn push_command(s: &mut Shared, c: Result<LiveCommand, ()>) {
-    match c {
-        Ok(c) => {
-            if s.inbox.commands.push(c).is_err() {
-                s.counters.commands_refused += 1;
-            }
-        }
-        Err(()) => s.counters.commands_refused += 1,
-    }
+fn push_command(s: &mut Shared, channel: &'static str, c: Result<LiveCommand, RefusalReason>) {
+    let why = match c {
+        Ok(c) => match s.inbox.commands.push(c) {
+            Ok(()) => return,
+            Err(_) => RefusalReason::QueueFull,
+        },
+        Err(why) => why,
+    };
+    s.counters.commands_refused += 1;
+    s.counters.last_refusal = Some(CommandRefusal { channel, why });
+}
+
+/// A channel name for the refusal log lines, once at start-up (kept for the process's life).
+fn static_name(name: &str) -> &'static str {
+    Box::leak(name.to_owned().into_boxed_str())
 }
 
 /// The arm over LCM.
@@ -128,26 +134,27 @@ impl LcmArm {
         })?;
         lcm.set_queue_capacity(&sub, 200)?;
         let sh = shared.clone();
+        let name = static_name(&ch.moca_mode_cmd);
         lcm.subscribe(&ch.moca_mode_cmd, move |m| {
             if let Ok(mut s) = sh.lock() {
                 let c = ModeCommand::decode(m.data)
-                    .ok()
-                    .and_then(|c| LiveCommand::try_from(&c).ok())
-                    .ok_or(());
-                push_command(&mut s, c);
+                    .map_err(RefusalReason::Decode)
+                    .and_then(|c| LiveCommand::try_from(&c).map_err(RefusalReason::Invalid));
+                push_command(&mut s, name, c);
             }
         })?;
         let sh = shared.clone();
+        let name = static_name(&ch.moca_target_cmd);
         lcm.subscribe(&ch.moca_target_cmd, move |m| {
             if let Ok(mut s) = sh.lock() {
                 let c = EeTargetCommand::decode(m.data)
-                    .ok()
-                    .and_then(|c| LiveCommand::try_from(&c).ok())
-                    .ok_or(());
-                push_command(&mut s, c);
+                    .map_err(RefusalReason::Decode)
+                    .and_then(|c| LiveCommand::try_from(&c).map_err(RefusalReason::Invalid));
+                push_command(&mut s, name, c);
             }
         })?;
         let sh = shared.clone();
+        let name = static_name(&ch.moca_gripper_cmd);
         lcm.subscribe(&ch.moca_gripper_cmd, move |m| {
             // The bridge publishes on this channel too (to the gripper); LCM loops it back.
             // Only commands from others count: the bridge's own are marked by width < 0.
@@ -155,28 +162,30 @@ impl LcmArm {
                 match GripperCommand::decode(m.data) {
                     Ok(c) if c.width < 0.0 => {}
                     Ok(c) => {
-                        let c = LiveCommand::try_from(&c).map_err(|_| ());
-                        push_command(&mut s, c);
+                        let c = LiveCommand::try_from(&c).map_err(RefusalReason::Invalid);
+                        push_command(&mut s, name, c);
                     }
-                    Err(_) => s.counters.commands_refused += 1,
+                    Err(e) => push_command(&mut s, name, Err(RefusalReason::Decode(e))),
                 }
             }
         })?;
         let sh = shared.clone();
+        let name = static_name(&ch.moca_stop);
         lcm.subscribe(&ch.moca_stop, move |m| {
             if let Ok(mut s) = sh.lock() {
                 match StopCommand::decode(m.data) {
                     Ok(_) => s.inbox.stop = true,
-                    Err(_) => s.counters.commands_refused += 1,
+                    Err(e) => push_command(&mut s, name, Err(RefusalReason::Decode(e))),
                 }
             }
         })?;
         let sh = shared.clone();
+        let name = static_name(&ch.moca_resume);
         lcm.subscribe(&ch.moca_resume, move |m| {
             if let Ok(mut s) = sh.lock() {
                 match ResumeCommand::decode(m.data) {
                     Ok(_) => s.inbox.resume = true,
-                    Err(_) => s.counters.commands_refused += 1,
+                    Err(e) => push_command(&mut s, name, Err(RefusalReason::Decode(e))),
                 }
             }
         })?;
@@ -359,5 +368,28 @@ mod tests {
         let a = accept_status(&status(now - 1, 7), &mut s, now).unwrap();
         assert_eq!(a.q, [0.1; 7]);
         assert_eq!(a.robot_mode, PandaStatus::K_MOVE);
+    }
+
+    #[test]
+    fn refused_commands_keep_their_channel_and_reason() {
+        use protocol::lcm::moca::EeTargetCommand;
+        let mut s = Shared::default();
+        // Decoded, but refused: a zero quaternion.
+        let c = LiveCommand::try_from(&EeTargetCommand::default()).map_err(RefusalReason::Invalid);
+        push_command(&mut s, "MOCA_TARGET_CMD", c);
+        assert_eq!(s.counters.commands_refused, 1);
+        let r = s.counters.last_refusal.unwrap();
+        assert_eq!(r.channel, "MOCA_TARGET_CMD");
+        let text = r.to_string();
+        assert!(text.starts_with("MOCA_TARGET_CMD: quaternion norm 0"), "{text}");
+        assert!(s.inbox.commands.is_empty());
+        // Wrong type on the channel: a decode error naming the fingerprint.
+        let c = EeTargetCommand::decode(&status(1, 7))
+            .map_err(RefusalReason::Decode)
+            .and_then(|c| LiveCommand::try_from(&c).map_err(RefusalReason::Invalid));
+        push_command(&mut s, "MOCA_TARGET_CMD", c);
+        assert_eq!(s.counters.commands_refused, 2);
+        let text = s.counters.last_refusal.unwrap().to_string();
+        assert!(text.contains("Fingerprint"), "{text}");
     }
 }

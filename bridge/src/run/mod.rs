@@ -266,6 +266,8 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     input: TickInput,
     inbox: Inbox,
     refused_reported: u64,
+    commands_refused_reported: u64,
+    unknown_reported: u64,
     last_beat_us: [u64; N_DRIVES],
     tpdo2_counts: [u32; N_DRIVES],
     /// Each drive's last position actual value (0x6064, counts): the odometry's reference.
@@ -312,6 +314,8 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             input: TickInput::new(node_ids),
             inbox: Inbox::default(),
             refused_reported: 0,
+            commands_refused_reported: 0,
+            unknown_reported: 0,
             last_beat_us: [0; N_DRIVES],
             tpdo2_counts: [0; N_DRIVES],
             last_positions: [None; N_DRIVES],
@@ -660,9 +664,13 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         }
 
         // Telemetry and events.
-        self.publish_shared(&out.telemetry, now);
+        let mut tel = out.telemetry.clone();
+        // MOCA_STATUS.utime is the bridge's wall clock (µs since the epoch) on every tick, as
+        // wholebody_status.lcm says: one clock, monotonic for lcm-logger, lcm-spy, moca plot.
+        tel.utime = wall;
+        self.publish_shared(&tel, now);
         if let Some(q) = &mut self.telemetry {
-            q.push(out.telemetry);
+            q.push(tel);
         }
         let mut fault_exit = None;
         for ev in &out.events {
@@ -938,6 +946,39 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 );
                 self.refused_reported = refused;
             }
+        }
+        // Refused live commands: the last reason and the total, at most once per second.
+        if c.commands_refused > self.commands_refused_reported
+            && (self.commands_refused_reported == 0 || matches!(self.stats.ticks % 1000, 0))
+        {
+            if let Some(r) = c.last_refusal {
+                self.event(
+                    Event::SEVERITY_WARNING,
+                    0,
+                    format_args!(
+                        "live command refused: {r} ({} refused so far)",
+                        c.commands_refused
+                    ),
+                );
+            }
+            self.commands_refused_reported = c.commands_refused;
+        }
+        // Frames with ids none of our drives uses (another node, a flood): ignored, never
+        // forwarded; reported at most once per second.
+        let unknown = self.base.as_ref().map_or(0, |(_, m)| m.unknown_frames());
+        if unknown > self.unknown_reported
+            && (self.unknown_reported == 0 || matches!(self.stats.ticks % 1000, 0))
+        {
+            self.event(
+                Event::SEVERITY_WARNING,
+                0,
+                format_args!(
+                    "CAN: {} frames with ids none of our drives uses ({} since the last report), ignored",
+                    unknown,
+                    unknown - self.unknown_reported
+                ),
+            );
+            self.unknown_reported = unknown;
         }
     }
 

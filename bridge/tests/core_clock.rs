@@ -1,0 +1,178 @@
+//! `Core::tick` and its clocks: the mission and the controller advance by the arm's own time
+//! (robot_utime steps of accepted statuses), not by the loop's wall clock; the odometry
+//! integrates the encoders' wheel-angle deltas once they arrive; after a stop, resume restarts
+//! the torque rate limiter from zero (nothing was sent while stopped).
+use bridge::core::{controller_config, ArmState, Core, CoreEvent, TickInput, TickOutput};
+use bridge::demo::demo_config;
+use bridge::mission::Mission;
+use bridge::safety::NoPin;
+use sim::scenario::Scenario;
+use sim::world::{ArmCommand, World};
+
+struct Rig {
+    core: Core<NoPin, NoPin>,
+    world: World,
+    input: TickInput,
+    wheels: [f64; 4],
+    /// The loop's (wall) clock and the arm's clock, µs.
+    wall_us: u64,
+    robot_us: u64,
+}
+
+impl Rig {
+    fn new() -> Rig {
+        let cfg = demo_config();
+        let model = cfg.load_model().unwrap();
+        let world = World::new(model.clone(), &Scenario::door()).unwrap();
+        let mut core = Core::new(
+            &cfg,
+            model.clone(),
+            controller_config(&cfg, &model),
+            Some(Mission::door()),
+            NoPin,
+            NoPin,
+            [0.0; 3],
+        )
+        .unwrap();
+        core.start(0).unwrap();
+        Rig {
+            core,
+            world,
+            input: TickInput::new(cfg.base.node_ids.as_array()),
+            wheels: [0.0; 4],
+            wall_us: 0,
+            robot_us: 0,
+        }
+    }
+
+    /// A loop tick `wall_step_us` after the last; with `status`, an arm status one arm
+    /// millisecond after the last one arrives and the world steps 1 ms.
+    fn tick(&mut self, status: bool, wall_step_us: u64) -> TickOutput {
+        self.wall_us += wall_step_us;
+        let st = self.world.arm_status();
+        if status {
+            self.robot_us += 1000;
+        }
+        self.input.arm = status.then_some(ArmState {
+            q: st.q,
+            dq: st.dq,
+            tau_ext: st.tau_ext_hat_filtered,
+            robot_mode: st.robot_mode.as_i8(),
+            utime: self.wall_us as i64,
+            robot_utime: self.robot_us as i64,
+        });
+        self.input.base.wheel_velocities = status.then(|| self.world.wheel_velocities());
+        let out = self.core.tick(&self.input, self.wall_us);
+        if out.base_due {
+            self.wheels = out.wheel_targets;
+        }
+        if status {
+            self.world
+                .step(&ArmCommand { tau: out.tau }, &self.wheels, 1e-3)
+                .unwrap();
+        }
+        out
+    }
+}
+
+#[test]
+fn the_mission_runs_on_the_arms_clock_not_the_wall_clock() {
+    // A: a status every 1 ms. B: the same statuses, but the loop also wakes without one
+    // (a stalled arm: 3 ms of wall time per arm millisecond). After the same number of
+    // statuses both must command the same target: the mission saw the same time.
+    let mut a = Rig::new();
+    let mut b = Rig::new();
+    let (mut ta, mut tb) = (a.tick(true, 1000), b.tick(true, 1000));
+    for _ in 0..2500 {
+        ta = a.tick(true, 1000);
+        let idle = b.tick(false, 1000);
+        assert!(!idle.arm_active, "nothing goes to the arm without a status");
+        let idle2 = b.tick(false, 1000);
+        tb = b.tick(true, 1000);
+        for e in idle.events.iter().chain(&idle2.events).chain(&tb.events) {
+            assert!(!matches!(e, CoreEvent::Fault(_)), "B: {e:?}");
+        }
+    }
+    let pa = ta.telemetry.ee_target_position;
+    let pb = tb.telemetry.ee_target_position;
+    assert!(pa[0] > 0.75, "the locomotion target moved: {pa:?}");
+    for i in 0..3 {
+        assert!(
+            (pa[i] - pb[i]).abs() < 1e-9,
+            "axis {i}: {} vs {} (B's mission ran on the wall clock)",
+            pa[i],
+            pb[i]
+        );
+    }
+}
+
+#[test]
+fn odometry_follows_the_encoders_once_they_report() {
+    let mut r = Rig::new();
+    // Velocities say 1 rad/s on every wheel, the encoders say nothing turned: the pose
+    // follows the encoders.
+    r.input.base.wheel_angle_deltas = Some([0.0; 4]);
+    for _ in 0..200 {
+        r.input.base.wheel_velocities = Some([1.0; 4]);
+        r.wall_us += 1000;
+        r.robot_us += 1000;
+        let st = r.world.arm_status();
+        r.input.arm = Some(ArmState {
+            q: st.q,
+            dq: st.dq,
+            tau_ext: st.tau_ext_hat_filtered,
+            robot_mode: st.robot_mode.as_i8(),
+            utime: r.wall_us as i64,
+            robot_utime: r.robot_us as i64,
+        });
+        let out = r.core.tick(&r.input, r.wall_us);
+        assert_eq!(out.telemetry.base_pose, [0.0; 3]);
+    }
+    // Now every wheel turns 0.1 rad once: all four forward, so the base moves forward by
+    // 0.1 * wheel radius, neither sideways nor turning.
+    r.input.base.wheel_angle_deltas = Some([0.1; 4]);
+    r.wall_us += 1000;
+    let out = r.core.tick(&r.input, r.wall_us);
+    let p = out.telemetry.base_pose;
+    let radius = demo_config().base.wheel_radius;
+    assert!((p[0] - 0.1 * radius).abs() < 1e-12, "{p:?}");
+    assert!(p[1].abs() < 1e-12 && p[2].abs() < 1e-12, "{p:?}");
+}
+
+#[test]
+fn resume_ramps_the_torque_up_from_zero() {
+    let mut r = Rig::new();
+    // Run until the arm works hard (mid-motion), then lose the status.
+    let mut peak = 0.0;
+    for _ in 0..20_000 {
+        let out = r.tick(true, 1000);
+        peak = out.tau.iter().map(|t| t.abs()).fold(0.0, f64::max);
+        if peak > 3.0 {
+            break;
+        }
+    }
+    assert!(peak > 3.0, "mid-motion torque {peak} Nm");
+    // The arm status stops (the watchdog trips, nothing more is sent: the arm falls to zero
+    // torque), comes back, and the operator resumes.
+    let mut faulted = false;
+    for _ in 0..50 {
+        let out = r.tick(false, 1000);
+        faulted |= out
+            .events
+            .iter()
+            .any(|e| matches!(e, CoreEvent::Fault(_)));
+    }
+    assert!(faulted, "the status watchdog tripped");
+    r.tick(true, 1000);
+    r.input.resume = true;
+    let out = r.tick(true, 1000);
+    r.input.resume = false;
+    assert!(out.events.contains(&CoreEvent::Resumed));
+    assert!(out.arm_active);
+    for (i, t) in out.tau.iter().enumerate() {
+        assert!(
+            t.abs() <= 1.0 + 1e-9,
+            "joint {i}: first torque after resume {t} Nm (limit 1 Nm per tick from zero)"
+        );
+    }
+}
