@@ -80,6 +80,8 @@ fn status(k: usize, per_phase: usize, modes: [i8; 3], t0_us: i64) -> WholebodySt
         } else {
             0
         },
+        // The bus members (issue 7) are not plotted.
+        ..Default::default()
     }
 }
 

@@ -275,6 +275,56 @@ fn wholebody_status_is_fixed_size() {
     println!("wholebody_status: {} bytes", a.encoded_len());
 }
 
+/// Issue 7 appended the bus members: every earlier member keeps the offset
+/// it had (the 737-byte message before them, which `moca plot`, the HIL
+/// checks and recorded logs read), and the new ones follow in order.
+#[test]
+fn wholebody_status_bus_members_are_appended() {
+    // The layout before issue 7, summed by hand from the .lcm file:
+    // fingerprint, utime, 3 modes, blend, phase, q, dq, base pose and twist,
+    // ee position/quaternion and targets, f_c, tau_task/null/tau,
+    // manipulability, joint-limit index, wheels, 3 timing ints, run_state,
+    // fault and limit flags.
+    let old_len =
+        8 + 8 + 3 + 8 + 1 + 8 * (10 + 10 + 3 + 3 + 3 + 4 + 3 + 4 + 6 + 30) + 16 + 64 + 12 + 1 + 8;
+    assert_eq!(old_len, 737);
+    assert_eq!(
+        WholebodyStatus::MAX_ENCODED_LEN,
+        old_len + 8 + 4 + 4 + 16 + 4
+    );
+    let s = WholebodyStatus {
+        utime: 0x0102_0304_0506_0708,
+        limit_flags: 0x1122_3344,
+        can_bus_load: 0.25,
+        can_error_frames: 7,
+        can_rx_malformed: 9,
+        heartbeat_age_ms: [-1, 0, 100, 0x7FFF_FFFF],
+        drive_state: [
+            WholebodyStatus::DRIVE_UNKNOWN,
+            WholebodyStatus::DRIVE_OPERATION_ENABLED,
+            WholebodyStatus::DRIVE_FAULT,
+            WholebodyStatus::DRIVE_SWITCH_ON_DISABLED,
+        ],
+        ..Default::default()
+    };
+    let b = encode_vec(&s);
+    assert_eq!(&b[8..16], &s.utime.to_be_bytes());
+    assert_eq!(&b[old_len - 4..old_len], &s.limit_flags.to_be_bytes());
+    let tail = &b[old_len..];
+    assert_eq!(&tail[0..8], &0.25f64.to_be_bytes());
+    assert_eq!(&tail[8..12], &7i32.to_be_bytes());
+    assert_eq!(&tail[12..16], &9i32.to_be_bytes());
+    assert_eq!(&tail[16..20], &(-1i32).to_be_bytes());
+    assert_eq!(&tail[28..32], &0x7FFF_FFFFi32.to_be_bytes());
+    assert_eq!(&tail[32..36], &[0xFF, 4, 7, 1]);
+    assert_eq!(WholebodyStatus::decode(&b).unwrap(), s);
+    // Truncated inside the int8 array: refused, not half-read.
+    assert!(matches!(
+        WholebodyStatus::decode(&b[..b.len() - 1]),
+        Err(DecodeError::Truncated { .. })
+    ));
+}
+
 // ---------------------------------------------------------------- fuzzing
 
 static INPUTS: AtomicU64 = AtomicU64::new(0);

@@ -24,7 +24,7 @@ pub trait Prim: Copy + Sized {
 }
 
 macro_rules! int_prim {
-    ($t:ty, $name:literal) => {
+    ($t:ty, $name:literal, $variant:ident) => {
         impl Prim for $t {
             const LCM_NAME: &'static str = $name;
             const SIZE: usize = core::mem::size_of::<$t>();
@@ -43,12 +43,65 @@ macro_rules! int_prim {
                 src.int(name) as $t
             }
         }
+        impl IntPrim for $t {
+            fn slice(s: &[Self]) -> IntSlice<'_> {
+                IntSlice::$variant(s)
+            }
+        }
     };
 }
-int_prim!(i8, "int8_t");
-int_prim!(i16, "int16_t");
-int_prim!(i32, "int32_t");
-int_prim!(i64, "int64_t");
+int_prim!(i8, "int8_t", I8);
+int_prim!(i16, "int16_t", I16);
+int_prim!(i32, "int32_t", I32);
+int_prim!(i64, "int64_t", I64);
+
+/// An integer [`Prim`] (the element type of an `ints(T, N)` array member).
+pub trait IntPrim: Prim {
+    /// The array as a [`FieldValue::Ints`] payload.
+    fn slice(s: &[Self]) -> IntSlice<'_>;
+}
+
+/// A fixed-size integer array member, borrowed in its own element type.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum IntSlice<'a> {
+    /// `int8_t name[N]`.
+    I8(&'a [i8]),
+    /// `int16_t name[N]`.
+    I16(&'a [i16]),
+    /// `int32_t name[N]`.
+    I32(&'a [i32]),
+    /// `int64_t name[N]`.
+    I64(&'a [i64]),
+}
+
+impl IntSlice<'_> {
+    /// Number of elements.
+    pub fn len(&self) -> usize {
+        match self {
+            IntSlice::I8(s) => s.len(),
+            IntSlice::I16(s) => s.len(),
+            IntSlice::I32(s) => s.len(),
+            IntSlice::I64(s) => s.len(),
+        }
+    }
+    /// No elements.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Element `i`, widened to `i64`.
+    pub fn get(&self, i: usize) -> Option<i64> {
+        match self {
+            IntSlice::I8(s) => s.get(i).map(|&x| x as i64),
+            IntSlice::I16(s) => s.get(i).map(|&x| x as i64),
+            IntSlice::I32(s) => s.get(i).map(|&x| x as i64),
+            IntSlice::I64(s) => s.get(i).copied(),
+        }
+    }
+    /// The elements, widened to `i64`.
+    pub fn iter(&self) -> impl Iterator<Item = i64> + '_ {
+        (0..self.len()).filter_map(move |i| self.get(i))
+    }
+}
 
 impl Prim for f64 {
     const LCM_NAME: &'static str = "double";
@@ -106,6 +159,8 @@ pub enum FieldValue<'a> {
     Str(&'a str),
     /// A `double` array member (fixed or variable length).
     Floats(&'a [f64]),
+    /// A fixed-size integer array member (`int8_t` .. `int64_t`).
+    Ints(IntSlice<'a>),
 }
 
 /// Receives every wire field of a message in declaration order, with the
@@ -245,6 +300,18 @@ impl<'a> Reader<'a> {
         Ok(())
     }
 
+    pub(crate) fn ints<T: Prim>(
+        &mut self,
+        field: &'static str,
+        out: &mut [T],
+    ) -> Result<(), DecodeError> {
+        let bytes = self.take(out.len() * T::SIZE)?;
+        for (o, b) in out.iter_mut().zip(bytes.chunks_exact(T::SIZE)) {
+            *o = T::get(b).map_err(|value| DecodeError::InvalidBool { field, value })?;
+        }
+        Ok(())
+    }
+
     pub(crate) fn var_doubles<const N: usize>(
         &mut self,
         field: &'static str,
@@ -355,6 +422,17 @@ impl<'a> Writer<'a> {
         Ok(())
     }
 
+    pub(crate) fn ints<T: Prim>(
+        &mut self,
+        field: &'static str,
+        v: &[T],
+    ) -> Result<(), EncodeError> {
+        for (index, x) in v.iter().enumerate() {
+            self.scalar(field, index, *x)?;
+        }
+        Ok(())
+    }
+
     pub(crate) fn string(&mut self, field: &'static str, s: &str) -> Result<(), EncodeError> {
         if s.as_bytes().contains(&0) {
             return Err(EncodeError::StringInteriorNul { field });
@@ -374,6 +452,8 @@ impl<'a> Writer<'a> {
 /// order. Field kinds:
 /// - `scalar(T)`: a primitive (`i8`, `i16`, `i32`, `i64`, `f64`, `bool`);
 /// - `array(N)`: `double name[N]`, Rust `[f64; N]`;
+/// - `ints(T, N)`: an integer array `int32_t name[N]` (`T` one of `i8` ..
+///   `i64`), Rust `[T; N]`;
 /// - `count(first_array, CAP)`: an `int32_t` array count, not a Rust field:
 ///   encoded as `first_array.len()`; every array using it must have that length;
 /// - `var(count, CAP)`: `double name[count]`, Rust `heapless::Vec<f64, CAP>`;
@@ -493,6 +573,9 @@ macro_rules! lcm_message {
     (@member $f:ident array ($n:literal)) => {
         $crate::lcm::fingerprint::Member { name: stringify!($f), lcm_type: "double", dims: &[$crate::lcm::fingerprint::Dim::Const(stringify!($n))] }
     };
+    (@member $f:ident ints ($t:ty, $n:literal)) => {
+        $crate::lcm::fingerprint::Member { name: stringify!($f), lcm_type: <$t as $crate::lcm::codec::Prim>::LCM_NAME, dims: &[$crate::lcm::fingerprint::Dim::Const(stringify!($n))] }
+    };
     (@member $f:ident count ($first:ident, $cap:literal)) => {
         $crate::lcm::fingerprint::Member { name: stringify!($f), lcm_type: "int32_t", dims: &[] }
     };
@@ -506,11 +589,13 @@ macro_rules! lcm_message {
     // ---- lengths
     (@maxlen scalar ($t:ty)) => { <$t as $crate::lcm::codec::Prim>::SIZE };
     (@maxlen array ($n:literal)) => { 8 * $n };
+    (@maxlen ints ($t:ty, $n:literal)) => { <$t as $crate::lcm::codec::Prim>::SIZE * $n };
     (@maxlen count ($first:ident, $cap:literal)) => { 4 };
     (@maxlen var ($c:ident, $cap:literal)) => { 8 * $cap };
     (@maxlen string ($cap:literal)) => { 4 + $cap + 1 };
     (@len $s:ident $f:ident scalar ($t:ty)) => { <$t as $crate::lcm::codec::Prim>::SIZE };
     (@len $s:ident $f:ident array ($n:literal)) => { 8 * $n };
+    (@len $s:ident $f:ident ints ($t:ty, $n:literal)) => { <$t as $crate::lcm::codec::Prim>::SIZE * $n };
     (@len $s:ident $f:ident count ($first:ident, $cap:literal)) => { 4 };
     (@len $s:ident $f:ident var ($c:ident, $cap:literal)) => { 8 * $s.$f.len() };
     (@len $s:ident $f:ident string ($cap:literal)) => { 4 + $s.$f.len() + 1 };
@@ -521,6 +606,9 @@ macro_rules! lcm_message {
     };
     (@enc $w:ident $s:ident $f:ident array ($n:literal)) => {
         $w.doubles(stringify!($f), &$s.$f[..])?
+    };
+    (@enc $w:ident $s:ident $f:ident ints ($t:ty, $n:literal)) => {
+        $w.ints::<$t>(stringify!($f), &$s.$f[..])?
     };
     (@enc $w:ident $s:ident $f:ident count ($first:ident, $cap:literal)) => {
         let $f = $s.$first.len();
@@ -548,6 +636,9 @@ macro_rules! lcm_message {
     (@dec $r:ident $o:ident $f:ident array ($n:literal)) => {
         $r.doubles(stringify!($f), &mut $o.$f[..])?
     };
+    (@dec $r:ident $o:ident $f:ident ints ($t:ty, $n:literal)) => {
+        $r.ints::<$t>(stringify!($f), &mut $o.$f[..])?
+    };
     (@dec $r:ident $o:ident $f:ident count ($first:ident, $cap:literal)) => {
         let $f = $r.count(stringify!($f), $cap)?;
     };
@@ -564,6 +655,9 @@ macro_rules! lcm_message {
     };
     (@visit $v:ident $s:ident $f:ident array ($n:literal)) => {
         $v.field(stringify!($f), $crate::lcm::FieldValue::Floats(&$s.$f[..]))
+    };
+    (@visit $v:ident $s:ident $f:ident ints ($t:ty, $n:literal)) => {
+        $v.field(stringify!($f), $crate::lcm::FieldValue::Ints(<$t as $crate::lcm::codec::IntPrim>::slice(&$s.$f[..])))
     };
     (@visit $v:ident $s:ident $f:ident count ($first:ident, $cap:literal)) => {
         $v.field(stringify!($f), $crate::lcm::FieldValue::Int($s.$first.len() as i64))
@@ -582,6 +676,11 @@ macro_rules! lcm_message {
     (@src $src:ident $o:ident $f:ident array ($n:literal)) => {
         for x in $o.$f.iter_mut() {
             *x = $src.float(stringify!($f));
+        }
+    };
+    (@src $src:ident $o:ident $f:ident ints ($t:ty, $n:literal)) => {
+        for x in $o.$f.iter_mut() {
+            *x = <$t as $crate::lcm::codec::Prim>::from_source($src, stringify!($f));
         }
     };
     (@src $src:ident $o:ident $f:ident count ($first:ident, $cap:literal)) => {

@@ -66,6 +66,19 @@ pub struct WholebodyStatus {
     pub fault_flags: i32,
     /// Limit-hit bit mask (`LIMIT_*`).
     pub limit_flags: i32,
+    // Appended in issue 7: the members above keep their offsets.
+    /// CAN bus load: fraction 0..1 of the bit rate used by the frames sent
+    /// and received over the last second (worst-case stuffed lengths).
+    pub can_bus_load: f64,
+    /// CAN error frames since the start (bus-off included).
+    pub can_error_frames: i32,
+    /// Received frames with a known identifier but a wrong length or
+    /// content, counted and dropped, since the start.
+    pub can_rx_malformed: i32,
+    /// Age of each drive's last heartbeat (ms), FL, FR, RL, RR; -1: never seen.
+    pub heartbeat_age_ms: [i32; 4],
+    /// CiA 402 state of each drive (`DRIVE_*`), FL, FR, RL, RR.
+    pub drive_state: [i8; 4],
 }
 
 impl WholebodyStatus {
@@ -131,6 +144,24 @@ impl WholebodyStatus {
     pub const LIMIT_BASE_ACCELERATION: i32 = 32;
     /// Wheel speed limit clipped.
     pub const LIMIT_WHEEL_SPEED: i32 = 64;
+    /// No statusword yet, or no base.
+    pub const DRIVE_UNKNOWN: i8 = -1;
+    /// CiA 402 "not ready to switch on".
+    pub const DRIVE_NOT_READY_TO_SWITCH_ON: i8 = 0;
+    /// CiA 402 "switch on disabled".
+    pub const DRIVE_SWITCH_ON_DISABLED: i8 = 1;
+    /// CiA 402 "ready to switch on".
+    pub const DRIVE_READY_TO_SWITCH_ON: i8 = 2;
+    /// CiA 402 "switched on".
+    pub const DRIVE_SWITCHED_ON: i8 = 3;
+    /// CiA 402 "operation enabled".
+    pub const DRIVE_OPERATION_ENABLED: i8 = 4;
+    /// CiA 402 "quick stop active".
+    pub const DRIVE_QUICK_STOP_ACTIVE: i8 = 5;
+    /// CiA 402 "fault reaction active".
+    pub const DRIVE_FAULT_REACTION_ACTIVE: i8 = 6;
+    /// CiA 402 "fault".
+    pub const DRIVE_FAULT: i8 = 7;
 }
 
 lcm_message! {
@@ -163,6 +194,11 @@ lcm_message! {
     run_state: scalar(i8),
     fault_flags: scalar(i32),
     limit_flags: scalar(i32),
+    can_bus_load: scalar(f64),
+    can_error_frames: scalar(i32),
+    can_rx_malformed: scalar(i32),
+    heartbeat_age_ms: ints(i32, 4),
+    drive_state: ints(i8, 4),
 }
 
 /// `moca.mode_command`: switch the motion mode (`MOCA_MODE`).

@@ -35,7 +35,7 @@ pub mod drake;
 pub mod fingerprint;
 pub mod moca;
 
-pub use codec::{FieldSource, FieldValue, FieldVisitor, LcmMessage};
+pub use codec::{FieldSource, FieldValue, FieldVisitor, IntSlice, LcmMessage};
 pub use drake::{F64Array, PandaCommand, PandaStatus, PandaStatusView, MAX_JOINTS};
 pub use moca::{
     EeTargetCommand, Event, GripperCommand, ModeCommand, ResumeCommand, SimGroundTruth,

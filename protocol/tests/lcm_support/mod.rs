@@ -135,6 +135,7 @@ impl FieldVisitor for Json {
             FieldValue::Bool(b) => serde_json::Value::from(b),
             FieldValue::Str(s) => serde_json::Value::from(s),
             FieldValue::Floats(xs) => xs.iter().map(|x| f64_json(*x)).collect(),
+            FieldValue::Ints(xs) => xs.iter().map(serde_json::Value::from).collect(),
         };
         self.0.insert(name.to_string(), v);
     }
