@@ -123,6 +123,11 @@ try:
 
     # the wheel moved the simulated base: FL alone at +1 rad/s gives vx = r/4 = 0.03 m/s
     # forward and a clockwise yaw rate (mecanum forward kinematics)
+    # ground truth at 100 Hz: at least 100 messages (1 s of sim time; the release build reaches
+    # this point sooner than that)
+    end = time.time() + 20
+    while len(truth()) <= 100 and time.time() < end:
+        time.sleep(0.1)
     assert base0 is not None and len(truth()) > 100, "no ground truth on LCM"
     end = time.time() + 20
     while truth()[-1][1] - base0[1] < 0.012 and time.time() < end:

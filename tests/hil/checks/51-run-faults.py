@@ -39,7 +39,10 @@ PORT = 7752
 URL = hil.lcm_url(PORT)
 # The stated time: the status timeout (STATUS_TIMEOUT_MS here) + one 10 ms base cycle;
 # user-mode-linux adds stalls of tens of ms (vcan-in-uml.md), so the check allows LIMIT_MS more.
-LIMIT_MS = float(os.environ.get("HIL_STOP_LIMIT_MS", "150"))
+# Slack for the machine: 150 ms natively; inside user-mode-linux on a loaded 2-core host single
+# stalls of 190 ms were measured on the trace (status loss stopped at 1189 ms for a 1000 ms
+# watchdog; moca's own summary showed ticks of up to 675 ms), so 300 ms there.
+LIMIT_MS = float(os.environ.get("HIL_STOP_LIMIT_MS", "300" if hil.IN_UML else "150"))
 STATUS_TIMEOUT_MS = 1000
 HB_CONSUMER_MS = 2000
 # The bridge times its watchdogs by the arm's clock (robot_utime, as libfranka

@@ -62,7 +62,10 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import hil  # noqa: E402
 
 URL = hil.lcm_url(7753)
-LIMIT_MS = float(os.environ.get("HIL_STOP_LIMIT_MS", "150"))
+# Slack for the machine: 150 ms natively; inside user-mode-linux on a loaded 2-core host single
+# stalls of 190 ms were measured on the trace (status loss stopped at 1189 ms for a 1000 ms
+# watchdog; moca's own summary showed ticks of up to 675 ms), so 300 ms there.
+LIMIT_MS = float(os.environ.get("HIL_STOP_LIMIT_MS", "300" if hil.IN_UML else "150"))
 STOP_LIMIT_MS = 10 + LIMIT_MS
 STATUS_TIMEOUT_MS = 1000
 HB_CONSUMER_MS = 2000
