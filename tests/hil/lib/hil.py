@@ -6,7 +6,10 @@ A check imports it through its own directory, so it works from any working direc
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "lib"))
     import hil
 
-What is here (every name is used by at least one check):
+What is here (every name is used by at least one check). For 50-run-door.py: ``find`` ->
+``need_bins``, the config rewriting -> ``moca_sim_config(tmp, URL, hb_consumer_ms=2000)``, its
+candump -> ``Candump``, the door angle -> ``truth_decode(data)["door_angle"]``, the sim and moca
+processes -> ``Proc`` (or ``RunSession`` with ``moca_args=["--exit-after-mission"]``).
 
 - Paths and wires: ``REPO`` (``$HIL_REPO`` or the checkout this file is in), ``IFACE``
   (``$HIL_IFACE``, default vcan0), ``IN_UML`` (``$HIL_RUNNER == "uml"``), ``lcm_url(port)``
@@ -22,10 +25,12 @@ What is here (every name is used by at least one check):
   added at the end of a type changes its fingerprint, and the generated class follows.
 - ``LcmRecorder(url, channels)``: a thread that keeps ``(wall time, bytes)`` per channel
   (``rec[channel]``); ``publish(channel, bytes)``; ``close()``; ``save(path)`` (pickle).
-- CAN trace: ``Candump(path)`` starts ``candump -L IFACE`` into a file, ``.frames()`` parses it
+- CAN trace: ``Candump(path)`` starts ``candump -L IFACE`` (line-buffered) into a file,
+  ``.frames()`` parses it
   (``parse_candump(path)`` -> ``[(t, can_id, data)]``, t in seconds of the kernel's wall clock,
   the same clock as ``time.time()``), ``.stop()``. ``rpdo1(frames, node, after)`` ->
-  ``[(t, controlword, target)]``; ``first_quick_stop(frames, node, after)`` -> ``(t, target)``.
+  ``[(t, controlword, target)]``; ``is_quick_stop(cw)``; ``first_quick_stop(frames, node, after)``
+  -> ``(t, target)``.
 - ``Proc(args, log_path)``: a child process with its output in a file (``.text()``,
   ``.wait_for(regex, timeout)``, ``.end()``: SIGCONT + SIGTERM, then SIGKILL after 20 s).
 - ``RunSession(name, tmp, cfg, url, ...)``: candump + ``moca-sim --clock lockstep`` + ``moca run``
@@ -33,13 +38,17 @@ What is here (every name is used by at least one check):
 - ``start_lcm_logger(url, log)``: lcm-logger recording ``MOCA_.*``, started and proven to record.
 - ``truth_decode(data)``: moca.sim_ground_truth by hand (offsets of the .lcm file; no lcm-gen
   needed) -> dict.
-- ``Checker``: ``ok = c.check(cond, what)`` prints ``ok:``/``FAIL:`` lines, ``c.xfail(case)`` tells
-  whether tests/hil/known-failures lists ``CHECK:CASE`` (a case that fails today for a recorded
-  reason: reported as XFAIL, not as a failure), ``c.finish(name)`` exits 1 on failures.
+- ``Checker("checks/NN-name.py")``: ``ok = c.check(cond, what, case=None)`` prints an ``ok:`` or
+  ``FAIL:`` line; with ``case="PART"`` listed in tests/hil/known-failures as
+  ``checks/NN-name.py:PART<TAB>reason`` a failure prints ``XFAIL:`` with the reason and does not
+  fail the check (a listed part that passes prints ``XPASS:``); ``c.finish(summary)`` exits 1 if
+  anything failed, else prints ``PASS: summary``.
 - ``FRANKA_TAU_MAX`` / ``FRANKA_TAU_RATE_MAX`` (protocols.md), ``torque_violations(cmds, breaks,
   dt_ms)`` (limits and the rate limit on a sequence of torque commands) and
   ``torque_check(rec, after, breaks)`` (the same on what an LcmRecorder of PANDA_COMMAND +
-  PANDA_STATUS saw, with the arm time between the statuses each command answered).
+  PANDA_STATUS saw, with the arm time between the statuses each command answered, from
+  ``arm_steps_ms``), ``check_torques(checker, rec, case, after, breaks)`` (the three checks a
+  fault case makes of them: limits, rate, the first command after a resume).
 """
 import math
 import os
