@@ -323,7 +323,9 @@ pub struct AdmittanceSection {
     pub m_v: [f64; 3],
     /// D_v: kg/s, kg/s, kg m^2/s.
     pub d_v: [f64; 3],
-    /// Gain on the external wrench estimated from the arm (0 disables it).
+    /// Gain on the external wrench estimated from the arm's external torques, fed to the base
+    /// admittance as tau_v_ext (eq. 2). Default 1.0, as `ControllerConfig`'s: the paper's
+    /// whole-body behaviour (the base yields to a wrench on the hand); 0 decouples the base.
     pub external_wrench_gain: f64,
     /// Damping of the pseudo-inverse that estimates that wrench from tau_ext.
     pub external_wrench_damping: f64,
@@ -334,7 +336,7 @@ impl Default for AdmittanceSection {
         AdmittanceSection {
             m_v: [40.0, 40.0, 8.0],
             d_v: [128.0, 128.0, 25.6],
-            external_wrench_gain: 0.0,
+            external_wrench_gain: 1.0,
             external_wrench_damping: 1e-2,
         }
     }
@@ -1268,6 +1270,23 @@ impl Config {
                 }
             }
         }
+        if !cfg!(feature = "gpio") {
+            // A robot configured with an e-stop never runs without it: a build that cannot
+            // read GPIO refuses the configuration instead of ignoring the lines.
+            for (name, l) in [
+                ("estop", &self.safety.estop),
+                ("enable", &self.safety.enable),
+            ] {
+                if l.is_some() {
+                    e.push(
+                        format!("safety.{name}"),
+                        "is configured, but this moca was built without the `gpio` feature and \
+                         cannot read or drive GPIO lines: rebuild with `--features gpio` (the \
+                         default), or remove the line on a machine without one (sim, bench)",
+                    );
+                }
+            }
+        }
         if let (Some(a), Some(b)) = (&self.safety.estop, &self.safety.enable) {
             if a.chip == b.chip && a.line == b.line {
                 e.push(
@@ -1713,8 +1732,6 @@ mod tests {
         let cc = c.controller_config(ModeName::Mlm);
         let want = controller::controller::ControllerConfig {
             initial_mode: controller::modes::Mode::Mlm,
-            // The paper's bridge default feeds no external wrench to the base.
-            external_wrench_gain: 0.0,
             base_limits: cc.base_limits,
             ..Default::default()
         };
@@ -1750,5 +1767,44 @@ mod tests {
     fn line_col_counts_from_one() {
         assert_eq!(line_col("ab\ncd", 0), (1, 1));
         assert_eq!(line_col("ab\ncd", 4), (2, 2));
+    }
+
+    /// The file's default for the external wrench gain is the controller's (the paper's
+    /// behaviour: tau_v_ext of eq. 2 drives the base), so a file that leaves it out behaves as
+    /// the controller documents.
+    #[test]
+    fn external_wrench_gain_default_is_the_controllers() {
+        let want = controller::controller::ControllerConfig::default().external_wrench_gain;
+        assert_eq!(AdmittanceSection::default().external_wrench_gain, want);
+        let c = parse("[base_admittance]\nm_v = [40.0, 40.0, 8.0]\n").unwrap();
+        assert_eq!(c.base_admittance.external_wrench_gain, want);
+        assert_eq!(
+            c.controller_config(ModeName::Clm).external_wrench_gain,
+            want
+        );
+        assert_eq!(want, 1.0);
+    }
+
+    /// A configured e-stop is accepted only by a build that can read it (the `gpio` feature,
+    /// on by default); without the feature the file is refused with the field, line and why.
+    /// `cargo test -p bridge --lib --no-default-features config::` runs the refusing side.
+    #[test]
+    fn safety_lines_need_the_gpio_feature() {
+        let r =
+            parse("[safety]\nestop = { chip = \"/dev/gpiochip0\", line = 17, active = \"low\" }\n");
+        if cfg!(feature = "gpio") {
+            assert!(r.is_ok(), "{r:?}");
+        } else {
+            let err = r.unwrap_err();
+            let fe = &err.field_errors()[0];
+            assert_eq!(fe.path, "safety.estop");
+            assert!(
+                fe.reason.contains("without the `gpio` feature"),
+                "{}",
+                fe.reason
+            );
+            assert_eq!(fe.line_col.map(|l| l.0), Some(2));
+            assert!(err.to_string().starts_with("test.toml:2:"), "{err}");
+        }
     }
 }

@@ -359,6 +359,11 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         &self.safety
     }
 
+    /// Take the e-stop input and the enable output back (the tests check their mocks).
+    pub fn into_pins(self) -> (E, O) {
+        self.safety.release()
+    }
+
     /// The base pose estimate (x, y, yaw).
     pub fn base_pose(&self) -> [f64; 3] {
         [
@@ -430,10 +435,8 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         }
         if a.robot_mode != ROBOT_MODE_IDLE && a.robot_mode != ROBOT_MODE_MOVE {
             self.safety.report(
-                FaultKind::OutOfRange {
-                    what: "arm robot_mode (1 idle and 2 move accept torque; 4 is reflex)",
-                    value: a.robot_mode as f64,
-                    limit: ROBOT_MODE_MOVE as f64,
+                FaultKind::ArmMode {
+                    robot_mode: a.robot_mode,
                 },
                 now_us,
             );
@@ -582,6 +585,8 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             period_us: (dt * 1e6) as i32,
             ..WholebodyStatus::default()
         };
+        // No bus in the core: `moca run` fills these in; the demo reports load 0, ages -1.
+        crate::bus_stats::no_bus(&mut tel);
         let arm = self.arm;
         let run = matches!(verdict, Verdict::Run) && arm.is_some();
         if run && !fresh {

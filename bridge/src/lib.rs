@@ -1,4 +1,5 @@
 //! The onboard bridge: configuration, I/O, the control loop, safety.
+pub mod bus_stats;
 pub mod canopen_master;
 pub mod check;
 pub mod command;

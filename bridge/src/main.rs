@@ -83,8 +83,9 @@ enum Command {
         /// Ignore mission.file: hold the start pose and follow live commands only.
         #[arg(long, conflicts_with = "exit_after_mission")]
         no_mission: bool,
-        /// Test benches only (e.g. user-mode-linux, which stalls for tens of ms): the arm
-        /// status watchdog in ms, beyond the configuration's 1-10 ms. Logged as a warning.
+        /// TEST BENCHES ONLY (e.g. user-mode-linux, which stalls for tens of ms): widen the arm
+        /// status watchdog to MS (1-1000) beyond the configuration's production cap of 10 ms.
+        /// Logged as a WARN line naming the value. Never on a robot.
         #[arg(long, value_name = "MS")]
         status_timeout_ms: Option<f64>,
     },

@@ -58,6 +58,31 @@ pub enum FaultKind {
     },
     /// A stop was requested (LCM MOCA_STOP, SIGINT/SIGTERM, the operator).
     StopRequested { by: &'static str },
+    /// The arm's driver is not in a mode that accepts torque commands (libfranka robot mode,
+    /// drake numbering: 1 idle and 2 move do; 4 is a reflex, 5 user stopped, 6 automatic error
+    /// recovery, 3 guiding, 0 other).
+    ArmMode { robot_mode: i8 },
+}
+
+/// A name and a hint for a libfranka robot mode (drake `lcmt_panda_status.robot_mode`).
+fn robot_mode_hint(mode: i8) -> (&'static str, &'static str) {
+    match mode {
+        0 => ("other", "check the arm's state in Franka Desk"),
+        3 => ("guiding", "release the guiding button"),
+        4 => (
+            "reflex",
+            "the arm stopped on a collision or limit: clear the cause, run automatic error recovery",
+        ),
+        5 => (
+            "user stopped",
+            "release the arm's user stop (the external activation device)",
+        ),
+        6 => (
+            "automatic error recovery",
+            "wait for the recovery to end",
+        ),
+        _ => ("unknown", "check the driver and the arm"),
+    }
 }
 
 impl FaultKind {
@@ -76,6 +101,7 @@ impl FaultKind {
             FaultKind::NonFiniteInput { .. } | FaultKind::OutOfRange { .. } => {
                 W::FAULT_ARM_NON_FINITE
             }
+            FaultKind::ArmMode { .. } => W::FAULT_ARM_MODE,
             FaultKind::StopRequested { .. } => 0,
         }
     }
@@ -141,6 +167,13 @@ impl fmt::Display for FaultKind {
                 write!(f, "{what} = {value} is beyond its limit {limit}: input refused")
             }
             FaultKind::StopRequested { by } => write!(f, "stop requested by {by}"),
+            FaultKind::ArmMode { robot_mode } => {
+                let (name, hint) = robot_mode_hint(robot_mode);
+                write!(
+                    f,
+                    "the arm is not in torque mode (robot mode {robot_mode}, {name}): {hint}, then resume"
+                )
+            }
         }
     }
 }
@@ -251,6 +284,101 @@ impl OutputPin for NoPin {
     fn set_high(&mut self) -> Result<(), Self::Error> {
         Ok(())
     }
+}
+
+/// A pin that is configured or not: `Absent` behaves as [`NoPin`] (the e-stop never pressed,
+/// enabling drives nothing), `Present` is the real pin. `moca run` builds its supervisor on
+/// these, so one loop type serves a robot with GPIO and a bench without.
+#[derive(Debug)]
+pub enum MaybePin<P> {
+    /// Not configured.
+    Absent,
+    /// The configured pin.
+    Present(P),
+}
+
+impl<P> MaybePin<P> {
+    /// A pin is configured.
+    pub fn is_present(&self) -> bool {
+        matches!(self, MaybePin::Present(_))
+    }
+    /// The pin, if configured.
+    pub fn into_inner(self) -> Option<P> {
+        match self {
+            MaybePin::Absent => None,
+            MaybePin::Present(p) => Some(p),
+        }
+    }
+}
+
+impl<P: embedded_hal::digital::ErrorType> embedded_hal::digital::ErrorType for MaybePin<P> {
+    type Error = P::Error;
+}
+
+impl<P: InputPin> InputPin for MaybePin<P> {
+    fn is_high(&mut self) -> Result<bool, Self::Error> {
+        match self {
+            MaybePin::Absent => Ok(true),
+            MaybePin::Present(p) => p.is_high(),
+        }
+    }
+    fn is_low(&mut self) -> Result<bool, Self::Error> {
+        match self {
+            MaybePin::Absent => Ok(false),
+            MaybePin::Present(p) => p.is_low(),
+        }
+    }
+}
+
+impl<P: OutputPin> OutputPin for MaybePin<P> {
+    fn set_low(&mut self) -> Result<(), Self::Error> {
+        match self {
+            MaybePin::Absent => Ok(()),
+            MaybePin::Present(p) => p.set_low(),
+        }
+    }
+    fn set_high(&mut self) -> Result<(), Self::Error> {
+        match self {
+            MaybePin::Absent => Ok(()),
+            MaybePin::Present(p) => p.set_high(),
+        }
+    }
+}
+
+/// Why the configured e-stop or enable pin could not be had.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{field}: {reason}")]
+pub struct PinError {
+    /// `safety.estop` or `safety.enable`.
+    pub field: &'static str,
+    /// What went wrong, for a person.
+    pub reason: String,
+}
+
+/// The e-stop input and enable output `[safety]` configures, opened with `open_estop` and
+/// `open_enable` (the Linux GPIO backend in `moca run`, mocks in the tests); `Absent` for a
+/// line that is not configured. A configured line that cannot be opened is an error: a robot
+/// configured with an e-stop never runs without it.
+pub fn safety_pins<E, O, R: core::fmt::Display>(
+    cfg: &crate::config::SafetySection,
+    open_estop: impl FnOnce(&crate::config::GpioLine) -> Result<E, R>,
+    open_enable: impl FnOnce(&crate::config::GpioLine) -> Result<O, R>,
+) -> Result<(MaybePin<E>, MaybePin<O>), PinError> {
+    let estop = match &cfg.estop {
+        None => MaybePin::Absent,
+        Some(l) => MaybePin::Present(open_estop(l).map_err(|e| PinError {
+            field: "safety.estop",
+            reason: e.to_string(),
+        })?),
+    };
+    let enable = match &cfg.enable {
+        None => MaybePin::Absent,
+        Some(l) => MaybePin::Present(open_enable(l).map_err(|e| PinError {
+            field: "safety.enable",
+            reason: e.to_string(),
+        })?),
+    };
+    Ok((estop, enable))
 }
 
 /// The safety supervisor. `E` is the emergency-stop input, `O` the enable
@@ -627,6 +755,7 @@ mod tests {
                 limit: 2.175,
             },
             FaultKind::StopRequested { by: "SIGTERM" },
+            FaultKind::ArmMode { robot_mode: 4 },
         ];
         for k in kinds {
             let mut s = sup();
@@ -728,5 +857,63 @@ mod tests {
         let (mut e, mut o) = s.release();
         e.done();
         o.done();
+    }
+
+    #[test]
+    fn arm_mode_is_its_own_fault_with_an_actionable_reason() {
+        let k = FaultKind::ArmMode { robot_mode: 4 };
+        assert_eq!(
+            k.code(),
+            protocol::lcm::moca::WholebodyStatus::FAULT_ARM_MODE
+        );
+        let text = k.to_string();
+        assert!(text.contains("robot mode 4, reflex"), "{text}");
+        assert!(text.contains("error recovery"), "{text}");
+        let u = FaultKind::ArmMode { robot_mode: 5 }.to_string();
+        assert!(u.contains("user stop"), "{u}");
+    }
+
+    #[test]
+    fn maybe_pins_open_what_is_configured_and_name_the_field_that_fails() {
+        use crate::config::{GpioLine, Level, SafetySection};
+        let line = |n| GpioLine {
+            chip: "/dev/gpiochip7".into(),
+            line: n,
+            active: Level::Low,
+        };
+        // Nothing configured: nothing opened, both absent (behave as NoPin).
+        let (e, o) = safety_pins::<NoPin, NoPin, String>(
+            &SafetySection::default(),
+            |_| panic!("opened an unconfigured e-stop"),
+            |_| panic!("opened an unconfigured enable"),
+        )
+        .unwrap();
+        assert!(!e.is_present() && !o.is_present());
+        let mut e = e;
+        assert_eq!(e.is_high(), Ok(true));
+        // Both configured: each opener gets its own line.
+        let cfg = SafetySection {
+            estop: Some(line(3)),
+            enable: Some(line(4)),
+        };
+        let (e, o) = safety_pins(
+            &cfg,
+            |l| Ok::<_, String>(l.line),
+            |l| Ok::<_, String>(l.line + 100),
+        )
+        .unwrap();
+        assert_eq!((e.into_inner(), o.into_inner()), (Some(3), Some(104)));
+        // An opener that fails: the error names the field.
+        let err = safety_pins::<u32, u32, String>(
+            &cfg,
+            |_| Ok(0),
+            |l| Err(format!("{}: no such device", l.chip.display())),
+        )
+        .unwrap_err();
+        assert_eq!(err.field, "safety.enable");
+        assert_eq!(
+            err.to_string(),
+            "safety.enable: /dev/gpiochip7: no such device"
+        );
     }
 }

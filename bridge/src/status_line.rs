@@ -1,6 +1,6 @@
 //! How `moca run` reports itself: when stderr is a terminal, a one-line live status (stage, mode,
 //! phase, loop rate, late commands, refused statuses, faults, limit hits, CAN errors, drive
-//! heartbeat age) redrawn about 5 times a second under the log lines; otherwise (systemd's
+//! heartbeat age, measured bus load) redrawn about 5 times a second under the log lines; otherwise (systemd's
 //! journal, a pipe, a file) plain structured `tracing` lines without colours.
 
 use std::io::{IsTerminal, Write};
@@ -85,6 +85,8 @@ pub struct Snapshot {
     pub limit_hits: u64,
     pub can_errors: u64,
     pub heartbeat_age_us: i64,
+    /// Measured CAN bus load, per mille.
+    pub bus_load_permille: u64,
 }
 
 /// Render one status line (no newline).
@@ -111,7 +113,12 @@ pub fn render(s: &Snapshot, last_fault: &str) -> String {
         s.can_errors,
     );
     if s.heartbeat_age_us >= 0 {
-        line.push_str(&format!(" | hb {} ms", s.heartbeat_age_us / 1000));
+        // A base is attached: its heartbeat age and the measured bus load.
+        line.push_str(&format!(
+            " | hb {} ms | bus {:.1} %",
+            s.heartbeat_age_us / 1000,
+            s.bus_load_permille as f64 / 10.0
+        ));
     }
     if !last_fault.is_empty() {
         line.push_str(" | ");
@@ -172,6 +179,7 @@ impl StatusLine {
             limit_hits: shared.limit_hits.load(Ordering::Relaxed),
             can_errors: shared.can_errors.load(Ordering::Relaxed),
             heartbeat_age_us: shared.heartbeat_age_us.load(Ordering::Relaxed),
+            bus_load_permille: shared.bus_load_permille.load(Ordering::Relaxed),
         }
     }
 
@@ -234,6 +242,7 @@ mod tests {
         shared.commands_sent.store(1000, Ordering::Relaxed);
         shared.faults.store(1, Ordering::Relaxed);
         shared.heartbeat_age_us.store(12_000, Ordering::Relaxed);
+        shared.bus_load_permille.store(123, Ordering::Relaxed);
         let mut l = StatusLine::new();
         let _ = l.snapshot(&shared);
         std::thread::sleep(std::time::Duration::from_millis(50));
@@ -249,6 +258,7 @@ mod tests {
             "late 3/1000",
             "faults 1",
             "hb 12 ms",
+            "bus 12.3 %",
             "no arm status",
         ] {
             assert!(text.contains(want), "{want:?} not in {text:?}");

@@ -209,6 +209,11 @@ fn a_reflex_is_a_fault() {
         robot_utime: 1000,
     });
     let out = r.core.tick(&r.input, 1000);
-    assert!(matches!(fault_of(&out), Some(FaultKind::OutOfRange { .. })));
+    // Its own fault kind and status bit (FAULT_ARM_MODE), with what to do about it.
+    let f = fault_of(&out);
+    assert_eq!(f, Some(FaultKind::ArmMode { robot_mode: 4 }));
+    let text = f.unwrap().to_string();
+    assert!(text.contains("not in torque mode") && text.contains("reflex"), "{text}");
+    assert_eq!(out.telemetry.fault_flags, W::FAULT_ARM_MODE);
     assert!(!out.arm_active);
 }

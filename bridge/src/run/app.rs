@@ -17,7 +17,7 @@ use crate::canopen_master::CanopenMaster;
 use crate::config::{Config, LogLevel, ModeName};
 use crate::core::Core;
 use crate::mission::Mission;
-use crate::safety::NoPin;
+use crate::safety::{safety_pins, MaybePin, PinError};
 use crate::signals::StopSignals;
 use crate::status_line::{init_tracing, StatusLine};
 use crate::telemetry::{channel, spawn_publisher};
@@ -71,19 +71,78 @@ pub fn run(args: &RunArgs) -> u8 {
     }
 }
 
+/// The e-stop pin type of this build (a Linux GPIO line with the `gpio` feature).
+#[cfg(feature = "gpio")]
+pub type GpioPin = linux_embedded_hal::CdevPin;
+/// Without the `gpio` feature there is no GPIO pin (a configured line is refused).
+#[cfg(not(feature = "gpio"))]
+pub type GpioPin = crate::safety::NoPin;
+
+/// The e-stop input and enable output of `cfg.safety`, as `moca run` opens them: Linux GPIO
+/// lines (`gpio` feature), `Absent` where none is configured. Without the feature a configured
+/// line is an error (the configuration's validation refuses it first).
+pub fn open_safety_pins(cfg: &Config) -> Result<(MaybePin<GpioPin>, MaybePin<GpioPin>), PinError> {
+    #[cfg(feature = "gpio")]
+    {
+        safety_pins(
+            &cfg.safety,
+            crate::gpio::open_estop,
+            crate::gpio::open_enable,
+        )
+    }
+    #[cfg(not(feature = "gpio"))]
+    {
+        let no = |_: &crate::config::GpioLine| {
+            Err::<GpioPin, _>("this moca was built without the `gpio` feature")
+        };
+        safety_pins(&cfg.safety, no, no)
+    }
+}
+
+fn log_safety_pins(cfg: &Config, estop: bool, enable: bool) {
+    let line = |l: &Option<crate::config::GpioLine>| match l {
+        Some(l) => format!("{} line {} active {:?}", l.chip.display(), l.line, l.active),
+        None => "none".to_string(),
+    };
+    if estop {
+        tracing::info!("emergency stop: {}", line(&cfg.safety.estop));
+    } else {
+        tracing::warn!(
+            "no emergency-stop input configured (safety.estop): only MOCA_STOP and signals stop \
+             the robot"
+        );
+    }
+    if enable {
+        tracing::info!("enable output: {}", line(&cfg.safety.enable));
+    }
+}
+
+/// Apply `--status-timeout-ms`: a test-only widening of `watchdog.status_timeout_ms` beyond the
+/// configuration's production cap of 10 ms, up to [`MAX_STATUS_TIMEOUT_MS`] (user-mode-linux
+/// stalls for tens of ms). Returns the WARN line `moca run` logs, naming the value, or an error
+/// for a value out of range.
+pub fn widen_status_timeout(cfg: &mut Config, ms: Option<f64>) -> Result<Option<String>, String> {
+    let Some(t) = ms else {
+        return Ok(None);
+    };
+    if !(t.is_finite() && (1.0..=MAX_STATUS_TIMEOUT_MS).contains(&t)) {
+        return Err(format!(
+            "--status-timeout-ms {t} must be in [1, {MAX_STATUS_TIMEOUT_MS}] ms"
+        ));
+    }
+    let warning = format!(
+        "--status-timeout-ms {t}: the arm status watchdog is {t} ms instead of the \
+         configuration's {} ms (a test-only widening for benches that stall, never on a robot)",
+        cfg.watchdog.status_timeout_ms
+    );
+    cfg.watchdog.status_timeout_ms = t;
+    Ok(Some(warning))
+}
+
 fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
     let mut cfg = cfg.clone();
-    if let Some(t) = args.status_timeout_ms {
-        if !(t.is_finite() && (1.0..=MAX_STATUS_TIMEOUT_MS).contains(&t)) {
-            return Err(format!(
-                "--status-timeout-ms {t} must be in [1, {MAX_STATUS_TIMEOUT_MS}] ms"
-            ));
-        }
-        tracing::warn!(
-            "--status-timeout-ms {t}: the arm status watchdog is {t} ms instead of the              configuration's {} ms (for test benches only, never on a robot)",
-            cfg.watchdog.status_timeout_ms
-        );
-        cfg.watchdog.status_timeout_ms = t;
+    if let Some(warning) = widen_status_timeout(&mut cfg, args.status_timeout_ms)? {
+        tracing::warn!("{warning}");
     }
     let cfg = &cfg;
     let model = cfg.load_model().map_err(|e| format!("model: {e}"))?;
@@ -102,14 +161,12 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
         .unwrap_or(ModeName::Clm);
     let mut ccfg = crate::core::controller_config(cfg, &model);
     ccfg.initial_mode = initial.into();
-    // The e-stop and enable pins: GPIO when configured and built with the feature.
-    if cfg.safety.estop.is_some() || cfg.safety.enable.is_some() {
-        tracing::warn!(
-            "safety.estop / safety.enable are configured but this build drives no GPIO \
-             (build with --features gpio); running without the emergency-stop input"
-        );
-    }
-    let core = Core::new(cfg, model, ccfg, mission, NoPin, NoPin, [0.0; 3])
+    // The e-stop input and the enable output: a configured line that cannot be opened (or a
+    // build without GPIO) refuses to run, never runs without it.
+    let (estop, enable) =
+        open_safety_pins(cfg).map_err(|e| format!("{}: {e}", args.config.display()))?;
+    log_safety_pins(cfg, estop.is_present(), enable.is_present());
+    let core = Core::new(cfg, model, ccfg, mission, estop, enable, [0.0; 3])
         .map_err(|e| format!("core: {e}"))?;
     let opts = RunOptions {
         exit_after_mission: args.exit_after_mission,
@@ -174,6 +231,7 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
         cfg.base.node_ids.as_array(),
         opts,
     )
+    .with_can_bitrate(cfg.can.bitrate)
     .with_telemetry(tel_tx)
     .with_events(ev_tx)
     .with_signals(signals)
@@ -222,6 +280,10 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
         status_stale = counters.status_stale,
         commands_refused = counters.commands_refused,
         can_errors = st.can_errors,
+        can_error_frames = st.can_error_frames,
+        can_frames_sent = st.can_frames_sent,
+        can_frames_received = st.can_frames_received,
+        can_unknown_frames = lp.shared().unknown_frames.load(Ordering::Relaxed),
         events_dropped = st.events_dropped,
         "moca run: summary"
     );
@@ -234,4 +296,29 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
         tracing::error!("moca run: exit {}: {}", exit.code, exit.reason);
     }
     Ok(exit.code)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn status_timeout_widening_is_test_only_and_warned() {
+        let mut c = Config::default();
+        assert_eq!(widen_status_timeout(&mut c, None), Ok(None));
+        assert_eq!(c.watchdog.status_timeout_ms, 10.0);
+        let w = widen_status_timeout(&mut c, Some(1000.0)).unwrap().unwrap();
+        assert!(
+            w.contains("--status-timeout-ms 1000") && w.contains("never on a robot"),
+            "{w}"
+        );
+        assert_eq!(c.watchdog.status_timeout_ms, 1000.0);
+        for bad in [0.5, 1000.5, f64::NAN] {
+            assert!(widen_status_timeout(&mut c, Some(bad)).is_err(), "{bad}");
+        }
+        // The file keeps its production cap: 1000 ms there is refused.
+        let dir = std::path::Path::new("/cfg");
+        let r = Config::from_toml_str("[watchdog]\nstatus_timeout_ms = 1000\n", dir, dir);
+        assert!(r.is_err());
+    }
 }

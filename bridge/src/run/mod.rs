@@ -36,6 +36,7 @@ use std::time::Duration;
 use embedded_hal::digital::{InputPin, OutputPin};
 use protocol::lcm::moca::{Event, WholebodyStatus, REASON_CAPACITY};
 
+use crate::bus_stats::{drive_state_code, heartbeat_age_ms, BusLoadMeter};
 use crate::canopen_master::{CanopenMaster, MasterEvent, MasterOut, Request};
 use crate::core::{Core, CoreEvent, DriveHealth, TickInput, N_DRIVES};
 use crate::safety::FaultKind;
@@ -169,6 +170,8 @@ pub struct LoopShared {
     pub unknown_frames: AtomicU64,
     /// Largest drive heartbeat age, µs (-1: no base).
     pub heartbeat_age_us: AtomicI64,
+    /// Measured CAN bus load over the last second, per mille (0: no base).
+    pub bus_load_permille: AtomicU64,
 }
 
 /// Latency histogram, 10 µs bins up to 10 ms (allocation-free).
@@ -235,8 +238,16 @@ pub struct LoopStats {
     pub late: u64,
     /// Status received -> command sent, µs.
     pub latency: Latency,
-    /// CAN error frames seen.
+    /// CAN error frames seen, plus failed reads.
     pub can_errors: u64,
+    /// CAN error frames seen (bus-off included).
+    pub can_error_frames: u64,
+    /// CAN data frames sent.
+    pub can_frames_sent: u64,
+    /// CAN data frames received.
+    pub can_frames_received: u64,
+    /// Worst-case bits of the frames sent and received ([`BusLoadMeter`]'s input).
+    pub can_bits: u64,
     /// CAN frames that could not be sent.
     pub can_send_failed: u64,
     /// Events dropped because the event queue was full.
@@ -269,6 +280,12 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     commands_refused_reported: u64,
     unknown_reported: u64,
     last_beat_us: [u64; N_DRIVES],
+    /// When each drive's last heartbeat arrived (None: never), control clock µs.
+    heartbeat_at_us: [Option<u64>; N_DRIVES],
+    /// The bus load over the last second.
+    bus_load: BusLoadMeter,
+    /// `stats.can_bits` already handed to `bus_load`.
+    bits_metered: u64,
     tpdo2_counts: [u32; N_DRIVES],
     /// Each drive's last position actual value (0x6064, counts): the odometry's reference.
     last_positions: [Option<i32>; N_DRIVES],
@@ -317,6 +334,9 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             commands_refused_reported: 0,
             unknown_reported: 0,
             last_beat_us: [0; N_DRIVES],
+            heartbeat_at_us: [None; N_DRIVES],
+            bus_load: BusLoadMeter::new(1_000_000),
+            bits_metered: 0,
             tpdo2_counts: [0; N_DRIVES],
             last_positions: [None; N_DRIVES],
         }
@@ -330,6 +350,12 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
     /// Send events into this queue.
     pub fn with_events(mut self, q: TelemetryProducer<Event>) -> Self {
         self.events = Some(q);
+        self
+    }
+    /// The base bus runs at `bitrate` bit/s (`can.bitrate`; default 1 Mbit/s): the reference
+    /// of the measured bus load.
+    pub fn with_can_bitrate(mut self, bitrate: u32) -> Self {
+        self.bus_load = BusLoadMeter::new(bitrate);
         self
     }
     /// Publish the status-line figures into `shared` (made before the loop, for other threads).
@@ -668,6 +694,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         // MOCA_STATUS.utime is the bridge's wall clock (µs since the epoch) on every tick, as
         // wholebody_status.lcm says: one clock, monotonic for lcm-logger, lcm-spy, moca plot.
         tel.utime = wall;
+        self.bus_telemetry(&mut tel, now);
         self.publish_shared(&tel, now);
         if let Some(q) = &mut self.telemetry {
             q.push(tel);
@@ -794,11 +821,14 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         for _ in 0..256 {
             match bus.recv() {
                 Ok(Some(BusRx::Frame(f))) => {
+                    self.stats.can_frames_received += 1;
+                    self.stats.can_bits += frame_bits(f.data().len());
                     if f.id & 0x780 == 0x700 {
                         let node = (f.id & 0x7F) as u8;
                         if let Some(i) = self.node_ids.iter().position(|&n| n == node) {
                             beat[i] = true;
                             self.last_beat_us[i] = now;
+                            self.heartbeat_at_us[i] = Some(now);
                         }
                     }
                     let out = m.on_frame(f.id, f.data(), to_duration(now));
@@ -806,6 +836,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 }
                 Ok(Some(BusRx::Error(class))) => {
                     self.stats.can_errors += 1;
+                    self.stats.can_error_frames += 1;
                     if class & io::CAN_ERR_BUSOFF != 0 {
                         self.input.bus_off = true;
                     } else {
@@ -982,6 +1013,25 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         }
     }
 
+    /// The bus members of the status (issue 7): measured load, error frames, malformed frames,
+    /// heartbeat ages and drive states; load 0 and ages -1 without a base.
+    fn bus_telemetry(&mut self, tel: &mut WholebodyStatus, now: u64) {
+        let Some((_, m)) = &self.base else {
+            crate::bus_stats::no_bus(tel);
+            return;
+        };
+        let new_bits = self.stats.can_bits.saturating_sub(self.bits_metered);
+        self.bits_metered = self.stats.can_bits;
+        self.bus_load.bits(now, new_bits);
+        tel.can_bus_load = self.bus_load.load(now);
+        tel.can_error_frames = self.stats.can_error_frames.min(i32::MAX as u64) as i32;
+        tel.can_rx_malformed = m.malformed_frames().min(i32::MAX as u64) as i32;
+        for (i, d) in m.drives().iter().enumerate().take(N_DRIVES) {
+            tel.heartbeat_age_ms[i] = heartbeat_age_ms(self.heartbeat_at_us[i], now);
+            tel.drive_state[i] = drive_state_code(d.state);
+        }
+    }
+
     fn publish_shared(&self, tel: &WholebodyStatus, now: u64) {
         let s = &self.shared;
         s.ticks.store(self.stats.ticks, Ordering::Relaxed);
@@ -1010,6 +1060,10 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         s.limit_hits
             .store(self.core.limit_counts().total(), Ordering::Relaxed);
         s.can_errors.store(self.stats.can_errors, Ordering::Relaxed);
+        s.bus_load_permille.store(
+            (tel.can_bus_load * 1000.0).round().max(0.0) as u64,
+            Ordering::Relaxed,
+        );
         match &self.base {
             Some((_, m)) => {
                 s.unknown_frames
@@ -1039,6 +1093,14 @@ fn send_all<B: BaseBus>(bus: &mut B, frames: MasterOut, stats: &mut LoopStats) {
     for f in &frames {
         if bus.send(f).is_err() {
             stats.can_send_failed += 1;
+        } else {
+            stats.can_frames_sent += 1;
+            stats.can_bits += frame_bits(f.data().len());
         }
     }
+}
+
+/// Worst-case bits of a data frame of `len` bytes on the wire (stuffing included).
+fn frame_bits(len: usize) -> u64 {
+    protocol::can::busload::frame_bits_worst_case(len.min(8) as u8) as u64
 }

@@ -160,6 +160,8 @@ pub struct FakeBus {
     pub record: bool,
     /// Error frames to deliver on the next read.
     pub inject_error: Option<u32>,
+    /// Frames the loop received (the drives' side), while `record`.
+    pub rx_trace: Vec<Traced>,
 }
 
 impl FakeBus {
@@ -181,7 +183,12 @@ impl FakeBus {
             trace: Vec::with_capacity(400_000),
             record: true,
             inject_error: None,
+            rx_trace: Vec::with_capacity(400_000),
         }
+    }
+    /// Deliver `rx` on a coming read (after what is already waiting).
+    pub fn inject(&mut self, rx: BusRx) {
+        self.rx.push_back(rx);
     }
     pub fn drive(&mut self, node: u8) -> &mut Drive {
         self.drives
@@ -213,7 +220,14 @@ impl BaseBus for FakeBus {
                 return Ok(Some(BusRx::Error(c)));
             }
             self.advance();
-            Ok(self.rx.pop_front())
+            let rx = self.rx.pop_front();
+            if let (true, Some(BusRx::Frame(f))) = (self.record, rx) {
+                self.rx_trace.push(Traced {
+                    at_us: self.clock.now_us(),
+                    frame: f,
+                });
+            }
+            Ok(rx)
         })
     }
     fn send(&mut self, frame: &RawFrame) -> Result<(), LinkError> {
@@ -278,6 +292,7 @@ pub fn make_loop(
         nodes,
         opts,
     )
+    .with_can_bitrate(cfg.can.bitrate)
     .with_events(etx)
     .with_telemetry(ttx);
     (lp, erx, trx)
