@@ -7,7 +7,11 @@
 //!   overrun the clock catches up (the next ticks start at once, so sim time keeps pace with the
 //!   wall clock, which the drives' heartbeats and the bridge's watchdogs rely on) as long as it is
 //!   less than `catch_up` behind (default 100 ms); further behind, the schedule restarts from
-//!   now and the missed deadlines are counted as skipped.
+//!   now and the missed deadlines are counted as skipped. Overruns and skipped deadlines are the
+//!   sim's own missed ticks ([`ClockStats::missed_deadlines`]), reported apart from the bridge's
+//!   success rate ([`crate::panda_lcm::AnswerStats`]), so a stall of the sim is not blamed on the
+//!   bridge. `moca-sim` runs this clock's thread under SCHED_FIFO with mlockall where permitted
+//!   ([`crate::rt`]); on a loaded host without them it stalls (up to 131 ms measured).
 //! - Lockstep is not a clock but a waiting rule of the runner ([`crate::runner`]): publish the
 //!   status of tick k, wait for the command that answers it, then step.
 //! - In-process: [`crate::world::World`] as a library, stepped by the caller.
@@ -74,6 +78,15 @@ pub struct ClockStats {
     pub max_lateness: Duration,
     /// Sum of the lateness of all ticks (for the mean).
     pub total_lateness: Duration,
+}
+
+impl ClockStats {
+    /// The sim's own missed ticks: deadlines it did not meet within a period, caught up
+    /// (overruns) or given up (skipped). A stall of the sim shows here, not in the bridge's
+    /// success rate.
+    pub fn missed_deadlines(&self) -> u64 {
+        self.overruns + self.skipped
+    }
 }
 
 /// A periodic wall-clock schedule with absolute deadlines.

@@ -5,6 +5,7 @@ pub mod clock;
 pub mod drive;
 pub mod ground_truth;
 pub mod panda_lcm;
+pub mod rt;
 pub mod runner;
 pub mod scenario;
 pub mod world;

@@ -3,6 +3,7 @@
 //!
 //! ```text
 //! moca-sim --can vcan0 --lcm 'udpm://239.255.76.67:7667?ttl=0' [--scenario FILE] --clock realtime|lockstep [--no-base]
+//!          [--rt-priority N] [--no-mlockall]
 //! ```
 //! Exit status: 0 after a clean stop (SIGINT, SIGTERM, `--duration`), 2 for bad arguments, a bad
 //! scenario, a missing CAN interface or LCM, 1 for a failure while running.
@@ -61,6 +62,14 @@ struct Args {
     /// Lockstep: longest wait for one command before the tick runs as missed (ms).
     #[arg(long, default_value_t = 500, value_name = "MS")]
     lockstep_timeout_ms: u64,
+    /// SCHED_FIFO priority of the sim's loop (as `chrt -f N`), applied where permitted and
+    /// reported where not; 0: keep the default policy. Default: 80 with `--clock realtime`,
+    /// 0 in lockstep (which waits for the bridge and needs no deadlines).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=99))]
+    rt_priority: Option<u8>,
+    /// Do not mlockall (by default the realtime clock locks the process' memory, where permitted).
+    #[arg(long)]
+    no_mlockall: bool,
     /// Realtime: a tick waking later than this after its deadline is late (us).
     #[arg(long, default_value_t = 200, value_name = "US")]
     late_threshold_us: u64,
@@ -187,6 +196,16 @@ fn main() -> ExitCode {
             return fail(1, format!("cannot install the signal handlers: {e}"));
         }
     }
+
+    // Real-time options for this (the loop's) thread before liblcm and CAN are opened, so that
+    // any helper thread they start inherits them.
+    let realtime = args.clock == Clock::Realtime;
+    let prio = args.rt_priority.unwrap_or(if realtime { 80 } else { 0 });
+    let rt = sim::rt::apply(&sim::rt::RtRequest {
+        fifo_priority: (prio > 0).then_some(prio),
+        mlockall: realtime && !args.no_mlockall,
+    });
+    eprintln!("moca-sim: real-time: {rt}");
 
     let mut runner = match Runner::new(world, &scenario, cfg.clone()) {
         Ok(r) => r,

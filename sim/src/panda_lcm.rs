@@ -131,6 +131,105 @@ pub struct PandaStats {
     pub events: u64,
 }
 
+/// How the answer to one status was judged by [`AnswerStats::record`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Answer {
+    /// A valid torque command arrived in time.
+    InTime,
+    /// None in time although the bridge had the full window: the bridge's miss.
+    Missed,
+    /// None in time, but the sim ran the next tick before the bridge had its window (a
+    /// catch-up tick after the sim stalled): the sim's miss, not charged to the bridge.
+    CutBySim,
+    /// No command has arrived yet: no client, nothing judged.
+    NoClient,
+}
+
+/// The success rate as drake-franka-driver passes on libfranka's: commands received in time
+/// over status messages sent, counted per status; with the statuses the sim itself left no time
+/// to answer kept apart, so that a stall of the sim is not blamed on the bridge.
+///
+/// Judging starts with the first command (a client connected). The answer to status k is
+/// judged when tick k + 1 takes its command: in time if that command
+/// is a valid torque command ([`CommandVerdict::Apply`]: fresh since tick k, in torque mode, not
+/// expired). A tick without one is the bridge's miss if at least `min_window` passed between
+/// publishing status k and taking the command ([`AnswerStats::MIN_WINDOW_FRACTION`] of the
+/// period: a tick on schedule gives about a whole period), and the sim's otherwise. An expired
+/// or wrong-mode command is always the bridge's.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct AnswerStats {
+    /// Statuses whose answer was judged (every status but the last).
+    pub judged: u64,
+    /// Statuses before the first command arrived (no client yet, as before libfranka's control
+    /// loop starts): not judged.
+    pub before_first_command: u64,
+    /// Answered in time.
+    pub in_time: u64,
+    /// Not answered in time within the full window (missing, expired, mode error).
+    pub missed: u64,
+    /// Not answered because the sim ran the next tick early.
+    pub cut_by_sim: u64,
+    /// The shortest window the bridge was given for a status it answered or missed (us).
+    pub min_fair_window_us: Option<u64>,
+}
+
+impl AnswerStats {
+    /// The share of a period the bridge is owed to answer a status.
+    pub const MIN_WINDOW_FRACTION: f64 = 0.5;
+
+    /// Judges the answer to the previous status: `verdict` of the tick taking it, `window` from
+    /// publishing that status to taking the command, `min_window` the bridge's due.
+    pub fn record(
+        &mut self,
+        verdict: &CommandVerdict,
+        window: Duration,
+        min_window: Duration,
+    ) -> Answer {
+        let first_yet = self.judged > 0;
+        if !first_yet && *verdict == CommandVerdict::Missing {
+            self.before_first_command += 1;
+            return Answer::NoClient;
+        }
+        self.judged += 1;
+        let a = match verdict {
+            CommandVerdict::Apply(_) => Answer::InTime,
+            CommandVerdict::Missing if window < min_window => Answer::CutBySim,
+            _ => Answer::Missed,
+        };
+        match a {
+            Answer::InTime => self.in_time += 1,
+            Answer::Missed => self.missed += 1,
+            Answer::CutBySim => self.cut_by_sim += 1,
+            Answer::NoClient => {}
+        }
+        if a != Answer::CutBySim {
+            let w = window.as_micros().min(u64::MAX as u128) as u64;
+            self.min_fair_window_us = Some(self.min_fair_window_us.map_or(w, |m| m.min(w)));
+        }
+        a
+    }
+
+    /// The bridge's success rate: answered in time over the statuses it had its window for
+    /// (1 before any).
+    pub fn success_rate(&self) -> f64 {
+        let n = self.in_time + self.missed;
+        if n == 0 {
+            1.0
+        } else {
+            self.in_time as f64 / n as f64
+        }
+    }
+
+    /// Answered in time over all statuses judged, the sim's own misses included (1 before any).
+    pub fn raw_success_rate(&self) -> f64 {
+        if self.judged == 0 {
+            1.0
+        } else {
+            self.in_time as f64 / self.judged as f64
+        }
+    }
+}
+
 #[derive(Debug, Default)]
 struct Inbox {
     latest: Option<PandaCommand>,
@@ -480,6 +579,55 @@ mod tests {
             judge(Some(&c), 1_100_000, E),
             CommandVerdict::Apply(_)
         ));
+    }
+
+    #[test]
+    fn answers_are_charged_to_the_bridge_only_when_it_had_its_window() {
+        let ms = Duration::from_millis(1);
+        let half = ms / 2;
+        let apply = CommandVerdict::Apply(ArmCommand::default());
+        let mut a = AnswerStats::default();
+        assert_eq!((a.success_rate(), a.raw_success_rate()), (1.0, 1.0));
+        // no client yet: not judged
+        for _ in 0..5 {
+            assert_eq!(
+                a.record(&CommandVerdict::Missing, ms, half),
+                Answer::NoClient
+            );
+        }
+        assert_eq!((a.judged, a.before_first_command), (0, 5));
+        // on schedule: 8 answered, 2 missed
+        for k in 0..10 {
+            let v = if k < 8 {
+                apply
+            } else {
+                CommandVerdict::Missing
+            };
+            a.record(&v, ms, half);
+        }
+        // a catch-up burst: 30 statuses followed at once by the next tick, none answered
+        for _ in 0..30 {
+            let r = a.record(&CommandVerdict::Missing, Duration::from_micros(40), half);
+            assert_eq!(r, Answer::CutBySim);
+        }
+        // answered even in a short window: in time
+        assert_eq!(
+            a.record(&apply, Duration::from_micros(40), half),
+            Answer::InTime
+        );
+        // expired or wrong mode: the bridge's, however short the window
+        let expired = CommandVerdict::Expired { age_us: 200_000 };
+        assert_eq!(
+            a.record(&expired, Duration::from_micros(40), half),
+            Answer::Missed
+        );
+        assert_eq!(
+            (a.judged, a.in_time, a.missed, a.cut_by_sim),
+            (42, 9, 3, 30)
+        );
+        assert_eq!(a.success_rate(), 9.0 / 12.0);
+        assert_eq!(a.raw_success_rate(), 9.0 / 42.0);
+        assert_eq!(a.min_fair_window_us, Some(40));
     }
 
     #[test]

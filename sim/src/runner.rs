@@ -19,6 +19,13 @@
 //!    next SYNC's TPDOs and SDO reads of 0x606C / 0x6064 report them; the status (and every N-th
 //!    tick the ground truth) is published.
 //!
+//! The success rate (drake-franka-driver passes on libfranka's): commands received in time over
+//! status messages sent, judged per status when the next tick takes its command
+//! ([`AnswerStats`]). A status the sim itself left the bridge no time to answer (the next tick
+//! ran less than half a period after it: a catch-up after a stall of the sim) is counted as the
+//! sim's, not the bridge's, and is left out of the world's `control_command_success_rate`
+//! ([`World::step_missed_by_sim`]); the clock's missed deadlines are the sim's missed ticks.
+//!
 //! Without a base (`--no-base` / `--can none`) the wheels are commanded to zero: the base stays
 //! where the scenario puts it.
 //!
@@ -48,7 +55,9 @@ use crate::can_endpoint::{CanEndpoint, EndpointError, EndpointStats};
 use crate::clock::{wall_utime, ClockStats, RealtimeClock};
 use crate::drive::{Drive, DriveConfig};
 use crate::ground_truth::GroundTruthPublisher;
-use crate::panda_lcm::{CommandVerdict, PandaConfig, PandaError, PandaLcm, PandaStats};
+use crate::panda_lcm::{
+    Answer, AnswerStats, CommandVerdict, PandaConfig, PandaError, PandaLcm, PandaStats,
+};
 use crate::scenario::Scenario;
 use crate::world::{ArmCommand, RobotMode, StepError, World};
 
@@ -299,6 +308,8 @@ pub struct RunReport {
     pub lockstep_timeouts: u64,
     /// The fake arm's counters.
     pub panda: PandaStats,
+    /// The answers to the statuses: the bridge's success rate and the sim's own misses.
+    pub answers: AnswerStats,
     /// The CAN endpoint's counters (zero without a base).
     pub can: EndpointStats,
     /// Ground-truth messages published.
@@ -362,6 +373,42 @@ impl fmt::Display for RunReport {
             p.decode_errors,
             p.commands_superseded,
             self.reflexes
+        )?;
+        let a = &self.answers;
+        writeln!(
+            f,
+            "moca-sim: success rate {:.4}: {} of {} statuses answered in time (the bridge missed {}; shortest window it had {} us); sim's own misses: {} missed deadlines (overruns {}, skipped {}), {} statuses cut short by the sim (raw rate {:.4} of all {})",
+            a.success_rate(),
+            a.in_time,
+            a.in_time + a.missed,
+            a.missed,
+            a.min_fair_window_us.map_or("-".to_string(), |w| w.to_string()),
+            c.missed_deadlines(),
+            c.overruns,
+            c.skipped,
+            a.cut_by_sim,
+            a.raw_success_rate(),
+            a.judged
+        )?;
+        writeln!(
+            f,
+            "moca-sim: summary ticks={} statuses={} before_first_command={} judged={} in_time={} bridge_missed={} cut_by_sim={} success_rate={:.6} raw_success_rate={:.6} missed_deadlines={} overruns={} skipped={} late_ticks={} max_lateness_us={} sim_time_s={:.3} wall_s={:.3}",
+            self.ticks,
+            p.status_published,
+            a.before_first_command,
+            a.judged,
+            a.in_time,
+            a.missed,
+            a.cut_by_sim,
+            a.success_rate(),
+            a.raw_success_rate(),
+            c.missed_deadlines(),
+            c.overruns,
+            c.skipped,
+            c.late_ticks,
+            c.max_lateness.as_micros(),
+            self.sim_time,
+            self.wall.as_secs_f64()
         )?;
         write!(
             f,
@@ -479,6 +526,10 @@ pub fn world_for(
     World::new(model, &sc)
 }
 
+/// Realtime: a tick waking or computing this late is logged (the bridge's status watchdog is
+/// 10 ms).
+const STALL_LOG: Duration = Duration::from_millis(5);
+
 /// The sim loop.
 pub struct Runner {
     world: World,
@@ -488,6 +539,8 @@ pub struct Runner {
     base: Option<BaseLink>,
     faults: Vec<(FaultSpec, bool)>,
     report: RunReport,
+    /// When the last status was published (the bridge's window to answer it starts).
+    last_status_at: Instant,
 }
 
 impl Runner {
@@ -545,6 +598,7 @@ impl Runner {
                 clock: ClockStats::default(),
                 lockstep_timeouts: 0,
                 panda: PandaStats::default(),
+                answers: AnswerStats::default(),
                 can: EndpointStats::default(),
                 truth_published: 0,
                 reflexes: 0,
@@ -552,6 +606,7 @@ impl Runner {
                 compute_max: Duration::ZERO,
                 compute_total: Duration::ZERO,
             },
+            last_status_at: Instant::now(),
         })
     }
 
@@ -588,9 +643,35 @@ impl Runner {
     fn run_realtime(&mut self, stop: &AtomicBool, late: Duration) -> Result<(), RunError> {
         let mut clock = RealtimeClock::new(Duration::from_secs_f64(self.cfg.dt), late);
         self.publish();
+        let mut in_stall = false;
+        let mut stalls = 0u64;
         while !self.done(stop) {
-            clock.wait();
+            let t = clock.wait();
+            // A stall of the sim (not the catch-up ticks after it) is logged with its wall time,
+            // to set against the bridge's log; rate-limited.
+            if t.lateness >= STALL_LOG && !in_stall {
+                stalls += 1;
+                if stalls <= 20 || stalls.is_power_of_two() {
+                    eprintln!(
+                        "moca-sim: clock: stall {stalls}: the tick of t = {:.3} s woke {:.1} ms late (wall utime {})",
+                        self.world.time(),
+                        t.lateness.as_secs_f64() * 1e3,
+                        wall_utime()
+                    );
+                }
+            }
+            in_stall = t.overrun;
+            let t0 = Instant::now();
             self.tick()?;
+            let c = t0.elapsed();
+            if c >= STALL_LOG {
+                eprintln!(
+                    "moca-sim: clock: the tick of t = {:.3} s took {:.1} ms to compute (wall utime {})",
+                    self.world.time(),
+                    c.as_secs_f64() * 1e3,
+                    wall_utime()
+                );
+            }
         }
         self.report.clock = clock.stats();
         Ok(())
@@ -637,6 +718,7 @@ impl Runner {
     fn publish(&mut self) -> i64 {
         let u = wall_utime();
         self.panda.publish_status(&self.world, u);
+        self.last_status_at = Instant::now();
         let g = self.world.ground_truth();
         self.truth.tick(self.panda.lcm(), &g);
         u
@@ -657,6 +739,9 @@ impl Runner {
         self.panda.drain()?;
         let wall = wall_utime();
         let verdict = self.panda.take_command(wall);
+        let window = self.last_status_at.elapsed();
+        let min_window = Duration::from_secs_f64(dt * AnswerStats::MIN_WINDOW_FRACTION);
+        let answer = self.report.answers.record(&verdict, window, min_window);
         self.panda.apply_gripper(&mut self.world, wall);
         let now = Duration::from_secs_f64(self.world.time());
         self.apply_faults(now)?;
@@ -667,6 +752,9 @@ impl Runner {
         let before = self.world.arm().mode();
         match verdict {
             CommandVerdict::Apply(c) => self.world.step(&c, &wheels, dt)?,
+            CommandVerdict::Missing if answer == Answer::CutBySim => {
+                self.world.step_missed_by_sim(&wheels, dt)?
+            }
             CommandVerdict::Missing => self.world.step_missed(&wheels, dt)?,
             CommandVerdict::Expired { .. } | CommandVerdict::ModeMismatch { .. } => {
                 self.world.step(&ArmCommand::default(), &wheels, dt)?

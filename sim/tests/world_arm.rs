@@ -423,6 +423,32 @@ fn missed_commands_lower_the_success_rate() {
 }
 
 #[test]
+fn ticks_the_sim_itself_cut_short_do_not_lower_the_success_rate() {
+    let mut w = world(ArmSection::at(Q0));
+    let cmd = ArmCommand { tau: [0.3; 7] };
+    for _ in 0..90 {
+        w.step(&cmd, &[0.0; 4], DT).unwrap();
+    }
+    for _ in 0..10 {
+        w.step_missed(&[0.0; 4], DT).unwrap();
+    }
+    let t = w.time();
+    // A catch-up burst of 50 ticks: the command is repeated, time goes on, the rate stays.
+    for _ in 0..50 {
+        w.step_missed_by_sim(&[0.0; 4], DT).unwrap();
+    }
+    assert!((w.time() - t - 50.0 * DT).abs() < 1e-9);
+    assert_eq!(w.arm_status().tau_j_d, [0.3; 7]);
+    assert!((w.arm_status().control_command_success_rate - 0.9).abs() < 1e-12);
+    // ... whereas 50 missed by the bridge would have halved it (checked the same way).
+    for _ in 0..50 {
+        w.step_missed(&[0.0; 4], DT).unwrap();
+    }
+    assert!((w.arm_status().control_command_success_rate - 0.4).abs() < 1e-12);
+    assert!(w.step_missed_by_sim(&[0.0; 4], 0.0).is_err());
+}
+
+#[test]
 fn stepping_is_deterministic() {
     let run = || {
         let mut sc = Scenario::door();

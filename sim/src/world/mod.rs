@@ -283,6 +283,18 @@ impl World {
         Ok(())
     }
 
+    /// One tick without a fresh command because the sim itself ran it before the bridge could
+    /// answer the last status (a catch-up tick after the sim stalled): as [`World::step_missed`],
+    /// but the success rate is not charged (the tick is left out of its window).
+    pub fn step_missed_by_sim(&mut self, wheel_cmd: &[f64; 4], dt: f64) -> Result<(), StepError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(StepError::InvalidTimeStep(dt));
+        }
+        let cmd = self.last_cmd;
+        self.advance(&cmd, false, wheel_cmd, dt);
+        Ok(())
+    }
+
     fn advance(&mut self, cmd: &ArmCommand, fresh: bool, wheel_cmd: &[f64; 4], dt: f64) {
         let tau = if !fresh && self.arm.mode == RobotMode::Idle {
             self.arm.tick = TickViolations::default();
