@@ -167,6 +167,33 @@ fn interfaces(cfg: &Config, path: &Path, src: &str, r: &mut CheckReport) {
         }
     }
 
+    // The e-stop input and the enable output: their GPIO chip must exist here.
+    for (field, l) in [
+        ("safety.estop.chip", &cfg.safety.estop),
+        ("safety.enable.chip", &cfg.safety.enable),
+    ] {
+        if let Some(l) = l {
+            if l.chip.exists() {
+                r.notes.push(format!(
+                    "{field}: {} line {} (present)",
+                    l.chip.display(),
+                    l.line
+                ));
+            } else {
+                r.problems.push(at(
+                    path,
+                    src,
+                    field,
+                    &format!(
+                        "no GPIO chip {} on this machine (ls /dev/gpiochip*; is the GPIO driver \
+                         loaded?): moca run would refuse to start",
+                        l.chip.display()
+                    ),
+                ));
+            }
+        }
+    }
+
     if let Err(e) = moca_lcm::Lcm::new(&cfg.lcm.url) {
         r.problems.push(at(
             path,

@@ -124,3 +124,23 @@ fn a_missing_can_interface_fails_the_check() {
         "{err}"
     );
 }
+
+/// A configured e-stop whose GPIO chip does not exist fails the check, naming the field and
+/// line (this machine has no /dev/gpiochip*: `moca run` would refuse to start).
+#[test]
+fn a_missing_gpio_chip_fails_the_check() {
+    let p = broken(
+        "gpio",
+        "[safety]\nestop = { chip = \"/dev/gpiochip-moca-none\", line = 17, active = \"low\" }\n",
+    );
+    let (ok, _out, err) = check(&p, &[]);
+    assert!(!ok);
+    let line = err
+        .lines()
+        .find(|l| l.contains("safety.estop.chip"))
+        .unwrap_or_else(|| panic!("no safety.estop.chip problem: {err}"));
+    assert!(
+        line.contains(":4:") && line.contains("no GPIO chip /dev/gpiochip-moca-none"),
+        "{line}"
+    );
+}
