@@ -118,6 +118,7 @@ pub fn no_bus(tel: &mut WholebodyStatus) {
     tel.can_bus_load = 0.0;
     tel.can_error_frames = 0;
     tel.can_rx_malformed = 0;
+    tel.can_rx_unknown = 0;
     tel.heartbeat_age_ms = [-1; 4];
     tel.drive_state = [WholebodyStatus::DRIVE_UNKNOWN; 4];
 }

@@ -171,7 +171,7 @@ impl fmt::Display for FaultKind {
                 let (name, hint) = robot_mode_hint(robot_mode);
                 write!(
                     f,
-                    "the arm is not in torque mode (robot mode {robot_mode}, {name}): {hint}, then resume"
+                    "the arm is not in torque mode (robot_mode = {robot_mode}, {name}): {hint}, then resume"
                 )
             }
         }
@@ -867,7 +867,8 @@ mod tests {
             protocol::lcm::moca::WholebodyStatus::FAULT_ARM_MODE
         );
         let text = k.to_string();
-        assert!(text.contains("robot mode 4, reflex"), "{text}");
+        // "robot_mode = 4": the HIL checks find a reflex by this text.
+        assert!(text.contains("robot_mode = 4, reflex"), "{text}");
         assert!(text.contains("error recovery"), "{text}");
         let u = FaultKind::ArmMode { robot_mode: 5 }.to_string();
         assert!(u.contains("user stop"), "{u}");

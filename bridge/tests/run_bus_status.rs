@@ -1,6 +1,6 @@
 //! Issue 7: `moca run` reports the base's bus in `moca.wholebody_status`: the measured bus load
 //! (against `moca check`'s calculator for the same schedule and against the frames the fake bus
-//! carried), error frames, malformed frames, each drive's heartbeat age and CiA 402 state. The
+//! carried), error frames, malformed and unknown frames, each drive's heartbeat age and CiA 402 state. The
 //! loop runs against the fakes of `run_common` (the sim's virtual drives, simulated time).
 
 mod run_common;
@@ -131,4 +131,13 @@ fn error_and_malformed_frames_are_counted() {
     let s = steps(&mut lp, &mut tel, 1);
     assert_eq!(s.can_rx_malformed, 1);
     assert_eq!(s.can_error_frames, 2);
+    // Foreign traffic: an unused identifier (0x7FF, as a flood's cangen -I 7FF) and a frame the
+    // product does not read at all (extended/remote): both counted as unknown, and dropped.
+    let before = s.can_rx_unknown;
+    let foreign = RawFrame::new(0x7FF, &[1, 2, 3]).unwrap();
+    lp.base_mut().unwrap().0.inject(BusRx::Frame(foreign));
+    lp.base_mut().unwrap().0.inject(BusRx::Ignored);
+    let s = steps(&mut lp, &mut tel, 1);
+    assert_eq!(s.can_rx_unknown - before, 2);
+    assert_eq!((s.can_rx_malformed, s.can_error_frames), (1, 2));
 }

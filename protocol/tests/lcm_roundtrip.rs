@@ -290,7 +290,7 @@ fn wholebody_status_bus_members_are_appended() {
     assert_eq!(old_len, 737);
     assert_eq!(
         WholebodyStatus::MAX_ENCODED_LEN,
-        old_len + 8 + 4 + 4 + 16 + 4
+        old_len + 8 + 4 + 4 + 4 + 16 + 4
     );
     let s = WholebodyStatus {
         utime: 0x0102_0304_0506_0708,
@@ -298,6 +298,7 @@ fn wholebody_status_bus_members_are_appended() {
         can_bus_load: 0.25,
         can_error_frames: 7,
         can_rx_malformed: 9,
+        can_rx_unknown: 11,
         heartbeat_age_ms: [-1, 0, 100, 0x7FFF_FFFF],
         drive_state: [
             WholebodyStatus::DRIVE_UNKNOWN,
@@ -314,9 +315,10 @@ fn wholebody_status_bus_members_are_appended() {
     assert_eq!(&tail[0..8], &0.25f64.to_be_bytes());
     assert_eq!(&tail[8..12], &7i32.to_be_bytes());
     assert_eq!(&tail[12..16], &9i32.to_be_bytes());
-    assert_eq!(&tail[16..20], &(-1i32).to_be_bytes());
-    assert_eq!(&tail[28..32], &0x7FFF_FFFFi32.to_be_bytes());
-    assert_eq!(&tail[32..36], &[0xFF, 4, 7, 1]);
+    assert_eq!(&tail[16..20], &11i32.to_be_bytes());
+    assert_eq!(&tail[20..24], &(-1i32).to_be_bytes());
+    assert_eq!(&tail[32..36], &0x7FFF_FFFFi32.to_be_bytes());
+    assert_eq!(&tail[36..40], &[0xFF, 4, 7, 1]);
     assert_eq!(WholebodyStatus::decode(&b).unwrap(), s);
     // Truncated inside the int8 array: refused, not half-read.
     assert!(matches!(

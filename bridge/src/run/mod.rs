@@ -248,6 +248,8 @@ pub struct LoopStats {
     pub can_frames_received: u64,
     /// Worst-case bits of the frames sent and received ([`BusLoadMeter`]'s input).
     pub can_bits: u64,
+    /// Frames read that the product does not use (extended, remote, CAN FD): dropped.
+    pub can_ignored: u64,
     /// CAN frames that could not be sent.
     pub can_send_failed: u64,
     /// Events dropped because the event queue was full.
@@ -843,7 +845,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                         self.input.can_error_frame = Some(class);
                     }
                 }
-                Ok(Some(BusRx::Ignored)) => {}
+                Ok(Some(BusRx::Ignored)) => self.stats.can_ignored += 1,
                 Ok(None) => break,
                 Err(_) => {
                     self.stats.can_errors += 1;
@@ -1026,6 +1028,8 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         tel.can_bus_load = self.bus_load.load(now);
         tel.can_error_frames = self.stats.can_error_frames.min(i32::MAX as u64) as i32;
         tel.can_rx_malformed = m.malformed_frames().min(i32::MAX as u64) as i32;
+        tel.can_rx_unknown =
+            (m.unknown_frames() + self.stats.can_ignored).min(i32::MAX as u64) as i32;
         for (i, d) in m.drives().iter().enumerate().take(N_DRIVES) {
             tel.heartbeat_age_ms[i] = heartbeat_age_ms(self.heartbeat_at_us[i], now);
             tel.drive_state[i] = drive_state_code(d.state);

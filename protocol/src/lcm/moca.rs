@@ -75,6 +75,9 @@ pub struct WholebodyStatus {
     /// Received frames with a known identifier but a wrong length or
     /// content, counted and dropped, since the start.
     pub can_rx_malformed: i32,
+    /// Received frames the product does not use (unknown identifiers, extended
+    /// or remote frames), counted and dropped, since the start.
+    pub can_rx_unknown: i32,
     /// Age of each drive's last heartbeat (ms), FL, FR, RL, RR; -1: never seen.
     pub heartbeat_age_ms: [i32; 4],
     /// CiA 402 state of each drive (`DRIVE_*`), FL, FR, RL, RR.
@@ -197,6 +200,7 @@ lcm_message! {
     can_bus_load: scalar(f64),
     can_error_frames: scalar(i32),
     can_rx_malformed: scalar(i32),
+    can_rx_unknown: scalar(i32),
     heartbeat_age_ms: ints(i32, 4),
     drive_state: ints(i8, 4),
 }
