@@ -102,7 +102,9 @@ impl FaultKind {
                 W::FAULT_ARM_NON_FINITE
             }
             FaultKind::ArmMode { .. } => W::FAULT_ARM_MODE,
-            FaultKind::StopRequested { .. } => 0,
+            // FAULT_ESTOP is "stop command / emergency stop" in wholebody_status.lcm: a stop
+            // command (or a signal) is told apart from a fault by RUN_STOPPED, not by the flag.
+            FaultKind::StopRequested { .. } => W::FAULT_ESTOP,
         }
     }
 }
@@ -763,10 +765,14 @@ mod tests {
             match s.check(1000) {
                 Verdict::Stop { fault, new: true } => {
                     assert_eq!(fault.kind, k);
-                    assert_eq!(
-                        fault.kind.code() != 0,
-                        !matches!(k, FaultKind::StopRequested { .. })
-                    );
+                    // Every kind sets a status flag (a stop: FAULT_ESTOP, as the .lcm says).
+                    assert_ne!(fault.kind.code(), 0);
+                    if matches!(k, FaultKind::StopRequested { .. }) {
+                        assert_eq!(
+                            fault.kind.code(),
+                            protocol::lcm::moca::WholebodyStatus::FAULT_ESTOP
+                        );
+                    }
                     assert_eq!(fault.at_us, 500);
                     assert!(fault.to_string().len() > 15);
                 }

@@ -100,6 +100,8 @@ fn a_stop_ramps_the_torque_down_and_quick_stops_the_base() {
     assert!(!out.arm_active && out.quick_stop);
     assert_eq!(out.wheel_targets, [0.0; 4]);
     assert_eq!(out.telemetry.run_state, W::RUN_STOPPED);
+    // FAULT_ESTOP is "stop command / emergency stop" (wholebody_status.lcm): a stop command sets it.
+    assert_eq!(out.telemetry.fault_flags, W::FAULT_ESTOP);
     // Torque ramps to zero at most 1000 Nm/s (1 Nm per tick).
     let mut prev = last.tau;
     let mut out = out;
@@ -213,7 +215,10 @@ fn a_reflex_is_a_fault() {
     let f = fault_of(&out);
     assert_eq!(f, Some(FaultKind::ArmMode { robot_mode: 4 }));
     let text = f.unwrap().to_string();
-    assert!(text.contains("not in torque mode") && text.contains("reflex"), "{text}");
+    assert!(
+        text.contains("not in torque mode") && text.contains("reflex"),
+        "{text}"
+    );
     assert_eq!(out.telemetry.fault_flags, W::FAULT_ARM_MODE);
     assert!(!out.arm_active);
 }
