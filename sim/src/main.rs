@@ -62,9 +62,10 @@ struct Args {
     /// Lockstep: longest wait for one command before the tick runs as missed (ms).
     #[arg(long, default_value_t = 500, value_name = "MS")]
     lockstep_timeout_ms: u64,
-    /// SCHED_FIFO priority of the sim's loop (as `chrt -f N`), applied where permitted and
-    /// reported where not; 0: keep the default policy. Default: 80 with `--clock realtime`,
-    /// 0 in lockstep (which waits for the bridge and needs no deadlines).
+    /// SCHED_FIFO priority of the sim's loop (as `chrt -f N`, with mlockall), applied where
+    /// permitted and reported where not; 0: keep the default policy. Default: 80 with
+    /// `--clock realtime` on two or more CPUs; 0 on one CPU (a FIFO loop behind its schedule
+    /// would starve the rest) and in lockstep (which waits for the bridge).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=99))]
     rt_priority: Option<u8>,
     /// Do not mlockall (by default the realtime clock locks the process' memory, where permitted).
@@ -199,13 +200,23 @@ fn main() -> ExitCode {
 
     // Real-time options for this (the loop's) thread before liblcm and CAN are opened, so that
     // any helper thread they start inherits them.
+    // By default only with the realtime clock and at least two CPUs: on one CPU (user-mode-linux
+    // guests) a SCHED_FIFO loop that falls behind its schedule catches up without sleeping and
+    // would starve the bridge and everything else.
     let realtime = args.clock == Clock::Realtime;
-    let prio = args.rt_priority.unwrap_or(if realtime { 80 } else { 0 });
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let by_default = realtime && cpus >= 2;
+    let prio = args.rt_priority.unwrap_or(if by_default { 80 } else { 0 });
     let rt = sim::rt::apply(&sim::rt::RtRequest {
         fifo_priority: (prio > 0).then_some(prio),
-        mlockall: realtime && !args.no_mlockall,
+        mlockall: (by_default || args.rt_priority.is_some_and(|p| p > 0)) && !args.no_mlockall,
     });
-    eprintln!("moca-sim: real-time: {rt}");
+    let why = if realtime && cpus < 2 && args.rt_priority.is_none() {
+        " (one CPU: not by default, see --rt-priority)"
+    } else {
+        ""
+    };
+    eprintln!("moca-sim: real-time: {rt}{why}");
 
     let mut runner = match Runner::new(world, &scenario, cfg.clone()) {
         Ok(r) => r,

@@ -306,6 +306,9 @@ pub struct RunReport {
     pub clock: ClockStats,
     /// Lockstep waits that timed out.
     pub lockstep_timeouts: u64,
+    /// Realtime: stalls of the sim, ticks waking 5 ms or more late (not counting the catch-up
+    /// ticks after one).
+    pub stalls: u64,
     /// The fake arm's counters.
     pub panda: PandaStats,
     /// The answers to the statuses: the bridge's success rate and the sim's own misses.
@@ -392,7 +395,7 @@ impl fmt::Display for RunReport {
         )?;
         writeln!(
             f,
-            "moca-sim: summary ticks={} statuses={} before_first_command={} judged={} in_time={} bridge_missed={} cut_by_sim={} success_rate={:.6} raw_success_rate={:.6} missed_deadlines={} overruns={} skipped={} late_ticks={} max_lateness_us={} sim_time_s={:.3} wall_s={:.3}",
+            "moca-sim: summary ticks={} statuses={} before_first_command={} judged={} in_time={} bridge_missed={} cut_by_sim={} success_rate={:.6} raw_success_rate={:.6} missed_deadlines={} overruns={} skipped={} late_ticks={} stalls={} max_lateness_us={} sim_time_s={:.3} wall_s={:.3}",
             self.ticks,
             p.status_published,
             a.before_first_command,
@@ -406,6 +409,7 @@ impl fmt::Display for RunReport {
             c.overruns,
             c.skipped,
             c.late_ticks,
+            self.stalls,
             c.max_lateness.as_micros(),
             self.sim_time,
             self.wall.as_secs_f64()
@@ -597,6 +601,7 @@ impl Runner {
                 wall: Duration::ZERO,
                 clock: ClockStats::default(),
                 lockstep_timeouts: 0,
+                stalls: 0,
                 panda: PandaStats::default(),
                 answers: AnswerStats::default(),
                 can: EndpointStats::default(),
@@ -644,13 +649,13 @@ impl Runner {
         let mut clock = RealtimeClock::new(Duration::from_secs_f64(self.cfg.dt), late);
         self.publish();
         let mut in_stall = false;
-        let mut stalls = 0u64;
         while !self.done(stop) {
             let t = clock.wait();
             // A stall of the sim (not the catch-up ticks after it) is logged with its wall time,
             // to set against the bridge's log; rate-limited.
             if t.lateness >= STALL_LOG && !in_stall {
-                stalls += 1;
+                self.report.stalls += 1;
+                let stalls = self.report.stalls;
                 if stalls <= 20 || stalls.is_power_of_two() {
                     eprintln!(
                         "moca-sim: clock: stall {stalls}: the tick of t = {:.3} s woke {:.1} ms late (wall utime {})",
