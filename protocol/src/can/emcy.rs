@@ -1,52 +1,35 @@
 //! Emergency object (CiA 301, COB-ID 0x080 + node-id): error code u16 LE, error register u8,
 //! five manufacturer-specific bytes. Error code 0x0000 means "error reset / no error".
 
-use super::{check_exact, Result};
+use super::{packet_view, Result};
 
-/// Zero-copy view of an EMCY frame's 8 data bytes.
-#[derive(Debug, Clone)]
-pub struct EmcyPacket<T: AsRef<[u8]>> {
-    buffer: T,
-}
+packet_view!(
+    /// Zero-copy view of an EMCY frame's 8 data bytes.
+    EmcyPacket,
+    8
+);
 
 impl<T: AsRef<[u8]>> EmcyPacket<T> {
-    pub const LEN: u8 = 8;
-    pub const fn new_unchecked(buffer: T) -> Self {
-        EmcyPacket { buffer }
-    }
-    pub fn new_checked(buffer: T) -> Result<Self> {
-        let p = Self::new_unchecked(buffer);
-        p.check_len()?;
-        Ok(p)
-    }
-    pub fn check_len(&self) -> Result<()> {
-        check_exact(self.buffer.as_ref(), Self::LEN)
-    }
-    pub fn into_inner(self) -> T {
-        self.buffer
-    }
     pub fn error_code(&self) -> u16 {
-        let b = self.buffer.as_ref();
-        u16::from_le_bytes([b[0], b[1]])
+        u16::from_le_bytes(self.bytes_at(0))
     }
     pub fn error_register(&self) -> u8 {
-        self.buffer.as_ref()[2]
+        self.u8_at(2)
     }
     pub fn vendor(&self) -> [u8; 5] {
-        let b = self.buffer.as_ref();
-        [b[3], b[4], b[5], b[6], b[7]]
+        self.bytes_at(3)
     }
 }
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> EmcyPacket<T> {
     pub fn set_error_code(&mut self, c: u16) {
-        self.buffer.as_mut()[0..2].copy_from_slice(&c.to_le_bytes());
+        self.set_bytes_at(0, c.to_le_bytes());
     }
     pub fn set_error_register(&mut self, r: u8) {
-        self.buffer.as_mut()[2] = r;
+        self.set_u8_at(2, r);
     }
     pub fn set_vendor(&mut self, v: [u8; 5]) {
-        self.buffer.as_mut()[3..8].copy_from_slice(&v);
+        self.set_bytes_at(3, v);
     }
 }
 

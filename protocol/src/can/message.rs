@@ -4,7 +4,7 @@ use super::emcy::{EmcyPacket, EmcyRepr};
 use super::nmt::{HeartbeatPacket, HeartbeatRepr, NmtPacket, NmtRepr, NmtState, SyncRepr};
 use super::pdo::{Rpdo1Packet, Rpdo1Repr, Tpdo1Packet, Tpdo1Repr, Tpdo2Packet, Tpdo2Repr};
 use super::sdo::{SdoPacket, SdoRequest, SdoResponse};
-use super::{cob, CanId, Error, NodeId, Result};
+use super::{check_max, cob, CanId, NodeId, Result};
 
 /// Every frame the product's bus carries, parsed; anything else is [`Message::Unknown`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -56,12 +56,7 @@ impl Message {
     /// with a malformed payload gives the payload's typed error.
     pub fn classify(id: u16, data: &[u8]) -> Result<Message> {
         let id = CanId::new(id)?;
-        if data.len() > 8 {
-            return Err(Error::TooLong {
-                max: 8,
-                got: data.len().min(255) as u8,
-            });
-        }
+        check_max(data, 8)?;
         let base = id.function_base();
         let node = NodeId::new(id.node_bits());
         let msg = match (base, node) {
@@ -193,12 +188,7 @@ impl RawFrame {
     /// A raw frame from an identifier and up to 8 bytes.
     pub fn new(id: u16, data: &[u8]) -> Result<RawFrame> {
         CanId::new(id)?;
-        if data.len() > 8 {
-            return Err(Error::TooLong {
-                max: 8,
-                got: data.len().min(255) as u8,
-            });
-        }
+        check_max(data, 8)?;
         let mut d = [0u8; 8];
         d[..data.len()].copy_from_slice(data);
         Ok(RawFrame {

@@ -42,6 +42,66 @@ pub use message::Message;
 
 use core::fmt;
 
+/// Declares the zero-copy view of one object's data bytes, smoltcp-style:
+/// `$name<T: AsRef<[u8]>>` with `LEN`, `new_unchecked`, `new_checked` and `check_len` (exactly
+/// `LEN` bytes, else the typed [`Error::Truncated`] / [`Error::TooLong`]) and `into_inner`, plus
+/// the private field helpers (`u8_at`, `bytes_at` and their setters on `AsMut`; multi-byte
+/// values go through `from_le_bytes` / `to_le_bytes`) that each object's accessors use.
+macro_rules! packet_view {
+    ($(#[$attr:meta])* $name:ident, $len:expr) => {
+        $(#[$attr])*
+        #[derive(Debug, Clone)]
+        pub struct $name<T: AsRef<[u8]>> {
+            buffer: T,
+        }
+
+        impl<T: AsRef<[u8]>> $name<T> {
+            /// The object's data length, bytes.
+            pub const LEN: u8 = $len;
+            /// A view without the length check (accessors panic on a short buffer, as smoltcp's).
+            pub const fn new_unchecked(buffer: T) -> Self {
+                $name { buffer }
+            }
+            /// A view of exactly `LEN` bytes, or the typed length error.
+            pub fn new_checked(buffer: T) -> $crate::can::Result<Self> {
+                let p = Self::new_unchecked(buffer);
+                p.check_len()?;
+                Ok(p)
+            }
+            /// `Truncated` below `LEN` bytes, `TooLong` above.
+            pub fn check_len(&self) -> $crate::can::Result<()> {
+                $crate::can::check_exact(self.buffer.as_ref(), Self::LEN)
+            }
+            /// The buffer, given back.
+            pub fn into_inner(self) -> T {
+                self.buffer
+            }
+            #[allow(dead_code)]
+            fn u8_at(&self, i: usize) -> u8 {
+                self.buffer.as_ref()[i]
+            }
+            #[allow(dead_code)]
+            fn bytes_at<const N: usize>(&self, i: usize) -> [u8; N] {
+                let mut b = [0u8; N];
+                b.copy_from_slice(&self.buffer.as_ref()[i..i + N]);
+                b
+            }
+        }
+
+        impl<T: AsRef<[u8]> + AsMut<[u8]>> $name<T> {
+            #[allow(dead_code)]
+            fn set_u8_at(&mut self, i: usize, v: u8) {
+                self.buffer.as_mut()[i] = v;
+            }
+            #[allow(dead_code)]
+            fn set_bytes_at<const N: usize>(&mut self, i: usize, v: [u8; N]) {
+                self.buffer.as_mut()[i..i + N].copy_from_slice(&v);
+            }
+        }
+    };
+}
+pub(crate) use packet_view;
+
 /// Everything a CAN decoder can reject, each saying what was wrong.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Error {
@@ -209,16 +269,22 @@ pub mod od {
 
 /// Check that `data` has exactly `n` bytes.
 pub(crate) fn check_exact(data: &[u8], n: u8) -> Result<()> {
-    let got = data.len();
-    if got < n as usize {
+    if data.len() < n as usize {
         Err(Error::Truncated {
             need: n,
-            got: got as u8,
+            got: data.len() as u8,
         })
-    } else if got > n as usize {
+    } else {
+        check_max(data, n)
+    }
+}
+
+/// Check that `data` has at most `n` bytes.
+pub(crate) fn check_max(data: &[u8], n: u8) -> Result<()> {
+    if data.len() > n as usize {
         Err(Error::TooLong {
             max: n,
-            got: got.min(255) as u8,
+            got: data.len().min(255) as u8,
         })
     } else {
         Ok(())

@@ -1,7 +1,7 @@
 //! Network management (CiA 301): the NMT command (COB-ID 0x000), SYNC (0x080) and the heartbeat
 //! (0x700 + node-id) carrying the producer's NMT state.
 
-use super::{check_exact, Error, NodeId, Result};
+use super::{check_max, packet_view, Error, NodeId, Result};
 
 /// An NMT command specifier (byte 0 of an NMT frame).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -70,42 +70,27 @@ impl NmtTarget {
     }
 }
 
-/// Zero-copy view of an NMT command frame's two data bytes.
-#[derive(Debug, Clone)]
-pub struct NmtPacket<T: AsRef<[u8]>> {
-    buffer: T,
-}
+packet_view!(
+    /// Zero-copy view of an NMT command frame's two data bytes.
+    NmtPacket,
+    2
+);
 
 impl<T: AsRef<[u8]>> NmtPacket<T> {
-    pub const LEN: u8 = 2;
-    pub const fn new_unchecked(buffer: T) -> Self {
-        NmtPacket { buffer }
-    }
-    pub fn new_checked(buffer: T) -> Result<Self> {
-        let p = Self::new_unchecked(buffer);
-        p.check_len()?;
-        Ok(p)
-    }
-    pub fn check_len(&self) -> Result<()> {
-        check_exact(self.buffer.as_ref(), Self::LEN)
-    }
-    pub fn into_inner(self) -> T {
-        self.buffer
-    }
     pub fn command(&self) -> u8 {
-        self.buffer.as_ref()[0]
+        self.u8_at(0)
     }
     pub fn node(&self) -> u8 {
-        self.buffer.as_ref()[1]
+        self.u8_at(1)
     }
 }
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> NmtPacket<T> {
     pub fn set_command(&mut self, c: u8) {
-        self.buffer.as_mut()[0] = c;
+        self.set_u8_at(0, c);
     }
     pub fn set_node(&mut self, n: u8) {
-        self.buffer.as_mut()[1] = n;
+        self.set_u8_at(1, n);
     }
 }
 
@@ -142,16 +127,10 @@ pub struct SyncRepr {
 
 impl SyncRepr {
     pub fn parse(data: &[u8]) -> Result<SyncRepr> {
-        match data.len() {
-            0 => Ok(SyncRepr { counter: None }),
-            1 => Ok(SyncRepr {
-                counter: Some(data[0]),
-            }),
-            n => Err(Error::TooLong {
-                max: 1,
-                got: n.min(255) as u8,
-            }),
-        }
+        check_max(data, 1)?;
+        Ok(SyncRepr {
+            counter: data.first().copied(),
+        })
     }
     pub const fn buffer_len(&self) -> usize {
         match self.counter {
@@ -200,36 +179,21 @@ impl NmtState {
     }
 }
 
-/// Zero-copy view of a heartbeat frame's one data byte.
-#[derive(Debug, Clone)]
-pub struct HeartbeatPacket<T: AsRef<[u8]>> {
-    buffer: T,
-}
+packet_view!(
+    /// Zero-copy view of a heartbeat frame's one data byte.
+    HeartbeatPacket,
+    1
+);
 
 impl<T: AsRef<[u8]>> HeartbeatPacket<T> {
-    pub const LEN: u8 = 1;
-    pub const fn new_unchecked(buffer: T) -> Self {
-        HeartbeatPacket { buffer }
-    }
-    pub fn new_checked(buffer: T) -> Result<Self> {
-        let p = Self::new_unchecked(buffer);
-        p.check_len()?;
-        Ok(p)
-    }
-    pub fn check_len(&self) -> Result<()> {
-        check_exact(self.buffer.as_ref(), Self::LEN)
-    }
-    pub fn into_inner(self) -> T {
-        self.buffer
-    }
     pub fn state(&self) -> u8 {
-        self.buffer.as_ref()[0]
+        self.u8_at(0)
     }
 }
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> HeartbeatPacket<T> {
     pub fn set_state(&mut self, s: u8) {
-        self.buffer.as_mut()[0] = s;
+        self.set_u8_at(0, s);
     }
 }
 

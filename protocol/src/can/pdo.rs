@@ -9,7 +9,7 @@
 //! A PDO whose length differs from its mapping is rejected (CiA 301 has the receiver raise EMCY
 //! 0x8210 / 0x8220 in that case).
 
-use super::{check_exact, Result};
+use super::{packet_view, Result};
 
 /// A PDO mapping entry value (index << 16 | subindex << 8 | bit length), as in 0x1600..0x1A3F.
 pub const fn mapping_entry(index: u16, subindex: u8, bits: u8) -> u32 {
@@ -27,164 +27,90 @@ pub const RPDO1_TRANSMISSION_TYPE: u8 = 0xFF;
 /// TPDO1 / TPDO2 transmission type: synchronous, every SYNC.
 pub const TPDO_TRANSMISSION_TYPE: u8 = 1;
 
-macro_rules! pdo_packet {
-    ($packet:ident, $len:expr) => {
-        #[derive(Debug, Clone)]
-        pub struct $packet<T: AsRef<[u8]>> {
-            buffer: T,
-        }
+/// A PDO of fixed mapping: its zero-copy view `$packet` ([`packet_view`]) with a getter and a
+/// setter per mapped object (little-endian at its byte offset), and its `$repr` with `parse`
+/// (length checked) and `emit`.
+macro_rules! pdo {
+    (
+        $(#[$pdoc:meta])* $packet:ident,
+        $(#[$rdoc:meta])* $repr:ident,
+        $len:expr,
+        { $($(#[$fdoc:meta])* $field:ident / $setter:ident: $ty:ty = $at:expr),* $(,)? }
+    ) => {
+        packet_view!($(#[$pdoc])* $packet, $len);
+
         impl<T: AsRef<[u8]>> $packet<T> {
-            pub const LEN: u8 = $len;
-            pub const fn new_unchecked(buffer: T) -> Self {
-                $packet { buffer }
-            }
-            pub fn new_checked(buffer: T) -> Result<Self> {
-                let p = Self::new_unchecked(buffer);
-                p.check_len()?;
-                Ok(p)
-            }
-            pub fn check_len(&self) -> Result<()> {
-                check_exact(self.buffer.as_ref(), Self::LEN)
-            }
-            pub fn into_inner(self) -> T {
-                self.buffer
-            }
-            #[allow(dead_code)]
-            fn u16_at(&self, i: usize) -> u16 {
-                let b = self.buffer.as_ref();
-                u16::from_le_bytes([b[i], b[i + 1]])
-            }
-            fn i32_at(&self, i: usize) -> i32 {
-                let b = self.buffer.as_ref();
-                i32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]])
-            }
+            $($(#[$fdoc])*
+            pub fn $field(&self) -> $ty {
+                <$ty>::from_le_bytes(self.bytes_at($at))
+            })*
         }
+
         impl<T: AsRef<[u8]> + AsMut<[u8]>> $packet<T> {
-            #[allow(dead_code)]
-            fn set_u16_at(&mut self, i: usize, v: u16) {
-                self.buffer.as_mut()[i..i + 2].copy_from_slice(&v.to_le_bytes());
+            $(pub fn $setter(&mut self, v: $ty) {
+                self.set_bytes_at($at, v.to_le_bytes())
+            })*
+        }
+
+        $(#[$rdoc])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+        pub struct $repr {
+            $($(#[$fdoc])* pub $field: $ty,)*
+        }
+
+        impl $repr {
+            pub fn parse<T: AsRef<[u8]>>(p: &$packet<T>) -> Result<Self> {
+                p.check_len()?;
+                Ok($repr {
+                    $($field: p.$field(),)*
+                })
             }
-            fn set_i32_at(&mut self, i: usize, v: i32) {
-                self.buffer.as_mut()[i..i + 4].copy_from_slice(&v.to_le_bytes());
+            pub const fn buffer_len(&self) -> usize {
+                $len
+            }
+            pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, p: &mut $packet<T>) {
+                $(p.$setter(self.$field);)*
             }
         }
     };
 }
 
-pdo_packet!(Rpdo1Packet, 6);
-pdo_packet!(Tpdo1Packet, 6);
-pdo_packet!(Tpdo2Packet, 4);
+pdo!(
+    /// Zero-copy view of RPDO1's 6 data bytes.
+    Rpdo1Packet,
+    /// RPDO1: 0x6040 controlword, 0x60FF target velocity.
+    Rpdo1Repr,
+    6,
+    {
+        /// 0x6040 controlword.
+        controlword / set_controlword: u16 = 0,
+        /// 0x60FF target velocity.
+        target_velocity / set_target_velocity: i32 = 2,
+    }
+);
 
-impl<T: AsRef<[u8]>> Rpdo1Packet<T> {
-    pub fn controlword(&self) -> u16 {
-        self.u16_at(0)
+pdo!(
+    /// Zero-copy view of TPDO1's 6 data bytes.
+    Tpdo1Packet,
+    /// TPDO1: 0x6041 statusword, 0x606C velocity actual value.
+    Tpdo1Repr,
+    6,
+    {
+        /// 0x6041 statusword.
+        statusword / set_statusword: u16 = 0,
+        /// 0x606C velocity actual value.
+        velocity_actual / set_velocity_actual: i32 = 2,
     }
-    pub fn target_velocity(&self) -> i32 {
-        self.i32_at(2)
-    }
-}
-impl<T: AsRef<[u8]> + AsMut<[u8]>> Rpdo1Packet<T> {
-    pub fn set_controlword(&mut self, v: u16) {
-        self.set_u16_at(0, v)
-    }
-    pub fn set_target_velocity(&mut self, v: i32) {
-        self.set_i32_at(2, v)
-    }
-}
+);
 
-impl<T: AsRef<[u8]>> Tpdo1Packet<T> {
-    pub fn statusword(&self) -> u16 {
-        self.u16_at(0)
+pdo!(
+    /// Zero-copy view of TPDO2's 4 data bytes.
+    Tpdo2Packet,
+    /// TPDO2: 0x6064 position actual value.
+    Tpdo2Repr,
+    4,
+    {
+        /// 0x6064 position actual value.
+        position_actual / set_position_actual: i32 = 0,
     }
-    pub fn velocity_actual(&self) -> i32 {
-        self.i32_at(2)
-    }
-}
-impl<T: AsRef<[u8]> + AsMut<[u8]>> Tpdo1Packet<T> {
-    pub fn set_statusword(&mut self, v: u16) {
-        self.set_u16_at(0, v)
-    }
-    pub fn set_velocity_actual(&mut self, v: i32) {
-        self.set_i32_at(2, v)
-    }
-}
-
-impl<T: AsRef<[u8]>> Tpdo2Packet<T> {
-    pub fn position_actual(&self) -> i32 {
-        self.i32_at(0)
-    }
-}
-impl<T: AsRef<[u8]> + AsMut<[u8]>> Tpdo2Packet<T> {
-    pub fn set_position_actual(&mut self, v: i32) {
-        self.set_i32_at(0, v)
-    }
-}
-
-/// RPDO1: 0x6040 controlword, 0x60FF target velocity.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-pub struct Rpdo1Repr {
-    pub controlword: u16,
-    pub target_velocity: i32,
-}
-
-impl Rpdo1Repr {
-    pub fn parse<T: AsRef<[u8]>>(p: &Rpdo1Packet<T>) -> Result<Self> {
-        p.check_len()?;
-        Ok(Rpdo1Repr {
-            controlword: p.controlword(),
-            target_velocity: p.target_velocity(),
-        })
-    }
-    pub const fn buffer_len(&self) -> usize {
-        6
-    }
-    pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, p: &mut Rpdo1Packet<T>) {
-        p.set_controlword(self.controlword);
-        p.set_target_velocity(self.target_velocity);
-    }
-}
-
-/// TPDO1: 0x6041 statusword, 0x606C velocity actual value.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-pub struct Tpdo1Repr {
-    pub statusword: u16,
-    pub velocity_actual: i32,
-}
-
-impl Tpdo1Repr {
-    pub fn parse<T: AsRef<[u8]>>(p: &Tpdo1Packet<T>) -> Result<Self> {
-        p.check_len()?;
-        Ok(Tpdo1Repr {
-            statusword: p.statusword(),
-            velocity_actual: p.velocity_actual(),
-        })
-    }
-    pub const fn buffer_len(&self) -> usize {
-        6
-    }
-    pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, p: &mut Tpdo1Packet<T>) {
-        p.set_statusword(self.statusword);
-        p.set_velocity_actual(self.velocity_actual);
-    }
-}
-
-/// TPDO2: 0x6064 position actual value.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-pub struct Tpdo2Repr {
-    pub position_actual: i32,
-}
-
-impl Tpdo2Repr {
-    pub fn parse<T: AsRef<[u8]>>(p: &Tpdo2Packet<T>) -> Result<Self> {
-        p.check_len()?;
-        Ok(Tpdo2Repr {
-            position_actual: p.position_actual(),
-        })
-    }
-    pub const fn buffer_len(&self) -> usize {
-        4
-    }
-    pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, p: &mut Tpdo2Packet<T>) {
-        p.set_position_actual(self.position_actual);
-    }
-}
+);

@@ -5,33 +5,18 @@
 //! 0x600 + node-id ([`SdoRequest`]), responses server to client on 0x580 + node-id ([`SdoResponse`]).
 //! Segmented and block transfers are outside this subset and are rejected with a typed error.
 
-use super::{check_exact, Error, Result};
+use super::{packet_view, Error, Result};
 
-/// Zero-copy view of an SDO frame's 8 data bytes.
-#[derive(Debug, Clone)]
-pub struct SdoPacket<T: AsRef<[u8]>> {
-    buffer: T,
-}
+packet_view!(
+    /// Zero-copy view of an SDO frame's 8 data bytes.
+    SdoPacket,
+    8
+);
 
 impl<T: AsRef<[u8]>> SdoPacket<T> {
-    pub const LEN: u8 = 8;
-    pub const fn new_unchecked(buffer: T) -> Self {
-        SdoPacket { buffer }
-    }
-    pub fn new_checked(buffer: T) -> Result<Self> {
-        let p = Self::new_unchecked(buffer);
-        p.check_len()?;
-        Ok(p)
-    }
-    pub fn check_len(&self) -> Result<()> {
-        check_exact(self.buffer.as_ref(), Self::LEN)
-    }
-    pub fn into_inner(self) -> T {
-        self.buffer
-    }
     /// Byte 0, whole.
     pub fn command(&self) -> u8 {
-        self.buffer.as_ref()[0]
+        self.u8_at(0)
     }
     /// The command specifier (bits 7-5 of byte 0).
     pub fn specifier(&self) -> u8 {
@@ -50,30 +35,28 @@ impl<T: AsRef<[u8]>> SdoPacket<T> {
         self.command() & 0x1 != 0
     }
     pub fn index(&self) -> u16 {
-        let b = self.buffer.as_ref();
-        u16::from_le_bytes([b[1], b[2]])
+        u16::from_le_bytes(self.bytes_at(1))
     }
     pub fn subindex(&self) -> u8 {
-        self.buffer.as_ref()[3]
+        self.u8_at(3)
     }
     pub fn data(&self) -> [u8; 4] {
-        let b = self.buffer.as_ref();
-        [b[4], b[5], b[6], b[7]]
+        self.bytes_at(4)
     }
 }
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> SdoPacket<T> {
     pub fn set_command(&mut self, c: u8) {
-        self.buffer.as_mut()[0] = c;
+        self.set_u8_at(0, c);
     }
     pub fn set_index(&mut self, i: u16) {
-        self.buffer.as_mut()[1..3].copy_from_slice(&i.to_le_bytes());
+        self.set_bytes_at(1, i.to_le_bytes());
     }
     pub fn set_subindex(&mut self, s: u8) {
-        self.buffer.as_mut()[3] = s;
+        self.set_u8_at(3, s);
     }
     pub fn set_data(&mut self, d: [u8; 4]) {
-        self.buffer.as_mut()[4..8].copy_from_slice(&d);
+        self.set_bytes_at(4, d);
     }
 }
 
@@ -265,117 +248,113 @@ fn parse_expedited<T: AsRef<[u8]>>(p: &SdoPacket<T>) -> Result<Expedited> {
     Expedited::new(p.data(), len)
 }
 
-impl SdoRequest {
-    pub fn parse<T: AsRef<[u8]>>(p: &SdoPacket<T>) -> Result<SdoRequest> {
+/// What an expedited-subset SDO frame carries, in either direction: data (the download request,
+/// the upload response), nothing (the upload request, the download response), or an abort code.
+#[derive(Clone, Copy)]
+enum Body {
+    Data(Expedited),
+    Empty,
+    Abort(AbortCode),
+}
+
+/// One direction's command specifiers: `data` for the frame with [`Body::Data`], `empty` for the
+/// one with [`Body::Empty`] (the abort's, 4, is the same both ways).
+#[derive(Clone, Copy)]
+struct Specifiers {
+    data: u8,
+    empty: u8,
+}
+
+/// Client to server: initiate download (ccs 1) carries the data, initiate upload (ccs 2) none.
+const REQUEST: Specifiers = Specifiers {
+    data: CCS_DOWNLOAD,
+    empty: CS_UPLOAD,
+};
+/// Server to client: initiate upload (scs 2) carries the data, initiate download (scs 3) none.
+const RESPONSE: Specifiers = Specifiers {
+    data: CS_UPLOAD,
+    empty: SCS_DOWNLOAD,
+};
+
+impl Specifiers {
+    /// (index, sub-index, body) of a frame, after the length check.
+    fn parse<T: AsRef<[u8]>>(self, p: &SdoPacket<T>) -> Result<(u16, u8, Body)> {
         p.check_len()?;
-        let (index, subindex) = (p.index(), p.subindex());
-        match p.specifier() {
-            CCS_DOWNLOAD => Ok(SdoRequest::Download {
-                index,
-                subindex,
-                data: parse_expedited(p)?,
-            }),
-            CS_UPLOAD => Ok(SdoRequest::Upload { index, subindex }),
-            CS_ABORT => Ok(SdoRequest::Abort {
-                index,
-                subindex,
-                code: AbortCode::from_code(u32::from_le_bytes(p.data())),
-            }),
-            _ => Err(Error::UnsupportedSdoCommand(p.command())),
-        }
+        let body = match p.specifier() {
+            cs if cs == self.data => Body::Data(parse_expedited(p)?),
+            cs if cs == self.empty => Body::Empty,
+            CS_ABORT => Body::Abort(AbortCode::from_code(u32::from_le_bytes(p.data()))),
+            _ => return Err(Error::UnsupportedSdoCommand(p.command())),
+        };
+        Ok((p.index(), p.subindex(), body))
     }
-    pub const fn buffer_len(&self) -> usize {
-        8
-    }
-    pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, p: &mut SdoPacket<T>) {
-        let (cmd, index, subindex, data) = match *self {
-            SdoRequest::Download {
-                index,
-                subindex,
-                data,
-            } => (
-                expedited_cmd(CCS_DOWNLOAD, &data),
-                index,
-                subindex,
-                data.raw(),
-            ),
-            SdoRequest::Upload { index, subindex } => (CS_UPLOAD << 5, index, subindex, [0; 4]),
-            SdoRequest::Abort {
-                index,
-                subindex,
-                code,
-            } => (CS_ABORT << 5, index, subindex, code.code().to_le_bytes()),
+
+    fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(
+        self,
+        (index, subindex, body): (u16, u8, Body),
+        p: &mut SdoPacket<T>,
+    ) {
+        let (cmd, data) = match body {
+            Body::Data(d) => (expedited_cmd(self.data, &d), d.raw()),
+            Body::Empty => (self.empty << 5, [0; 4]),
+            Body::Abort(code) => (CS_ABORT << 5, code.code().to_le_bytes()),
         };
         p.set_command(cmd);
         p.set_index(index);
         p.set_subindex(subindex);
         p.set_data(data);
-    }
-    pub fn index(&self) -> (u16, u8) {
-        match *self {
-            SdoRequest::Download {
-                index, subindex, ..
-            }
-            | SdoRequest::Upload { index, subindex }
-            | SdoRequest::Abort {
-                index, subindex, ..
-            } => (index, subindex),
-        }
     }
 }
 
-impl SdoResponse {
-    pub fn parse<T: AsRef<[u8]>>(p: &SdoPacket<T>) -> Result<SdoResponse> {
-        p.check_len()?;
-        let (index, subindex) = (p.index(), p.subindex());
-        match p.specifier() {
-            SCS_DOWNLOAD => Ok(SdoResponse::Download { index, subindex }),
-            CS_UPLOAD => Ok(SdoResponse::Upload {
-                index,
-                subindex,
-                data: parse_expedited(p)?,
-            }),
-            CS_ABORT => Ok(SdoResponse::Abort {
-                index,
-                subindex,
-                code: AbortCode::from_code(u32::from_le_bytes(p.data())),
-            }),
-            _ => Err(Error::UnsupportedSdoCommand(p.command())),
-        }
-    }
-    pub const fn buffer_len(&self) -> usize {
-        8
-    }
-    pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, p: &mut SdoPacket<T>) {
-        let (cmd, index, subindex, data) = match *self {
-            SdoResponse::Download { index, subindex } => {
-                (SCS_DOWNLOAD << 5, index, subindex, [0; 4])
+/// `parse`, `emit`, `buffer_len` and `index` of one direction's enum (`$ty`), whose variant
+/// `$data` carries the expedited data and `$empty` none, through its [`Specifiers`].
+macro_rules! sdo_codec {
+    ($ty:ident, $spec:expr, data: $data:ident, empty: $empty:ident) => {
+        impl $ty {
+            pub fn parse<T: AsRef<[u8]>>(p: &SdoPacket<T>) -> Result<$ty> {
+                let (index, subindex, body) = $spec.parse(p)?;
+                Ok(match body {
+                    Body::Data(data) => $ty::$data {
+                        index,
+                        subindex,
+                        data,
+                    },
+                    Body::Empty => $ty::$empty { index, subindex },
+                    Body::Abort(code) => $ty::Abort {
+                        index,
+                        subindex,
+                        code,
+                    },
+                })
             }
-            SdoResponse::Upload {
-                index,
-                subindex,
-                data,
-            } => (expedited_cmd(CS_UPLOAD, &data), index, subindex, data.raw()),
-            SdoResponse::Abort {
-                index,
-                subindex,
-                code,
-            } => (CS_ABORT << 5, index, subindex, code.code().to_le_bytes()),
-        };
-        p.set_command(cmd);
-        p.set_index(index);
-        p.set_subindex(subindex);
-        p.set_data(data);
-    }
-    pub fn index(&self) -> (u16, u8) {
-        match *self {
-            SdoResponse::Download { index, subindex }
-            | SdoResponse::Upload {
-                index, subindex, ..
+            fn fields(&self) -> (u16, u8, Body) {
+                match *self {
+                    $ty::$data {
+                        index,
+                        subindex,
+                        data,
+                    } => (index, subindex, Body::Data(data)),
+                    $ty::$empty { index, subindex } => (index, subindex, Body::Empty),
+                    $ty::Abort {
+                        index,
+                        subindex,
+                        code,
+                    } => (index, subindex, Body::Abort(code)),
+                }
             }
-            | SdoResponse::Abort {
-                index, subindex, ..
-            } => (index, subindex),
+            pub const fn buffer_len(&self) -> usize {
+                8
+            }
+            pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, p: &mut SdoPacket<T>) {
+                $spec.emit(self.fields(), p);
+            }
+            pub fn index(&self) -> (u16, u8) {
+                let (index, subindex, _) = self.fields();
+                (index, subindex)
+            }
         }
-    }
+    };
 }
+
+sdo_codec!(SdoRequest, REQUEST, data: Download, empty: Upload);
+sdo_codec!(SdoResponse, RESPONSE, data: Upload, empty: Download);
