@@ -13,7 +13,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use protocol::lcm::moca::{EeTargetCommand, GripperCommand, ModeCommand, WholebodyStatus};
 
 use crate::config::ModeName;
-use crate::mission::{min_jerk, Gripper, Mission, MissionFailure, MissionFeedback};
+use crate::mission::{min_jerk, Gripper, Mission, MissionFailure, MissionFeedback, Stage};
 
 /// A checked live command.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -299,10 +299,10 @@ impl Commander {
                 let phase_code = if out.done {
                     WholebodyStatus::PHASE_DONE
                 } else {
-                    match out.mode {
-                        ModeName::Locomotion | ModeName::Clm => WholebodyStatus::PHASE_LOCOMOTION,
-                        ModeName::Manipulation => WholebodyStatus::PHASE_REACH_GRASP,
-                        ModeName::Mlm => WholebodyStatus::PHASE_DOOR_OPENING,
+                    match out.stage {
+                        Stage::Locomotion => WholebodyStatus::PHASE_LOCOMOTION,
+                        Stage::ReachGrasp => WholebodyStatus::PHASE_REACH_GRASP,
+                        Stage::DoorOpening => WholebodyStatus::PHASE_DOOR_OPENING,
                     }
                 };
                 return Setpoint {
@@ -558,5 +558,63 @@ until = { type = "duration", seconds = 5.0 }
             c.tick(3.1, &fb([1.4, 0.4, 0.85])).target_position,
             [1.4, 0.4, 0.85]
         );
+    }
+
+    #[test]
+    fn the_telemetry_phase_is_the_task_stage_not_the_mode() {
+        // The same mission in CLM throughout: the phases still report locomotion, reach and
+        // door opening (an explicit stage, or the default from the motion).
+        let mission = Mission::from_toml_str(
+            r#"
+name = "m"
+[[phase]]
+name = "go"
+mode = "clm"
+motion = { type = "waypoints", frame = "relative", waypoints = [ { position = [1.0, 0.0, 0.0], duration_s = 1.0 } ] }
+[[phase]]
+name = "reach"
+mode = "clm"
+motion = { type = "hold" }
+until = { type = "duration", seconds = 1.0 }
+[[phase]]
+name = "push"
+mode = "clm"
+stage = "door_opening"
+motion = { type = "hold" }
+until = { type = "duration", seconds = 1.0 }
+"#,
+            Path::new("m.toml"),
+        )
+        .unwrap();
+        let mut c = Commander::new(Some(mission), ModeName::Clm);
+        let codes: Vec<i8> = [0.0, 1.0, 2.0]
+            .iter()
+            .map(|&t| c.tick(t, &fb([0.5 + t, 0.0, 0.9])).phase_code)
+            .collect();
+        assert_eq!(
+            codes,
+            [
+                WholebodyStatus::PHASE_LOCOMOTION,
+                WholebodyStatus::PHASE_REACH_GRASP,
+                WholebodyStatus::PHASE_DOOR_OPENING
+            ]
+        );
+        // The shipped door mission names its stages, and they equal the defaults.
+        let spec: crate::mission::MissionSpec =
+            toml::from_str(crate::mission::DOOR_MISSION).unwrap();
+        let stages: Vec<_> = spec.phases.iter().map(|p| p.stage).collect();
+        use crate::mission::Stage as S;
+        assert_eq!(
+            stages,
+            [
+                Some(S::Locomotion),
+                Some(S::ReachGrasp),
+                Some(S::ReachGrasp),
+                Some(S::DoorOpening)
+            ]
+        );
+        for p in &spec.phases {
+            assert_eq!(p.stage, Some(S::of_motion(&p.motion)), "{}", p.name);
+        }
     }
 }

@@ -522,14 +522,14 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             match self.safety.resume(now_us) {
                 Ok(()) => {
                     let _ = events.push(CoreEvent::Resumed);
-                    // Resume where the robot is, not where the mission was.
-                    if self.arm.is_some() {
-                        let fb = self.feedback(input);
                     // While stopped no torque was sent (the arm fell to zero torque) and the
                     // base stood: the rate limiters restart from zero, the admittance at rest.
                     self.controller.reset(Mode::from(self.mode));
                     self.prev_tau = Vector7::zeros();
                     self.last_wheel_targets = [0.0; 4];
+                    // Resume where the robot is, not where the mission was.
+                    if self.arm.is_some() {
+                        let fb = self.feedback(input);
                         self.commander.hold_here(&fb);
                     }
                 }
@@ -560,11 +560,11 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         }
         match input.base.pose_override {
             Some(p) if p.iter().all(|x| x.is_finite()) => self.odometry.pose = p.into(),
+            // Without encoders (the in-process demo): velocity x the arm's time step, the
+            // clock the world (or the robot) moved by.
             _ if !self.encoder_odometry => {
                 self.odometry
                     .integrate_wheels(&self.mecanum, &self.wheels, arm_dt)
-            // Without encoders (the in-process demo): velocity x the arm's time step, the
-            // clock the world (or the robot) moved by.
             }
             _ => {}
         }

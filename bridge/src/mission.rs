@@ -137,12 +137,44 @@ pub enum Until {
     DoorAngle { tolerance_deg: f64, timeout_s: f64 },
 }
 
+/// The segment of the paper's task (Sec. IV, Fig. 3: P1 -> P2 -> P3 -> P4) a phase belongs
+/// to: what MOCA_STATUS reports as `phase`, whatever mode the phase runs in (so that runs of
+/// the same mission in other modes compare phase by phase).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    /// P1 -> P2: the base drives to the door.
+    Locomotion,
+    /// P2 -> P3: reach and grasp the handle.
+    ReachGrasp,
+    /// P3 -> P4: open the door.
+    DoorOpening,
+}
+
+impl Stage {
+    /// The default when a phase names none: a door arc opens the door, a base-relative
+    /// waypoint motion is locomotion, anything else (world waypoints, hold) reaches/grasps.
+    pub fn of_motion(m: &Motion) -> Stage {
+        match m {
+            Motion::DoorArc { .. } => Stage::DoorOpening,
+            Motion::Waypoints {
+                frame: Frame::Relative,
+                ..
+            } => Stage::Locomotion,
+            _ => Stage::ReachGrasp,
+        }
+    }
+}
+
 /// One phase as written in the file.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PhaseSpec {
     pub name: String,
     pub mode: ModeName,
+    /// The task segment (telemetry `phase`); default from the motion ([`Stage::of_motion`]).
+    #[serde(default)]
+    pub stage: Option<Stage>,
     /// Blend time into this phase's mode, seconds (0 switches at once).
     #[serde(default)]
     pub transition_s: f64,
@@ -377,6 +409,8 @@ pub struct MissionOutput {
     pub phase_started: bool,
     /// The mode of the current phase.
     pub mode: ModeName,
+    /// Its task segment.
+    pub stage: Stage,
     /// Its blend time from the previous mode, seconds.
     pub transition_s: f64,
     /// Target position (world), m.
@@ -832,6 +866,7 @@ impl Mission {
             phase_name: name,
             phase_started: started,
             mode: phase.mode,
+            stage: phase.stage.unwrap_or_else(|| Stage::of_motion(&phase.motion)),
             transition_s: phase.transition_s,
             target_position: self.target.p.into(),
             target_quaternion_wxyz: wxyz(&self.target.q),

@@ -13,7 +13,8 @@
 //! one clock for the whole log, whatever clock the publisher put into
 //! `utime` (kept in `status.csv`). The samples (in log order) are split into
 //! runs; a new run starts at a sample received more than [`RUN_GAP_US`] after
-//! the previous one (or before it: concatenated logs), or whose mission phase
+//! the previous one (or more than that before it: concatenated logs; smaller
+//! steps back are clock jitter, as inside user-mode-linux), or whose mission phase
 //! goes back to IDLE or LOCOMOTION after REACH_GRASP, DOOR_OPENING or DONE
 //! (the next mission started). Time in a run is seconds since its first
 //! sample. The phases of a run are its
@@ -186,7 +187,9 @@ pub fn split_runs(samples: Vec<Logged>) -> Vec<Vec<Logged>> {
                     s.phase,
                     WholebodyStatus::PHASE_IDLE | WholebodyStatus::PHASE_LOCOMOTION
                 );
-                s.t_us < p.t_us || s.t_us - p.t_us > RUN_GAP_US || (later && early)
+                // Receive time steps back by up to ~0.5 s inside user-mode-linux (its guest
+                // clock is not monotonic): only a step back or a gap beyond RUN_GAP_US splits.
+                p.t_us - s.t_us > RUN_GAP_US || s.t_us - p.t_us > RUN_GAP_US || (later && early)
             }
         };
         if new {
@@ -1014,12 +1017,17 @@ mod tests {
             st(2000, 3),
             st(3000, 1), // phase reset
             st(4000, 1),
-            st(500, 1),       // clock back
-            st(2_000_000, 1), // gap
-            st(2_001_000, 2),
+            st(3_000_000, 1), // gap
+            st(2_600_000, 1), // jitter back by 0.4 s: the same run
+            st(1_000_000, 1), // clock back by 1.6 s
+            st(3_000_000, 1), // gap
+            st(3_001_000, 2),
         ];
         let r = split_runs(v);
-        assert_eq!(r.iter().map(Vec::len).collect::<Vec<_>>(), vec![3, 2, 1, 2]);
+        assert_eq!(
+            r.iter().map(Vec::len).collect::<Vec<_>>(),
+            vec![3, 2, 2, 1, 2]
+        );
     }
 
     #[test]
