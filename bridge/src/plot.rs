@@ -1,13 +1,21 @@
 //! PNG line charts with `plotters` (bitmap backend, text through `ab_glyph`
-//! with DejaVu Sans from Debian's `fonts-dejavu-core`), for `moca demo` and a
-//! later `moca plot LOGFILE`. The functions take series and return what they
-//! drew, so tests can count samples instead of looking at pictures.
+//! with DejaVu Sans from Debian's `fonts-dejavu-core`), for `moca demo` and
+//! `moca plot LOGFILE`. The functions take series and return what they drew,
+//! so tests can count samples instead of looking at pictures.
+//!
+//! The paper's figures that both commands draw (Figs. 3-7) are laid out here
+//! once ([`Figure`]): each command computes a [`FigureSeries`] from its own
+//! source (the demo's runs, a log's samples) and draws it with
+//! [`FigureSeries::draw`]; their series CSVs go through [`long_csv`].
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use plotters::prelude::*;
 use plotters::style::FontStyle;
+
+use crate::config::ModeName;
 
 /// Where the font is looked for (Debian/Ubuntu: `apt-get install fonts-dejavu-core`).
 pub const FONT_PATHS: [&str; 2] = [
@@ -222,4 +230,264 @@ pub fn line_chart(
     }
     root.present().map_err(|e| draw_err(e.to_string()))?;
     Ok(stats)
+}
+
+/// One of the paper's figures drawn by both `moca demo` and `moca plot`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Figure {
+    /// End effector in the world and robot frames, base pose, phase bands.
+    Fig3,
+    /// Arm joint ranges in the locomotion phase, per mode.
+    Fig4,
+    /// High-passed tracking error in the manipulation phase, per mode.
+    Fig5,
+    /// Indices during door opening, MLM vs Manipulation.
+    Fig6,
+    /// Indices under the interaction force, MLM vs CLM.
+    Fig7,
+}
+
+/// What a [`Figure`] looks like: everything but its series.
+struct Layout {
+    title: &'static str,
+    x_label: &'static str,
+    /// (title, y label) per panel, top to bottom.
+    panels: &'static [(&'static str, &'static str)],
+    size: (u32, u32),
+}
+
+const INDEX_PANELS: &[(&str, &str)] = &[
+    ("manipulability sigma_min / sigma_max", "-"),
+    ("joint-limit index omega(q_r)", "-"),
+];
+
+impl Figure {
+    /// The file stem: `fig3` .. `fig7`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Figure::Fig3 => "fig3",
+            Figure::Fig4 => "fig4",
+            Figure::Fig5 => "fig5",
+            Figure::Fig6 => "fig6",
+            Figure::Fig7 => "fig7",
+        }
+    }
+
+    /// The PNG's file name.
+    pub fn png(self) -> String {
+        format!("{}.png", self.name())
+    }
+
+    /// Figs. 6 and 7: the modes of the door-opening phase they compare, MLM
+    /// first (the other figures compare no fixed pair: empty).
+    pub const fn compared_modes(self) -> &'static [ModeName] {
+        match self {
+            Figure::Fig6 => &[ModeName::Mlm, ModeName::Manipulation],
+            Figure::Fig7 => &[ModeName::Mlm, ModeName::Clm],
+            _ => &[],
+        }
+    }
+
+    fn layout(self) -> Layout {
+        match self {
+            Figure::Fig3 => Layout {
+                title: "Fig. 3: door opening (Locomotion -> Manipulation -> MLM)",
+                x_label: "time (s)",
+                panels: &[
+                    ("end effector, world frame", "m"),
+                    ("end effector, robot frame", "m"),
+                    ("base pose, world frame", "m, rad"),
+                ],
+                size: (1200, 1100),
+            },
+            Figure::Fig4 => Layout {
+                title: "Fig. 4: arm joint ranges in the locomotion phase",
+                x_label: "joint",
+                panels: &[("range max(q) - min(q)", "rad")],
+                size: (900, 600),
+            },
+            Figure::Fig5 => Layout {
+                title:
+                    "Fig. 5: end-effector tracking error (high-passed) in the manipulation phase",
+                x_label: "time in phase (s)",
+                panels: &[("|e - moving average(e, 0.5 s)|", "m")],
+                size: (900, 600),
+            },
+            Figure::Fig6 => Layout {
+                title: "Fig. 6: indices during door opening, MLM vs Manipulation",
+                x_label: "time in phase (s)",
+                panels: INDEX_PANELS,
+                size: (900, 800),
+            },
+            Figure::Fig7 => Layout {
+                title: "Fig. 7: indices under the interaction force, MLM vs CLM",
+                x_label: "time in phase (s)",
+                panels: INDEX_PANELS,
+                size: (900, 800),
+            },
+        }
+    }
+
+    /// How many panels the figure stacks.
+    pub fn panel_count(self) -> usize {
+        self.layout().panels.len()
+    }
+}
+
+/// The series of one [`Figure`], the common input of `moca demo` and `moca
+/// plot`: per panel (top to bottom) its lines, and the bands shaded on every
+/// panel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FigureSeries {
+    pub figure: Figure,
+    /// One entry per panel of the figure.
+    pub panels: Vec<Vec<Series>>,
+    pub bands: Vec<Band>,
+}
+
+impl FigureSeries {
+    /// The figure with these lines per panel (top to bottom) and no bands.
+    pub fn new(figure: Figure, panels: Vec<Vec<Series>>) -> Self {
+        FigureSeries {
+            figure,
+            panels,
+            bands: Vec::new(),
+        }
+    }
+
+    /// The figure with no lines yet (an empty list per panel) and no bands.
+    pub fn empty(figure: Figure) -> Self {
+        Self::new(figure, vec![Vec::new(); figure.panel_count()])
+    }
+
+    /// Add one line to each panel, in panel order (as a mode adds its
+    /// manipulability and omega to Figs. 6 and 7); extra lines are ignored.
+    pub fn push(&mut self, lines: impl IntoIterator<Item = Series>) {
+        for (panel, s) in self.panels.iter_mut().zip(lines) {
+            panel.push(s);
+        }
+    }
+
+    /// (panel, series name, points given), in the order [`PlotStats::series`]
+    /// lists what was drawn.
+    pub fn given(&self) -> Vec<(usize, String, usize)> {
+        given(self.panels.iter().map(Vec::as_slice))
+    }
+
+    /// Draw the figure into the PNG at `path`.
+    pub fn draw(&self, path: &Path) -> Result<PlotStats, PlotError> {
+        let l = self.figure.layout();
+        let panels: Vec<Panel> = l
+            .panels
+            .iter()
+            .enumerate()
+            .map(|(k, &(title, y_label))| Panel {
+                title: title.into(),
+                y_label: y_label.into(),
+                series: self.panels.get(k).cloned().unwrap_or_default(),
+                bands: self.bands.clone(),
+            })
+            .collect();
+        line_chart(path, l.title, l.x_label, &panels, l.size)
+    }
+}
+
+/// (panel, series name, points given) of panels' series, in the order
+/// [`PlotStats::series`] lists what [`line_chart`] drew.
+pub fn given<'a>(panels: impl IntoIterator<Item = &'a [Series]>) -> Vec<(usize, String, usize)> {
+    panels
+        .into_iter()
+        .enumerate()
+        .flat_map(|(k, p)| p.iter().map(move |s| (k, s.name.clone(), s.points.len())))
+        .collect()
+}
+
+/// Fig. 4's line of one mode: (joint number 1..7, range).
+pub fn joint_range_series(name: impl Into<String>, ranges: &[f64; 7]) -> Series {
+    Series {
+        name: name.into(),
+        points: ranges
+            .iter()
+            .enumerate()
+            .map(|(i, v)| ((i + 1) as f64, *v))
+            .collect(),
+    }
+}
+
+/// A long-format CSV of series: the header `key,x,y`, then one row
+/// `name,x,y` per `every`-th point of each series; `digits` are the decimals
+/// of x and y (`None`: Rust's shortest exact form).
+pub fn long_csv(
+    [key, x, y]: [&str; 3],
+    series: &[Series],
+    every: usize,
+    digits: Option<(usize, usize)>,
+) -> String {
+    let mut s = format!("{key},{x},{y}\n");
+    for se in series {
+        for (a, b) in se.points.iter().step_by(every.max(1)) {
+            let _ = match digits {
+                Some((da, db)) => writeln!(s, "{},{a:.da$},{b:.db$}", se.name),
+                None => writeln!(s, "{},{a},{b}", se.name),
+            };
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(name: &str, n: usize) -> Series {
+        Series {
+            name: name.into(),
+            points: (0..n).map(|i| (i as f64 * 0.25, 1.0 / 3.0)).collect(),
+        }
+    }
+
+    #[test]
+    fn long_csv_rows_step_and_digits() {
+        let s = [line("a", 25), line("b", 3)];
+        let t = long_csv(["mode", "t", "v"], &s, 10, Some((3, 7)));
+        let rows: Vec<&str> = t.lines().collect();
+        assert_eq!(rows[0], "mode,t,v");
+        // a: points 0, 10, 20; b: point 0.
+        assert_eq!(rows.len(), 1 + 3 + 1);
+        assert_eq!(rows[2], "a,2.500,0.3333333");
+        assert_eq!(rows[4], "b,0.000,0.3333333");
+        let t = long_csv(["series", "t", "v"], &s, 1, None);
+        assert_eq!(t.lines().count(), 1 + 25 + 3);
+        assert_eq!(t.lines().nth(2), Some("a,0.25,0.3333333333333333"));
+    }
+
+    #[test]
+    fn figure_series_has_a_list_per_panel_and_counts_what_it_gives() {
+        let mut f = FigureSeries::empty(Figure::Fig6);
+        assert_eq!(f.panels.len(), 2);
+        f.push([line("mlm", 5), line("mlm", 4), line("extra", 9)]);
+        f.push([line("clm", 2)]);
+        assert_eq!(
+            f.given(),
+            [
+                (0, "mlm".to_string(), 5),
+                (0, "clm".to_string(), 2),
+                (1, "mlm".to_string(), 4)
+            ]
+        );
+        assert_eq!(FigureSeries::empty(Figure::Fig3).panels.len(), 3);
+        assert_eq!(Figure::Fig7.png(), "fig7.png");
+        assert_eq!(
+            Figure::Fig7.compared_modes(),
+            [ModeName::Mlm, ModeName::Clm]
+        );
+        assert!(Figure::Fig4.compared_modes().is_empty());
+    }
+
+    #[test]
+    fn joint_ranges_are_numbered_from_one() {
+        let s = joint_range_series("clm", &[0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5]);
+        assert_eq!(s.points.first(), Some(&(1.0, 0.5)));
+        assert_eq!(s.points.last(), Some(&(7.0, 3.5)));
+    }
 }

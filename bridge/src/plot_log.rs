@@ -23,7 +23,7 @@
 //!
 //! # Files
 //! Per run (in DIR for one run, in `DIR/runK/` for several): `fig3.png`
-//! ([`crate::demo::plot_fig3`]: end effector in the world and robot frames,
+//! ([`crate::demo::fig3_series`]: end effector in the world and robot frames,
 //! base pose, phase bands), `mode.png` (mode, transition target, blend),
 //! `indices.png` (manipulability, joint-limit index), `joints.png` (q1..q7),
 //! `wheels.png` (targets, actuals), `timing.png` (period, compute time, late
@@ -50,7 +50,7 @@ use serde_json::{json, Value};
 use crate::config::ModeName;
 use crate::demo::{self, Comparisons, PhaseRecord, Run, Sample, Summary};
 use crate::lcmlog::LogReader;
-use crate::plot::{self, Band, Panel, PlotStats, Series};
+use crate::plot::{self, Figure, FigureSeries, Panel, PlotStats, Series};
 
 /// The status channel.
 pub const DEFAULT_CHANNEL: &str = "MOCA_STATUS";
@@ -459,36 +459,12 @@ fn mkdir(path: &Path) -> Result<(), PlotLogError> {
     })
 }
 
-fn bands(run: &Run) -> Vec<Band> {
-    run.phases
-        .iter()
-        .map(|p| Band {
-            start: p.start_s,
-            end: p.end_s,
-            label: format!("{} ({})", p.name, p.mode.as_str()),
-            color: demo::mode_index(p.mode),
-        })
-        .collect()
-}
-
 fn ts(name: &str, s: &[Logged], f: impl Fn(&Logged) -> f64) -> Series {
     let t0 = s.first().map_or(0, |s| s.t_us);
     Series {
         name: name.to_string(),
         points: s.iter().map(|x| (t_of(x, t0), f(x))).collect(),
     }
-}
-
-fn given(panels: &[Panel]) -> Vec<(usize, String, usize)> {
-    panels
-        .iter()
-        .enumerate()
-        .flat_map(|(k, p)| {
-            p.series
-                .iter()
-                .map(move |s| (k, s.name.clone(), s.points.len()))
-        })
-        .collect()
 }
 
 struct Sink<'a> {
@@ -506,7 +482,16 @@ impl Sink<'_> {
         size: (u32, u32),
     ) -> Result<(), PlotLogError> {
         let stats = plot::line_chart(&path, title, x_label, &panels, size)?;
-        self.push(path, stats, given(&panels));
+        let given = plot::given(panels.iter().map(|p| p.series.as_slice()));
+        self.push(path, stats, given);
+        Ok(())
+    }
+
+    /// One of the paper's figures, drawn into `dir`.
+    fn figure(&mut self, dir: &Path, f: &FigureSeries) -> Result<(), PlotLogError> {
+        let path = dir.join(f.figure.png());
+        let stats = f.draw(&path)?;
+        self.push(path, stats, f.given());
         Ok(())
     }
 
@@ -570,24 +555,10 @@ fn plot_run(samples: &[Logged], dir: &Path, sink: &mut Sink) -> Result<Run, Plot
         &serde_json::to_string_pretty(&Summary::of(&run).to_json()).unwrap_or_default(),
         sink.files,
     )?;
-    // Fig. 3 through the demo's own function (the same picture as `moca demo`).
-    let p = dir.join("fig3.png");
-    let stats = demo::plot_fig3(&run, &p).map_err(|e| match e {
-        demo::DemoError::Plot(p) => PlotLogError::Plot(p),
-        other => PlotLogError::Plot(plot::PlotError::Draw {
-            path: p.clone(),
-            reason: other.to_string(),
-        }),
-    })?;
-    let n = samples.len();
-    let fig3_given = ["x", "y", "z", "x", "y", "z", "x", "y", "yaw"]
-        .iter()
-        .enumerate()
-        .map(|(i, name)| (i / 3, name.to_string(), n))
-        .collect();
-    sink.push(p, stats, fig3_given);
+    // Fig. 3 from the demo's own series (the same picture as `moca demo`).
+    sink.figure(dir, &demo::fig3_series(&run))?;
 
-    let b = bands(&run);
+    let b = demo::phase_bands(&run.phases);
     let panel = |title: &str, y: &str, series: Vec<Series>| Panel {
         title: title.into(),
         y_label: y.into(),
@@ -746,14 +717,9 @@ fn rel(seg: &[Logged]) -> Vec<f64> {
     seg.iter().map(|s| t_of(s, t0)).collect()
 }
 
+/// A CSV of every point of `series` (`series,x,y`).
 fn long_csv(x: &str, y: &str, series: &[Series]) -> String {
-    let mut s = format!("series,{x},{y}\n");
-    for se in series {
-        for (a, b) in &se.points {
-            let _ = writeln!(s, "{},{a},{b}", se.name);
-        }
-    }
-    s
+    plot::long_csv(["series", x, y], series, 1, None)
 }
 
 fn plot_comparisons(
@@ -776,33 +742,15 @@ fn plot_comparisons(
                 .collect();
             let r = demo::joint_ranges(q.iter());
             c.fig4_joint_range_rad.insert(mode.to_string(), r);
-            series.push(Series {
-                name: label(mode, *k),
-                points: r
-                    .iter()
-                    .enumerate()
-                    .map(|(i, v)| ((i + 1) as f64, *v))
-                    .collect(),
-            });
+            series.push(plot::joint_range_series(label(mode, *k), &r));
         }
         write(
             &out.join("fig4.csv"),
             &long_csv("joint", "range_rad", &series),
             sink.files,
         )?;
-        sink.chart(
-            out.join("fig4.png"),
-            "Fig. 4: arm joint ranges in the locomotion phase",
-            "joint",
-            vec![Panel {
-                title: "range max(q) - min(q)".into(),
-                y_label: "rad".into(),
-                series,
-                bands: vec![],
-            }],
-            (900, 600),
-        )?;
-        drawn.push("fig4".into());
+        sink.figure(out, &FigureSeries::new(Figure::Fig4, vec![series]))?;
+        drawn.push(Figure::Fig4.name().into());
     }
 
     // Fig. 5: high-passed tracking error in the reach phase, after the transition.
@@ -833,48 +781,26 @@ fn plot_comparisons(
             &long_csv("t_in_phase_s", "highpassed_error_m", &series),
             sink.files,
         )?;
-        sink.chart(
-            out.join("fig5.png"),
-            "Fig. 5: end-effector tracking error (high-passed) in the manipulation phase",
-            "time in phase (s)",
-            vec![Panel {
-                title: "|e - moving average(e, 0.5 s)|".into(),
-                y_label: "m".into(),
-                series,
-                bands: vec![],
-            }],
-            (900, 600),
-        )?;
-        drawn.push("fig5".into());
+        sink.figure(out, &FigureSeries::new(Figure::Fig5, vec![series]))?;
+        drawn.push(Figure::Fig5.name().into());
     }
 
     // Figs. 6 and 7: indices over the door-opening phase.
     let open = by_mode(runs, WholebodyStatus::PHASE_DOOR_OPENING);
-    for (fig, other, title) in [
-        (
-            "fig6",
-            ModeName::Manipulation,
-            "Fig. 6: indices during door opening, MLM vs Manipulation",
-        ),
-        (
-            "fig7",
-            ModeName::Clm,
-            "Fig. 7: indices under the interaction force, MLM vs CLM",
-        ),
-    ] {
-        let modes = [ModeName::Mlm, other];
+    for fig in [Figure::Fig6, Figure::Fig7] {
+        let modes = fig.compared_modes();
         if !modes.iter().all(|m| open.contains_key(m.as_str())) {
             continue;
         }
-        let (mut manip, mut omega) = (Vec::new(), Vec::new());
-        for m in modes {
+        let mut f = FigureSeries::empty(fig);
+        for &m in modes {
             let (k, seg) = open[m.as_str()];
             let t = rel(seg);
             let a: Vec<f64> = seg.iter().map(|s| s.manipulability).collect();
             let b: Vec<f64> = seg.iter().map(|s| s.joint_limit_index).collect();
             let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
             let min = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
-            if fig == "fig6" {
+            if fig == Figure::Fig6 {
                 c.fig6_mean_manipulability
                     .insert(m.as_str().into(), mean(&a));
                 c.fig6_mean_joint_limit_index
@@ -884,39 +810,16 @@ fn plot_comparisons(
                 c.fig7_min_joint_limit_index
                     .insert(m.as_str().into(), min(&b));
             }
-            manip.push(Series {
+            f.push([a, b].map(|v| Series {
                 name: label(m.as_str(), k),
-                points: t.iter().copied().zip(a).collect(),
-            });
-            omega.push(Series {
-                name: label(m.as_str(), k),
-                points: t.into_iter().zip(b).collect(),
-            });
+                points: t.iter().copied().zip(v).collect(),
+            }));
         }
-        let mut csv = long_csv("t_in_phase_s", "manipulability", &manip);
-        csv.push_str(&long_csv("t_in_phase_s", "joint_limit_index", &omega));
-        write(&out.join(format!("{fig}.csv")), &csv, sink.files)?;
-        sink.chart(
-            out.join(format!("{fig}.png")),
-            title,
-            "time in phase (s)",
-            vec![
-                Panel {
-                    title: "manipulability sigma_min / sigma_max".into(),
-                    y_label: "-".into(),
-                    series: manip,
-                    bands: vec![],
-                },
-                Panel {
-                    title: "joint-limit index omega(q_r)".into(),
-                    y_label: "-".into(),
-                    series: omega,
-                    bands: vec![],
-                },
-            ],
-            (900, 800),
-        )?;
-        drawn.push(fig.into());
+        let mut csv = long_csv("t_in_phase_s", "manipulability", &f.panels[0]);
+        csv.push_str(&long_csv("t_in_phase_s", "joint_limit_index", &f.panels[1]));
+        write(&out.join(format!("{}.csv", fig.name())), &csv, sink.files)?;
+        sink.figure(out, &f)?;
+        drawn.push(fig.name().into());
     }
     Ok(c)
 }

@@ -11,6 +11,7 @@ use sim::scenario::Scenario;
 use super::run::{run_mission, MissionVariant, Run, RunOptions};
 use super::DemoError;
 use crate::config::{Config, ModeName};
+use crate::plot::{self, Figure, Series};
 
 /// One phase of a run.
 #[derive(Debug, Clone, PartialEq)]
@@ -392,6 +393,21 @@ pub fn open_run<'a>(
     runs.iter().find(|(n, _)| *n == name).map(|(_, r)| r)
 }
 
+/// The run of Fig. 6 ([`open_run`]) or Fig. 7 ([`heavy_run`]) whose
+/// door-opening phase ran in `mode`.
+pub fn index_run<'a>(
+    fig: Figure,
+    runs: &'a [(String, Run)],
+    nominal: &'a Run,
+    mode: ModeName,
+) -> Option<&'a Run> {
+    if fig == Figure::Fig7 {
+        heavy_run(runs, nominal, mode)
+    } else {
+        open_run(runs, nominal, mode)
+    }
+}
+
 /// Manipulability and omega over the door-opening phase, time from its start.
 pub fn open_series(r: &Run) -> (Points, Points) {
     let i = r.phases.len().saturating_sub(1);
@@ -407,8 +423,9 @@ pub fn open_series(r: &Run) -> (Points, Points) {
     (a, b)
 }
 
-/// High-passed tracking error norm over the manipulation phase, per mode.
-pub fn fig5_series(runs: &[(String, Run)], nominal: &Run) -> Vec<(String, Vec<(f64, f64)>)> {
+/// High-passed tracking error norm over the manipulation phase, per mode
+/// (Fig. 5's lines, named by mode).
+pub fn fig5_series(runs: &[(String, Run)], nominal: &Run) -> Vec<Series> {
     let Some(i) = phase_of(nominal, ModeName::Manipulation) else {
         return Vec::new();
     };
@@ -423,13 +440,14 @@ pub fn fig5_series(runs: &[(String, Run)], nominal: &Run) -> Vec<(String, Vec<(f
         if let Some(r) = r {
             let e = phase_errors(r, i);
             let h = high_pass(&e, 1e-3, FIG5_WINDOW_S);
-            out.push((
-                m.as_str().to_string(),
-                h.iter()
+            out.push(Series {
+                name: m.as_str().to_string(),
+                points: h
+                    .iter()
                     .enumerate()
                     .map(|(k, v)| (k as f64 * 1e-3, *v))
                     .collect(),
-            ));
+            });
         }
     }
     out
@@ -484,21 +502,18 @@ pub fn comparison_csvs(
     let f5 = fig5_series(runs, nominal);
     out.push((
         "fig5.csv".to_string(),
-        long_csv("t_in_phase_s", "highpassed_error_m", &f5),
+        plot::long_csv(
+            ["mode", "t_in_phase_s", "highpassed_error_m"],
+            &f5,
+            10,
+            Some((3, 7)),
+        ),
     ));
 
-    for (fig, modes) in [
-        ("fig6", [ModeName::Mlm, ModeName::Manipulation]),
-        ("fig7", [ModeName::Mlm, ModeName::Clm]),
-    ] {
+    for fig in [Figure::Fig6, Figure::Fig7] {
         let mut rows = Vec::new();
-        for m in modes {
-            let r = if fig == "fig7" {
-                heavy_run(runs, nominal, m)
-            } else {
-                open_run(runs, nominal, m)
-            };
-            if let Some(r) = r {
+        for &m in fig.compared_modes() {
+            if let Some(r) = index_run(fig, runs, nominal, m) {
                 let i = r.phases.len().saturating_sub(1);
                 let t0 = r.phases.get(i).map_or(0.0, |p| p.start_s);
                 for x in r.phase_samples(i).step_by(10) {
@@ -519,17 +534,7 @@ pub fn comparison_csvs(
             s.push_str(&r);
             s.push('\n');
         }
-        out.push((format!("{fig}.csv"), s));
+        out.push((format!("{}.csv", fig.name()), s));
     }
     out
-}
-
-fn long_csv(x: &str, y: &str, series: &[(String, Vec<(f64, f64)>)]) -> String {
-    let mut s = format!("mode,{x},{y}\n");
-    for (m, pts) in series {
-        for (a, b) in pts.iter().step_by(10) {
-            let _ = writeln!(s, "{m},{a:.3},{b:.7}");
-        }
-    }
-    s
 }

@@ -47,7 +47,7 @@ pub use run::{run_mission, MissionVariant, Run, RunOptions, Sample};
 use std::path::{Path, PathBuf};
 
 use crate::config::{Config, ModeName};
-use crate::plot::{self, Band, Panel, PlotStats, Series};
+use crate::plot::{self, Band, Figure, FigureSeries, PlotStats, Series};
 
 /// Why the demo could not run or write its results.
 #[derive(Debug, thiserror::Error)]
@@ -235,8 +235,9 @@ pub fn mode_index(m: ModeName) -> usize {
     }
 }
 
-fn bands(run: &Run) -> Vec<Band> {
-    run.phases
+/// The shaded bands of a run's phases (`name (mode)`, coloured by mode).
+pub fn phase_bands(phases: &[PhaseRecord]) -> Vec<Band> {
+    phases
         .iter()
         .map(|p| Band {
             start: p.start_s,
@@ -254,48 +255,65 @@ fn series(name: &str, run: &Run, f: impl Fn(&Sample) -> f64) -> Series {
     }
 }
 
-/// Fig. 3: EE position in the world and robot frames, base pose, mode bands.
-pub fn plot_fig3(run: &Run, path: &Path) -> Result<PlotStats, DemoError> {
-    let b = bands(run);
-    let panels = vec![
-        Panel {
-            title: "end effector, world frame".into(),
-            y_label: "m".into(),
-            series: vec![
-                series("x", run, |s| s.ee_world[0]),
-                series("y", run, |s| s.ee_world[1]),
-                series("z", run, |s| s.ee_world[2]),
-            ],
-            bands: b.clone(),
-        },
-        Panel {
-            title: "end effector, robot frame".into(),
-            y_label: "m".into(),
-            series: vec![
-                series("x", run, |s| s.ee_robot[0]),
-                series("y", run, |s| s.ee_robot[1]),
-                series("z", run, |s| s.ee_robot[2]),
-            ],
-            bands: b.clone(),
-        },
-        Panel {
-            title: "base pose, world frame".into(),
-            y_label: "m, rad".into(),
-            series: vec![
-                series("x", run, |s| s.base[0]),
-                series("y", run, |s| s.base[1]),
-                series("yaw", run, |s| s.base[2]),
-            ],
-            bands: b,
-        },
+/// Fig. 3's series: EE position in the world and robot frames, base pose
+/// (every sample), the phases' mode bands.
+pub fn fig3_series(run: &Run) -> FigureSeries {
+    type Pick = fn(&Sample) -> [f64; 3];
+    let panels: [(Pick, [&str; 3]); 3] = [
+        (|s| s.ee_world, ["x", "y", "z"]),
+        (|s| s.ee_robot, ["x", "y", "z"]),
+        (|s| s.base, ["x", "y", "yaw"]),
     ];
-    Ok(plot::line_chart(
-        path,
-        "Fig. 3: door opening (Locomotion -> Manipulation -> MLM)",
-        "time (s)",
-        &panels,
-        (1200, 1100),
-    )?)
+    let mut f = FigureSeries::new(
+        Figure::Fig3,
+        panels
+            .iter()
+            .map(|(pick, names)| {
+                (0..3)
+                    .map(|a| series(names[a], run, |s| pick(s)[a]))
+                    .collect()
+            })
+            .collect(),
+    );
+    f.bands = phase_bands(&run.phases);
+    f
+}
+
+/// Fig. 3 ([`fig3_series`]) drawn into `path`.
+pub fn plot_fig3(run: &Run, path: &Path) -> Result<PlotStats, DemoError> {
+    Ok(fig3_series(run).draw(path)?)
+}
+
+/// Figs. 4-7's series from the comparison runs.
+fn comparison_figures(c: &Comparisons, runs: &[(String, Run)], nominal: &Run) -> Vec<FigureSeries> {
+    let mut figs = vec![
+        // Fig. 4: joint ranges per joint, one line per mode.
+        FigureSeries::new(
+            Figure::Fig4,
+            vec![c
+                .fig4_joint_range_rad
+                .iter()
+                .map(|(m, r)| plot::joint_range_series(m.as_str(), r))
+                .collect()],
+        ),
+        // Fig. 5: high-passed tracking error norm over the reach phase.
+        FigureSeries::new(Figure::Fig5, vec![metrics::fig5_series(runs, nominal)]),
+    ];
+    // Figs. 6 and 7: indices over the door-opening phase.
+    for fig in [Figure::Fig6, Figure::Fig7] {
+        let mut f = FigureSeries::empty(fig);
+        for &m in fig.compared_modes() {
+            if let Some(r) = metrics::index_run(fig, runs, nominal, m) {
+                let (a, b) = metrics::open_series(r);
+                f.push([a, b].map(|points| Series {
+                    name: m.as_str().into(),
+                    points,
+                }));
+            }
+        }
+        figs.push(f);
+    }
+    figs
 }
 
 fn plot_comparisons(
@@ -304,110 +322,12 @@ fn plot_comparisons(
     nominal: &Run,
     out: &Path,
 ) -> Result<Vec<(PathBuf, PlotStats)>, DemoError> {
-    let mut res = Vec::new();
-    // Fig. 4: joint ranges per joint, one line per mode.
-    let p = out.join("fig4.png");
-    let s: Vec<Series> = c
-        .fig4_joint_range_rad
+    comparison_figures(c, runs, nominal)
         .iter()
-        .map(|(m, r)| Series {
-            name: m.clone(),
-            points: r
-                .iter()
-                .enumerate()
-                .map(|(i, v)| ((i + 1) as f64, *v))
-                .collect(),
+        .map(|f| {
+            let p = out.join(f.figure.png());
+            let st = f.draw(&p)?;
+            Ok((p, st))
         })
-        .collect();
-    let st = plot::line_chart(
-        &p,
-        "Fig. 4: arm joint ranges in the locomotion phase",
-        "joint",
-        &[Panel {
-            title: "range max(q) - min(q)".into(),
-            y_label: "rad".into(),
-            series: s,
-            bands: vec![],
-        }],
-        (900, 600),
-    )?;
-    res.push((p, st));
-
-    // Fig. 5: high-passed tracking error norm over the reach phase.
-    let p = out.join("fig5.png");
-    let s: Vec<Series> = metrics::fig5_series(runs, nominal)
-        .into_iter()
-        .map(|(m, pts)| Series {
-            name: m,
-            points: pts,
-        })
-        .collect();
-    let st = plot::line_chart(
-        &p,
-        "Fig. 5: end-effector tracking error (high-passed) in the manipulation phase",
-        "time in phase (s)",
-        &[Panel {
-            title: "|e - moving average(e, 0.5 s)|".into(),
-            y_label: "m".into(),
-            series: s,
-            bands: vec![],
-        }],
-        (900, 600),
-    )?;
-    res.push((p, st));
-
-    // Figs. 6 and 7: indices over the door-opening phase.
-    for (fig, modes) in [
-        ("fig6", [ModeName::Mlm, ModeName::Manipulation]),
-        ("fig7", [ModeName::Mlm, ModeName::Clm]),
-    ] {
-        let p = out.join(format!("{fig}.png"));
-        let mut manip = Vec::new();
-        let mut omega = Vec::new();
-        for m in modes {
-            let r = if fig == "fig7" {
-                metrics::heavy_run(runs, nominal, m)
-            } else {
-                metrics::open_run(runs, nominal, m)
-            };
-            if let Some(r) = r {
-                let (a, b) = metrics::open_series(r);
-                manip.push(Series {
-                    name: m.as_str().into(),
-                    points: a,
-                });
-                omega.push(Series {
-                    name: m.as_str().into(),
-                    points: b,
-                });
-            }
-        }
-        let title = if fig == "fig6" {
-            "Fig. 6: indices during door opening, MLM vs Manipulation"
-        } else {
-            "Fig. 7: indices under the interaction force, MLM vs CLM"
-        };
-        let st = plot::line_chart(
-            &p,
-            title,
-            "time in phase (s)",
-            &[
-                Panel {
-                    title: "manipulability sigma_min / sigma_max".into(),
-                    y_label: "-".into(),
-                    series: manip,
-                    bands: vec![],
-                },
-                Panel {
-                    title: "joint-limit index omega(q_r)".into(),
-                    y_label: "-".into(),
-                    series: omega,
-                    bands: vec![],
-                },
-            ],
-            (900, 800),
-        )?;
-        res.push((p, st));
-    }
-    Ok(res)
+        .collect()
 }
