@@ -37,6 +37,33 @@ pub enum PlotError {
     Empty(PathBuf),
 }
 
+/// An output file or directory that could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write {path}: {source}")]
+pub struct WriteError {
+    pub path: PathBuf,
+    #[source]
+    pub source: std::io::Error,
+}
+
+/// Write `text` to `path` and list the file in `files`.
+pub fn write_file(path: &Path, text: &str, files: &mut Vec<PathBuf>) -> Result<(), WriteError> {
+    std::fs::write(path, text).map_err(|source| WriteError {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    files.push(path.to_path_buf());
+    Ok(())
+}
+
+/// Create the directory `path` (and its parents).
+pub fn create_dir(path: &Path) -> Result<(), WriteError> {
+    std::fs::create_dir_all(path).map_err(|source| WriteError {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
 /// One line.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Series {

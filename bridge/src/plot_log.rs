@@ -74,11 +74,8 @@ pub enum PlotLogError {
         events: u64,
         malformed: u64,
     },
-    #[error("cannot write {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] plot::WriteError),
     #[error("plot: {0}")]
     Plot(#[from] plot::PlotError),
 }
@@ -443,22 +440,6 @@ impl PlotLogReport {
     }
 }
 
-fn write(path: &Path, text: &str, files: &mut Vec<PathBuf>) -> Result<(), PlotLogError> {
-    std::fs::write(path, text).map_err(|source| PlotLogError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    files.push(path.to_path_buf());
-    Ok(())
-}
-
-fn mkdir(path: &Path) -> Result<(), PlotLogError> {
-    std::fs::create_dir_all(path).map_err(|source| PlotLogError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
-}
-
 fn ts(name: &str, s: &[Logged], f: impl Fn(&Logged) -> f64) -> Series {
     let t0 = s.first().map_or(0, |s| s.t_us);
     Series {
@@ -492,6 +473,21 @@ impl Sink<'_> {
         let path = dir.join(f.figure.png());
         let stats = f.draw(&path)?;
         self.push(path, stats, f.given());
+        Ok(())
+    }
+
+    /// A comparison figure: its CSV and PNG into `out`, its name into `drawn`.
+    fn comparison(
+        &mut self,
+        out: &Path,
+        f: &FigureSeries,
+        csv: &str,
+        drawn: &mut Vec<String>,
+    ) -> Result<(), PlotLogError> {
+        let name = f.figure.name();
+        plot::write_file(&out.join(format!("{name}.csv")), csv, self.files)?;
+        self.figure(out, f)?;
+        drawn.push(name.into());
         Ok(())
     }
 
@@ -547,10 +543,10 @@ pub fn status_csv(samples: &[Logged]) -> String {
 }
 
 fn plot_run(samples: &[Logged], dir: &Path, sink: &mut Sink) -> Result<Run, PlotLogError> {
-    mkdir(dir)?;
+    plot::create_dir(dir)?;
     let run = to_demo_run(samples);
-    write(&dir.join("status.csv"), &status_csv(samples), sink.files)?;
-    write(
+    plot::write_file(&dir.join("status.csv"), &status_csv(samples), sink.files)?;
+    plot::write_file(
         &dir.join("summary.json"),
         &serde_json::to_string_pretty(&Summary::of(&run).to_json()).unwrap_or_default(),
         sink.files,
@@ -744,13 +740,9 @@ fn plot_comparisons(
             c.fig4_joint_range_rad.insert(mode.to_string(), r);
             series.push(plot::joint_range_series(label(mode, *k), &r));
         }
-        write(
-            &out.join("fig4.csv"),
-            &long_csv("joint", "range_rad", &series),
-            sink.files,
-        )?;
-        sink.figure(out, &FigureSeries::new(Figure::Fig4, vec![series]))?;
-        drawn.push(Figure::Fig4.name().into());
+        let csv = long_csv("joint", "range_rad", &series);
+        let f = FigureSeries::new(Figure::Fig4, vec![series]);
+        sink.comparison(out, &f, &csv, drawn)?;
     }
 
     // Fig. 5: high-passed tracking error in the reach phase, after the transition.
@@ -776,13 +768,9 @@ fn plot_comparisons(
                 points: t.into_iter().zip(h).collect(),
             });
         }
-        write(
-            &out.join("fig5.csv"),
-            &long_csv("t_in_phase_s", "highpassed_error_m", &series),
-            sink.files,
-        )?;
-        sink.figure(out, &FigureSeries::new(Figure::Fig5, vec![series]))?;
-        drawn.push(Figure::Fig5.name().into());
+        let csv = long_csv("t_in_phase_s", "highpassed_error_m", &series);
+        let f = FigureSeries::new(Figure::Fig5, vec![series]);
+        sink.comparison(out, &f, &csv, drawn)?;
     }
 
     // Figs. 6 and 7: indices over the door-opening phase.
@@ -817,9 +805,7 @@ fn plot_comparisons(
         }
         let mut csv = long_csv("t_in_phase_s", "manipulability", &f.panels[0]);
         csv.push_str(&long_csv("t_in_phase_s", "joint_limit_index", &f.panels[1]));
-        write(&out.join(format!("{}.csv", fig.name())), &csv, sink.files)?;
-        sink.figure(out, &f)?;
-        drawn.push(fig.name().into());
+        sink.comparison(out, &f, &csv, drawn)?;
     }
     Ok(c)
 }
@@ -835,7 +821,7 @@ pub fn plot_log(log_path: &Path, out: &Path, channel: &str) -> Result<PlotLogRep
             malformed: log.malformed_count(),
         });
     }
-    mkdir(out)?;
+    plot::create_dir(out)?;
     let mut files = Vec::new();
     let mut plots = Vec::new();
     let mut sink = Sink {
@@ -863,7 +849,7 @@ pub fn plot_log(log_path: &Path, out: &Path, channel: &str) -> Result<PlotLogRep
     if several {
         let c = plot_comparisons(&log.runs, out, &mut sink, &mut comparisons)?;
         if !comparisons.is_empty() {
-            write(
+            plot::write_file(
                 &out.join("comparisons.json"),
                 &serde_json::to_string_pretty(&c.to_json()).unwrap_or_default(),
                 sink.files,
@@ -884,16 +870,8 @@ pub fn plot_log(log_path: &Path, out: &Path, channel: &str) -> Result<PlotLogRep
         files,
         plots,
     };
-    let stats = out.join("plot_stats.json");
-    report.files.push(stats.clone());
-    std::fs::write(
-        &stats,
-        serde_json::to_string_pretty(&report.to_json()).unwrap_or_default(),
-    )
-    .map_err(|source| PlotLogError::Io {
-        path: stats,
-        source,
-    })?;
+    let stats = serde_json::to_string_pretty(&report.to_json()).unwrap_or_default();
+    plot::write_file(&out.join("plot_stats.json"), &stats, &mut report.files)?;
     Ok(report)
 }
 

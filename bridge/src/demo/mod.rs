@@ -62,11 +62,8 @@ pub enum DemoError {
     Mission(String),
     #[error("core: {0}")]
     Core(String),
-    #[error("cannot write {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] plot::WriteError),
     #[error("plot: {0}")]
     Plot(#[from] plot::PlotError),
 }
@@ -132,21 +129,9 @@ pub struct DemoReport {
     pub simulated_s: f64,
 }
 
-fn write(path: &Path, text: &str, files: &mut Vec<PathBuf>) -> Result<(), DemoError> {
-    std::fs::write(path, text).map_err(|source| DemoError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    files.push(path.to_path_buf());
-    Ok(())
-}
-
 /// Run the door demo (see the module documentation).
 pub fn run_door(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
-    std::fs::create_dir_all(&opts.out).map_err(|source| DemoError::Io {
-        path: opts.out.clone(),
-        source,
-    })?;
+    plot::create_dir(&opts.out)?;
     let model = opts
         .config
         .load_model()
@@ -170,14 +155,14 @@ pub fn run_door(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
 
     // Fig. 3: the nominal run.
     let csv = out.join("fig3.csv");
-    write(&csv, &metrics::fig3_csv(&nominal), &mut files)?;
+    plot::write_file(&csv, &metrics::fig3_csv(&nominal), &mut files)?;
     if opts.plots {
         let p = out.join("fig3.png");
         let stats = plot_fig3(&nominal, &p)?;
         files.push(p.clone());
         plots.push((p, stats));
     }
-    write(
+    plot::write_file(
         &out.join("summary.json"),
         &serde_json::to_string_pretty(&summary.to_json()).unwrap_or_default(),
         &mut files,
@@ -197,13 +182,13 @@ pub fn run_door(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
             &quiet,
         )?;
         simulated_s += runs.iter().map(|r| r.1.end_s()).sum::<f64>();
-        write(
+        plot::write_file(
             &out.join("comparisons.json"),
             &serde_json::to_string_pretty(&c.to_json()).unwrap_or_default(),
             &mut files,
         )?;
         for (name, text) in metrics::comparison_csvs(&c, &runs, &nominal) {
-            write(&out.join(name), &text, &mut files)?;
+            plot::write_file(&out.join(name), &text, &mut files)?;
         }
         if opts.plots {
             for (p, stats) in plot_comparisons(&c, &runs, &nominal, out)? {
