@@ -336,6 +336,8 @@ if "flood" in CASES:
         n_log, t_a = s.n_log, s.t_a
         sent = {"n": 0}
 
+        sent["bursts"] = 0
+
         def bursts():
             # cangen without a gap, 300 frames a burst, a burst every 0.25 s: as fast as the
             # guest's one CPU sends them (cangen -g 1 gets only ~300 frames/s in UML)
@@ -343,6 +345,7 @@ if "flood" in CASES:
             while time.time() < end_t:
                 subprocess.run(["cangen", hil.IFACE, "-I", "7FF", "-L", "8", "-D", "r", "-g", "0", "-n", "300"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=30)
+                sent["bursts"] += 1
                 time.sleep(0.25)
 
         def flood():
@@ -414,10 +417,32 @@ if "flood" in CASES:
         s.moca.wait(20)
         sm = summary(s)
         print("flood: summary", sm)
-        uk = sm.get("unknown_frames", sm.get("can_unknown"))
-        check(uk is not None and uk >= 0.9 * n_unknown,
-              f"flood: the bridge counts the unknown frames (summary unknown_frames={uk}, trace {n_unknown})",
-              case="flood-count")
+        uk = next((sm[k] for k in ("can_unknown_frames", "unknown_frames") if k in sm), None)
+        # The bridge classifies standard-id data frames; extended-id and remote frames it drops
+        # unclassified (run/io.rs BusRx::Ignored), so they are not in its count.
+        n_std = n_eff = n_rtr = 0
+        for line in open(s.dump.path):
+            m = re.match(r"\((\d+\.\d+)\)\s+\S+\s+([0-9A-Fa-f]+)#(R?)", line)
+            if not m or not t_a <= float(m.group(1)) <= t_b + 1.0:
+                continue
+            cid = int(m.group(2), 16)
+            if len(m.group(2)) == 8:
+                n_eff += 1
+            elif m.group(3):
+                n_rtr += 1
+            elif (cid & 0x7F) not in (0, 1, 2, 3, 4):
+                n_std += 1
+        print(f"flood: on the trace {n_std} standard-id data frames of unknown ids, {n_eff} extended, {n_rtr} remote")
+        # every unknown frame on the trace (standard and extended ids, remote frames) counted,
+        # give or take the frames of the last tick before the exit
+        # (candump in UML drops frames under the flood: the trace is a lower bound, what was
+        # sent an upper one)
+        n_sent = sent["n"] + 300 * sent["bursts"]
+        check(uk is not None and 0.9 * n_std <= uk <= n_sent,
+              f"flood: the bridge counts the unknown standard-id frames (summary can_unknown_frames={uk}; on the"
+              f" trace {n_std}, sent {n_sent} in all)", case="flood-count")
+        logged = re.findall(r"CAN: .*frames with ids[^\n]*", s.moca.text())
+        check(logged, f"flood: the unknown frames are logged while running: {logged[:1]}", case="flood-count")
     end(s)
 
 
@@ -511,7 +536,9 @@ if "nan-command" in CASES:
         m = ee_target_command()
         m.utime, m.position, m.quaternion, m.duration_s = now_us(), goal, list(here.ee_quaternion), 0.5
         t_b = time.time()
-        rec.publish("MOCA_TARGET_CMD", m.encode())
+        for _ in range(3):  # the same goal three times: one UDP datagram can be lost in UML
+            rec.publish("MOCA_TARGET_CMD", m.encode())
+            time.sleep(0.2)
         end_t = time.time() + 20
         reached = False
         while time.time() < end_t and not reached:

@@ -206,11 +206,16 @@ def truth_decode(data):
             "door_angle": v[11], "contact_wrench": v[12:18]}
 
 
-def arm_steps_ms(cmd_times, status_msgs, robot_utime):
-    """For each command time in `cmd_times` (sorted), the arm time (ms) between the status it
-    answered and the status the previous command answered: `status_msgs` is [(t, bytes)] as
-    received by the same LcmRecorder (one socket: arrival order is kept), `robot_utime(bytes)`
-    decodes a status's robot_utime (us). 1.0 where it cannot be told."""
+def arm_steps_ms(cmd_times, status_msgs, robot_utime, tick_us=1000):
+    """For each command time in `cmd_times` (sorted, the order this process received them), the
+    arm time (ms) between the status it answered and the status the previous command answered.
+    `status_msgs` is [(t, bytes)] as received by the same LcmRecorder (one socket: arrival order
+    is kept), `robot_utime(bytes)` decodes a status's robot_utime (us). A command answered the
+    last status received before it, or, if this process dropped datagrams, a later one: up to
+    one tick before the next status received after it. The larger of the two is taken, and one
+    tick is added for the previous command (see below), so that what this process cannot tell
+    apart only makes the allowance larger, never flags a correct command: the check catches
+    steps over rate x (arm time + 1 tick), e.g. the 8.6 Nm steps of a ramp by wall-clock dt."""
     st = []
     for t, d in status_msgs:
         try:
@@ -223,10 +228,16 @@ def arm_steps_ms(cmd_times, status_msgs, robot_utime):
         while k < len(st) and st[k][0] <= t:
             cur = st[k][1]
             k += 1
-        if cur is None or prev is None or cur <= prev:
-            out.append(1.0)
+        latest = cur
+        if cur is not None and k < len(st) and st[k][1] - tick_us > cur:
+            latest = st[k][1] - tick_us
+        # ... and the previous command may have answered the status before its mapped one: on a
+        # lockstep timeout the sim publishes its next status before a late command arrives, so
+        # that command looks one status later than it was (one tick of slack).
+        if cur is None or prev is None or latest <= prev:
+            out.append(1.0 + tick_us / 1e3)
         else:
-            out.append((cur - prev) / 1e3)
+            out.append((latest - prev + tick_us) / 1e3)
         prev = cur
     return out
 
