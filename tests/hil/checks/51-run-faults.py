@@ -5,9 +5,9 @@ vcan0 + LCM, `moca run` on the door mission), each checked on a candump trace an
 traffic:
 
 - status-loss: the sim is paused (SIGSTOP) mid-motion (heartbeat consumer 6000 ms here, see
-  cfg_status_loss) -> every drive gets an RPDO1 with the
-  quick-stop controlword and target 0 within LIMIT_MS of the pause, no torque command is sent
-  after the fault, the fault is logged; the sim continues (SIGCONT), MOCA_RESUME -> torque
+  cfg_status_loss) -> every drive gets an RPDO1 with the quick-stop controlword and target 0
+  within the status timeout + 10 + LIMIT_MS of the sim's last status, no torque command later
+  than LIMIT_MS after that status, the fault is logged; the sim continues (SIGCONT), MOCA_RESUME -> torque
   commands flow again and the drives are back in operation enabled (controlword 0x000F);
 - malformed: garbage, truncated and wrong-fingerprint messages on PANDA_STATUS while running
   are counted and refused (the summary line), the robot keeps running (no fault);
@@ -61,7 +61,7 @@ moca, sim = hil.need_bins(("moca", "MOCA_BIN"), ("moca-sim", "MOCA_SIM"))
 tmp = tempfile.mkdtemp(prefix="hil-run-faults-")
 # Python LCM types from the product's .lcm files (lcm-gen, liblcm-bin).
 hil.lcm_types(tmp)
-from drake import lcmt_panda_command  # noqa: E402
+from drake import lcmt_panda_command, lcmt_panda_status  # noqa: E402
 from moca import resume_command  # noqa: E402
 
 # Threads stall for tens of ms in UML: wider watchdogs (moca run --status-timeout-ms, the
@@ -117,7 +117,19 @@ if "status-loss" in CASES:
         # wait past the stated stop time before reading the trace (a 1.0 s wait
         # raced the 1000 ms watchdog: the stop came after the trace was read)
         time.sleep((STATUS_TIMEOUT_MS + 10 + LIMIT_MS) / 1e3 + 0.3)
-        n_cmd_late = sum(1 for t, _ in cmd_times() if t > t_pause + 0.05)  # the sim is paused: no status to answer
+        # The event is the sim's last status (its own utime): in UML the SIGSTOP takes effect up
+        # to ~250 ms after it is sent, and the bridge rightly answers what came until then.
+        sent_st = []
+        for _, d in rec["PANDA_STATUS"]:
+            try:
+                sent_st.append(lcmt_panda_status.decode(d).utime * 1e-6)
+            except ValueError:
+                pass
+        t_last = max([u for u in sent_st if u >= t_pause - 1.0], default=t_pause)
+        print(f"status-loss: SIGSTOP sent; the sim's last status {1e3 * (t_last - t_pause):.1f} ms later")
+        t_pause = max(t_pause, t_last)
+        # no status to answer: nothing later than the answer to the last one (LIMIT_MS: stalls)
+        n_cmd_late = sum(1 for t, _ in cmd_times() if t > t_pause + LIMIT_MS / 1e3)
         fr = s.frames()
         for node in range(1, 5):
             q = first_quick_stop(fr, node, t_pause)
