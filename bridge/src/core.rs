@@ -688,7 +688,13 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             if tm.blend >= 1.0 {
                 tel.mode = tel.mode_to;
             }
-            tel.blend = tm.blend;
+            // wholebody_status.lcm: mode_from = mode_to and blend = 0 when no transition runs
+            // (the controller reports a finished blend as 1).
+            tel.blend = if tel.mode_from == tel.mode_to {
+                0.0
+            } else {
+                tm.blend
+            };
             tel.phase = sp.phase_code;
             tel.ee_target_position = sp.target_position;
             tel.ee_target_quaternion = sp.target_quaternion_wxyz;
@@ -734,7 +740,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             tel.mode = mode_code(self.mode);
             tel.mode_from = tel.mode;
             tel.mode_to = tel.mode;
-            tel.blend = 1.0;
+            tel.blend = 0.0;
         }
 
         // Telemetry: state.

@@ -93,6 +93,9 @@ fn the_mission_runs_on_the_arms_clock_not_the_wall_clock() {
             assert!(!matches!(e, CoreEvent::Fault(_)), "B: {e:?}");
         }
     }
+    // No transition running: mode_from = mode_to and blend 0 (wholebody_status.lcm).
+    let tel = &ta.telemetry;
+    assert_eq!((tel.mode_from, tel.blend), (tel.mode_to, 0.0));
     let pa = ta.telemetry.ee_target_position;
     let pb = tb.telemetry.ee_target_position;
     assert!(pa[0] > 0.75, "the locomotion target moved: {pa:?}");

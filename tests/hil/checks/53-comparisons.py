@@ -1,0 +1,254 @@
+#!/bin/sh
+''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
+"""The paper's comparisons (claims 2-5, ../shared/reference/paper-notes.md) measured over the
+wires: moca-sim (--clock lockstep, drives on vcan0, the fake Panda on LCM, the door scenario
+with its base noise on: wheel ripple and slip, seeded) and `moca run --exit-after-mission`,
+as separate processes, once per mission variant, recorded into one LCM log by lcm-logger;
+then `moca plot LOG` computes the figures from the recorded MOCA_STATUS (the bridge's own
+estimates, as on the robot), the same way `moca demo door` does in-process.
+
+Variants of config/missions/door.toml (phases locomotion, reach, grasp, open), same seed;
+each compared phase starts as it does in the paper variant wherever the claim allows it:
+  paper        locomotion, manipulation, manipulation, mlm   (the shipped mission)
+  clm          clm, clm, clm, clm
+  mlm-reach    mlm, mlm, mlm                                 (no door opening)
+  open-manip   locomotion, manipulation, manipulation, manipulation
+moca plot takes, per phase and mode, the first run that ran that phase in that mode.
+
+Asserted:
+  claim 2 (Fig. 4): in the locomotion phase, the summed range of the arm joints and the
+          ranges of joints 2 and 4 are smaller in Locomotion mode than in CLM and in MLM;
+  claim 3 (Fig. 5): the high-passed tracking noise of the true hand (the sim's ground
+          truth, recorded at 100 Hz) in the reach phase is smaller in Manipulation mode than
+          in CLM and in MLM (the bridge's own estimate is printed too);
+  claim 4 (Fig. 6): during door opening, the means of sigma_min/sigma_max and of omega are
+          larger in MLM than in Manipulation mode.
+Printed, not asserted: claim 5 (Fig. 7, the minima of both indices under the interaction
+force, CLM vs MLM), which does not hold in-process either (README, `moca demo door`).
+The paper variant must open the door (moca run exit 0); the others may end with the mission
+failed or the arm in a reflex (Manipulation mode cannot follow the door's whole arc with a
+fixed base): their recorded phases still count.
+
+HIL_COMPARE_RUNS=paper,clm,... picks variants; HIL_KEEP=1 keeps the files (path printed).
+"""
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "lib"))
+import hil  # noqa: E402
+
+PORT = 7753  # a port of its own
+URL = hil.lcm_url(PORT)
+RUN_TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "280"))
+TRUTH_HZ = 100  # the sim's ground truth, recorded with the run (claim 3 is measured on it)
+FIG5_WINDOW_S = 0.5  # as moca demo / moca plot
+VARIANTS = {
+    "paper": ["locomotion", "manipulation", "manipulation", "mlm"],
+    "clm": ["clm", "clm", "clm", "clm"],
+    "mlm-reach": ["mlm", "mlm", "mlm"],
+    "open-manip": ["locomotion", "manipulation", "manipulation", "manipulation"],
+}
+wanted = os.environ.get("HIL_COMPARE_RUNS", ",".join(VARIANTS)).split(",")
+
+moca, sim = hil.need_bins(("moca", "MOCA_BIN"), ("moca-sim", "MOCA_SIM"))
+if shutil.which("lcm-logger") is None:
+    print("SKIP: lcm-logger is missing (apt-get install liblcm-bin)")
+    sys.exit(77)
+tmp = tempfile.mkdtemp(prefix="hil-compare-")
+
+mission_src = open(os.path.join(hil.REPO, "config", "missions", "door.toml")).read()
+mode_lines = list(re.finditer(r'^mode = "(\w+)"$', mission_src, re.M))
+if [m.group(1) for m in mode_lines] != VARIANTS["paper"]:
+    print(f"FAIL: config/missions/door.toml's phase modes are {[m.group(1) for m in mode_lines]}, "
+          f"this check expects {VARIANTS['paper']}: update it")
+    sys.exit(1)
+
+
+def variant_mission(name):
+    modes = VARIANTS[name]
+    # Fewer modes than phases: the mission ends after them (the later [[phase]] blocks go).
+    phase_starts = [m.start() for m in re.finditer(r"^\[\[phase\]\]$", mission_src, re.M)]
+    end = phase_starts[len(modes)] if len(modes) < len(phase_starts) else len(mission_src)
+    text, shift = mission_src[:end], 0
+    for m, mode in zip(mode_lines, modes):
+        new = f'mode = "{mode}"'
+        a, b = m.start() + shift, m.end() + shift
+        text = text[:a] + new + text[b:]
+        shift += len(new) - (m.end() - m.start())
+    path = os.path.join(tmp, f"door-{name}.toml")
+    open(path, "w").write(text)
+    return path
+
+
+log_path = os.path.join(tmp, "compare.lcmlog")
+logger = hil.start_lcm_logger(URL, log_path)
+results = {}
+for name in wanted:
+    mission = variant_mission(name)
+    cfg = hil.moca_sim_config(tmp, URL, hb_consumer_ms=2000, name=f"moca-{name}.toml")
+    text = open(cfg).read()
+    text = text.replace(os.path.join(hil.REPO, "config", "missions", "door.toml"), mission)
+    open(cfg, "w").write(text)
+    t0 = time.time()
+    s = hil.RunSession(name, tmp, cfg, URL, moca, sim, moca_args=["--exit-after-mission"], truth_hz=TRUTH_HZ)
+    rc = s.moca.wait(RUN_TIMEOUT_S)
+    rc_end = s.end()
+    rc = rc if rc is not None else rc_end
+    out = s.moca.text()
+    phases = [int(m.group(1)) for m in re.finditer(r"phase (\d+) started", out)]
+    done = "mission complete" in out
+    results[name] = (rc, phases, done, time.time() - t0)
+    print(f"run {name}: modes {VARIANTS[name]}: moca exit {rc}, phases {phases}, "
+          f"{'mission complete' if done else 'mission not complete'}, {time.time() - t0:.0f} s")
+    if rc != 0:
+        print("\n".join(out.splitlines()[-8:]))
+    time.sleep(2.0)  # > RUN_GAP_US: moca plot starts a new run after a 1 s gap
+logger.send_signal(signal.SIGINT)
+logger.wait(timeout=10)
+
+plot_dir = os.path.join(tmp, "plot")
+p = subprocess.run([moca, "plot", log_path, "--out", plot_dir], capture_output=True, text=True)
+print(p.stdout[-3000:], p.stderr[-2000:])
+fails = []
+if p.returncode != 0:
+    fails.append(f"moca plot exited {p.returncode}")
+if results.get("paper", (1,))[0] != 0:
+    fails.append(f"the paper variant did not complete: {results.get('paper')}")
+cpath = os.path.join(plot_dir, "comparisons.json")
+if not os.path.exists(cpath):
+    fails.append("moca plot wrote no comparisons.json")
+    for f in fails:
+        print("FAIL:", f)
+    sys.exit(1)
+c = json.load(open(cpath))
+
+
+def get(key, mode):
+    v = c.get(key, {}).get(mode)
+    if v is None:
+        fails.append(f"comparisons.json has no {key}.{mode}")
+    return v
+
+
+r = {m: get("fig4_joint_range_rad", m) for m in ("locomotion", "clm", "mlm")}
+n = {m: get("fig5_tracking_noise_m", m) for m in ("manipulation", "clm", "mlm")}
+m6 = {m: get("fig6_mean_manipulability", m) for m in ("mlm", "manipulation")}
+o6 = {m: get("fig6_mean_joint_limit_index", m) for m in ("mlm", "manipulation")}
+m7 = {m: c.get("fig7_min_manipulability", {}).get(m) for m in ("mlm", "clm")}
+o7 = {m: c.get("fig7_min_joint_limit_index", {}).get(m) for m in ("mlm", "clm")}
+if fails:
+    for f in fails:
+        print("FAIL:", f)
+    sys.exit(1)
+
+
+def truth_fig5(log_path):
+    """Claim 3 on the sim's ground truth: per run (a run = the sim's clock restarting), the
+    reach phase (MOCA_STATUS phase REACH_GRASP) after its transition (mode_from = mode_to,
+    blend 0), error = true end-effector position (MOCA_SIM_TRUTH) - the bridge's target (the
+    last MOCA_STATUS before it in the log), high-passed per axis by subtracting a centred
+    0.5 s moving average in sim time, RMS of the residual's length; as `moca demo door`,
+    which also measures it on the ground truth. The base's wheel slip moves the hand without
+    the encoders seeing it: the bridge's own estimate (moca plot's figure) misses that part."""
+    import lcm
+    hil.lcm_types(tmp)
+    from moca import wholebody_status
+    runs, last_ut, status = [], None, None
+    for ev in lcm.EventLog(log_path, "r"):
+        if ev.channel == "MOCA_STATUS":
+            try:
+                status = wholebody_status.decode(ev.data)
+            except Exception:  # noqa: BLE001 - another type on the channel: not ours
+                pass
+        elif ev.channel == "MOCA_SIM_TRUTH":
+            tr = hil.truth_decode(ev.data)
+            if last_ut is None or tr["utime"] < last_ut:
+                runs.append([])
+                status = None
+            last_ut = tr["utime"]
+            if status is not None and status.phase == wholebody_status.PHASE_REACH_GRASP:
+                runs[-1].append((tr, status))
+    out = []
+    for samples in runs:
+        settled = [(tr, st) for tr, st in samples if st.mode_from == st.mode_to]
+        if len(settled) < 50:
+            out.append(None)
+            continue
+        t = [tr["utime"] * 1e-6 for tr, _ in settled]
+        e = [[tr["ee_position"][a] - st.ee_target_position[a] for a in range(3)] for tr, st in settled]
+        res = []
+        lo = hi = 0
+        n = len(t)
+        for i in range(n):
+            while t[lo] < t[i] - FIG5_WINDOW_S / 2:
+                lo += 1
+            while hi < n and t[hi] <= t[i] + FIG5_WINDOW_S / 2:
+                hi += 1
+            k = hi - lo
+            mean = [sum(e[j][a] for j in range(lo, hi)) / k for a in range(3)]
+            res.append(sum((e[i][a] - mean[a]) ** 2 for a in range(3)))
+        out.append((settled[-1][1].mode_to, (sum(res) / n) ** 0.5))
+    return out
+
+
+MODE_NAMES = {0: "clm", 1: "locomotion", 2: "manipulation", 3: "mlm"}
+f5 = truth_fig5(log_path)
+print("claim 3 on the ground truth, per run:", [(w, None if x is None else (MODE_NAMES[x[0]], round(x[1] * 1e3, 4)))
+                                               for w, x in zip(wanted, f5)])
+nt = {}
+for x in f5:
+    if x is not None and MODE_NAMES[x[0]] not in nt:
+        nt[MODE_NAMES[x[0]]] = x[1]
+for m in ("manipulation", "clm", "mlm"):
+    if m not in nt:
+        fails.append(f"claim 3: no reach phase in {m} mode with the ground truth recorded")
+if fails:
+    for f in fails:
+        print("FAIL:", f)
+    sys.exit(1)
+
+
+def fmt(v, f="{:.4f}"):
+    return "-" if v is None else f.format(v)
+
+
+print("\nThe paper's comparisons over the wires (moca plot of the recorded MOCA_STATUS):")
+print("| claim | figure | Locomotion / Manipulation | CLM | MLM | holds? |")
+print("|---|---|---|---|---|---|")
+tot = {m: sum(r[m]) for m in r}
+ok2 = all(r["locomotion"][j] < r["clm"][j] and r["locomotion"][j] < r["mlm"][j] for j in (1, 3)) \
+    and tot["locomotion"] < tot["clm"] and tot["locomotion"] < tot["mlm"]
+print(f"| 2 (Fig. 4) | joint ranges q1..q7 in locomotion (rad); sum | "
+      f"{', '.join(f'{x:.3f}' for x in r['locomotion'])}; {tot['locomotion']:.3f} | "
+      f"{', '.join(f'{x:.3f}' for x in r['clm'])}; {tot['clm']:.3f} | "
+      f"{', '.join(f'{x:.3f}' for x in r['mlm'])}; {tot['mlm']:.3f} | {'yes' if ok2 else 'NO'} |")
+ok3 = nt["manipulation"] < nt["clm"] and nt["manipulation"] < nt["mlm"]
+print(f"| 3 (Fig. 5) | tracking noise in reach, true hand (mm, high-passed RMS) | {nt['manipulation'] * 1e3:.3f} | "
+      f"{nt['clm'] * 1e3:.3f} | {nt['mlm'] * 1e3:.3f} | {'yes' if ok3 else 'NO'} |")
+print(f"| 3, bridge's estimate | the same from MOCA_STATUS (moca plot; blind to wheel slip) | "
+      f"{n['manipulation'] * 1e3:.3f} | {n['clm'] * 1e3:.3f} | {n['mlm'] * 1e3:.3f} | (not asserted) |")
+ok4 = m6["mlm"] > m6["manipulation"] and o6["mlm"] > o6["manipulation"]
+print(f"| 4 (Fig. 6) | mean sigma_min/sigma_max, mean omega, door opening | "
+      f"{m6['manipulation']:.4f}, {o6['manipulation']:.4f} | - | {m6['mlm']:.4f}, {o6['mlm']:.4f} | "
+      f"{'yes' if ok4 else 'NO'} |")
+ok5 = None not in (m7["mlm"], m7["clm"], o7["mlm"], o7["clm"]) and m7["mlm"] > m7["clm"] and o7["mlm"] > o7["clm"]
+print(f"| 5 (Fig. 7) | min sigma_min/sigma_max, min omega, door opening | - | "
+      f"{fmt(m7['clm'])}, {fmt(o7['clm'])} | {fmt(m7['mlm'])}, {fmt(o7['mlm'])} | "
+      f"{'yes' if ok5 else 'no'} (not asserted) |")
+print()
+chk = hil.Checker("checks/53-comparisons.py")
+chk.check(ok2, "claim 2: the arm joints move least in Locomotion mode (joints 2, 4 and the sum)", case="claim2")
+chk.check(ok3, "claim 3: the true hand's tracking noise is least in Manipulation mode", case="claim3")
+chk.check(ok4, "claim 4: MLM keeps both indices higher than Manipulation mode", case="claim4")
+if os.environ.get("HIL_KEEP"):
+    print("files kept in", tmp)
+else:
+    shutil.rmtree(tmp, ignore_errors=True)
+chk.finish(f"the paper's comparisons over {hil.IFACE} + LCM ({', '.join(wanted)}); claim 5 printed")
