@@ -646,7 +646,9 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             ci.tau_ext = Vector7::from(arm.tau_ext);
             ci.target_twist = Vector6::from(sp.target_twist);
             ci.transition_time = self.transition;
-            let co = self.controller.update(&self.model, &mut self.data, &ci, arm_dt);
+            let co = self
+                .controller
+                .update(&self.model, &mut self.data, &ci, arm_dt);
             if co.status != Status::Ok {
                 let _ = events.push(CoreEvent::Controller(co.status));
                 tel.fault_flags |= WholebodyStatus::FAULT_CONTROLLER;
@@ -715,8 +717,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             // 5. The stop path: torque ramps to zero within the rate limit, base stops.
             let limits = self.controller.config().arm_limits;
             // One ramp step per arm status (the only ticks whose torque is sent).
-            let (tau, _, _) =
-                limit_arm_torque(&self.prev_tau, &Vector7::zeros(), &limits, arm_dt);
+            let (tau, _, _) = limit_arm_torque(&self.prev_tau, &Vector7::zeros(), &limits, arm_dt);
             self.prev_tau = tau;
             self.last_wheel_targets = [0.0; 4];
             for i in 0..7 {

@@ -866,7 +866,9 @@ impl Mission {
             phase_name: name,
             phase_started: started,
             mode: phase.mode,
-            stage: phase.stage.unwrap_or_else(|| Stage::of_motion(&phase.motion)),
+            stage: phase
+                .stage
+                .unwrap_or_else(|| Stage::of_motion(&phase.motion)),
             transition_s: phase.transition_s,
             target_position: self.target.p.into(),
             target_quaternion_wxyz: wxyz(&self.target.q),

@@ -160,10 +160,7 @@ fn resume_ramps_the_torque_up_from_zero() {
     let mut faulted = false;
     for _ in 0..50 {
         let out = r.tick(false, 1000);
-        faulted |= out
-            .events
-            .iter()
-            .any(|e| matches!(e, CoreEvent::Fault(_)));
+        faulted |= out.events.iter().any(|e| matches!(e, CoreEvent::Fault(_)));
     }
     assert!(faulted, "the status watchdog tripped");
     r.tick(true, 1000);

@@ -8,9 +8,9 @@ use std::time::Duration;
 use protocol::can::message::RawFrame;
 
 use crate::command::{CommandError, LiveCommand};
-use protocol::lcm::DecodeError;
 use crate::core::{ArmState, MAX_COMMANDS};
 use crate::mission::Gripper;
+use protocol::lcm::DecodeError;
 
 /// Why a live command was refused (for the operator: logged by the loop).
 #[derive(Debug, Clone, Copy, PartialEq)]

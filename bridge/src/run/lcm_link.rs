@@ -381,7 +381,10 @@ mod tests {
         let r = s.counters.last_refusal.unwrap();
         assert_eq!(r.channel, "MOCA_TARGET_CMD");
         let text = r.to_string();
-        assert!(text.starts_with("MOCA_TARGET_CMD: quaternion norm 0"), "{text}");
+        assert!(
+            text.starts_with("MOCA_TARGET_CMD: quaternion norm 0"),
+            "{text}"
+        );
         assert!(s.inbox.commands.is_empty());
         // Wrong type on the channel: a decode error naming the fingerprint.
         let c = EeTargetCommand::decode(&status(1, 7))
