@@ -742,6 +742,11 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             tel.mode_from = tel.mode;
             tel.mode_to = tel.mode;
             tel.blend = 0.0;
+            // The phase stopped in (DONE after the mission), IDLE before any.
+            tel.phase = self
+                .setpoint
+                .as_ref()
+                .map_or(WholebodyStatus::PHASE_IDLE, |sp| sp.phase_code);
         }
 
         // Telemetry: state.

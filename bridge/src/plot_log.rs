@@ -13,7 +13,8 @@
 //! one clock for the whole log, whatever clock the publisher put into
 //! `utime` (kept in `status.csv`). The samples (in log order) are split into
 //! runs; a new run starts at a sample received more than [`RUN_GAP_US`] after
-//! the previous one (or more than that before it: concatenated logs; smaller
+//! the previous one with the phase IDLE or LOCOMOTION (a stall in a later phase
+//! is not a new run), or more than that before it (concatenated logs; smaller
 //! steps back are clock jitter, as inside user-mode-linux), or whose mission phase
 //! goes back to IDLE or LOCOMOTION after REACH_GRASP, DOOR_OPENING or DONE
 //! (the next mission started). Time in a run is seconds since its first
@@ -185,8 +186,12 @@ pub fn split_runs(samples: Vec<Logged>) -> Vec<Vec<Logged>> {
                     WholebodyStatus::PHASE_IDLE | WholebodyStatus::PHASE_LOCOMOTION
                 );
                 // Receive time steps back by up to ~0.5 s inside user-mode-linux (its guest
-                // clock is not monotonic): only a step back or a gap beyond RUN_GAP_US splits.
-                p.t_us - s.t_us > RUN_GAP_US || s.t_us - p.t_us > RUN_GAP_US || (later && early)
+                // clock is not monotonic): only a step back beyond RUN_GAP_US splits. A gap
+                // splits where the next sample could start a mission (IDLE or LOCOMOTION): a
+                // stall of the publisher in the middle of a later phase does not.
+                p.t_us - s.t_us > RUN_GAP_US
+                    || (s.t_us - p.t_us > RUN_GAP_US && early)
+                    || (later && early)
             }
         };
         if new {
@@ -903,11 +908,12 @@ mod tests {
             st(1_000_000, 1), // clock back by 1.6 s
             st(3_000_000, 1), // gap
             st(3_001_000, 2),
+            st(5_000_000, 2), // a 2 s stall inside REACH_GRASP: the same run
         ];
         let r = split_runs(v);
         assert_eq!(
             r.iter().map(Vec::len).collect::<Vec<_>>(),
-            vec![3, 2, 2, 1, 2]
+            vec![3, 2, 2, 1, 3]
         );
     }
 
