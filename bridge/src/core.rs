@@ -246,6 +246,9 @@ fn quat(q: [f64; 4]) -> UnitQuaternion<f64> {
     UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]))
 }
 
+/// The arm's command period (FCI: 1 kHz), s.
+pub const ARM_PERIOD_S: f64 = 1e-3;
+
 /// The robot's tick (see the module documentation).
 pub struct Core<E: InputPin, O: OutputPin> {
     model: Model,
@@ -483,6 +486,10 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             _ => 0.0,
         };
         let t = self.arm_t_us as f64 * 1e-6;
+        // The controller's step (integrators and the torque rate limit): at most one FCI
+        // period. After missed statuses the arm's clock jumps, but the arm still holds the last
+        // command (or zero): the next command may change by one period's rate, no more.
+        let ctrl_dt = arm_dt.min(ARM_PERIOD_S);
         let running = matches!(self.safety.state(), crate::safety::State::Running);
         for d in &input.drives {
             if d.heartbeat {
@@ -648,7 +655,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             ci.transition_time = self.transition;
             let co = self
                 .controller
-                .update(&self.model, &mut self.data, &ci, arm_dt);
+                .update(&self.model, &mut self.data, &ci, ctrl_dt);
             if co.status != Status::Ok {
                 let _ = events.push(CoreEvent::Controller(co.status));
                 tel.fault_flags |= WholebodyStatus::FAULT_CONTROLLER;
@@ -717,7 +724,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             // 5. The stop path: torque ramps to zero within the rate limit, base stops.
             let limits = self.controller.config().arm_limits;
             // One ramp step per arm status (the only ticks whose torque is sent).
-            let (tau, _, _) = limit_arm_torque(&self.prev_tau, &Vector7::zeros(), &limits, arm_dt);
+            let (tau, _, _) = limit_arm_torque(&self.prev_tau, &Vector7::zeros(), &limits, ctrl_dt);
             self.prev_tau = tau;
             self.last_wheel_targets = [0.0; 4];
             for i in 0..7 {

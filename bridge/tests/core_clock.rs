@@ -163,6 +163,8 @@ fn resume_ramps_the_torque_up_from_zero() {
         faulted |= out.events.iter().any(|e| matches!(e, CoreEvent::Fault(_)));
     }
     assert!(faulted, "the status watchdog tripped");
+    // The arm ran on meanwhile: its clock jumps 50 ms at the next status.
+    r.robot_us += 50_000;
     r.tick(true, 1000);
     r.input.resume = true;
     let out = r.tick(true, 1000);
