@@ -84,7 +84,7 @@ if [ -n "$(comm -23 <(echo "$want") <(echo "$have"))" ]; then
 fi
 
 # ---- sanity: what the tests call
-for c in cc pkg-config lcm-gen candump cansend linux.uml ip insmod; do
+for c in cc pkg-config lcm-gen lcm-logger java javac candump cansend cangen stdbuf linux.uml ip insmod; do
 	command -v "$c" >/dev/null || { echo "setup-deps: '$c' still missing after install" >&2; exit 1; }
 done
 # (not `pkg-config lcm`: lcm.pc requires glib's .pc files, which the
