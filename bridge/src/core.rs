@@ -599,15 +599,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         if run && !fresh {
             // Running, but no new arm status this tick: nothing for the arm (the run loop
             // answers statuses only), the base keeps the last targets, the mission waits.
-            out.tau = [
-                self.prev_tau[0],
-                self.prev_tau[1],
-                self.prev_tau[2],
-                self.prev_tau[3],
-                self.prev_tau[4],
-                self.prev_tau[5],
-                self.prev_tau[6],
-            ];
+            out.tau = self.prev_tau.into();
             out.wheel_targets = self.last_wheel_targets;
             tel = WholebodyStatus {
                 period_us: tel.period_us,
@@ -674,9 +666,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
                     WholebodyStatus::LIMIT_BASE_ACCELERATION,
                 );
             self.prev_tau = co.tau_arm;
-            for i in 0..7 {
-                out.tau[i] = co.tau_arm[i];
-            }
+            out.tau = co.tau_arm.into();
             out.arm_active = true;
             for i in 0..4 {
                 let w = co.wheel_speeds[i];
@@ -727,9 +717,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             let (tau, _, _) = limit_arm_torque(&self.prev_tau, &Vector7::zeros(), &limits, ctrl_dt);
             self.prev_tau = tau;
             self.last_wheel_targets = [0.0; 4];
-            for i in 0..7 {
-                out.tau[i] = tau[i];
-            }
+            out.tau = tau.into();
             match verdict {
                 Verdict::Stop { fault, .. } => {
                     out.quick_stop = true;
@@ -741,7 +729,8 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
                 }
                 _ => tel.run_state = WholebodyStatus::RUN_STARTING,
             }
-            if let Some(a) = arm {
+            // The model follows the arm's statuses, not the loop's idle ticks.
+            if let (true, Some(a)) = (fresh, arm) {
                 let (q, dq) = self.q10(&a);
                 model_update(&self.model, &mut self.data, &q, &dq);
             }
@@ -772,12 +761,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         let r = self.data.ee_pose.rotation;
         tel.ee_quaternion = [r.w, r.i, r.j, r.k];
         tel.wheel_target = out.wheel_targets;
-        tel.wheel_actual = [
-            self.wheels[0],
-            self.wheels[1],
-            self.wheels[2],
-            self.wheels[3],
-        ];
+        tel.wheel_actual = self.wheels.into();
         if run && fresh {
             self.last_tel = tel.clone();
         }

@@ -7,12 +7,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use bridge::command::LiveCommand;
 use bridge::config::ModeName;
-use bridge::core::{controller_config, ArmState, Core, TickInput};
-use bridge::demo::demo_config;
-use bridge::mission::Mission;
-use bridge::safety::NoPin;
-use sim::scenario::Scenario;
-use sim::world::{ArmCommand, World};
+mod core_common;
+
+use bridge::demo::arm_state;
+use sim::world::ArmCommand;
 
 struct Counting;
 static COUNTING: AtomicBool = AtomicBool::new(false);
@@ -41,37 +39,14 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn ten_thousand_ticks_allocate_nothing() {
-    let cfg = demo_config();
-    let model = cfg.load_model().expect("model");
-    let scenario = Scenario::door();
-    let mut world = World::new(model.clone(), &scenario).expect("world");
-    let mut core = Core::new(
-        &cfg,
-        model.clone(),
-        controller_config(&cfg, &model),
-        Some(Mission::door()),
-        NoPin,
-        NoPin,
-        [0.0; 3],
-    )
-    .expect("core");
-    core.start(0).expect("start");
-    let mut input = TickInput::new(cfg.base.node_ids.as_array());
+    let (mut core, mut world, mut input) = core_common::door_core();
     let mut wheels = [0.0; 4];
     let mut ticks_run = 0u64;
     let mut active = 0u64;
     let mut stopped = 0u64;
     for k in 0..10_000u64 {
         // The test's own bookkeeping happens outside the counted window.
-        let st = world.arm_status();
-        input.arm = Some(ArmState {
-            q: st.q,
-            dq: st.dq,
-            tau_ext: st.tau_ext_hat_filtered,
-            robot_mode: st.robot_mode.as_i8(),
-            utime: (k * 1000) as i64,
-            robot_utime: (k * 1000) as i64,
-        });
+        input.arm = Some(arm_state(&world, (k * 1000) as i64, (k * 1000) as i64));
         input.base.wheel_velocities = (k % 10 == 0).then(|| world.wheel_velocities());
         input.commands.clear();
         if k == 9_000 {

@@ -2,11 +2,11 @@
 //! (robot_utime steps of accepted statuses), not by the loop's wall clock; the odometry
 //! integrates the encoders' wheel-angle deltas once they arrive; after a stop, resume restarts
 //! the torque rate limiter from zero (nothing was sent while stopped).
-use bridge::core::{controller_config, ArmState, Core, CoreEvent, TickInput, TickOutput};
-use bridge::demo::demo_config;
-use bridge::mission::Mission;
+mod core_common;
+
+use bridge::core::{Core, CoreEvent, TickInput, TickOutput};
+use bridge::demo::{arm_state, demo_config};
 use bridge::safety::NoPin;
-use sim::scenario::Scenario;
 use sim::world::{ArmCommand, World};
 
 struct Rig {
@@ -21,24 +21,11 @@ struct Rig {
 
 impl Rig {
     fn new() -> Rig {
-        let cfg = demo_config();
-        let model = cfg.load_model().unwrap();
-        let world = World::new(model.clone(), &Scenario::door()).unwrap();
-        let mut core = Core::new(
-            &cfg,
-            model.clone(),
-            controller_config(&cfg, &model),
-            Some(Mission::door()),
-            NoPin,
-            NoPin,
-            [0.0; 3],
-        )
-        .unwrap();
-        core.start(0).unwrap();
+        let (core, world, input) = core_common::door_core();
         Rig {
             core,
             world,
-            input: TickInput::new(cfg.base.node_ids.as_array()),
+            input,
             wheels: [0.0; 4],
             wall_us: 0,
             robot_us: 0,
@@ -49,18 +36,11 @@ impl Rig {
     /// millisecond after the last one arrives and the world steps 1 ms.
     fn tick(&mut self, status: bool, wall_step_us: u64) -> TickOutput {
         self.wall_us += wall_step_us;
-        let st = self.world.arm_status();
         if status {
             self.robot_us += 1000;
         }
-        self.input.arm = status.then_some(ArmState {
-            q: st.q,
-            dq: st.dq,
-            tau_ext: st.tau_ext_hat_filtered,
-            robot_mode: st.robot_mode.as_i8(),
-            utime: self.wall_us as i64,
-            robot_utime: self.robot_us as i64,
-        });
+        self.input.arm =
+            status.then(|| arm_state(&self.world, self.wall_us as i64, self.robot_us as i64));
         self.input.base.wheel_velocities = status.then(|| self.world.wheel_velocities());
         let out = self.core.tick(&self.input, self.wall_us);
         if out.base_due {
@@ -119,15 +99,7 @@ fn odometry_follows_the_encoders_once_they_report() {
         r.input.base.wheel_velocities = Some([1.0; 4]);
         r.wall_us += 1000;
         r.robot_us += 1000;
-        let st = r.world.arm_status();
-        r.input.arm = Some(ArmState {
-            q: st.q,
-            dq: st.dq,
-            tau_ext: st.tau_ext_hat_filtered,
-            robot_mode: st.robot_mode.as_i8(),
-            utime: r.wall_us as i64,
-            robot_utime: r.robot_us as i64,
-        });
+        r.input.arm = Some(arm_state(&r.world, r.wall_us as i64, r.robot_us as i64));
         let out = r.core.tick(&r.input, r.wall_us);
         assert_eq!(out.telemetry.base_pose, [0.0; 3]);
     }

@@ -2,12 +2,12 @@
 //! torque-rate limit, `arm_active` false, wheel targets zero, quick stop), the
 //! status watchdog, refused inputs, drive faults, and resume.
 #![allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
-use bridge::core::{controller_config, ArmState, Core, CoreEvent, TickInput, TickOutput};
-use bridge::demo::demo_config;
-use bridge::mission::Mission;
+mod core_common;
+
+use bridge::core::{ArmState, Core, CoreEvent, TickInput, TickOutput};
+use bridge::demo::arm_state;
 use bridge::safety::{FaultKind, NoPin};
 use protocol::lcm::moca::WholebodyStatus as W;
-use sim::scenario::Scenario;
 use sim::world::{ArmCommand, World};
 
 struct Rig {
@@ -20,24 +20,11 @@ struct Rig {
 
 impl Rig {
     fn new() -> Rig {
-        let cfg = demo_config();
-        let model = cfg.load_model().unwrap();
-        let world = World::new(model.clone(), &Scenario::door()).unwrap();
-        let mut core = Core::new(
-            &cfg,
-            model.clone(),
-            controller_config(&cfg, &model),
-            Some(Mission::door()),
-            NoPin,
-            NoPin,
-            [0.0; 3],
-        )
-        .unwrap();
-        core.start(0).unwrap();
+        let (core, world, input) = core_common::door_core();
         Rig {
             core,
             world,
-            input: TickInput::new(cfg.base.node_ids.as_array()),
+            input,
             wheels: [0.0; 4],
             k: 0,
         }
@@ -45,15 +32,8 @@ impl Rig {
 
     /// One tick; `status` false: no arm status arrives.
     fn tick(&mut self, status: bool) -> TickOutput {
-        let st = self.world.arm_status();
-        self.input.arm = status.then_some(ArmState {
-            q: st.q,
-            dq: st.dq,
-            tau_ext: st.tau_ext_hat_filtered,
-            robot_mode: st.robot_mode.as_i8(),
-            utime: (self.k * 1000) as i64,
-            robot_utime: (self.k * 1000) as i64,
-        });
+        let now = (self.k * 1000) as i64;
+        self.input.arm = status.then(|| arm_state(&self.world, now, now));
         self.input.base.wheel_velocities =
             (self.k % 10 == 0).then(|| self.world.wheel_velocities());
         let out = self.core.tick(&self.input, self.k * 1000);
@@ -157,11 +137,8 @@ fn bad_inputs_and_drive_faults_are_refused_with_a_reason() {
     q[3] = f64::NAN;
     r.input.arm = Some(ArmState {
         q,
-        dq: st.dq,
-        tau_ext: st.tau_ext_hat_filtered,
         robot_mode: 2,
-        utime: 1000,
-        robot_utime: 1000,
+        ..arm_state(&r.world, 1000, 1000)
     });
     let out = r.core.tick(&r.input, 1000);
     assert!(matches!(
@@ -201,14 +178,9 @@ fn bad_inputs_and_drive_faults_are_refused_with_a_reason() {
 fn a_reflex_is_a_fault() {
     let mut r = Rig::new();
     r.tick(true);
-    let st = r.world.arm_status();
     r.input.arm = Some(ArmState {
-        q: st.q,
-        dq: st.dq,
-        tau_ext: st.tau_ext_hat_filtered,
         robot_mode: 4,
-        utime: 1000,
-        robot_utime: 1000,
+        ..arm_state(&r.world, 1000, 1000)
     });
     let out = r.core.tick(&r.input, 1000);
     // Its own fault kind and status bit (FAULT_ARM_MODE), with what to do about it.

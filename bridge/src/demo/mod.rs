@@ -42,7 +42,7 @@ mod metrics;
 mod run;
 
 pub use metrics::{high_pass_rms, joint_ranges, path_length, Comparisons, PhaseRecord, Summary};
-pub use run::{run_mission, MissionVariant, Run, RunOptions, Sample};
+pub use run::{arm_state, run_mission, MissionVariant, Run, RunOptions, Sample};
 
 use std::path::{Path, PathBuf};
 

@@ -13,6 +13,20 @@ use crate::core::{controller_config, ArmState, Core, CoreEvent, TickInput};
 use crate::mission::{Gripper, Mission};
 use crate::safety::NoPin;
 
+/// The sim's arm status as the core reads it: the driver stamps it `utime`, the arm's own
+/// clock says `robot_utime` (µs; in-process both are the sim's time).
+pub fn arm_state(world: &World, utime: i64, robot_utime: i64) -> ArmState {
+    let st = world.arm_status();
+    ArmState {
+        q: st.q,
+        dq: st.dq,
+        tau_ext: st.tau_ext_hat_filtered,
+        robot_mode: st.robot_mode.as_i8(),
+        utime,
+        robot_utime,
+    }
+}
+
 /// The mission as shipped, or with phases run in another mode, or cut short.
 #[derive(Debug, Clone)]
 pub struct MissionVariant {
@@ -215,15 +229,7 @@ pub fn run_mission(
     let wall = std::time::Instant::now();
     while tick < max_ticks {
         let now_us = tick * 1000;
-        let st = world.arm_status();
-        input.arm = Some(ArmState {
-            q: st.q,
-            dq: st.dq,
-            tau_ext: st.tau_ext_hat_filtered,
-            robot_mode: st.robot_mode.as_i8(),
-            utime: now_us as i64,
-            robot_utime: now_us as i64,
-        });
+        input.arm = Some(arm_state(&world, now_us as i64, now_us as i64));
         input.base.wheel_velocities = if tick % divider == 0 {
             Some(world.wheel_velocities())
         } else {
