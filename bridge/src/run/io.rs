@@ -83,8 +83,6 @@ impl LinkCounters {
 pub struct Inbox {
     /// The newest accepted status.
     pub status: Option<ArmState>,
-    /// Its `robot_utime` (the arm's own clock, µs: libfranka's robot time).
-    pub robot_utime: Option<i64>,
     /// Live commands, checked.
     pub commands: heapless::Vec<LiveCommand, MAX_COMMANDS>,
     /// A stop request (MOCA_STOP).

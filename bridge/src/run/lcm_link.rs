@@ -126,9 +126,6 @@ impl LcmArm {
                     if s.inbox.status.replace(a).is_some() {
                         s.counters.status_skipped += 1;
                     }
-                    s.inbox.robot_utime = PandaStatusView::new_checked(m.data)
-                        .ok()
-                        .map(|v| v.robot_utime());
                 }
             }
         })?;
@@ -262,7 +259,6 @@ impl ArmLink for LcmArm {
         }
         if got.status.is_some() {
             inbox.status = got.status;
-            inbox.robot_utime = got.robot_utime;
         }
         for c in got.commands {
             if inbox.commands.push(c).is_err() {

@@ -109,7 +109,6 @@ impl ArmLink for FakeArm {
                 utime: self.clock.wall_us(),
                 robot_utime: self.clock.now_us() as i64,
             });
-            inbox.robot_utime = Some(self.clock.now_us() as i64);
         }
         let p = core::mem::take(&mut self.pending);
         for c in p.commands {
