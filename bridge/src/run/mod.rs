@@ -293,6 +293,18 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     last_positions: [Option<i32>; N_DRIVES],
 }
 
+/// A growing counter's report is due on its first increase, then at most once per 1000 ticks
+/// (a second): the increase since the last report, which becomes `count`.
+fn throttled(ticks: u64, count: u64, reported: &mut u64) -> Option<u64> {
+    if count > *reported && (*reported == 0 || matches!(ticks % 1000, 0)) {
+        let new = count - *reported;
+        *reported = count;
+        Some(new)
+    } else {
+        None
+    }
+}
+
 fn to_duration(us: u64) -> Duration {
     Duration::from_micros(us)
 }
@@ -961,28 +973,30 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
 
     fn master_events(&mut self) {
         let c = self.arm.counters();
-        let refused = c.status_refused();
-        if refused > self.refused_reported {
-            // One event per second of refusals at most: report the totals.
-            if self.refused_reported == 0 || matches!(self.stats.ticks % 1000, 0) {
-                self.event(
-                    Event::SEVERITY_WARNING,
-                    0,
-                    format_args!(
-                        "PANDA_STATUS refused: {} fingerprint, {} malformed, {} non-finite, {} joints, {} stale",
-                        c.status_fingerprint,
-                        c.status_malformed,
-                        c.status_non_finite,
-                        c.status_joints,
-                        c.status_stale
-                    ),
-                );
-                self.refused_reported = refused;
-            }
+        let ticks = self.stats.ticks;
+        // Each counter below is reported at once on its first increase, then at most once per
+        // second with the totals.
+        if throttled(ticks, c.status_refused(), &mut self.refused_reported).is_some() {
+            self.event(
+                Event::SEVERITY_WARNING,
+                0,
+                format_args!(
+                    "PANDA_STATUS refused: {} fingerprint, {} malformed, {} non-finite, {} joints, {} stale",
+                    c.status_fingerprint,
+                    c.status_malformed,
+                    c.status_non_finite,
+                    c.status_joints,
+                    c.status_stale
+                ),
+            );
         }
-        // Refused live commands: the last reason and the total, at most once per second.
-        if c.commands_refused > self.commands_refused_reported
-            && (self.commands_refused_reported == 0 || matches!(self.stats.ticks % 1000, 0))
+        // Refused live commands: the last reason and the total.
+        if throttled(
+            ticks,
+            c.commands_refused,
+            &mut self.commands_refused_reported,
+        )
+        .is_some()
         {
             if let Some(r) = c.last_refusal {
                 self.event(
@@ -994,24 +1008,18 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                     ),
                 );
             }
-            self.commands_refused_reported = c.commands_refused;
         }
         // Frames with ids none of our drives uses (another node, a flood): ignored, never
-        // forwarded; reported at most once per second.
+        // forwarded.
         let unknown = self.base.as_ref().map_or(0, |(_, m)| m.unknown_frames());
-        if unknown > self.unknown_reported
-            && (self.unknown_reported == 0 || matches!(self.stats.ticks % 1000, 0))
-        {
+        if let Some(new) = throttled(ticks, unknown, &mut self.unknown_reported) {
             self.event(
                 Event::SEVERITY_WARNING,
                 0,
                 format_args!(
-                    "CAN: {} frames with ids none of our drives uses ({} since the last report), ignored",
-                    unknown,
-                    unknown - self.unknown_reported
+                    "CAN: {unknown} frames with ids none of our drives uses ({new} since the last report), ignored"
                 ),
             );
-            self.unknown_reported = unknown;
         }
     }
 
@@ -1107,4 +1115,36 @@ fn send_all<B: BaseBus>(bus: &mut B, frames: MasterOut, stats: &mut LoopStats) {
 /// Worst-case bits of a data frame of `len` bytes on the wire (stuffing included).
 fn frame_bits(len: usize) -> u64 {
     protocol::can::busload::frame_bits_worst_case(len.min(8) as u8) as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::throttled;
+
+    #[test]
+    fn a_counter_is_reported_at_once_then_once_a_second() {
+        let mut reported = 0;
+        assert_eq!(throttled(7, 0, &mut reported), None, "nothing counted");
+        assert_eq!(
+            throttled(7, 3, &mut reported),
+            Some(3),
+            "first increase: at once"
+        );
+        assert_eq!(
+            throttled(8, 5, &mut reported),
+            None,
+            "then not before the second"
+        );
+        assert_eq!(
+            throttled(1000, 9, &mut reported),
+            Some(6),
+            "the totals since the last report"
+        );
+        assert_eq!(
+            throttled(2000, 9, &mut reported),
+            None,
+            "no increase, no report"
+        );
+        assert_eq!(reported, 9);
+    }
 }
