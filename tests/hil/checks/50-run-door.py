@@ -47,27 +47,16 @@ skipped = []
 def run(clock):
     cfg = hil.moca_sim_config(tmp, URL, hb_consumer_ms=2000 if hil.IN_UML else None, name=f"moca-{clock}.toml")
     rec = hil.LcmRecorder(URL, ["MOCA_SIM_TRUTH", "MOCA_STATUS"])
-    dump = hil.Candump(os.path.join(tmp, f"{clock}.candump"))
-    sim_args = [sim, "--can", hil.IFACE, "--lcm", URL, "--clock", clock, "--truth-hz", "20"]
-    if clock == "lockstep":
-        sim_args += ["--lockstep-timeout-ms", "20"]
-    simp = hil.Proc(sim_args, os.path.join(tmp, f"{clock}.sim.log"))
-    time.sleep(0.5)
-    t0 = time.time()
     # The status watchdog: the product's 10 ms natively; widened inside user-mode-linux.
-    timeout_ms = 1000 if hil.IN_UML else 10
-    env = dict(os.environ, RUST_LOG="info", NO_COLOR="1")
-    mp = hil.Proc([moca, "run", "--config", cfg, "--exit-after-mission", "--status-timeout-ms", str(timeout_ms)],
-                  os.path.join(tmp, f"{clock}.moca.log"), env=env)
-    rc = mp.wait(TIMEOUT_S)
+    s = hil.RunSession(clock, tmp, cfg, URL, moca, sim, moca_args=["--exit-after-mission"],
+                       status_timeout_ms=1000 if hil.IN_UML else 10, truth_hz=20, clock=clock)
+    rc = s.moca.wait(TIMEOUT_S)
     timed_out = rc is None
-    rc = mp.end()
-    wall = time.time() - t0
-    time.sleep(0.3)
-    simp.end()
-    frames = dump.stop()
+    wall = time.time() - s.t0
+    rc = s.end()
+    frames = s.frames()
     rec.close()
-    out, sim_out = mp.text(), simp.text()
+    out, sim_out = s.moca.text(), s.sim.text()
     print("\n".join(out.splitlines()[-12:]))
     print("\n".join(sim_out.splitlines()[-8:]))
 

@@ -420,16 +420,17 @@ class Proc:
 
 
 class RunSession:
-    """candump, then `moca-sim --clock lockstep` on IFACE + `url`, then `moca run --config cfg`
-    (RUST_LOG=info, NO_COLOR=1). `sim_args` / `moca_args` are appended. Attributes: t0 (start,
-    time.time()), dump (Candump), sim, moca (Proc)."""
+    """candump, then `moca-sim --clock CLOCK` (lockstep by default) on IFACE + `url`, then
+    `moca run --config cfg` (RUST_LOG=info, NO_COLOR=1). `sim_args` / `moca_args` are appended.
+    Attributes: t0 (start, time.time()), dump (Candump), sim, moca (Proc)."""
 
     def __init__(self, name, tmp, cfg, url, moca, sim, sim_args=(), moca_args=(), status_timeout_ms=1000,
-                 truth_hz=0):
+                 truth_hz=0, clock="lockstep"):
         self.name = name
         self.t0 = time.time()
         self.dump = Candump(os.path.join(tmp, f"{name}.candump"))
-        self.sim = Proc([sim, "--can", IFACE, "--lcm", url, "--clock", "lockstep", "--lockstep-timeout-ms", "20",
+        lockstep = ["--lockstep-timeout-ms", "20"] if clock == "lockstep" else []
+        self.sim = Proc([sim, "--can", IFACE, "--lcm", url, "--clock", clock, *lockstep,
                          "--truth-hz", str(truth_hz), *sim_args], os.path.join(tmp, f"{name}.sim.log"))
         time.sleep(0.5)
         env = dict(os.environ, RUST_LOG="info", NO_COLOR="1")
