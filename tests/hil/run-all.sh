@@ -13,6 +13,10 @@
 # Environment: HIL_IFACE (default vcan0), HIL_PYTHON (default the repo's
 # .venv/bin/python), HIL_CHECK_TIMEOUT seconds per check (default 300),
 # HIL_FILTER (a substring: run only checks whose name contains it).
+#
+# A check that needs longer says so in its first 20 lines, as a line
+# "# hil-timeout: SECONDS" (e.g. 53, which runs four whole door missions); the
+# larger of that and HIL_CHECK_TIMEOUT applies.
 set -uo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -39,9 +43,12 @@ run_check() {
 	local name="$1"; shift
 	if [ -n "$filter" ] && [[ "$name" != *"$filter"* ]]; then return; fi
 	echo "hil: RUN  $name"
-	local t0 t1 rc
+	local t0 t1 rc limit own
+	limit="$per_check"
+	own="$(head -n 20 "$1" 2>/dev/null | tr -d '\0' | sed -n 's/^# hil-timeout: *\([0-9][0-9]*\) *$/\1/p' | head -n 1)"
+	if [ -n "$own" ] && [ "$own" -gt "$limit" ]; then limit="$own"; fi
 	t0=$(date +%s.%N)
-	timeout --kill-after=5 "$per_check" "$@"
+	timeout --kill-after=5 "$limit" "$@"
 	rc=$?
 	t1=$(date +%s.%N)
 	local dt
@@ -58,7 +65,7 @@ run_check() {
 	case "$rc" in
 	0) passed=$((passed + 1)); echo "hil: PASS $name (${dt} s)" ;;
 	77) skipped=$((skipped + 1)); echo "hil: SKIP $name (${dt} s)" ;;
-	124) failed=$((failed + 1)); failed_names+=("$name"); echo "hil: FAIL $name (timeout after ${per_check} s)" ;;
+	124) failed=$((failed + 1)); failed_names+=("$name"); echo "hil: FAIL $name (timeout after ${limit} s)" ;;
 	*) failed=$((failed + 1)); failed_names+=("$name"); echo "hil: FAIL $name (exit $rc, ${dt} s)" ;;
 	esac
 }

@@ -1,5 +1,8 @@
 #!/bin/sh
 ''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
+# hil-timeout: 720
+# (four whole missions: 250-290 s of runs in UML here and on CI's machine, which timed
+# out at the default 300 s; 720 s leaves room for a machine half as fast)
 """The paper's comparisons (claims 2-5, ../shared/reference/paper-notes.md) measured over the
 wires: moca-sim (--clock lockstep, drives on vcan0, the fake Panda on LCM, the door scenario
 with its base noise on: wheel ripple and slip, seeded) and `moca run --exit-after-mission`,
