@@ -589,6 +589,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         };
         let mut tel = WholebodyStatus {
             utime: input.arm.map_or(now_us as i64, |a| a.utime),
+            robot_utime: self.arm.map_or(0, |a| a.robot_utime),
             period_us: (dt * 1e6) as i32,
             ..WholebodyStatus::default()
         };

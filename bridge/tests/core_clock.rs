@@ -69,6 +69,13 @@ fn the_mission_runs_on_the_arms_clock_not_the_wall_clock() {
         assert!(!idle.arm_active, "nothing goes to the arm without a status");
         let idle2 = b.tick(false, 1000);
         tb = b.tick(true, 1000);
+        // MOCA_STATUS robot_utime: the arm time of the status the tick answered, also on
+        // the ticks without one (the last), never the loop's clock.
+        let r = b.robot_us as i64;
+        assert_eq!(idle.telemetry.robot_utime, r - 1000);
+        assert_eq!(idle2.telemetry.robot_utime, r - 1000);
+        assert_eq!(tb.telemetry.robot_utime, r);
+        assert_eq!(ta.telemetry.robot_utime, a.robot_us as i64);
         for e in idle.events.iter().chain(&idle2.events).chain(&tb.events) {
             assert!(!matches!(e, CoreEvent::Fault(_)), "B: {e:?}");
         }

@@ -82,6 +82,9 @@ pub struct WholebodyStatus {
     pub heartbeat_age_ms: [i32; 4],
     /// CiA 402 state of each drive (`DRIVE_*`), FL, FR, RL, RR.
     pub drive_state: [i8; 4],
+    /// The arm's clock (PANDA_STATUS `robot_utime`, us) of the arm status this tick's
+    /// command answered; 0 before the first.
+    pub robot_utime: i64,
 }
 
 impl WholebodyStatus {
@@ -203,6 +206,7 @@ lcm_message! {
     can_rx_unknown: scalar(i32),
     heartbeat_age_ms: ints(i32, 4),
     drive_state: ints(i8, 4),
+    robot_utime: scalar(i64),
 }
 
 /// `moca.mode_command`: switch the motion mode (`MOCA_MODE`).
