@@ -1,8 +1,8 @@
 #!/bin/sh
 ''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
-# hil-timeout: 720
-# (four whole missions: 250-290 s of runs in UML here and on CI's machine, which timed
-# out at the default 300 s; 720 s leaves room for a machine half as fast)
+# hil-timeout: 900
+# (six missions, four of them whole: 330-380 s of runs in UML here; CI's machine timed out at
+# the default 300 s with four; 900 s leaves room for a machine half as fast)
 """The paper's comparisons (claims 2-5, ../shared/reference/paper-notes.md) measured over the
 wires: moca-sim (--clock lockstep, drives on vcan0, the fake Panda on LCM, the door scenario
 with its base noise on: wheel ripple and slip, seeded) and `moca run --exit-after-mission`,
@@ -11,19 +11,26 @@ then `moca plot LOG` computes the figures from the recorded MOCA_STATUS (the bri
 estimates, as on the robot), the same way `moca demo door` does in-process.
 
 Variants of config/missions/door.toml (phases locomotion, reach, grasp, open), same seed;
-each compared phase starts as it does in the paper variant wherever the claim allows it:
+each compared phase starts as it does in the paper variant wherever the claim allows it (as
+`moca demo door` builds its variants in-process):
   paper        locomotion, manipulation, manipulation, mlm   (the shipped mission)
-  clm          clm, clm, clm, clm
-  mlm-reach    mlm, mlm, mlm                                 (no door opening)
-  open-manip   locomotion, manipulation, manipulation, manipulation
-moca plot takes, per phase and mode, the first run that ran that phase in that mode.
+  reach-clm    locomotion, clm                               (claim 3: the reach in CLM)
+  reach-mlm    locomotion, mlm                               (claim 3: the reach in MLM)
+  clm          clm, clm, clm, clm                            (claims 2 and 5)
+  mlm-loco     mlm                                           (claim 2: locomotion in MLM)
+  open-manip   locomotion, manipulation, manipulation, manipulation   (claim 4)
+moca plot takes, per phase and mode, the first run that ran that phase in that mode (hence
+the order). A reach in CLM after a whole mission in CLM starts from another state: there the
+true hand's noise is 0.09 mm here (0.10 mm in-process), against 1.2 mm in-process after the
+paper's locomotion, so claim 3 compares reaches that all follow the paper's locomotion.
 
 Asserted:
   claim 2 (Fig. 4): in the locomotion phase, the summed range of the arm joints and the
           ranges of joints 2 and 4 are smaller in Locomotion mode than in CLM and in MLM;
   claim 3 (Fig. 5): the high-passed tracking noise of the true hand (the sim's ground
-          truth, recorded at 100 Hz) in the reach phase is smaller in Manipulation mode than
-          in CLM and in MLM (the bridge's own estimate is printed too);
+          truth, recorded at 100 Hz, against the target on the arm's clock) in the reach
+          phase, from its start + transition_s to the grasp, is smaller in Manipulation mode
+          than in CLM and in MLM (the bridge's own estimate is printed too);
   claim 4 (Fig. 6): during door opening, the means of sigma_min/sigma_max and of omega are
           larger in MLM than in Manipulation mode.
 Printed, not asserted: claim 5 (Fig. 7, the minima of both indices under the interaction
@@ -54,8 +61,10 @@ TRUTH_HZ = 100  # the sim's ground truth, recorded with the run (claim 3 is meas
 FIG5_WINDOW_S = 0.5  # as moca demo / moca plot
 VARIANTS = {
     "paper": ["locomotion", "manipulation", "manipulation", "mlm"],
+    "reach-clm": ["locomotion", "clm"],
+    "reach-mlm": ["locomotion", "mlm"],
     "clm": ["clm", "clm", "clm", "clm"],
-    "mlm-reach": ["mlm", "mlm", "mlm"],
+    "mlm-loco": ["mlm"],
     "open-manip": ["locomotion", "manipulation", "manipulation", "manipulation"],
 }
 wanted = os.environ.get("HIL_COMPARE_RUNS", ",".join(VARIANTS)).split(",")
@@ -72,6 +81,10 @@ if [m.group(1) for m in mode_lines] != VARIANTS["paper"]:
     print(f"FAIL: config/missions/door.toml's phase modes are {[m.group(1) for m in mode_lines]}, "
           f"this check expects {VARIANTS['paper']}: update it")
     sys.exit(1)
+# Claim 3's window starts this long after the reach phase (the second [[phase]]) starts, as
+# `moca demo door` starts it (the mode transition blends over it).
+_tr = re.findall(r"^transition_s = ([0-9.]+)$", mission_src, re.M)
+REACH_TRANSITION_S = float(_tr[1]) if len(_tr) > 1 else 0.0
 
 
 def variant_mission(name):
@@ -154,38 +167,86 @@ if fails:
 
 def truth_fig5(log_path):
     """Claim 3 on the sim's ground truth: per run (a run = the sim's clock restarting), the
-    reach phase (MOCA_STATUS phase REACH_GRASP) after its transition (mode_from = mode_to,
-    blend 0), error = true end-effector position (MOCA_SIM_TRUTH) - the bridge's target (the
-    last MOCA_STATUS before it in the log), high-passed per axis by subtracting a centred
-    0.5 s moving average in sim time, RMS of the residual's length; as `moca demo door`,
-    which also measures it on the ground truth. The base's wheel slip moves the hand without
-    the encoders seeing it: the bridge's own estimate (moca plot's figure) misses that part."""
+    reach phase: MOCA_STATUS phase REACH_GRASP from REACH_TRANSITION_S after its first sample
+    (and mode_from = mode_to) until the grasp command (MOCA_GRIPPER_CMD; the grasp phase that
+    follows holds still) or the stage's end, on the arm's clock; error = true end-effector position (MOCA_SIM_TRUTH, at sim time T) - the bridge's
+    target on the same clock: MOCA_STATUS robot_utime is the arm's (here the sim's) time of the
+    status a sample answered, and the target computed for the status at T - 1 ms (whose command
+    moved the arm to T) is interpolated linearly between the two samples around it, as `moca
+    demo door` pairs them in-process. High-passed per axis by subtracting a centred 0.5 s moving
+    average in sim time, RMS of the residual's length. Pairing by arrival order instead (the
+    last MOCA_STATUS logged before the truth) adds the receive jitter x the target's speed:
+    0.1-0.2 mm in user-mode-linux, the size of what is measured. The base's wheel slip moves
+    the hand without the encoders seeing it: the bridge's own estimate (moca plot's figure)
+    misses that part."""
+    import bisect
     import lcm
     hil.lcm_types(tmp)
     from moca import wholebody_status
-    runs, last_ut, status = [], None, None
+    from moca import gripper_command
+    runs, last_ut = [], None
     for ev in lcm.EventLog(log_path, "r"):
-        if ev.channel == "MOCA_STATUS":
+        if ev.channel == "MOCA_GRIPPER_CMD" and runs:
             try:
-                status = wholebody_status.decode(ev.data)
+                g = gripper_command.decode(ev.data)
+            except Exception:  # noqa: BLE001
+                continue
+            if g.action == gripper_command.ACTION_GRASP:
+                runs[-1]["grasp_utime"].append(g.utime)
+        elif ev.channel == "MOCA_STATUS":
+            try:
+                st = wholebody_status.decode(ev.data)
             except Exception:  # noqa: BLE001 - another type on the channel: not ours
-                pass
+                continue
+            if runs and st.robot_utime > 0:
+                runs[-1]["status"].append(st)
         elif ev.channel == "MOCA_SIM_TRUTH":
             tr = hil.truth_decode(ev.data)
             if last_ut is None or tr["utime"] < last_ut:
-                runs.append([])
-                status = None
+                runs.append({"truth": [], "status": [], "grasp_utime": []})
             last_ut = tr["utime"]
-            if status is not None and status.phase == wholebody_status.PHASE_REACH_GRASP:
-                runs[-1].append((tr, status))
+            runs[-1]["truth"].append(tr)
     out = []
-    for samples in runs:
-        settled = [(tr, st) for tr, st in samples if st.mode_from == st.mode_to]
-        if len(settled) < 50:
+    for r in runs:
+        # One sample per arm time (the ticks without a fresh status repeat the last one).
+        by_t = {}
+        for st in r["status"]:
+            by_t.setdefault(st.robot_utime, st)
+        ts = sorted(by_t)
+        sts = [by_t[t] for t in ts]
+        reach = [x for x in ts if by_t[x].phase == wholebody_status.PHASE_REACH_GRASP]
+        if not reach:
             out.append(None)
             continue
-        t = [tr["utime"] * 1e-6 for tr, _ in settled]
-        e = [[tr["ee_position"][a] - st.ee_target_position[a] for a in range(3)] for tr, st in settled]
+        win_lo = reach[0] + REACH_TRANSITION_S * 1e6
+        win_hi = reach[-1]
+        # The grasp command, sent on the bridge's wall clock (MOCA_STATUS utime is the same
+        # clock): the arm time of the first status published at or after it.
+        for gu in r["grasp_utime"][:1]:
+            after = [x for x in ts if by_t[x].utime >= gu]
+            if after:
+                win_hi = min(win_hi, after[0])
+        t, e, mode = [], [], None
+        for tr in r["truth"]:
+            want = tr["utime"] - 1000
+            if not win_lo <= want <= win_hi:
+                continue
+            k = bisect.bisect_right(ts, want)
+            if k == 0 or k >= len(ts):
+                continue
+            a, b = sts[k - 1], sts[k]
+            if any(x.phase != wholebody_status.PHASE_REACH_GRASP or x.mode_from != x.mode_to for x in (a, b)):
+                continue
+            if ts[k] - ts[k - 1] > 50_000:  # a gap in the log: do not interpolate across it
+                continue
+            f = (want - ts[k - 1]) / (ts[k] - ts[k - 1])
+            t.append(tr["utime"] * 1e-6)
+            e.append([tr["ee_position"][x] - ((1 - f) * a.ee_target_position[x] + f * b.ee_target_position[x])
+                      for x in range(3)])
+            mode = b.mode_to
+        if len(t) < 50:
+            out.append(None)
+            continue
         res = []
         lo = hi = 0
         n = len(t)
@@ -197,7 +258,7 @@ def truth_fig5(log_path):
             k = hi - lo
             mean = [sum(e[j][a] for j in range(lo, hi)) / k for a in range(3)]
             res.append(sum((e[i][a] - mean[a]) ** 2 for a in range(3)))
-        out.append((settled[-1][1].mode_to, (sum(res) / n) ** 0.5))
+        out.append((mode, (sum(res) / n) ** 0.5))
     return out
 
 
