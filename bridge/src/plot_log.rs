@@ -36,7 +36,8 @@
 //! ran in different modes (the first run per mode is used), each drawn only
 //! when the log has the modes it compares: Fig. 4 joint ranges in the
 //! LOCOMOTION phase (at least two modes), Fig. 5 high-passed tracking error in
-//! REACH_GRASP after the transition (at least two modes), Fig. 6 door opening
+//! REACH_GRASP after the transition (at least two modes; on the arm's clock,
+//! `robot_utime`, where every sample has it), Fig. 6 door opening
 //! MLM vs Manipulation, Fig. 7 door opening MLM vs CLM; `comparisons.json` and
 //! a CSV per figure. `plot_stats.json` lists, per PNG, the samples given and
 //! drawn per series (so tests check the plots are not empty without looking).
@@ -718,6 +719,23 @@ fn rel(seg: &[Logged]) -> Vec<f64> {
     seg.iter().map(|s| t_of(s, t0)).collect()
 }
 
+/// Fig. 5's time axis, s from the segment's first sample: the arm's clock
+/// (`robot_utime`, the time the tracking error evolves in) when every sample
+/// carries it and it never runs back; else the receive time ([`rel`]). In a
+/// lockstep or stalled run the two differ, and the 0.5 s high-pass window is
+/// meant in the robot's time.
+fn fig5_time(seg: &[Logged]) -> Vec<f64> {
+    let arm_clock = seg.first().is_some_and(|s| s.robot_utime > 0)
+        && seg.windows(2).all(|w| w[1].robot_utime >= w[0].robot_utime);
+    if !arm_clock {
+        return rel(seg);
+    }
+    let r0 = seg[0].robot_utime;
+    seg.iter()
+        .map(|s| (s.robot_utime - r0) as f64 * 1e-6)
+        .collect()
+}
+
 /// A CSV of every point of `series` (`series,x,y`).
 fn long_csv(x: &str, y: &str, series: &[Series]) -> String {
     plot::long_csv(["series", x, y], series, 1, None)
@@ -760,7 +778,7 @@ fn plot_comparisons(
                 .position(|s| s.mode_from == s.mode_to && s.blend == 0.0)
                 .unwrap_or(0);
             let seg = &seg[settled..];
-            let t = rel(seg);
+            let t = fig5_time(seg);
             let e: Vec<[f64; 3]> = seg
                 .iter()
                 .map(|s| std::array::from_fn(|a| s.ee_position[a] - s.ee_target_position[a]))
@@ -936,6 +954,26 @@ mod tests {
         assert_eq!(r.len(), 1);
         let run = to_demo_run(&r[0]);
         assert!((run.samples[9].t - 0.009).abs() < 1e-12);
+    }
+
+    #[test]
+    fn fig5_runs_on_the_arms_clock_when_the_log_has_it() {
+        // Received every 10 ms, but the arm's clock advanced 4 ms per sample (a
+        // lockstep sim slower than real time): the arm's time is used.
+        let mut v: Vec<Logged> = (0..5).map(|k| st(1_000_000 + 10_000 * k, 2)).collect();
+        for (k, l) in v.iter_mut().enumerate() {
+            l.status.robot_utime = 7_000_000 + 4000 * k as i64;
+        }
+        let t = fig5_time(&v);
+        assert!((t[4] - 0.016).abs() < 1e-12, "{t:?}");
+        // One sample without the arm's clock (none yet, or another publisher),
+        // or the clock running back: receive time.
+        let mut w = v.clone();
+        w[0].status.robot_utime = 0;
+        assert!((fig5_time(&w)[4] - 0.04).abs() < 1e-12);
+        let mut w = v.clone();
+        w[3].status.robot_utime = 1;
+        assert!((fig5_time(&w)[4] - 0.04).abs() < 1e-12);
     }
 
     #[test]
