@@ -4,34 +4,12 @@
 //! the torque rate limiter from zero (nothing was sent while stopped).
 mod core_common;
 
-use bridge::core::{Core, CoreEvent, TickInput, TickOutput};
+use bridge::core::{CoreEvent, TickOutput};
 use bridge::demo::{arm_state, demo_config};
-use bridge::safety::NoPin;
-use sim::world::{ArmCommand, World};
 
-struct Rig {
-    core: Core<NoPin, NoPin>,
-    world: World,
-    input: TickInput,
-    wheels: [f64; 4],
-    /// The loop's (wall) clock and the arm's clock, µs.
-    wall_us: u64,
-    robot_us: u64,
-}
+use core_common::Rig;
 
 impl Rig {
-    fn new() -> Rig {
-        let (core, world, input) = core_common::door_core();
-        Rig {
-            core,
-            world,
-            input,
-            wheels: [0.0; 4],
-            wall_us: 0,
-            robot_us: 0,
-        }
-    }
-
     /// A loop tick `wall_step_us` after the last; with `status`, an arm status one arm
     /// millisecond after the last one arrives and the world steps 1 ms.
     fn tick(&mut self, status: bool, wall_step_us: u64) -> TickOutput {
@@ -43,14 +21,7 @@ impl Rig {
             status.then(|| arm_state(&self.world, self.wall_us as i64, self.robot_us as i64));
         self.input.base.wheel_velocities = status.then(|| self.world.wheel_velocities());
         let out = self.core.tick(&self.input, self.wall_us);
-        if out.base_due {
-            self.wheels = out.wheel_targets;
-        }
-        if status {
-            self.world
-                .step(&ArmCommand { tau: out.tau }, &self.wheels, 1e-3)
-                .unwrap();
-        }
+        self.apply(&out, status);
         out
     }
 }

@@ -4,46 +4,24 @@
 #![allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
 mod core_common;
 
-use bridge::core::{ArmState, Core, CoreEvent, TickInput, TickOutput};
+use bridge::core::{ArmState, CoreEvent, TickOutput};
 use bridge::demo::arm_state;
-use bridge::safety::{FaultKind, NoPin};
+use bridge::safety::FaultKind;
 use protocol::lcm::moca::WholebodyStatus as W;
-use sim::world::{ArmCommand, World};
 
-struct Rig {
-    core: Core<NoPin, NoPin>,
-    world: World,
-    input: TickInput,
-    wheels: [f64; 4],
-    k: u64,
-}
+use core_common::Rig;
 
 impl Rig {
-    fn new() -> Rig {
-        let (core, world, input) = core_common::door_core();
-        Rig {
-            core,
-            world,
-            input,
-            wheels: [0.0; 4],
-            k: 0,
-        }
-    }
-
-    /// One tick; `status` false: no arm status arrives.
+    /// One 1 ms tick (both clocks advance); `status` false: no arm status arrives.
     fn tick(&mut self, status: bool) -> TickOutput {
-        let now = (self.k * 1000) as i64;
-        self.input.arm = status.then(|| arm_state(&self.world, now, now));
+        let now = self.wall_us;
+        self.input.arm = status.then(|| arm_state(&self.world, now as i64, now as i64));
         self.input.base.wheel_velocities =
-            (self.k % 10 == 0).then(|| self.world.wheel_velocities());
-        let out = self.core.tick(&self.input, self.k * 1000);
-        if out.base_due {
-            self.wheels = out.wheel_targets;
-        }
-        self.world
-            .step(&ArmCommand { tau: out.tau }, &self.wheels, 1e-3)
-            .unwrap();
-        self.k += 1;
+            (now % 10_000 == 0).then(|| self.world.wheel_velocities());
+        let out = self.core.tick(&self.input, now);
+        self.apply(&out, true);
+        self.wall_us += 1000;
+        self.robot_us = self.wall_us;
         out
     }
 }

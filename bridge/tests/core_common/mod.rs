@@ -1,11 +1,13 @@
 //! The set-up the `Core` tests share: the demo configuration's core on the door mission,
-//! started at t = 0, with the sim's world it commands and an empty tick input.
-use bridge::core::{controller_config, Core, TickInput};
+//! started at t = 0, with the sim's world it commands and an empty tick input; and [`Rig`],
+//! that set-up with its clocks, whose `tick` each test file writes for what it tests.
+#![allow(dead_code)] // each test file uses a part
+use bridge::core::{controller_config, Core, TickInput, TickOutput};
 use bridge::demo::demo_config;
 use bridge::mission::Mission;
 use bridge::safety::NoPin;
 use sim::scenario::Scenario;
-use sim::world::World;
+use sim::world::{ArmCommand, World};
 
 pub fn door_core() -> (Core<NoPin, NoPin>, World, TickInput) {
     let cfg = demo_config();
@@ -23,4 +25,42 @@ pub fn door_core() -> (Core<NoPin, NoPin>, World, TickInput) {
     .expect("core");
     core.start(0).expect("start");
     (core, world, TickInput::new(cfg.base.node_ids.as_array()))
+}
+
+/// [`door_core`] with the wheel targets last commanded and two clocks, µs: the loop's
+/// (wall) and the arm's (robot_utime).
+pub struct Rig {
+    pub core: Core<NoPin, NoPin>,
+    pub world: World,
+    pub input: TickInput,
+    pub wheels: [f64; 4],
+    pub wall_us: u64,
+    pub robot_us: u64,
+}
+
+impl Rig {
+    pub fn new() -> Rig {
+        let (core, world, input) = door_core();
+        Rig {
+            core,
+            world,
+            input,
+            wheels: [0.0; 4],
+            wall_us: 0,
+            robot_us: 0,
+        }
+    }
+
+    /// Takes a tick's output as the robot would: the wheel targets when the base is due,
+    /// then, with `step_world`, one world millisecond under its torque.
+    pub fn apply(&mut self, out: &TickOutput, step_world: bool) {
+        if out.base_due {
+            self.wheels = out.wheel_targets;
+        }
+        if step_world {
+            self.world
+                .step(&ArmCommand { tau: out.tau }, &self.wheels, 1e-3)
+                .unwrap();
+        }
+    }
 }
