@@ -366,21 +366,25 @@ pub fn safety_pins<E, O, R: core::fmt::Display>(
     open_estop: impl FnOnce(&crate::config::GpioLine) -> Result<E, R>,
     open_enable: impl FnOnce(&crate::config::GpioLine) -> Result<O, R>,
 ) -> Result<(MaybePin<E>, MaybePin<O>), PinError> {
-    let estop = match &cfg.estop {
-        None => MaybePin::Absent,
-        Some(l) => MaybePin::Present(open_estop(l).map_err(|e| PinError {
-            field: "safety.estop",
+    Ok((
+        open_line(&cfg.estop, "safety.estop", open_estop)?,
+        open_line(&cfg.enable, "safety.enable", open_enable)?,
+    ))
+}
+
+/// One configured line through `open`, or [`MaybePin::Absent`] when `line` is not set.
+fn open_line<P, R: core::fmt::Display>(
+    line: &Option<crate::config::GpioLine>,
+    field: &'static str,
+    open: impl FnOnce(&crate::config::GpioLine) -> Result<P, R>,
+) -> Result<MaybePin<P>, PinError> {
+    match line {
+        None => Ok(MaybePin::Absent),
+        Some(l) => open(l).map(MaybePin::Present).map_err(|e| PinError {
+            field,
             reason: e.to_string(),
-        })?),
-    };
-    let enable = match &cfg.enable {
-        None => MaybePin::Absent,
-        Some(l) => MaybePin::Present(open_enable(l).map_err(|e| PinError {
-            field: "safety.enable",
-            reason: e.to_string(),
-        })?),
-    };
-    Ok((estop, enable))
+        }),
+    }
 }
 
 /// The safety supervisor. `E` is the emergency-stop input, `O` the enable
