@@ -15,7 +15,7 @@
 # HIL_FILTER (a substring: run only checks whose name contains it).
 #
 # A check that needs longer says so in its first 20 lines, as a line
-# "# hil-timeout: SECONDS" (e.g. 53, which runs four whole door missions); the
+# "# hil-timeout: SECONDS" (e.g. 53, which runs six door missions); the
 # larger of that and HIL_CHECK_TIMEOUT applies.
 set -uo pipefail
 
