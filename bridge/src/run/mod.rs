@@ -281,7 +281,6 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     refused_reported: u64,
     commands_refused_reported: u64,
     unknown_reported: u64,
-    last_beat_us: [u64; N_DRIVES],
     /// When each drive's last heartbeat arrived (None: never), control clock µs.
     heartbeat_at_us: [Option<u64>; N_DRIVES],
     /// The bus load over the last second.
@@ -347,7 +346,6 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             refused_reported: 0,
             commands_refused_reported: 0,
             unknown_reported: 0,
-            last_beat_us: [0; N_DRIVES],
             heartbeat_at_us: [None; N_DRIVES],
             bus_load: BusLoadMeter::new(1_000_000),
             bits_metered: 0,
@@ -841,7 +839,6 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                         let node = (f.id & 0x7F) as u8;
                         if let Some(i) = self.node_ids.iter().position(|&n| n == node) {
                             beat[i] = true;
-                            self.last_beat_us[i] = now;
                             self.heartbeat_at_us[i] = Some(now);
                         }
                     }
@@ -1080,10 +1077,11 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             Some((_, m)) => {
                 s.unknown_frames
                     .store(m.unknown_frames(), Ordering::Relaxed);
+                // A drive never heard from counts from the start of the loop.
                 let age = self
-                    .last_beat_us
+                    .heartbeat_at_us
                     .iter()
-                    .map(|&t| now.saturating_sub(t) as i64)
+                    .map(|t| now.saturating_sub(t.unwrap_or(0)) as i64)
                     .max()
                     .unwrap_or(-1);
                 s.heartbeat_age_us.store(age, Ordering::Relaxed);
