@@ -12,14 +12,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use bridge::config::{Config, ModeName};
-use bridge::core::{controller_config, Core};
-use bridge::mission::Mission;
-use bridge::run::lcm_link::LcmArm;
-use bridge::run::{BaseBus, BusRx, LinkError, RunLoop, RunOptions, Stage, SystemClock};
-use bridge::safety::NoPin;
-use bridge::units::DriveUnits;
+use moca_config::{Config, Mode};
+use moca_core::safety::NoPin;
+use moca_core::tick::Core;
+use moca_core::units::DriveUnits;
 use moca_lcm::{Channel, Lcm};
+use moca_runtime::run::lcm_link::LcmArm;
+use moca_runtime::run::{BaseBus, BusRx, LinkError, RunLoop, RunOptions, Stage, SystemClock};
 use protocol::can::message::RawFrame;
 use protocol::lcm::drake::{PandaCommand, PandaStatus};
 use protocol::lcm::moca::{Event, ResumeCommand};
@@ -62,21 +61,31 @@ fn main() {
     let mut cfg = Config::load(&path).expect("config/moca-sim.toml");
     cfg.lcm.url = url.clone();
     let model = cfg.load_model().expect("model");
-    let mission = Mission::from_file(cfg.mission.file.as_ref().unwrap()).expect("mission");
-    let mut cc = controller_config(&cfg, &model);
-    cc.initial_mode = ModeName::Locomotion.into();
-    let core = Core::new(&cfg, model, cc, Some(mission), NoPin, NoPin, [0.0; 3]).expect("core");
+    let mission =
+        moca_config::mission::from_file(cfg.mission.file.as_ref().unwrap()).expect("mission");
+    let mut cc = cfg.controller_config(moca_config::Mode::default());
+    cc.initial_mode = Mode::Locomotion;
+    let core = Core::new(
+        &cfg.core_params(),
+        model,
+        cc,
+        Some(mission),
+        NoPin,
+        NoPin,
+        [0.0; 3],
+    )
+    .expect("core");
     let arm = LcmArm::open(&url, &cfg.lcm.channels).expect("LCM (is the multicast route set?)");
     let lp: RunLoop<LcmArm, NoBus, SystemClock, NoPin, NoPin> = RunLoop::new(
         core,
         arm,
         None,
         SystemClock::new(),
-        DriveUnits::new(&cfg.base),
+        DriveUnits::new(&cfg.unit_params()),
         cfg.base.node_ids.as_array(),
         RunOptions::default(),
     );
-    let (etx, mut erx) = bridge::telemetry::channel::<Event>();
+    let (etx, mut erx) = moca_runtime::telemetry::channel::<Event>();
     let mut lp = lp.with_events(etx);
     let mut faults: Vec<String> = Vec::new();
 
@@ -192,7 +201,7 @@ fn main() {
         })
     };
 
-    let rt = bridge::rt::apply(&cfg.realtime);
+    let rt = moca_runtime::rt::apply(&cfg.realtime);
     eprintln!("real-time: {rt}");
     lp.begin();
     let t0 = Instant::now();

@@ -1,12 +1,12 @@
-//! The whole door mission in-process (`bridge::core::Core` + `sim::world::World`,
+//! The whole door mission in-process (`moca_core::tick::Core` + `sim::world::World`,
 //! 1 kHz, base every 10th tick): real-time factor = simulated s / wall s, and
 //! the same per CPU second of this thread (the machine is shared: wall time
 //! includes waiting for a core). Target (issue 4): >= 50x.
 //! Run: `cargo bench -p bridge --bench mission`.
 use std::time::Instant;
 
-use bridge::demo::{demo_config, run_mission, MissionVariant, RunOptions};
-use bridge::mission::DOOR_MISSION;
+use moca_config::mission::DOOR_MISSION;
+use moca_tools::demo::{demo_config, run_mission, MissionVariant, RunOptions};
 use sim::scenario::Scenario;
 
 /// CPU time of this thread, s.

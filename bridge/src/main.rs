@@ -1,11 +1,24 @@
-//! `moca`: the MOCA bridge executable.
+//! `moca`: the MOCA bridge executable: `moca run` and `moca check` (moca-runtime) and, with
+//! the `tools` feature (on by default), `moca demo`, `moca plot` and `moca inspect`
+//! (moca-tools). The robot's build leaves the tools out:
+//! `cargo build --release -p bridge --no-default-features --features gpio`.
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use bridge::check::{check, CheckOptions};
-use bridge::config::{Config, ModeName};
-use bridge::inspect::{inspect, parse_numbers, parse_target, InspectArgs};
 use clap::{Parser, Subcommand};
+#[cfg(feature = "tools")]
+use moca_config::{Config, Mode};
+use moca_runtime::check::{check, CheckOptions};
+#[cfg(feature = "tools")]
+use moca_tools::inspect::{inspect, parse_numbers, parse_target, InspectArgs};
+
+/// `--mode`: one of the mode names.
+#[cfg(feature = "tools")]
+fn mode_arg() -> impl clap::builder::TypedValueParser<Value = Mode> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(Mode::NAMES)
+        .map(|s: String| Mode::from_name(&s).unwrap_or_default())
+}
 
 /// moca: the whole-body controller bridge of the MOCA mobile manipulator
 /// (Panda arm over LCM, four CANopen wheel drives), after Wu et al., RA-L 2021.
@@ -33,6 +46,7 @@ enum Command {
         #[arg(long)]
         no_interfaces: bool,
     },
+    #[cfg(feature = "tools")]
     /// Print the model and the controller at one configuration as one JSON
     /// object (for debugging a pose and for external checks).
     ///
@@ -53,8 +67,8 @@ enum Command {
         #[arg(long, value_name = "\"10 numbers\"", allow_hyphen_values = true, value_parser = parse_numbers::<10>)]
         dq: Option<[f64; 10]>,
         /// Motion mode whose weights are used.
-        #[arg(long, value_enum, default_value_t = ModeName::Clm)]
-        mode: ModeName,
+        #[arg(long, value_parser = mode_arg(), default_value = "clm")]
+        mode: Mode,
         /// End-effector target "x y z qw qx qy qz" (world); without it the wrench is zero.
         #[arg(long, value_name = "\"x y z qw qx qy qz\"", allow_hyphen_values = true, value_parser = parse_target)]
         target: Option<[f64; 7]>,
@@ -89,6 +103,7 @@ enum Command {
         #[arg(long, value_name = "MS")]
         status_timeout_ms: Option<f64>,
     },
+    #[cfg(feature = "tools")]
     /// Plot a recorded LCM event log (from lcm-logger): the figures of `moca demo`
     /// (Fig. 3 with phase bands, mode and blend, indices, joints, wheels, loop timing;
     /// Figs. 4-7 when the log holds runs in the modes they compare), CSV and
@@ -105,9 +120,10 @@ enum Command {
         #[arg(long, value_name = "DIR", default_value = "out/plot")]
         out: PathBuf,
         /// The status channel (moca.wholebody_status).
-        #[arg(long, value_name = "CHANNEL", default_value = bridge::plot_log::DEFAULT_CHANNEL)]
+        #[arg(long, value_name = "CHANNEL", default_value = moca_tools::plot_log::DEFAULT_CHANNEL)]
         channel: String,
     },
+    #[cfg(feature = "tools")]
     /// Run a demonstration in-process against the sim's world (no CAN, no LCM, no root).
     Demo {
         #[command(subcommand)]
@@ -115,6 +131,7 @@ enum Command {
     },
 }
 
+#[cfg(feature = "tools")]
 #[derive(Subcommand, Debug)]
 enum DemoCommand {
     /// The door mission of Sec. IV at 1 kHz simulated time, as fast as possible:
@@ -166,6 +183,7 @@ fn one_line(e: clap::Error) -> ExitCode {
     ExitCode::from(2)
 }
 
+#[cfg(feature = "tools")]
 fn demo_door(
     out: PathBuf,
     mission: Option<PathBuf>,
@@ -173,7 +191,7 @@ fn demo_door(
     no_comparisons: bool,
     config: Option<PathBuf>,
 ) -> ExitCode {
-    let mut opts = bridge::demo::DemoOptions::door(out);
+    let mut opts = moca_tools::demo::DemoOptions::door(out);
     if let Some(c) = config {
         match Config::load(&c) {
             Ok(cfg) => opts.config = cfg,
@@ -196,7 +214,7 @@ fn demo_door(
         }
     }
     if let Some(s) = scenario {
-        match sim::scenario::Scenario::from_file(&s) {
+        match moca_scenario::Scenario::from_file(&s) {
             Ok(sc) => opts.scenario = sc,
             Err(e) => {
                 eprintln!("error: --scenario: {e}");
@@ -204,7 +222,7 @@ fn demo_door(
             }
         }
     }
-    match bridge::demo::run_door(&opts) {
+    match moca_tools::demo::run_door(&opts) {
         Ok(r) => {
             print!("{}", r.summary.text());
             if let Some(c) = &r.comparisons {
@@ -227,13 +245,14 @@ fn demo_door(
     }
 }
 
+#[cfg(feature = "tools")]
 fn plot_cmd(log: PathBuf, out: PathBuf, channel: String) -> ExitCode {
-    match bridge::plot_log::plot_log(&log, &out, &channel) {
+    match moca_tools::plot_log::plot_log(&log, &out, &channel) {
         Ok(r) => {
             print!("{}", r.text());
             ExitCode::SUCCESS
         }
-        Err(e @ bridge::plot_log::PlotLogError::NoSamples { .. }) => {
+        Err(e @ moca_tools::plot_log::PlotLogError::NoSamples { .. }) => {
             eprintln!("error: moca plot: {e}");
             ExitCode::from(1)
         }
@@ -279,6 +298,7 @@ fn main() -> ExitCode {
                 ExitCode::from(1)
             }
         }
+        #[cfg(feature = "tools")]
         Command::Inspect {
             config,
             q,
@@ -323,7 +343,9 @@ fn main() -> ExitCode {
                 }
             }
         }
+        #[cfg(feature = "tools")]
         Command::Plot { log, out, channel } => plot_cmd(log, out, channel),
+        #[cfg(feature = "tools")]
         Command::Demo {
             demo:
                 DemoCommand::Door {
@@ -340,12 +362,14 @@ fn main() -> ExitCode {
             no_base,
             no_mission,
             status_timeout_ms,
-        } => ExitCode::from(bridge::run::app::run(&bridge::run::app::RunArgs {
-            config,
-            exit_after_mission,
-            no_base,
-            no_mission,
-            status_timeout_ms,
-        })),
+        } => ExitCode::from(moca_runtime::run::app::run(
+            &moca_runtime::run::app::RunArgs {
+                config,
+                exit_after_mission,
+                no_base,
+                no_mission,
+                status_timeout_ms,
+            },
+        )),
     }
 }

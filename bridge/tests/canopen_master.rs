@@ -1,7 +1,7 @@
 //! The CANopen master against four virtual drives (`sim::drive`) in-process: a frame exchange
 //! that behaves like one CAN bus (every frame reaches every other node, in order).
 
-use bridge::canopen_master::*;
+use moca_core::canopen_master::*;
 use protocol::can::cia402::State;
 use protocol::can::message::RawFrame;
 use protocol::can::NodeId;

@@ -5,7 +5,7 @@
 //! Runs only under `scripts/hil-run` (`MOCA_HIL=1`, `HIL_IFACE`); otherwise it says that it skips.
 //! `scripts/hil-cargo-test -p bridge --test canopen_master_hil -- --nocapture`
 
-use bridge::canopen_master::{CanopenMaster, DriveFault, MasterConfig, MasterOut};
+use moca_core::canopen_master::{CanopenMaster, DriveFault, MasterConfig, MasterOut};
 use protocol::can::frame::{raw_from_frame, raw_to_frame};
 use protocol::can::NodeId;
 use sim::can_endpoint::CanEndpoint;

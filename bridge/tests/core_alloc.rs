@@ -5,11 +5,11 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
-use bridge::command::LiveCommand;
-use bridge::config::ModeName;
+use moca_config::Mode;
+use moca_core::command::LiveCommand;
 mod core_common;
 
-use bridge::demo::arm_state;
+use moca_tools::demo::arm_state;
 use sim::world::ArmCommand;
 
 struct Counting;
@@ -51,7 +51,7 @@ fn ten_thousand_ticks_allocate_nothing() {
         input.commands.clear();
         if k == 9_000 {
             let _ = input.commands.push(LiveCommand::Mode {
-                mode: ModeName::Clm,
+                mode: Mode::Clm,
                 transition_s: 0.5,
             });
         }

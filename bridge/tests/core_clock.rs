@@ -4,8 +4,8 @@
 //! the torque rate limiter from zero (nothing was sent while stopped).
 mod core_common;
 
-use bridge::core::{CoreEvent, TickOutput};
-use bridge::demo::{arm_state, demo_config};
+use moca_core::tick::{CoreEvent, TickOutput};
+use moca_tools::demo::{arm_state, demo_config};
 
 use core_common::Rig;
 

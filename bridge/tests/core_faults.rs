@@ -4,9 +4,9 @@
 #![allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
 mod core_common;
 
-use bridge::core::{ArmState, CoreEvent, TickOutput};
-use bridge::demo::arm_state;
-use bridge::safety::FaultKind;
+use moca_core::safety::FaultKind;
+use moca_core::tick::{ArmState, CoreEvent, TickOutput};
+use moca_tools::demo::arm_state;
 use protocol::lcm::moca::WholebodyStatus as W;
 
 use core_common::Rig;
@@ -115,6 +115,7 @@ fn bad_inputs_and_drive_faults_are_refused_with_a_reason() {
     q[3] = f64::NAN;
     r.input.arm = Some(ArmState {
         q,
+        accepts_torque: true,
         robot_mode: 2,
         ..arm_state(&r.world, 1000, 1000)
     });
@@ -157,6 +158,7 @@ fn a_reflex_is_a_fault() {
     let mut r = Rig::new();
     r.tick(true);
     r.input.arm = Some(ArmState {
+        accepts_torque: false,
         robot_mode: 4,
         ..arm_state(&r.world, 1000, 1000)
     });

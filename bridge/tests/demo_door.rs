@@ -5,9 +5,9 @@
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
-use bridge::config::ModeName;
-use bridge::demo::{path_length, run_door, DemoOptions, DemoReport};
-use bridge::mission::{Mission, Motion, Until};
+use moca_config::Mode;
+use moca_core::mission::{Motion, Until};
+use moca_tools::demo::{path_length, run_door, DemoOptions, DemoReport};
 use serde_json::Value;
 
 fn out_dir() -> PathBuf {
@@ -39,14 +39,14 @@ fn keys(v: &Value) -> Vec<String> {
 fn phases_run_in_order_with_their_modes_and_no_fault() {
     let r = report();
     let s = &r.summary;
-    let got: Vec<(&str, ModeName)> = s.phases.iter().map(|p| (p.name.as_str(), p.mode)).collect();
+    let got: Vec<(&str, Mode)> = s.phases.iter().map(|p| (p.name.as_str(), p.mode)).collect();
     assert_eq!(
         got,
         [
-            ("locomotion", ModeName::Locomotion),
-            ("reach", ModeName::Manipulation),
-            ("grasp", ModeName::Manipulation),
-            ("open", ModeName::Mlm),
+            ("locomotion", Mode::Locomotion),
+            ("reach", Mode::Manipulation),
+            ("grasp", Mode::Manipulation),
+            ("open", Mode::Mlm),
         ]
     );
     for w in s.phases.windows(2) {
@@ -59,7 +59,7 @@ fn phases_run_in_order_with_their_modes_and_no_fault() {
 #[test]
 fn the_door_opens_to_the_missions_angle() {
     let r = report();
-    let m = Mission::door();
+    let m = moca_config::mission::door();
     let open = m.spec().phases.last().expect("phases");
     let Motion::DoorArc { angle_deg, .. } = open.motion else {
         panic!("the last phase opens the door")
@@ -286,7 +286,7 @@ fn claim_4_indices_stay_higher_in_mlm_than_in_manipulation() {
 
 #[test]
 fn claim_5_manipulability_drops_in_clm_not_in_mlm_under_interaction_force() {
-    // The door's damping and spring x10 for a large interaction force (bridge::demo), the
+    // The door's damping and spring x10 for a large interaction force (moca_tools::demo), the
     // contact wrench fed to the base admittance (external_wrench_gain 1.0, the default).
     let (a, b) = (
         cmp("fig7_min_manipulability", "clm"),

@@ -1,7 +1,7 @@
 //! The door mission's geometry is the sim's door scenario's (one door, two files).
 use std::path::PathBuf;
 
-use bridge::mission::{Mission, Motion};
+use moca_core::mission::Motion;
 use sim::scenario::Scenario;
 use sim::world::door::Door;
 
@@ -12,7 +12,8 @@ fn repo(p: &str) -> PathBuf {
 #[test]
 fn mission_door_is_the_sim_scenario_door() {
     let scenario = Scenario::from_file(&repo("sim/scenarios/door.toml")).expect("scenario");
-    let mission = Mission::from_file(&repo("config/missions/door.toml")).expect("mission");
+    let mission =
+        moca_config::mission::from_file(&repo("config/missions/door.toml")).expect("mission");
     let door = mission.spec().door.expect("the door mission has a [door]");
     let sim_door = Door::new(scenario.door);
     assert_eq!(door.hinge, scenario.door.hinge);

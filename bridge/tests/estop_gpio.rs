@@ -1,13 +1,14 @@
 //! Issue 5: the e-stop input and the enable output as `moca run` builds them
-//! (`bridge::run::app::open_safety_pins` -> `bridge::safety::safety_pins` -> `Core::new`), with
+//! (`moca_runtime::run::app::open_safety_pins` -> `moca_runtime::safety_pins::safety_pins` -> `Core::new`), with
 //! embedded-hal-mock pins in place of the Linux GPIO lines: pressing the e-stop stops the robot
 //! on the tick the pin is read, and drops the enable output. And a configured line that cannot
 //! be opened refuses to run, naming the field (this machine has no /dev/gpiochip*).
 
-use bridge::config::{Config, GpioLine, Level, ModeName};
-use bridge::core::{controller_config, ArmState, Core, CoreEvent, TickInput};
-use bridge::safety::{safety_pins, FaultKind};
 use embedded_hal_mock::eh1::digital::{Mock as PinMock, State as S, Transaction as T};
+use moca_config::{Config, GpioLine, Level, Mode};
+use moca_core::safety::FaultKind;
+use moca_core::tick::{ArmState, Core, CoreEvent, TickInput};
+use moca_runtime::safety_pins::safety_pins;
 use protocol::lcm::moca::WholebodyStatus as W;
 
 const Q_READY: [f64; 7] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
@@ -61,9 +62,9 @@ fn estop_pressed_stops_on_the_same_tick_and_drops_enable() {
     assert!(estop.is_present() && enable.is_present());
 
     let model = cfg.load_model().unwrap();
-    let mut cc = controller_config(&cfg, &model);
-    cc.initial_mode = ModeName::Clm.into();
-    let mut core = Core::new(&cfg, model, cc, None, estop, enable, [0.0; 3]).unwrap();
+    let mut cc = cfg.controller_config(moca_config::Mode::default());
+    cc.initial_mode = Mode::Clm;
+    let mut core = Core::new(&cfg.core_params(), model, cc, None, estop, enable, [0.0; 3]).unwrap();
     core.start(0).unwrap();
     let mut input = TickInput::new(cfg.base.node_ids.as_array());
     let mut stopped_at = None;
@@ -72,6 +73,7 @@ fn estop_pressed_stops_on_the_same_tick_and_drops_enable() {
             q: Q_READY,
             dq: [0.0; 7],
             tau_ext: [0.0; 7],
+            accepts_torque: true,
             robot_mode: 2,
             utime: (k * 1000) as i64,
             robot_utime: (k * 1000) as i64,
@@ -111,7 +113,7 @@ fn estop_pressed_stops_on_the_same_tick_and_drops_enable() {
 #[test]
 fn a_configured_line_that_cannot_be_opened_refuses_to_run() {
     let cfg = sim_config_with_gpio();
-    let Err(err) = bridge::run::app::open_safety_pins(&cfg) else {
+    let Err(err) = moca_runtime::run::app::open_safety_pins(&cfg) else {
         panic!("opened /dev/gpiochip-moca-test");
     };
     assert_eq!(err.field, "safety.estop");
@@ -131,7 +133,7 @@ fn without_gpio_a_configured_line_is_refused() {
             .any(|e| e.path == "safety.estop" && e.reason.contains("without the `gpio` feature")),
         "{errs:?}"
     );
-    let Err(err) = bridge::run::app::open_safety_pins(&cfg) else {
+    let Err(err) = moca_runtime::run::app::open_safety_pins(&cfg) else {
         panic!("a build without gpio opened a line");
     };
     assert_eq!(err.field, "safety.estop");

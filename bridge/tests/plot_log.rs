@@ -1,4 +1,4 @@
-//! `moca plot LOGFILE`: logs written by `bridge::lcmlog::LogWriter` and,
+//! `moca plot LOGFILE`: logs written by `moca_tools::lcmlog::LogWriter` and,
 //! separately, recorded by the real `lcm-logger` (Debian's liblcm-bin) from
 //! `moca.wholebody_status` messages published with moca-lcm over udpm, read
 //! back field by field and plotted by the `moca` executable as a process.
@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use bridge::lcmlog::{LogReader, LogWriter};
+use moca_tools::lcmlog::{LogReader, LogWriter};
 use protocol::lcm::WholebodyStatus;
 use serde_json::Value;
 

@@ -10,7 +10,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use bridge::run::RunOptions;
+use moca_runtime::run::RunOptions;
 use run_common::*;
 
 struct Counting;

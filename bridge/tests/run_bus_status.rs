@@ -5,9 +5,9 @@
 
 mod run_common;
 
-use bridge::bus_stats::{BUCKET_US, WINDOW_BUCKETS};
-use bridge::run::{BusRx, Clock, RunOptions};
-use bridge::telemetry::TelemetryConsumer;
+use moca_core::bus_stats::{BUCKET_US, WINDOW_BUCKETS};
+use moca_runtime::run::{BusRx, Clock, RunOptions};
+use moca_runtime::telemetry::TelemetryConsumer;
 use protocol::can::busload::{bus_load, frame_bits_worst_case, BusConfig};
 use protocol::can::message::RawFrame;
 use protocol::lcm::moca::WholebodyStatus as W;

@@ -5,8 +5,8 @@
 
 mod run_common;
 
-use bridge::canopen_master::Request;
-use bridge::run::{Clock, RunOptions, Stage};
+use moca_core::canopen_master::Request;
+use moca_runtime::run::{Clock, RunOptions, Stage};
 use protocol::can::cob;
 use protocol::lcm::moca::Event;
 use run_common::*;
@@ -135,7 +135,7 @@ fn heartbeat_loss_emcy_and_bus_off_each_stop_the_robot() {
             match case {
                 "heartbeat" => bus.drive(3).set_heartbeat_stopped(true),
                 "emcy" => bus.drive(2).inject_fault(0x2310),
-                _ => bus.inject_error = Some(bridge::run::io::CAN_ERR_BUSOFF),
+                _ => bus.inject_error = Some(moca_runtime::run::io::CAN_ERR_BUSOFF),
             }
         }
         let mut t_fault = None;

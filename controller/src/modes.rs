@@ -11,7 +11,10 @@
 use crate::wbc::{fm, Vector10, Vector7};
 use nalgebra::Vector3;
 
-/// The four motion modes of Table I.
+/// The four motion modes of Table I. This is the one home of the motion mode: its name
+/// (files, JSON, the command line), its wire code (LCM) and its Table II row
+/// ([`ModeParams::table2`]) are matched here and nowhere else; adding a mode is a new
+/// variant, its arms in the matches below and its entry in [`Mode::ALL`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Mode {
     /// Classical Loco-Manipulation: equal priority for base and arm.
@@ -25,11 +28,17 @@ pub enum Mode {
     Mlm,
 }
 
+/// The number of motion modes.
+pub const N_MODES: usize = 4;
+
 impl Mode {
     /// All modes, in table order.
-    pub const ALL: [Mode; 4] = [Mode::Clm, Mode::Locomotion, Mode::Manipulation, Mode::Mlm];
+    pub const ALL: [Mode; N_MODES] = [Mode::Clm, Mode::Locomotion, Mode::Manipulation, Mode::Mlm];
 
-    /// Index in table order (0..4).
+    /// Every mode's name, in table order.
+    pub const NAMES: [&'static str; N_MODES] = ["clm", "locomotion", "manipulation", "mlm"];
+
+    /// Index in table order (0..N_MODES).
     pub fn index(self) -> usize {
         match self {
             Mode::Clm => 0,
@@ -39,14 +48,10 @@ impl Mode {
         }
     }
 
-    /// Lower-case name (`clm`, `locomotion`, `manipulation`, `mlm`).
+    /// Lower-case name (`clm`, `locomotion`, `manipulation`, `mlm`), as in files, JSON and
+    /// on the command line.
     pub fn name(self) -> &'static str {
-        match self {
-            Mode::Clm => "clm",
-            Mode::Locomotion => "locomotion",
-            Mode::Manipulation => "manipulation",
-            Mode::Mlm => "mlm",
-        }
+        Self::NAMES[self.index()]
     }
 
     /// Parse a lower-case name (case-insensitive); `None` for an unknown mode.
@@ -54,6 +59,83 @@ impl Mode {
         Mode::ALL
             .into_iter()
             .find(|m| m.name().eq_ignore_ascii_case(s))
+    }
+
+    /// The wire code: `mode` of `moca.mode_cmd` and the mode members of
+    /// `moca.wholebody_status` (their `MODE_*` constants; moca-core's tests check that
+    /// the two agree).
+    pub fn code(self) -> i8 {
+        match self {
+            Mode::Clm => 0,
+            Mode::Locomotion => 1,
+            Mode::Manipulation => 2,
+            Mode::Mlm => 3,
+        }
+    }
+
+    /// The mode of a wire code; `None` for a code no mode has.
+    pub fn from_code(code: i8) -> Option<Mode> {
+        Mode::ALL.into_iter().find(|m| m.code() == code)
+    }
+}
+
+impl core::fmt::Display for Mode {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A name that is no mode's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UnknownMode;
+
+impl core::fmt::Display for UnknownMode {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("unknown mode (expected one of ")?;
+        for (i, n) in Mode::NAMES.iter().enumerate() {
+            if i > 0 {
+                f.write_str(", ")?;
+            }
+            f.write_str(n)?;
+        }
+        f.write_str(")")
+    }
+}
+
+impl core::str::FromStr for Mode {
+    type Err = UnknownMode;
+    /// Exactly a lower-case name.
+    fn from_str(s: &str) -> Result<Mode, UnknownMode> {
+        Mode::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or(UnknownMode)
+    }
+}
+
+/// A mode is written by its lower-case name (exactly: `clm`, not `CLM`).
+#[cfg(feature = "serde")]
+impl<'de> serde::Deserialize<'de> for Mode {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Mode, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = Mode;
+            fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                f.write_str("a motion mode")
+            }
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<Mode, E> {
+                s.parse().map_err(|_| E::unknown_variant(s, &Mode::NAMES))
+            }
+        }
+        d.deserialize_str(V)
+    }
+}
+
+/// Serialized as its name.
+#[cfg(feature = "serde")]
+impl serde::Serialize for Mode {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
     }
 }
 
@@ -136,11 +218,11 @@ impl ModeParams {
     }
 }
 
-/// Parameters of all four modes.
+/// Parameters of every mode.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ModeTable {
     /// Indexed by [`Mode::index`].
-    pub params: [ModeParams; 4],
+    pub params: [ModeParams; N_MODES],
 }
 
 impl Default for ModeTable {

@@ -12,14 +12,14 @@ fn bench_step(c: &mut Criterion) {
     let mut sc = Scenario::door();
     // Put the handle at the TCP so that the grasp succeeds.
     let model = Model::moca_default();
-    let w0 = World::new(model.clone(), &sc).expect("door scenario");
+    let w0 = World::new(model.clone(), &sc.world()).expect("door scenario");
     let p = w0.ground_truth().ee_pose.translation.vector;
     let h = w0.door().handle_position();
     sc.door.hinge[0] += p[0] - h[0];
     sc.door.hinge[1] += p[1] - h[1];
     sc.door.handle_height = p[2];
 
-    let mut free = World::new(model.clone(), &sc).expect("door scenario");
+    let mut free = World::new(model.clone(), &sc.world()).expect("door scenario");
     let cmd = ArmCommand {
         tau: [0.1, -0.1, 0.1, -0.1, 0.05, -0.05, 0.05],
     };
@@ -31,7 +31,7 @@ fn bench_step(c: &mut Criterion) {
         })
     });
 
-    let mut held = World::new(model, &sc).expect("door scenario");
+    let mut held = World::new(model, &sc.world()).expect("door scenario");
     held.grasp().expect("handle at the TCP");
     c.bench_function("world_step_grasped", |b| {
         b.iter(|| {

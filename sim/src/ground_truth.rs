@@ -83,7 +83,7 @@ mod tests {
 
     #[test]
     fn message_carries_the_world_figures() {
-        let w = World::new(Model::moca_default(), &Scenario::door()).unwrap();
+        let w = World::new(Model::moca_default(), &Scenario::door().world()).unwrap();
         let g = w.ground_truth();
         let m = message(&g);
         let p = g.ee_pose.translation.vector;

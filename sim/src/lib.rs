@@ -1,4 +1,6 @@
-//! The virtual MOCA: the world as a library (arm, base, door) and its endpoints.
+//! The virtual MOCA: the world's endpoints on the real wires (the fake Panda on LCM, the
+//! CiA 402 drives on CAN), the clocks, the runner. The world itself is moca-world, its
+//! scenario file moca-scenario (re-exported here as `world` and `scenario`).
 
 pub mod can_endpoint;
 pub mod clock;
@@ -7,5 +9,6 @@ pub mod ground_truth;
 pub mod panda_lcm;
 pub mod rt;
 pub mod runner;
-pub mod scenario;
-pub mod world;
+
+pub use moca_scenario as scenario;
+pub use moca_world as world;

@@ -527,7 +527,7 @@ pub fn world_for(
         sc.base.wheels.time_constant = 0.0;
         sc.base.wheels.accel_limit = f64::MAX;
     }
-    World::new(model, &sc)
+    World::new(model, &sc.world())
 }
 
 /// Realtime: a tick waking or computing this late is logged (the bridge's status watchdog is

@@ -396,7 +396,7 @@ fn a_grasp_at_the_handle_holds_and_the_ground_truth_follows() {
     let port = 7717;
     let mut peer = Peer::new(port);
     let mut sc = Scenario::with_arm(ArmSection::at(DOOR_Q0));
-    let w = World::new(Model::moca_default(), &sc).unwrap();
+    let w = World::new(Model::moca_default(), &sc.world()).unwrap();
     let p = w.ground_truth().ee_pose.translation.vector;
     let h = w.door().handle_position();
     sc.door.hinge[0] += p[0] - h[0];

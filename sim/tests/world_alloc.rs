@@ -34,14 +34,14 @@ static A: Counting = Counting;
 #[test]
 fn step_does_not_allocate() {
     let mut sc = Scenario::door();
-    let w0 = World::new(Model::moca_default(), &sc).unwrap();
+    let w0 = World::new(Model::moca_default(), &sc.world()).unwrap();
     let p = w0.ground_truth().ee_pose.translation.vector;
     let h = w0.door().handle_position();
     sc.door.hinge[0] += p[0] - h[0];
     sc.door.hinge[1] += p[1] - h[1];
     sc.door.handle_height = p[2];
     sc.arm.substeps = 2;
-    let mut w = World::new(Model::moca_default(), &sc).unwrap();
+    let mut w = World::new(Model::moca_default(), &sc.world()).unwrap();
     let cmd = ArmCommand { tau: [0.2; 7] };
     WATCHED.with(|w| w.set(true));
     let before = ALLOCS.load(Ordering::SeqCst);

@@ -12,7 +12,7 @@ const DT: f64 = 1e-3;
 const Q0: [f64; 7] = [0.0, -0.3, 0.0, -2.0, 0.0, 1.9, 0.785];
 
 fn world(arm: ArmSection) -> World {
-    World::new(Model::moca_default(), &Scenario::with_arm(arm)).unwrap()
+    World::new(Model::moca_default(), &Scenario::with_arm(arm).world()).unwrap()
 }
 
 fn frictionless(q: [f64; 7]) -> ArmSection {
@@ -86,7 +86,7 @@ fn free_swing(
     a.substeps = substeps;
     let mut model = Model::moca_default();
     model.gravity = Vector3::new(0.0, 0.0, -GRAVITY * g_scale);
-    let mut w = World::new(model.clone(), &Scenario::with_arm(a)).unwrap();
+    let mut w = World::new(model.clone(), &Scenario::with_arm(a).world()).unwrap();
     let pe = |q: &[f64; 7]| {
         if compensated {
             0.0
@@ -267,13 +267,13 @@ fn stable_when_grasping_the_handle_under_impedance() {
     // The grasp spring (2000 N/m, 50 Ns/m) in series with the impedance: no blow-up,
     // the arm and the door settle.
     let mut sc = Scenario::with_arm(ArmSection::at(Q0));
-    let w0 = World::new(Model::moca_default(), &sc).unwrap();
+    let w0 = World::new(Model::moca_default(), &sc.world()).unwrap();
     let p = w0.data().ee_pose.translation.vector;
     let h = w0.door().handle_position();
     sc.door.hinge[0] += p[0] - h[0];
     sc.door.hinge[1] += p[1] - h[1];
     sc.door.handle_height = p[2];
-    let mut w = World::new(Model::moca_default(), &sc).unwrap();
+    let mut w = World::new(Model::moca_default(), &sc.world()).unwrap();
     w.grasp().unwrap();
     let rot0 = w.data().ee_pose.rotation;
     // Pull 8 cm towards the robot: the door opens a little against its spring.
@@ -454,7 +454,7 @@ fn stepping_is_deterministic() {
         let mut sc = Scenario::door();
         sc.base.wheels.velocity_noise_std = 0.1;
         sc.base.wheels.slip_std = 0.05;
-        let mut w = World::new(Model::moca_default(), &sc).unwrap();
+        let mut w = World::new(Model::moca_default(), &sc.world()).unwrap();
         for k in 0..500 {
             let t = k as f64 * 1e-3;
             w.step(&ArmCommand { tau: [t.sin(); 7] }, &[3.0, 2.0, 3.0, 2.0], DT)

@@ -8,7 +8,7 @@ use sim::world::{ArmCommand, GraspError, ReleaseError, World};
 const DT: f64 = 1e-3;
 
 fn world(sc: &Scenario) -> World {
-    World::new(Model::moca_default(), sc).unwrap()
+    World::new(Model::moca_default(), &sc.world()).unwrap()
 }
 
 /// A scenario whose door handle sits exactly at the TCP of the initial arm pose.

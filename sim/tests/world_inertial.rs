@@ -135,7 +135,7 @@ fn an_accelerating_base_swings_the_unpowered_arm_back() {
         a.base_inertial_effects = effects;
         let mut sc = Scenario::with_arm(a);
         sc.base.wheels.accel_limit = 1e3;
-        let mut w = World::new(Model::moca_default(), &sc).unwrap();
+        let mut w = World::new(Model::moca_default(), &sc.world()).unwrap();
         let x0 = w.data().ee_pose_arm.translation.vector.x;
         for _ in 0..100 {
             w.step(&ArmCommand::default(), &[5.0; 4], 1e-3).unwrap();

@@ -38,7 +38,7 @@ fn the_shipped_door_scenario_parses_and_matches_the_task() {
     // within the arm's reach from panda_link0, and near the TCP of the initial pose.
     let mut at_p2 = sc.clone();
     at_p2.base.x = 1.312;
-    let w = World::new(model, &at_p2).unwrap();
+    let w = World::new(model, &at_p2.world()).unwrap();
     let h = w.door().handle_position();
     assert!((0.5..=0.7).contains(&(h[0] - 1.312)), "handle {h:?}");
     assert!((0.9..=1.0).contains(&h[2]));
@@ -53,7 +53,7 @@ fn the_shipped_door_scenario_parses_and_matches_the_task() {
     // comes back past the base's front (x = 1.312 + 0.42) beyond ~40 degrees.
     let mut open = at_p2.clone();
     open.door.initial_angle = 0.8;
-    let w = World::new(Model::moca_default(), &open).unwrap();
+    let w = World::new(Model::moca_default(), &open.world()).unwrap();
     let h = w.door().handle_position();
     assert!(
         h[0] < 1.312 + 0.42 && h[1] < -0.2,
@@ -203,7 +203,7 @@ fn malformed_toml_and_missing_file() {
 fn out_of_limit_initial_q_is_refused_by_the_world() {
     let mut sc = Scenario::door();
     sc.arm.q[3] = 0.0; // q4 must stay below -0.0698
-    match World::new(Model::moca_default(), &sc) {
+    match World::new(Model::moca_default(), &sc.world()) {
         Err(WorldError::InitialJointOutOfLimits { joint, .. }) => assert_eq!(joint, 3),
         other => panic!("{other:?}"),
     }
@@ -213,7 +213,7 @@ fn out_of_limit_initial_q_is_refused_by_the_world() {
 fn a_scenario_built_in_code_is_checked_too() {
     let mut sc = Scenario::door();
     sc.door.inertia = f64::NAN;
-    match World::new(Model::moca_default(), &sc) {
+    match World::new(Model::moca_default(), &sc.world()) {
         Err(WorldError::InvalidScenario { field, .. }) => assert_eq!(field, "door.inertia"),
         other => panic!("{other:?}"),
     }

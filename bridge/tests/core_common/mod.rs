@@ -2,22 +2,21 @@
 //! started at t = 0, with the sim's world it commands and an empty tick input; and [`Rig`],
 //! that set-up with its clocks, whose `tick` each test file writes for what it tests.
 #![allow(dead_code)] // each test file uses a part
-use bridge::core::{controller_config, Core, TickInput, TickOutput};
-use bridge::demo::demo_config;
-use bridge::mission::Mission;
-use bridge::safety::NoPin;
+use moca_core::safety::NoPin;
+use moca_core::tick::{Core, TickInput, TickOutput};
+use moca_tools::demo::demo_config;
 use sim::scenario::Scenario;
 use sim::world::{ArmCommand, World};
 
 pub fn door_core() -> (Core<NoPin, NoPin>, World, TickInput) {
     let cfg = demo_config();
     let model = cfg.load_model().expect("model");
-    let world = World::new(model.clone(), &Scenario::door()).expect("world");
+    let world = World::new(model.clone(), &Scenario::door().world()).expect("world");
     let mut core = Core::new(
-        &cfg,
+        &cfg.core_params(),
         model.clone(),
-        controller_config(&cfg, &model),
-        Some(Mission::door()),
+        cfg.controller_config(moca_config::Mode::default()),
+        Some(moca_config::mission::door()),
         NoPin,
         NoPin,
         [0.0; 3],

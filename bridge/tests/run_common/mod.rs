@@ -9,16 +9,16 @@ use std::collections::VecDeque;
 use std::rc::Rc;
 use std::time::Duration;
 
-use bridge::canopen_master::CanopenMaster;
-use bridge::config::{Config, ModeName};
-use bridge::core::{controller_config, ArmState, Core};
-use bridge::mission::{Gripper, Mission};
-use bridge::run::{
+use moca_config::{Config, Mode};
+use moca_core::canopen_master::CanopenMaster;
+use moca_core::mission::Gripper;
+use moca_core::safety::NoPin;
+use moca_core::tick::{ArmState, Core};
+use moca_core::units::DriveUnits;
+use moca_runtime::run::{
     ArmLink, BaseBus, BusRx, Clock, Inbox, LinkCounters, LinkError, RunLoop, RunOptions,
 };
-use bridge::safety::NoPin;
-use bridge::telemetry::{channel, TelemetryConsumer};
-use bridge::units::DriveUnits;
+use moca_runtime::telemetry::{channel, TelemetryConsumer};
 use protocol::can::message::RawFrame;
 use protocol::can::NodeId;
 use protocol::lcm::moca::{Event, WholebodyStatus};
@@ -105,6 +105,7 @@ impl ArmLink for FakeArm {
                 q: self.q,
                 dq: [0.0; 7],
                 tau_ext: [0.0; 7],
+                accepts_torque: true,
                 robot_mode: 2,
                 utime: self.clock.wall_us(),
                 robot_utime: self.clock.now_us() as i64,
@@ -267,14 +268,14 @@ pub fn make_loop(
 ) {
     let cfg = sim_config();
     let model = cfg.load_model().unwrap();
-    let mut cc = controller_config(&cfg, &model);
-    cc.initial_mode = ModeName::Locomotion.into();
+    let mut cc = cfg.controller_config(moca_config::Mode::default());
+    cc.initial_mode = Mode::Locomotion;
     let m = if mission {
-        Some(Mission::from_file(cfg.mission.file.as_ref().unwrap()).unwrap())
+        Some(moca_config::mission::from_file(cfg.mission.file.as_ref().unwrap()).unwrap())
     } else {
         None
     };
-    let core = Core::new(&cfg, model, cc, m, NoPin, NoPin, [0.0; 3]).unwrap();
+    let core = Core::new(&cfg.core_params(), model, cc, m, NoPin, NoPin, [0.0; 3]).unwrap();
     let clock = FakeClock::default();
     let arm = FakeArm::new(clock.clone());
     let nodes = cfg.base.node_ids.as_array();
@@ -287,7 +288,7 @@ pub fn make_loop(
         arm,
         Some((bus, master)),
         clock,
-        DriveUnits::new(&cfg.base),
+        DriveUnits::new(&cfg.unit_params()),
         nodes,
         opts,
     )
@@ -307,7 +308,7 @@ pub fn until_running(lp: &mut TestLoop, telemetry: &mut TelemetryConsumer<Wholeb
             lp.stage()
         );
         while telemetry.pop().is_some() {}
-        if *lp.stage() == bridge::run::Stage::Running {
+        if *lp.stage() == moca_runtime::run::Stage::Running {
             return;
         }
     }

@@ -1,0 +1,763 @@
+//! The one tick of the robot as pure logic, shared by `moca run` (which wraps
+//! LCM and CAN I/O around it) and `moca demo` (which wraps the sim's world
+//! around it), ros2_control style: the caller reads its inputs into a
+//! [`TickInput`], calls [`Core::tick`] and writes the [`TickOutput`].
+//!
+//! One tick:
+//! 1. safety: the arm status is checked (finite, robot mode), drive health and
+//!    bus errors are reported, stop/resume requests are applied, and the
+//!    [`Supervisor`] says whether the robot may be commanded;
+//! 2. odometry: the last measured wheel velocities are integrated into the
+//!    base pose (mecanum forward kinematics, SE(2) exponential);
+//! 3. setpoint: live commands go to the [`Commander`], which asks the mission
+//!    (or follows the live target) for this tick's mode, target and gripper;
+//! 4. control: the [`Controller`] computes the arm torque and the base
+//!    velocity reference (torque and torque-rate limited; base velocity and
+//!    acceleration limited);
+//! 5. output: on a fault the arm torque ramps to zero within the rate limit
+//!    and `arm_active` is false (the run loop stops sending, so FCI falls to
+//!    zero torque), the wheel targets are zero and `quick_stop` is set; wheel
+//!    targets are due every `base_divider`-th tick; the gripper command is an
+//!    edge; the telemetry sample is the `moca.wholebody_status` message.
+//!
+//! Everything is allocated in [`Core::new`]; `tick` never allocates and never
+//! panics (tested with a counting allocator, `tests/core_alloc.rs`).
+
+use controller::base::{base_to_world, base_twist, MecanumGeometry, Odometry};
+use controller::controller::{
+    ConfigError as ControllerConfigError, Controller, ControllerConfig, ControllerInput, Status,
+};
+use controller::kinematics::{update as model_update, Data};
+use controller::limits::limit_arm_torque;
+use controller::model::Model;
+use controller::modes::Mode;
+use controller::wbc::{Vector10, Vector7};
+use embedded_hal::digital::{InputPin, OutputPin};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4, Vector6};
+use protocol::lcm::moca::WholebodyStatus;
+
+use crate::command::{Commander, LiveCommand, Setpoint};
+use crate::drives::{Drives, PerWheel, N_DRIVES};
+use crate::mission::{Gripper, Mission, MissionFailure, MissionFeedback};
+use crate::safety::{Fault, FaultKind, SafetyConfig, Supervisor, Verdict};
+
+/// Most live commands taken in one tick.
+pub const MAX_COMMANDS: usize = 8;
+/// Most events reported by one tick.
+pub const MAX_EVENTS: usize = 8;
+
+/// The arm's status as read this tick (from `drake.lcmt_panda_status`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmState {
+    /// Joint angles q_r, rad.
+    pub q: [f64; 7],
+    /// Joint velocities dq_r, rad/s.
+    pub dq: [f64; 7],
+    /// External joint torques (tau_ext_hat_filtered), Nm.
+    pub tau_ext: [f64; 7],
+    /// The driver accepts torque commands in this state (libfranka's kIdle or kMove: the
+    /// link that reads the driver's status decides; the tick only needs to know whether).
+    pub accepts_torque: bool,
+    /// The driver's robot mode as it reported it, for the fault's reason.
+    pub robot_mode: i8,
+    /// Timestamp of the status, µs (the driver's wall clock: drake's `utime`).
+    pub utime: i64,
+    /// The arm's own clock, µs (drake's `robot_utime`, libfranka's robot time): the control
+    /// clock. The mission, the controller's integrators and the arm torque ramp advance by its
+    /// steps, so a stalled or slowed arm (a lockstep sim) is followed, never outrun.
+    pub robot_utime: i64,
+}
+
+/// The base as read this tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BaseState {
+    /// Wheel velocities FL, FR, RL, RR (rad/s, wheel frame, mirrored drives already
+    /// corrected) when a fresh TPDO arrived this tick; the last ones are held otherwise.
+    pub wheel_velocities: Option<PerWheel<f64>>,
+    /// Wheel angles turned since the last reading (rad, FL, FR, RL, RR, mirrored drives
+    /// corrected), from the encoders (0x6064), when fresh ones arrived this tick. Once any
+    /// arrive, the odometry integrates these instead of velocity x dt.
+    pub wheel_angle_deltas: Option<PerWheel<f64>>,
+    /// An external pose estimate (x, y, yaw) that replaces the odometry this tick.
+    pub pose_override: Option<[f64; 3]>,
+}
+
+/// One drive's health as the CANopen master sees it this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveHealth {
+    /// CANopen node-id.
+    pub node_id: u8,
+    /// A heartbeat (or any TPDO proving the drive alive) arrived this tick.
+    pub heartbeat: bool,
+    /// The drive reports "operation enabled" (CiA 402 statusword).
+    pub operation_enabled: bool,
+    /// The last statusword.
+    pub statusword: u16,
+    /// An EMCY (error code, error register) arrived this tick.
+    pub emcy: Option<(u16, u8)>,
+}
+
+impl DriveHealth {
+    /// A healthy, enabled drive that sent its heartbeat this tick.
+    pub fn healthy(node_id: u8) -> Self {
+        DriveHealth {
+            node_id,
+            heartbeat: true,
+            operation_enabled: true,
+            statusword: 0x0637,
+            emcy: None,
+        }
+    }
+}
+
+/// Everything read at the start of a tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickInput {
+    /// The arm status, when one arrived this tick (none: the status watchdog runs).
+    pub arm: Option<ArmState>,
+    /// Base odometry input.
+    pub base: BaseState,
+    /// The drives.
+    pub drives: [DriveHealth; N_DRIVES],
+    /// A CAN error frame (class bits) arrived.
+    pub can_error_frame: Option<u32>,
+    /// The CAN controller is bus-off.
+    pub bus_off: bool,
+    /// Live commands, already checked ([`LiveCommand::try_from`]).
+    pub commands: heapless::Vec<LiveCommand, MAX_COMMANDS>,
+    /// A stop was requested this tick, by whom.
+    pub stop: Option<&'static str>,
+    /// A resume was requested this tick.
+    pub resume: bool,
+    /// A measured door angle (rad), if a sensor gives one; else the mission estimates it.
+    pub door_angle_rad: Option<f64>,
+}
+
+impl TickInput {
+    /// No arm status, healthy drives `node_ids`, no command.
+    pub fn new(node_ids: PerWheel<u8>) -> Self {
+        TickInput {
+            arm: None,
+            base: BaseState::default(),
+            drives: node_ids.map(DriveHealth::healthy),
+            can_error_frame: None,
+            bus_off: false,
+            commands: heapless::Vec::new(),
+            stop: None,
+            resume: false,
+            door_angle_rad: None,
+        }
+    }
+}
+
+/// Something the run loop should publish (MOCA_EVENT) and log.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CoreEvent {
+    /// A fault latched this tick; the robot is stopped until a resume.
+    Fault(Fault),
+    /// A resume succeeded.
+    Resumed,
+    /// A resume was refused, with the reason.
+    ResumeRefused(crate::safety::ResumeError),
+    /// The controller refused the state or failed (the command ramps to zero).
+    Controller(Status),
+    /// Mission phase `index` started.
+    PhaseStarted { index: usize, mode: Mode },
+    /// The mission is complete.
+    MissionDone,
+    /// The mission failed (a completion condition timed out).
+    MissionFailed(MissionFailure),
+}
+
+/// Everything to write at the end of a tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickOutput {
+    /// Arm torque command (Nm, no gravity), torque and torque-rate limited; ramps to zero on a fault.
+    pub tau: [f64; 7],
+    /// Send the torque command (false on a fault or before the start: the driver falls to zero torque).
+    pub arm_active: bool,
+    /// Wheel velocity targets FL, FR, RL, RR (rad/s), limited; zero on a fault.
+    pub wheel_targets: PerWheel<f64>,
+    /// This is a base tick: send SYNC and the targets now.
+    pub base_due: bool,
+    /// Quick-stop the drives (a fault latched or persists).
+    pub quick_stop: bool,
+    /// The gripper command, on the tick the desired state changes.
+    pub gripper: Option<Gripper>,
+    /// The telemetry sample.
+    pub telemetry: WholebodyStatus,
+    /// Events of this tick (fault reasons, phase changes).
+    pub events: heapless::Vec<CoreEvent, MAX_EVENTS>,
+}
+
+/// Why a core cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum CoreError {
+    /// The controller configuration is invalid.
+    #[error("controller configuration: {0:?}")]
+    Controller(ControllerConfigError),
+    /// `can.base_divider` is zero.
+    #[error("can.base_divider must be at least 1")]
+    BaseDivider,
+}
+
+/// Limit hits counted since the start (ticks with the flag set).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LimitCounts {
+    pub arm_torque: u64,
+    pub arm_torque_rate: u64,
+    pub base_velocity: u64,
+    pub base_acceleration: u64,
+}
+
+impl LimitCounts {
+    /// Ticks on which any limit was hit.
+    pub fn total(&self) -> u64 {
+        self.arm_torque + self.arm_torque_rate + self.base_velocity + self.base_acceleration
+    }
+}
+
+/// The tick's own parameters (the controller has its own, [`ControllerConfig`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CoreParams {
+    /// The base cycle (SYNC + wheel targets) runs every `base_divider`-th tick (>= 1).
+    pub base_divider: u32,
+    /// The wheel drives.
+    pub drives: Drives,
+    /// Watchdogs and the e-stop level.
+    pub safety: SafetyConfig,
+}
+
+fn quat(q: PerWheel<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]))
+}
+
+/// The arm's command period (FCI: 1 kHz), s.
+pub const ARM_PERIOD_S: f64 = 1e-3;
+
+/// The robot's tick (see the module documentation).
+pub struct Core<E: InputPin, O: OutputPin> {
+    model: Model,
+    data: Data,
+    controller: Controller,
+    commander: Commander,
+    safety: Supervisor<E, O>,
+    mecanum: MecanumGeometry,
+    base_divider: u64,
+    ticks: u64,
+    last_us: Option<u64>,
+    /// The control clock: the arm's time (robot_utime steps) summed over accepted statuses, µs.
+    arm_t_us: u64,
+    last_robot_us: Option<i64>,
+    /// Encoder deltas have arrived: the odometry no longer integrates velocity x dt.
+    encoder_odometry: bool,
+    /// The wheel targets of the last controller update (held between arm statuses).
+    last_wheel_targets: PerWheel<f64>,
+    /// The telemetry of the last controller update (the base of a tick without a status).
+    last_tel: WholebodyStatus,
+    odometry: Odometry,
+    wheels: Vector4<f64>,
+    arm: Option<ArmState>,
+    prev_tau: Vector7,
+    gripper: Option<Gripper>,
+    transition: f64,
+    limits: LimitCounts,
+    mode: Mode,
+    setpoint: Option<Setpoint>,
+    done_announced: bool,
+    failed_announced: bool,
+}
+
+impl<E: InputPin, O: OutputPin> Core<E, O> {
+    /// Build once: the model (built once from the URDF), the controller from `controller`, the mission (none: live commands lead), the
+    /// supervisor on the e-stop input and enable output, the base at `base_pose`.
+    pub fn new(
+        params: &CoreParams,
+        model: Model,
+        controller: ControllerConfig,
+        mission: Option<Mission>,
+        estop: E,
+        enable: O,
+        base_pose: [f64; 3],
+    ) -> Result<Self, CoreError> {
+        if params.base_divider == 0 {
+            return Err(CoreError::BaseDivider);
+        }
+        let controller_cfg = controller;
+        let controller = Controller::new(&model, controller_cfg).map_err(CoreError::Controller)?;
+        let safety = Supervisor::new(params.safety, estop, enable, &params.drives.node_ids);
+        let mode: Mode = controller_cfg.initial_mode;
+        Ok(Core {
+            data: Data::new(&model),
+            model,
+            controller,
+            commander: Commander::new(mission, mode),
+            safety,
+            mecanum: controller_cfg.mecanum,
+            base_divider: params.base_divider as u64,
+            ticks: 0,
+            last_us: None,
+            arm_t_us: 0,
+            last_robot_us: None,
+            encoder_odometry: false,
+            last_wheel_targets: [0.0; N_DRIVES],
+            last_tel: WholebodyStatus::default(),
+            odometry: Odometry::new(base_pose.into()),
+            wheels: Vector4::zeros(),
+            arm: None,
+            prev_tau: Vector7::zeros(),
+            gripper: None,
+            transition: 0.0,
+            limits: LimitCounts::default(),
+            mode,
+            setpoint: None,
+            done_announced: false,
+            failed_announced: false,
+        })
+    }
+
+    /// Arm the watchdogs and start commanding at `now_us` (after the drives are enabled).
+    pub fn start(&mut self, now_us: u64) -> Result<(), crate::safety::ResumeError> {
+        self.safety.start(now_us)
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The model data of the last tick (TCP pose, Jacobians).
+    pub fn data(&self) -> &Data {
+        &self.data
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+
+    /// The supervisor.
+    pub fn safety(&self) -> &Supervisor<E, O> {
+        &self.safety
+    }
+
+    /// Take the e-stop input and the enable output back (the tests check their mocks).
+    pub fn into_pins(self) -> (E, O) {
+        self.safety.release()
+    }
+
+    /// The base pose estimate (x, y, yaw).
+    pub fn base_pose(&self) -> [f64; 3] {
+        [
+            self.odometry.pose.x,
+            self.odometry.pose.y,
+            self.odometry.pose.z,
+        ]
+    }
+
+    /// Limit hits since the start.
+    pub fn limit_counts(&self) -> LimitCounts {
+        self.limits
+    }
+
+    /// The setpoint of the last tick.
+    pub fn setpoint(&self) -> Option<&Setpoint> {
+        self.setpoint.as_ref()
+    }
+
+    /// Ticks run.
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    fn q10(&self, arm: &ArmState) -> (Vector10, Vector10) {
+        let mut q = Vector10::zeros();
+        let mut dq = Vector10::zeros();
+        q[0] = self.odometry.pose.x;
+        q[1] = self.odometry.pose.y;
+        q[2] = self.odometry.pose.z;
+        let v = base_to_world(
+            &base_twist(&self.mecanum, &self.wheels),
+            self.odometry.pose.z,
+        );
+        dq[0] = v.x;
+        dq[1] = v.y;
+        dq[2] = v.z;
+        for i in 0..7 {
+            q[3 + i] = arm.q[i];
+            dq[3 + i] = arm.dq[i];
+        }
+        (q, dq)
+    }
+
+    fn check_arm(&mut self, a: &ArmState, now_us: u64) -> bool {
+        let ok = self.safety.check_finite("arm status q", &a.q, now_us)
+            && self.safety.check_finite("arm status dq", &a.dq, now_us)
+            && self
+                .safety
+                .check_finite("arm status tau_ext_hat_filtered", &a.tau_ext, now_us);
+        if !ok {
+            return false;
+        }
+        for i in 0..7 {
+            // 0.1 rad beyond the URDF limits is a broken reading, not a pose.
+            let (lo, hi) = (self.model.q_min[i] - 0.1, self.model.q_max[i] + 0.1);
+            if a.q[i] < lo || a.q[i] > hi {
+                let limit = if a.q[i] < lo { lo } else { hi };
+                self.safety.report(
+                    FaultKind::OutOfRange {
+                        what: "arm status q",
+                        value: a.q[i],
+                        limit,
+                    },
+                    now_us,
+                );
+                return false;
+            }
+        }
+        if !a.accepts_torque {
+            self.safety.report(
+                FaultKind::ArmMode {
+                    robot_mode: a.robot_mode,
+                },
+                now_us,
+            );
+            return false;
+        }
+        true
+    }
+
+    /// One tick at `now_us` (monotonic µs). See the module documentation.
+    #[allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
+    pub fn tick(&mut self, input: &TickInput, now_us: u64) -> TickOutput {
+        let mut events: heapless::Vec<CoreEvent, MAX_EVENTS> = heapless::Vec::new();
+        let dt = match self.last_us {
+            Some(l) if now_us > l => ((now_us - l) as f64 * 1e-6).min(0.01),
+            _ => 1e-3,
+        };
+        self.last_us = Some(now_us);
+        let base_due = self.ticks % self.base_divider == 0;
+        self.ticks = self.ticks.wrapping_add(1);
+
+        // 1. Safety: read what arrived.
+        // `fresh`: an accepted status arrived this tick. Only then do the mission, the
+        // controller and the torque ramp advance, by the arm's own time step (libfranka's
+        // callback runs once per robot state, with the robot's period).
+        let mut fresh = false;
+        if let Some(a) = &input.arm {
+            self.safety.on_status(now_us);
+            if self.check_arm(a, now_us) {
+                self.arm = Some(*a);
+                fresh = true;
+            }
+        }
+        let arm_dt = match (fresh, self.arm) {
+            (true, Some(a)) => {
+                let step = match self.last_robot_us {
+                    Some(l) if a.robot_utime > l => ((a.robot_utime - l) as f64 * 1e-6).min(0.01),
+                    // The first status, or an arm clock that did not advance: one nominal tick.
+                    _ => 1e-3,
+                };
+                self.last_robot_us = Some(a.robot_utime);
+                self.arm_t_us = self.arm_t_us.saturating_add((step * 1e6).round() as u64);
+                step
+            }
+            _ => 0.0,
+        };
+        let t = self.arm_t_us as f64 * 1e-6;
+        // The controller's step (integrators and the torque rate limit): at most one FCI
+        // period. After missed statuses the arm's clock jumps, but the arm still holds the last
+        // command (or zero): the next command may change by one period's rate, no more.
+        let ctrl_dt = arm_dt.min(ARM_PERIOD_S);
+        let running = matches!(self.safety.state(), crate::safety::State::Running);
+        for d in &input.drives {
+            if d.heartbeat {
+                self.safety.on_heartbeat(d.node_id, now_us);
+            }
+            if let Some((error_code, error_register)) = d.emcy {
+                self.safety.report(
+                    FaultKind::Emcy {
+                        node_id: d.node_id,
+                        error_code,
+                        error_register,
+                    },
+                    now_us,
+                );
+            }
+            if running && !d.operation_enabled {
+                self.safety.report(
+                    FaultKind::DriveNotEnabled {
+                        node_id: d.node_id,
+                        statusword: d.statusword,
+                    },
+                    now_us,
+                );
+            }
+        }
+        if let Some(class) = input.can_error_frame {
+            self.safety
+                .report(FaultKind::CanErrorFrame { class }, now_us);
+        }
+        if input.bus_off {
+            self.safety.report(FaultKind::BusOff, now_us);
+        }
+        if let Some(by) = input.stop {
+            self.safety.report(FaultKind::StopRequested { by }, now_us);
+        }
+        if input.resume && self.safety.fault().is_some() {
+            match self.safety.resume(now_us) {
+                Ok(()) => {
+                    let _ = events.push(CoreEvent::Resumed);
+                    // While stopped no torque was sent (the arm fell to zero torque) and the
+                    // base stood: the rate limiters restart from zero, the admittance at rest.
+                    self.controller.reset(self.mode);
+                    self.prev_tau = Vector7::zeros();
+                    self.last_wheel_targets = [0.0; N_DRIVES];
+                    // Resume where the robot is, not where the mission was.
+                    if self.arm.is_some() {
+                        let fb = self.feedback(input);
+                        self.commander.hold_here(&fb);
+                    }
+                }
+                Err(e) => {
+                    let _ = events.push(CoreEvent::ResumeRefused(e));
+                }
+            }
+        }
+        let verdict = self.safety.check(now_us);
+        if let Verdict::Stop { fault, new: true } = verdict {
+            let _ = events.push(CoreEvent::Fault(fault));
+        }
+
+        // 2. Odometry.
+        if let Some(w) = input.base.wheel_velocities {
+            if w.iter().all(|x| x.is_finite()) {
+                self.wheels = Vector4::from(w);
+            }
+        }
+        if let Some(d) = input.base.wheel_angle_deltas {
+            if d.iter().all(|x| x.is_finite()) {
+                self.encoder_odometry = true;
+                // Forward kinematics is linear in the wheel rates: the angles turned give the
+                // twist integrated over the interval, whatever its length.
+                self.odometry
+                    .integrate_wheels(&self.mecanum, &Vector4::from(d), 1.0);
+            }
+        }
+        match input.base.pose_override {
+            Some(p) if p.iter().all(|x| x.is_finite()) => self.odometry.pose = p.into(),
+            // Without encoders (the in-process demo): velocity x the arm's time step, the
+            // clock the world (or the robot) moved by.
+            _ if !self.encoder_odometry => {
+                self.odometry
+                    .integrate_wheels(&self.mecanum, &self.wheels, arm_dt)
+            }
+            _ => {}
+        }
+
+        // 3. + 4. Setpoint and control.
+        let mut out = TickOutput {
+            tau: [0.0; 7],
+            arm_active: false,
+            wheel_targets: [0.0; N_DRIVES],
+            base_due,
+            quick_stop: false,
+            gripper: None,
+            telemetry: WholebodyStatus::default(),
+            events: heapless::Vec::new(),
+        };
+        let mut tel = WholebodyStatus {
+            utime: input.arm.map_or(now_us as i64, |a| a.utime),
+            robot_utime: self.arm.map_or(0, |a| a.robot_utime),
+            period_us: (dt * 1e6) as i32,
+            ..WholebodyStatus::default()
+        };
+        // No bus in the core: `moca run` fills these in; the demo reports load 0, ages -1.
+        crate::bus_stats::no_bus(&mut tel);
+        let arm = self.arm;
+        let run = matches!(verdict, Verdict::Run) && arm.is_some();
+        if run && !fresh {
+            // Running, but no new arm status this tick: nothing for the arm (the run loop
+            // answers statuses only), the base keeps the last targets, the mission waits.
+            out.tau = self.prev_tau.into();
+            out.wheel_targets = self.last_wheel_targets;
+            tel = WholebodyStatus {
+                period_us: tel.period_us,
+                ..self.last_tel.clone()
+            };
+        } else if let (true, Some(arm)) = (run, arm) {
+            let (q, dq) = self.q10(&arm);
+            if self.ticks == 1 || self.setpoint.is_none() {
+                // First tick: the mission starts from the measured pose.
+                model_update(&self.model, &mut self.data, &q, &dq);
+            }
+            for c in &input.commands {
+                self.commander.command(*c, t);
+            }
+            let fb = self.feedback(input);
+            let sp = self.commander.tick(t, &fb);
+            if let Some(tr) = sp.mode_switch {
+                self.transition = tr;
+            }
+            if let Some(i) = sp.phase_index {
+                let new_phase = self.setpoint.as_ref().and_then(|p| p.phase_index) != Some(i);
+                if new_phase {
+                    let _ = events.push(CoreEvent::PhaseStarted {
+                        index: i,
+                        mode: sp.mode,
+                    });
+                }
+            }
+            if sp.mission_done && !self.done_announced {
+                self.done_announced = true;
+                let _ = events.push(CoreEvent::MissionDone);
+            }
+            if let (Some(f), false) = (sp.mission_failed, self.failed_announced) {
+                self.failed_announced = true;
+                let _ = events.push(CoreEvent::MissionFailed(f));
+            }
+            let target = Isometry3::from_parts(
+                Translation3::from(Vector3::from(sp.target_position)),
+                quat(sp.target_quaternion_wxyz),
+            );
+            let mut ci = ControllerInput::new(q, target, sp.mode);
+            ci.dq = dq;
+            ci.tau_ext = Vector7::from(arm.tau_ext);
+            ci.target_twist = Vector6::from(sp.target_twist);
+            ci.transition_time = self.transition;
+            let co = self
+                .controller
+                .update(&self.model, &mut self.data, &ci, ctrl_dt);
+            if co.status != Status::Ok {
+                let _ = events.push(CoreEvent::Controller(co.status));
+                tel.fault_flags |= WholebodyStatus::FAULT_CONTROLLER;
+            }
+            let l = co.telemetry.limits;
+            self.limits.arm_torque += l.arm_torque as u64;
+            self.limits.arm_torque_rate += l.arm_torque_rate as u64;
+            self.limits.base_velocity += l.base_velocity as u64;
+            self.limits.base_acceleration += l.base_acceleration as u64;
+            let flag = |on: bool, bit: i32| if on { bit } else { 0 };
+            tel.limit_flags = flag(l.arm_torque, WholebodyStatus::LIMIT_ARM_TORQUE)
+                | flag(l.arm_torque_rate, WholebodyStatus::LIMIT_ARM_TORQUE_RATE)
+                | flag(l.base_velocity, WholebodyStatus::LIMIT_BASE_VELOCITY)
+                | flag(
+                    l.base_acceleration,
+                    WholebodyStatus::LIMIT_BASE_ACCELERATION,
+                );
+            self.prev_tau = co.tau_arm;
+            out.tau = co.tau_arm.into();
+            out.arm_active = true;
+            for i in 0..N_DRIVES {
+                let w = co.wheel_speeds[i];
+                out.wheel_targets[i] = if w.is_finite() { w } else { 0.0 };
+            }
+            self.last_wheel_targets = out.wheel_targets;
+            if self.gripper != Some(sp.gripper) {
+                // The initial state is not an edge unless it differs from open.
+                if self.gripper.is_some() || sp.gripper != Gripper::Open {
+                    out.gripper = Some(sp.gripper);
+                }
+                self.gripper = Some(sp.gripper);
+            }
+            let tm = &co.telemetry;
+            tel.mode = tm.mode_from.code();
+            tel.mode_from = tm.mode_from.code();
+            tel.mode_to = tm.mode_to.code();
+            if tm.blend >= 1.0 {
+                tel.mode = tel.mode_to;
+            }
+            // wholebody_status.lcm: mode_from = mode_to and blend = 0 when no transition runs
+            // (the controller reports a finished blend as 1).
+            tel.blend = if tel.mode_from == tel.mode_to {
+                0.0
+            } else {
+                tm.blend
+            };
+            tel.phase = sp.phase_code;
+            tel.ee_target_position = sp.target_position;
+            tel.ee_target_quaternion = sp.target_quaternion_wxyz;
+            for i in 0..6 {
+                tel.f_c[i] = tm.f_c[i];
+            }
+            for i in 0..10 {
+                tel.tau_task[i] = tm.tau_task[i];
+                tel.tau_null[i] = tm.tau_null[i];
+                tel.tau[i] = tm.tau[i];
+            }
+            tel.manipulability = tm.manipulability;
+            tel.joint_limit_index = tm.joint_limit_index;
+            tel.run_state = WholebodyStatus::RUN_RUNNING;
+            self.mode = sp.mode;
+            self.setpoint = Some(sp);
+        } else {
+            // 5. The stop path: torque ramps to zero within the rate limit, base stops.
+            let limits = self.controller.config().arm_limits;
+            // One ramp step per arm status (the only ticks whose torque is sent).
+            let (tau, _, _) = limit_arm_torque(&self.prev_tau, &Vector7::zeros(), &limits, ctrl_dt);
+            self.prev_tau = tau;
+            self.last_wheel_targets = [0.0; N_DRIVES];
+            out.tau = tau.into();
+            match verdict {
+                Verdict::Stop { fault, .. } => {
+                    out.quick_stop = true;
+                    tel.fault_flags |= fault.kind.code();
+                    tel.run_state = match fault.kind {
+                        FaultKind::StopRequested { .. } => WholebodyStatus::RUN_STOPPED,
+                        _ => WholebodyStatus::RUN_FAULT,
+                    };
+                }
+                _ => tel.run_state = WholebodyStatus::RUN_STARTING,
+            }
+            // The model follows the arm's statuses, not the loop's idle ticks.
+            if let (true, Some(a)) = (fresh, arm) {
+                let (q, dq) = self.q10(&a);
+                model_update(&self.model, &mut self.data, &q, &dq);
+            }
+            tel.mode = self.mode.code();
+            tel.mode_from = tel.mode;
+            tel.mode_to = tel.mode;
+            tel.blend = 0.0;
+            // The phase stopped in (DONE after the mission), IDLE before any.
+            tel.phase = self
+                .setpoint
+                .as_ref()
+                .map_or(WholebodyStatus::PHASE_IDLE, |sp| sp.phase_code);
+        }
+
+        // Telemetry: state.
+        let (q, dq) = match arm {
+            Some(a) => self.q10(&a),
+            None => (Vector10::zeros(), Vector10::zeros()),
+        };
+        for i in 0..10 {
+            tel.q[i] = q[i];
+            tel.dq[i] = dq[i];
+        }
+        tel.base_pose = self.base_pose();
+        tel.base_twist = [dq[0], dq[1], dq[2]];
+        let p = self.data.ee_pose.translation.vector;
+        tel.ee_position = [p.x, p.y, p.z];
+        let r = self.data.ee_pose.rotation;
+        tel.ee_quaternion = [r.w, r.i, r.j, r.k];
+        tel.wheel_target = out.wheel_targets;
+        tel.wheel_actual = self.wheels.into();
+        if run && fresh {
+            self.last_tel = tel.clone();
+        }
+        out.telemetry = tel;
+        out.events = events;
+        out
+    }
+
+    fn feedback(&self, input: &TickInput) -> MissionFeedback {
+        let p = self.data.ee_pose.translation.vector;
+        let r = self.data.ee_pose.rotation;
+        MissionFeedback {
+            ee_position: [p.x, p.y, p.z],
+            ee_quaternion_wxyz: [r.w, r.i, r.j, r.k],
+            base_pose: self.base_pose(),
+            door_angle_rad: input.door_angle_rad,
+        }
+    }
+}

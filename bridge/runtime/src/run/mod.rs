@@ -1,0 +1,1149 @@
+//! `moca run`: the loop on the robot's PC, driven by the arm's 1 kHz status the way libfranka
+//! calls its control callback.
+//!
+//! One [`RunLoop::step`]:
+//! 1. wait for the next arm status with a deadline ([`ArmLink::wait`], `ppoll` on the LCM
+//!    descriptor); live commands, stop and resume that arrive meanwhile are collected. No status
+//!    by the deadline ([`RunOptions::wait`]): the tick runs without one, so the status watchdog
+//!    and the base keep running;
+//! 2. read every CAN frame that arrived ([`BaseBus::recv`]) into the CANopen master; error
+//!    frames and bus-off become faults; the master's timeouts run;
+//! 3. [`Core::tick`]: safety, odometry, setpoint, control, limits;
+//! 4. write: the torque command in the same tick (wall-clock utime, torque mode), or none on a
+//!    fault (the driver falls to zero torque); every `can.base_divider`-th tick the wheel targets
+//!    and the master's SYNC and RPDO1s; the gripper edge; the telemetry sample into the SPSC
+//!    queue; events into a second SPSC queue (the service thread publishes MOCA_EVENT and logs).
+//!
+//! Stages: starting (drives boot, configure and enable; zero torque answers each status so that
+//! the driver and a lockstep sim keep ticking) -> running -> stopping (a signal, a finished
+//! mission with `--exit-after-mission`, or a fault with it: the base quick-stops, the arm torque
+//! ramps to zero within the rate limit and zeros are sent for [`RunOptions::zero_ticks`] ticks,
+//! then the drives are disabled) -> done with an [`Exit`].
+//!
+//! Nothing in `step` allocates (tested with a counting allocator, `tests/run_alloc.rs`).
+
+pub mod app;
+pub mod can_bus;
+pub mod io;
+pub mod lcm_link;
+pub mod service;
+
+use core::fmt::Write as _;
+use std::sync::atomic::{AtomicI32, AtomicI64, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use embedded_hal::digital::{InputPin, OutputPin};
+use protocol::lcm::moca::{Event, WholebodyStatus, REASON_CAPACITY};
+
+use crate::signals::StopSignals;
+use crate::telemetry::TelemetryProducer;
+pub use io::{ArmLink, BaseBus, BusRx, Clock, Inbox, LinkCounters, LinkError, SystemClock};
+use moca_core::bus_stats::{drive_state_code, heartbeat_age_ms, BusLoadMeter};
+use moca_core::canopen_master::{CanopenMaster, MasterEvent, MasterOut, Request};
+use moca_core::drives::N_DRIVES;
+use moca_core::safety::FaultKind;
+use moca_core::tick::{Core, CoreEvent, DriveHealth, TickInput};
+use moca_core::units::DriveUnits;
+
+/// Text of a reason, without allocation.
+pub type Reason = heapless::String<REASON_CAPACITY>;
+
+/// Writes into a heapless string and cuts at its capacity (on a character boundary) instead of
+/// dropping a whole argument that does not fit, as `heapless::String`'s own `write_str` does.
+pub struct Cut<'a, const N: usize>(pub &'a mut heapless::String<N>);
+
+impl<const N: usize> core::fmt::Write for Cut<'_, N> {
+    fn write_str(&mut self, s: &str) -> core::fmt::Result {
+        for c in s.chars() {
+            if self.0.push(c).is_err() {
+                break;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Format into a reason, cut to its capacity.
+pub fn reason(args: core::fmt::Arguments<'_>) -> Reason {
+    let mut r = Reason::new();
+    let _ = Cut(&mut r).write_fmt(args);
+    r
+}
+
+/// Options of the loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunOptions {
+    /// Exit 0 when the mission completes, non-zero on a fault.
+    pub exit_after_mission: bool,
+    /// Longest wait for a status before a tick runs without one.
+    pub wait: Duration,
+    /// A command sent later than this after its status arrived is late, µs.
+    pub late_us: u64,
+    /// Ticks of zero torque sent after the ramp to zero in a controlled stop.
+    pub zero_ticks: u32,
+    /// Longest time for the drives to boot, configure and enable, µs.
+    pub start_timeout_us: u64,
+    /// Longest time the base gets to stop before its drives are disabled, µs.
+    pub stop_timeout_us: u64,
+    /// Longest time for the drives to re-enable after a resume request, µs.
+    pub resume_timeout_us: u64,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            exit_after_mission: false,
+            wait: Duration::from_millis(2),
+            late_us: 1000,
+            zero_ticks: 10,
+            start_timeout_us: 30_000_000,
+            stop_timeout_us: 1_000_000,
+            resume_timeout_us: 3_000_000,
+        }
+    }
+}
+
+/// How the loop ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Exit {
+    /// Process exit status: 0 success, 1 a fault or a failed mission, 2 start-up failed.
+    pub code: u8,
+    /// Why, for a person.
+    pub reason: Reason,
+}
+
+impl Exit {
+    fn new(code: u8, reason: core::fmt::Arguments<'_>) -> Exit {
+        Exit {
+            code,
+            reason: self::reason(reason),
+        }
+    }
+}
+
+/// Where the loop is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Stage {
+    /// Drives booting and enabling; the core not started.
+    Starting,
+    /// Commanding the robot (or faulted, waiting for a resume).
+    Running,
+    /// A controlled stop before exit.
+    Stopping {
+        since_us: u64,
+        zero_sent: u32,
+        disabled_at_us: Option<u64>,
+        /// Base cycles sent since the drives were disabled.
+        disable_cycles: u32,
+        exit: Exit,
+    },
+    /// Finished.
+    Done(Exit),
+}
+
+/// Stage codes in [`LoopShared::stage`].
+pub const STAGE_STARTING: i32 = 0;
+/// Running.
+pub const STAGE_RUNNING: i32 = 1;
+/// Stopping.
+pub const STAGE_STOPPING: i32 = 2;
+/// Done.
+pub const STAGE_DONE: i32 = 3;
+
+/// Figures the control thread publishes for the status line (lock-free).
+#[derive(Debug, Default)]
+pub struct LoopShared {
+    pub ticks: AtomicU64,
+    pub status_ticks: AtomicU64,
+    pub late: AtomicU64,
+    pub commands_sent: AtomicU64,
+    pub max_latency_us: AtomicU64,
+    pub status_refused: AtomicU64,
+    pub faults: AtomicU64,
+    pub stage: AtomicI32,
+    pub run_state: AtomicI32,
+    pub mode: AtomicI32,
+    pub phase: AtomicI32,
+    pub fault_flags: AtomicI32,
+    pub limit_hits: AtomicU64,
+    pub can_errors: AtomicU64,
+    pub unknown_frames: AtomicU64,
+    /// Largest drive heartbeat age, µs (-1: no base).
+    pub heartbeat_age_us: AtomicI64,
+    /// Measured CAN bus load over the last second, per mille (0: no base).
+    pub bus_load_permille: AtomicU64,
+}
+
+/// Latency histogram, 10 µs bins up to 10 ms (allocation-free).
+#[derive(Debug, Clone)]
+pub struct Latency {
+    bins: [u32; 1000],
+    n: u64,
+    max_us: u64,
+}
+
+impl Default for Latency {
+    fn default() -> Self {
+        Latency {
+            bins: [0; 1000],
+            n: 0,
+            max_us: 0,
+        }
+    }
+}
+
+impl Latency {
+    /// Record one sample.
+    pub fn record(&mut self, us: u64) {
+        let i = ((us / 10) as usize).min(self.bins.len() - 1);
+        self.bins[i] = self.bins[i].saturating_add(1);
+        self.n += 1;
+        self.max_us = self.max_us.max(us);
+    }
+    /// Samples.
+    pub fn count(&self) -> u64 {
+        self.n
+    }
+    /// Largest sample, µs.
+    pub fn max_us(&self) -> u64 {
+        self.max_us
+    }
+    /// The `p`-quantile (0..1), µs (upper edge of its bin).
+    pub fn quantile_us(&self, p: f64) -> u64 {
+        if self.n == 0 {
+            return 0;
+        }
+        let want = ((self.n as f64) * p).ceil().max(1.0) as u64;
+        let mut acc = 0u64;
+        for (i, &b) in self.bins.iter().enumerate() {
+            acc += b as u64;
+            if acc >= want {
+                return ((i as u64 + 1) * 10).min(self.max_us.max(1));
+            }
+        }
+        self.max_us
+    }
+}
+
+/// What the loop counted.
+#[derive(Debug, Clone, Default)]
+pub struct LoopStats {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Ticks with a status.
+    pub status_ticks: u64,
+    /// Torque commands sent.
+    pub commands_sent: u64,
+    /// Commands later than `late_us` after their status.
+    pub late: u64,
+    /// Status received -> command sent, µs.
+    pub latency: Latency,
+    /// CAN error frames seen, plus failed reads.
+    pub can_errors: u64,
+    /// CAN error frames seen (bus-off included).
+    pub can_error_frames: u64,
+    /// CAN data frames sent.
+    pub can_frames_sent: u64,
+    /// CAN data frames received.
+    pub can_frames_received: u64,
+    /// Worst-case bits of the frames sent and received ([`BusLoadMeter`]'s input).
+    pub can_bits: u64,
+    /// Frames read that the product does not use (extended, remote, CAN FD): dropped.
+    pub can_ignored: u64,
+    /// CAN frames that could not be sent.
+    pub can_send_failed: u64,
+    /// Events dropped because the event queue was full.
+    pub events_dropped: u64,
+}
+
+/// The loop: the core plus the I/O.
+pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> {
+    core: Core<E, O>,
+    arm: A,
+    base: Option<(B, CanopenMaster<N_DRIVES>)>,
+    clock: C,
+    units: DriveUnits,
+    node_ids: [u8; N_DRIVES],
+    opts: RunOptions,
+    telemetry: Option<TelemetryProducer<WholebodyStatus>>,
+    events: Option<TelemetryProducer<Event>>,
+    shared: Arc<LoopShared>,
+    signals: Option<StopSignals>,
+    stage: Stage,
+    started_at_us: u64,
+    seen_status: bool,
+    stop_request: Option<&'static str>,
+    pending_resume: Option<u64>,
+    tpdo_counts: [u32; N_DRIVES],
+    stats: LoopStats,
+    input: TickInput,
+    inbox: Inbox,
+    refused_reported: u64,
+    commands_refused_reported: u64,
+    unknown_reported: u64,
+    /// When each drive's last heartbeat arrived (None: never), control clock µs.
+    heartbeat_at_us: [Option<u64>; N_DRIVES],
+    /// The bus load over the last second.
+    bus_load: BusLoadMeter,
+    /// `stats.can_bits` already handed to `bus_load`.
+    bits_metered: u64,
+    tpdo2_counts: [u32; N_DRIVES],
+    /// Each drive's last position actual value (0x6064, counts): the odometry's reference.
+    last_positions: [Option<i32>; N_DRIVES],
+}
+
+/// A growing counter's report is due on its first increase, then at most once per 1000 ticks
+/// (a second): the increase since the last report, which becomes `count`.
+fn throttled(ticks: u64, count: u64, reported: &mut u64) -> Option<u64> {
+    if count > *reported && (*reported == 0 || matches!(ticks % 1000, 0)) {
+        let new = count - *reported;
+        *reported = count;
+        Some(new)
+    } else {
+        None
+    }
+}
+
+fn to_duration(us: u64) -> Duration {
+    Duration::from_micros(us)
+}
+
+impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, C, E, O> {
+    /// Build the loop (allocates; call before the control thread runs). `base` is the bus and
+    /// its master, or `None` to run without a base (`--no-base`: the drives are assumed healthy
+    /// and the wheel targets go nowhere).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        core: Core<E, O>,
+        arm: A,
+        base: Option<(B, CanopenMaster<N_DRIVES>)>,
+        clock: C,
+        units: DriveUnits,
+        node_ids: [u8; N_DRIVES],
+        opts: RunOptions,
+    ) -> Self {
+        RunLoop {
+            core,
+            arm,
+            base,
+            clock,
+            units,
+            node_ids,
+            opts,
+            telemetry: None,
+            events: None,
+            shared: Arc::new(LoopShared::default()),
+            signals: None,
+            stage: Stage::Starting,
+            started_at_us: 0,
+            seen_status: false,
+            stop_request: None,
+            pending_resume: None,
+            tpdo_counts: [0; N_DRIVES],
+            stats: LoopStats::default(),
+            input: TickInput::new(node_ids),
+            inbox: Inbox::default(),
+            refused_reported: 0,
+            commands_refused_reported: 0,
+            unknown_reported: 0,
+            heartbeat_at_us: [None; N_DRIVES],
+            bus_load: BusLoadMeter::new(1_000_000),
+            bits_metered: 0,
+            tpdo2_counts: [0; N_DRIVES],
+            last_positions: [None; N_DRIVES],
+        }
+    }
+
+    /// Send telemetry samples into this queue.
+    pub fn with_telemetry(mut self, q: TelemetryProducer<WholebodyStatus>) -> Self {
+        self.telemetry = Some(q);
+        self
+    }
+    /// Send events into this queue.
+    pub fn with_events(mut self, q: TelemetryProducer<Event>) -> Self {
+        self.events = Some(q);
+        self
+    }
+    /// The base bus runs at `bitrate` bit/s (`can.bitrate`; default 1 Mbit/s): the reference
+    /// of the measured bus load.
+    pub fn with_can_bitrate(mut self, bitrate: u32) -> Self {
+        self.bus_load = BusLoadMeter::new(bitrate);
+        self
+    }
+    /// Publish the status-line figures into `shared` (made before the loop, for other threads).
+    pub fn with_shared(mut self, shared: Arc<LoopShared>) -> Self {
+        self.shared = shared;
+        self
+    }
+    /// Poll these signal handlers for a controlled stop.
+    pub fn with_signals(mut self, s: StopSignals) -> Self {
+        self.signals = Some(s);
+        self
+    }
+    /// The figures shared with the status line.
+    pub fn shared(&self) -> Arc<LoopShared> {
+        self.shared.clone()
+    }
+    /// Ask for a controlled stop (as a signal does).
+    pub fn request_stop(&mut self, by: &'static str) {
+        self.stop_request = Some(by);
+    }
+    /// Where the loop is.
+    pub fn stage(&self) -> &Stage {
+        &self.stage
+    }
+    /// The core.
+    pub fn core(&self) -> &Core<E, O> {
+        &self.core
+    }
+    /// The arm link.
+    pub fn arm(&self) -> &A {
+        &self.arm
+    }
+    /// The arm link, mutable (tests).
+    pub fn arm_mut(&mut self) -> &mut A {
+        &mut self.arm
+    }
+    /// The bus and master.
+    pub fn base_mut(&mut self) -> Option<&mut (B, CanopenMaster<N_DRIVES>)> {
+        self.base.as_mut()
+    }
+    /// The master.
+    pub fn master(&self) -> Option<&CanopenMaster<N_DRIVES>> {
+        self.base.as_ref().map(|(_, m)| m)
+    }
+    /// The clock.
+    pub fn clock(&self) -> &C {
+        &self.clock
+    }
+    /// What the loop counted.
+    pub fn stats(&self) -> &LoopStats {
+        &self.stats
+    }
+
+    /// Begin: reset and boot the drives (call once, just before the first step).
+    pub fn begin(&mut self) {
+        let now = self.clock.now_us();
+        self.started_at_us = now;
+        if let Some((bus, m)) = &mut self.base {
+            let out = m.start(to_duration(now));
+            m.enable();
+            send_all(bus, out, &mut self.stats);
+        }
+        self.event(
+            Event::SEVERITY_INFO,
+            0,
+            format_args!(
+                "moca run: starting ({})",
+                if self.base.is_some() {
+                    "booting the drives"
+                } else {
+                    "no base"
+                }
+            ),
+        );
+    }
+
+    /// Run until done; returns the exit.
+    pub fn run(&mut self) -> Exit {
+        if self.stats.ticks == 0 && matches!(self.stage, Stage::Starting) {
+            self.begin();
+        }
+        loop {
+            if let Some(e) = self.step() {
+                return e;
+            }
+        }
+    }
+
+    fn event(&mut self, severity: i8, code: i32, reason: core::fmt::Arguments<'_>) {
+        let e = Event {
+            utime: self.clock.wall_us(),
+            severity,
+            code,
+            reason: self::reason(reason),
+        };
+        if let Some(q) = &mut self.events {
+            if !q.push(e) {
+                self.stats.events_dropped += 1;
+            }
+        }
+    }
+
+    fn enter_stopping(&mut self, now: u64, exit: Exit) {
+        if matches!(self.stage, Stage::Stopping { .. } | Stage::Done(_)) {
+            return;
+        }
+        self.event(
+            Event::SEVERITY_INFO,
+            0,
+            format_args!("moca run: controlled stop ({})", exit.reason),
+        );
+        self.stage = Stage::Stopping {
+            since_us: now,
+            zero_sent: 0,
+            disabled_at_us: None,
+            disable_cycles: 0,
+            exit,
+        };
+    }
+
+    /// One tick (see the module documentation). `Some` when the loop is done.
+    pub fn step(&mut self) -> Option<Exit> {
+        if let Stage::Done(e) = &self.stage {
+            return Some(e.clone());
+        }
+        // 1. Wait for the arm.
+        let got = match self.arm.wait(self.opts.wait, &mut self.inbox) {
+            Ok(g) => g,
+            Err(e) => {
+                self.event(
+                    Event::SEVERITY_FAULT,
+                    0,
+                    format_args!("moca run: arm link: {e}"),
+                );
+                false
+            }
+        };
+        let rx_us = self.clock.now_us();
+        let inbox = self.inbox.take();
+        // The loop's clock is the monotonic wall clock: the watchdogs, the base cycle and the
+        // stop timing run on it. The mission and the controller run on the arm's own clock
+        // (robot_utime, as libfranka hands its callback the robot's time step): the core
+        // advances them only on a fresh status, so against a slowed or stalled arm (a lockstep
+        // sim) the mission follows the arm instead of outrunning it.
+        let now = rx_us;
+        self.input.arm = None;
+        if got {
+            self.input.arm = inbox.status;
+            self.seen_status = true;
+            self.stats.status_ticks += 1;
+        }
+        self.input.commands = inbox.commands;
+        self.input.stop = None;
+        self.input.resume = false;
+        self.input.can_error_frame = None;
+        self.input.bus_off = false;
+        if inbox.stop {
+            self.input.stop = Some("MOCA_STOP");
+        }
+        let signal = self.signals.as_ref().and_then(|s| s.pending());
+        if let Some(sig) = signal.or(self.stop_request.take()) {
+            if !matches!(self.stage, Stage::Stopping { .. }) {
+                self.input.stop = Some(sig);
+                let code = if self.opts.exit_after_mission { 1 } else { 0 };
+                let exit = if code == 0 {
+                    Exit::new(0, format_args!("stopped by {sig}"))
+                } else {
+                    Exit::new(
+                        1,
+                        format_args!("stopped by {sig} before the mission completed"),
+                    )
+                };
+                self.enter_stopping(now, exit);
+            }
+        }
+
+        // 2. The base.
+        self.read_base(now);
+
+        // Resume: re-enable the drives first, then let the core resume.
+        if inbox.resume {
+            match &mut self.base {
+                Some((_, m)) => {
+                    m.fault_reset();
+                    m.enable();
+                    self.pending_resume = Some(now);
+                }
+                None => self.input.resume = true,
+            }
+        }
+        if let Some(t) = self.pending_resume {
+            let ready = self.drives_ready();
+            if ready {
+                self.input.resume = true;
+                self.pending_resume = None;
+            } else if now.saturating_sub(t) > self.opts.resume_timeout_us {
+                self.pending_resume = None;
+                let why = self
+                    .base
+                    .as_ref()
+                    .and_then(|(_, m)| m.first_fault())
+                    .map_or("not in operation enabled", |(_, f)| f.describe());
+                self.event(
+                    Event::SEVERITY_WARNING,
+                    0,
+                    format_args!("moca run: resume refused: the drives did not enable: {why}"),
+                );
+            }
+        }
+        if matches!(self.stage, Stage::Stopping { .. }) && self.input.stop.is_none() {
+            // Keep the stop latched while stopping (a mission end latches it here).
+            self.input.stop = Some("moca run (stopping)");
+        }
+
+        // Starting -> running.
+        if self.stage == Stage::Starting {
+            let ready = self.drives_ready();
+            if ready && self.seen_status {
+                match self.core.start(now) {
+                    Ok(()) => {
+                        self.stage = Stage::Running;
+                        self.event(
+                            Event::SEVERITY_INFO,
+                            0,
+                            format_args!(
+                                "moca run: running after {:.1} s",
+                                now.saturating_sub(self.started_at_us) as f64 * 1e-6
+                            ),
+                        );
+                    }
+                    Err(e) => {
+                        let exit = Exit::new(2, format_args!("cannot start: {e}"));
+                        self.finish(exit.clone());
+                        return Some(exit);
+                    }
+                }
+            } else if let Some((node, f)) = self.base.as_ref().and_then(|(_, m)| m.first_fault()) {
+                let exit = Exit::new(
+                    2,
+                    format_args!("drive {}: {} ({f:?})", node.get(), f.describe()),
+                );
+                self.finish(exit.clone());
+                return Some(exit);
+            } else if now.saturating_sub(self.started_at_us) > self.opts.start_timeout_us {
+                let exit = if self.seen_status {
+                    Exit::new(
+                        2,
+                        format_args!("the drives did not reach operation enabled"),
+                    )
+                } else {
+                    Exit::new(2, format_args!("no valid arm status arrived"))
+                };
+                self.finish(exit.clone());
+                return Some(exit);
+            }
+        }
+
+        // 3. The core.
+        let out = self.core.tick(&self.input, now);
+        self.stats.ticks += 1;
+
+        // 4. Write: the arm first.
+        let wall = self.clock.wall_us();
+        let mut sent = false;
+        match &mut self.stage {
+            // Only in answer to a status (as libfranka's callback): a tick without one runs
+            // the watchdogs and the base, and sends nothing to the arm.
+            Stage::Running if out.arm_active && got => {
+                sent = self.arm.send_torque(wall, &out.tau).is_ok();
+            }
+            Stage::Starting if got => {
+                sent = self.arm.send_torque(wall, &[0.0; 7]).is_ok();
+            }
+            Stage::Stopping { zero_sent, .. } if got => {
+                sent = self.arm.send_torque(wall, &out.tau).is_ok();
+                if out.tau.iter().all(|t| *t == 0.0) {
+                    *zero_sent += 1;
+                }
+            }
+            _ => {}
+        }
+        if sent && got {
+            let lat = self.clock.now_us().saturating_sub(rx_us);
+            self.stats.latency.record(lat);
+            self.stats.commands_sent += 1;
+            if lat > self.opts.late_us {
+                self.stats.late += 1;
+            }
+        }
+        if let Some(g) = out.gripper {
+            let _ = self.arm.send_gripper(wall, g);
+        }
+
+        // The base.
+        let stopping = matches!(self.stage, Stage::Stopping { .. });
+        if let Some((bus, m)) = &mut self.base {
+            if out.quick_stop && self.pending_resume.is_none() && m.request() == Request::Enabled {
+                m.quick_stop();
+            }
+            if let Stage::Stopping {
+                since_us,
+                disabled_at_us,
+                disable_cycles,
+                ..
+            } = &mut self.stage
+            {
+                if disabled_at_us.is_some() && out.base_due {
+                    *disable_cycles += 1;
+                }
+                let mut counts = [0i32; N_DRIVES];
+                for (c, d) in counts.iter_mut().zip(m.drives()) {
+                    *c = d.velocity_actual;
+                }
+                // Standing still: every wheel below 0.05 rad/s (the drives' 0x606C is noisy).
+                let still = self
+                    .units
+                    .from_drive(&counts)
+                    .iter()
+                    .all(|w| w.abs() < 0.05);
+                if disabled_at_us.is_none()
+                    && (still || now.saturating_sub(*since_us) > self.opts.stop_timeout_us)
+                {
+                    m.disable();
+                    *disabled_at_us = Some(now);
+                }
+            }
+            if out.base_due {
+                m.set_target_velocities(self.units.to_drive(&out.wheel_targets));
+                let frames = m.cycle(to_duration(now));
+                send_all(bus, frames, &mut self.stats);
+            }
+        }
+
+        // Telemetry and events.
+        let mut tel = out.telemetry.clone();
+        // MOCA_STATUS.utime is the bridge's wall clock (µs since the epoch) on every tick, as
+        // wholebody_status.lcm says: one clock, monotonic for lcm-logger, lcm-spy, moca plot.
+        tel.utime = wall;
+        self.bus_telemetry(&mut tel, now);
+        self.publish_shared(&tel, now);
+        if let Some(q) = &mut self.telemetry {
+            q.push(tel);
+        }
+        let mut fault_exit = None;
+        for ev in &out.events {
+            match ev {
+                CoreEvent::Fault(f) if matches!(f.kind, FaultKind::StopRequested { .. }) => {
+                    // A requested stop is not a fault of the robot.
+                    self.event(
+                        Event::SEVERITY_INFO,
+                        f.kind.code(),
+                        format_args!("stopped: {f}; MOCA_RESUME continues"),
+                    );
+                    if self.opts.exit_after_mission && !stopping {
+                        fault_exit = Some(Exit::new(1, format_args!("{f}")));
+                    }
+                }
+                CoreEvent::Fault(f) => {
+                    self.shared.faults.fetch_add(1, Ordering::Relaxed);
+                    let code = f.kind.code();
+                    self.event(
+                        Event::SEVERITY_FAULT,
+                        code,
+                        format_args!("fault: {f}; the robot is stopped until MOCA_RESUME"),
+                    );
+                    if self.opts.exit_after_mission && !stopping {
+                        fault_exit = Some(Exit::new(1, format_args!("fault: {f}")));
+                    }
+                }
+                CoreEvent::Resumed => self.event(Event::SEVERITY_INFO, 0, format_args!("resumed")),
+                CoreEvent::ResumeRefused(e) => self.event(
+                    Event::SEVERITY_WARNING,
+                    0,
+                    format_args!("resume refused: {e}"),
+                ),
+                CoreEvent::Controller(s) => self.event(
+                    Event::SEVERITY_WARNING,
+                    WholebodyStatus::FAULT_CONTROLLER,
+                    format_args!("controller: {s:?} (the command ramps to zero)"),
+                ),
+                CoreEvent::PhaseStarted { index, mode } => self.event(
+                    Event::SEVERITY_INFO,
+                    0,
+                    format_args!("phase {index} started ({})", mode.name()),
+                ),
+                CoreEvent::MissionDone => {
+                    self.event(Event::SEVERITY_INFO, 0, format_args!("mission complete"));
+                    if self.opts.exit_after_mission && !stopping {
+                        fault_exit = Some(Exit::new(0, format_args!("mission complete")));
+                    }
+                }
+                CoreEvent::MissionFailed(f) => {
+                    self.event(
+                        Event::SEVERITY_FAULT,
+                        0,
+                        format_args!("mission failed: {f}"),
+                    );
+                    if self.opts.exit_after_mission && !stopping {
+                        fault_exit = Some(Exit::new(1, format_args!("mission failed: {f}")));
+                    }
+                }
+            }
+        }
+        if let Some(e) = fault_exit {
+            self.enter_stopping(now, e);
+        }
+        self.master_events();
+
+        // Stopping -> done.
+        if let Stage::Stopping {
+            since_us,
+            zero_sent,
+            disable_cycles,
+            exit,
+            ..
+        } = &self.stage
+        {
+            // Three base cycles of disable voltage sent, then go.
+            let base_done = self.base.is_none() || *disable_cycles >= 3;
+            let arm_done = *zero_sent >= self.opts.zero_ticks
+                || now.saturating_sub(*since_us) > self.opts.stop_timeout_us;
+            if base_done && arm_done {
+                let e = exit.clone();
+                self.finish(e.clone());
+                return Some(e);
+            }
+        }
+        None
+    }
+
+    /// No base, or every drive in operation enabled.
+    fn drives_ready(&self) -> bool {
+        match &self.base {
+            Some((_, m)) => m.all_operation_enabled(),
+            None => true,
+        }
+    }
+
+    fn finish(&mut self, exit: Exit) {
+        self.event(
+            if exit.code == 0 {
+                Event::SEVERITY_INFO
+            } else {
+                Event::SEVERITY_FAULT
+            },
+            0,
+            format_args!("moca run: exit {}: {}", exit.code, exit.reason),
+        );
+        self.shared.stage.store(STAGE_DONE, Ordering::Relaxed);
+        self.stage = Stage::Done(exit);
+    }
+
+    fn read_base(&mut self, now: u64) {
+        let mut health = self.node_ids.map(DriveHealth::healthy);
+        self.input.base.wheel_velocities = None;
+        self.input.base.wheel_angle_deltas = None;
+        let Some((bus, m)) = &mut self.base else {
+            self.input.drives = health;
+            return;
+        };
+        let mut beat = [false; N_DRIVES];
+        // Bounded: a flooded bus cannot hold the tick (the rest waits for the next one).
+        for _ in 0..256 {
+            match bus.recv() {
+                Ok(Some(BusRx::Frame(f))) => {
+                    self.stats.can_frames_received += 1;
+                    self.stats.can_bits += frame_bits(f.data().len());
+                    if f.id & 0x780 == 0x700 {
+                        let node = (f.id & 0x7F) as u8;
+                        if let Some(i) = self.node_ids.iter().position(|&n| n == node) {
+                            beat[i] = true;
+                            self.heartbeat_at_us[i] = Some(now);
+                        }
+                    }
+                    let out = m.on_frame(f.id, f.data(), to_duration(now));
+                    send_all(bus, out, &mut self.stats);
+                }
+                Ok(Some(BusRx::Error(class))) => {
+                    self.stats.can_errors += 1;
+                    self.stats.can_error_frames += 1;
+                    if class & io::CAN_ERR_BUSOFF != 0 {
+                        self.input.bus_off = true;
+                    } else {
+                        self.input.can_error_frame = Some(class);
+                    }
+                }
+                Ok(Some(BusRx::Ignored)) => self.stats.can_ignored += 1,
+                Ok(None) => break,
+                Err(_) => {
+                    self.stats.can_errors += 1;
+                    break;
+                }
+            }
+        }
+        let out = m.tick(to_duration(now));
+        send_all(bus, out, &mut self.stats);
+        let mut fresh = false;
+        let mut counts = [0i32; N_DRIVES];
+        for (i, d) in m.drives().iter().enumerate() {
+            health[i] = DriveHealth {
+                node_id: d.node.get(),
+                heartbeat: beat[i],
+                operation_enabled: d.operation_enabled(),
+                statusword: d.statusword.unwrap_or(0),
+                emcy: None,
+            };
+            counts[i] = d.velocity_actual;
+            if d.tpdo1_count != self.tpdo_counts[i] {
+                self.tpdo_counts[i] = d.tpdo1_count;
+                fresh = true;
+            }
+        }
+        if fresh {
+            self.input.base.wheel_velocities = Some(self.units.from_drive(&counts));
+        }
+        // Odometry from the encoders (TPDO2, 0x6064): the wheel angle turned since the last
+        // reading, whatever the clocks did meanwhile (velocity x dt overcounts whenever the
+        // loop's and the drives' time steps differ: a stall, a lockstep sim).
+        let mut turned = [0i32; N_DRIVES];
+        let mut moved = false;
+        for (i, d) in m.drives().iter().enumerate() {
+            if d.tpdo2_count != self.tpdo2_counts[i] {
+                self.tpdo2_counts[i] = d.tpdo2_count;
+                if let Some(last) = self.last_positions[i] {
+                    turned[i] = d.position_actual.wrapping_sub(last);
+                    moved = true;
+                }
+                self.last_positions[i] = Some(d.position_actual);
+            }
+        }
+        self.input.base.wheel_angle_deltas = moved.then(|| self.units.wheel_angles(&turned));
+        // EMCYs of this tick (the master latches them; the events carry the code).
+        while let Some(ev) = m.pop_event() {
+            match ev {
+                MasterEvent::Emcy { node, emcy } => {
+                    if emcy.error_code != 0 {
+                        if let Some(i) = self.node_ids.iter().position(|&n| n == node.get()) {
+                            health[i].emcy = Some((emcy.error_code, emcy.error_register.0));
+                        }
+                    }
+                    let mut e = Event {
+                        utime: self.clock.wall_us(),
+                        severity: Event::SEVERITY_WARNING,
+                        code: WholebodyStatus::FAULT_DRIVE_EMCY,
+                        reason: heapless::String::new(),
+                    };
+                    let _ = write!(
+                        Cut(&mut e.reason),
+                        "drive {}: EMCY 0x{:04X} register 0x{:02X}",
+                        node.get(),
+                        emcy.error_code,
+                        emcy.error_register.0
+                    );
+                    push_event(&mut self.events, e, &mut self.stats);
+                }
+                other => {
+                    let mut e = Event {
+                        utime: self.clock.wall_us(),
+                        severity: Event::SEVERITY_INFO,
+                        code: 0,
+                        reason: heapless::String::new(),
+                    };
+                    match other {
+                        MasterEvent::BootUp(n) => {
+                            let _ = write!(Cut(&mut e.reason), "drive {}: boot-up", n.get());
+                        }
+                        MasterEvent::Configured(n) => {
+                            let _ = write!(Cut(&mut e.reason), "drive {}: configured", n.get());
+                        }
+                        MasterEvent::Started => {
+                            let _ = write!(Cut(&mut e.reason), "drives: NMT start");
+                        }
+                        MasterEvent::StateChanged { node, from, to } => {
+                            let _ = write!(
+                                Cut(&mut e.reason),
+                                "drive {}: {from:?} -> {to:?}",
+                                node.get()
+                            );
+                        }
+                        MasterEvent::Fault { node, fault } => {
+                            e.severity = Event::SEVERITY_WARNING;
+                            let _ = write!(
+                                Cut(&mut e.reason),
+                                "drive {}: {} ({fault:?})",
+                                node.get(),
+                                fault.describe()
+                            );
+                        }
+                        MasterEvent::FaultCleared(n) => {
+                            let _ = write!(Cut(&mut e.reason), "drive {}: fault cleared", n.get());
+                        }
+                        MasterEvent::Emcy { .. } => {}
+                    }
+                    push_event(&mut self.events, e, &mut self.stats);
+                }
+            }
+        }
+        self.input.drives = health;
+    }
+
+    fn master_events(&mut self) {
+        let c = self.arm.counters();
+        let ticks = self.stats.ticks;
+        // Each counter below is reported at once on its first increase, then at most once per
+        // second with the totals.
+        if throttled(ticks, c.status_refused(), &mut self.refused_reported).is_some() {
+            self.event(
+                Event::SEVERITY_WARNING,
+                0,
+                format_args!(
+                    "PANDA_STATUS refused: {} fingerprint, {} malformed, {} non-finite, {} joints, {} stale",
+                    c.status_fingerprint,
+                    c.status_malformed,
+                    c.status_non_finite,
+                    c.status_joints,
+                    c.status_stale
+                ),
+            );
+        }
+        // Refused live commands: the last reason and the total.
+        if throttled(
+            ticks,
+            c.commands_refused,
+            &mut self.commands_refused_reported,
+        )
+        .is_some()
+        {
+            if let Some(r) = c.last_refusal {
+                self.event(
+                    Event::SEVERITY_WARNING,
+                    0,
+                    format_args!(
+                        "live command refused: {r} ({} refused so far)",
+                        c.commands_refused
+                    ),
+                );
+            }
+        }
+        // Frames with ids none of our drives uses (another node, a flood): ignored, never
+        // forwarded.
+        let unknown = self.base.as_ref().map_or(0, |(_, m)| m.unknown_frames());
+        if let Some(new) = throttled(ticks, unknown, &mut self.unknown_reported) {
+            self.event(
+                Event::SEVERITY_WARNING,
+                0,
+                format_args!(
+                    "CAN: {unknown} frames with ids none of our drives uses ({new} since the last report), ignored"
+                ),
+            );
+        }
+    }
+
+    /// The bus members of the status (issue 7): measured load, error frames, malformed frames,
+    /// heartbeat ages and drive states; load 0 and ages -1 without a base.
+    fn bus_telemetry(&mut self, tel: &mut WholebodyStatus, now: u64) {
+        let Some((_, m)) = &self.base else {
+            moca_core::bus_stats::no_bus(tel);
+            return;
+        };
+        let new_bits = self.stats.can_bits.saturating_sub(self.bits_metered);
+        self.bits_metered = self.stats.can_bits;
+        self.bus_load.bits(now, new_bits);
+        tel.can_bus_load = self.bus_load.load(now);
+        tel.can_error_frames = self.stats.can_error_frames.min(i32::MAX as u64) as i32;
+        tel.can_rx_malformed = m.malformed_frames().min(i32::MAX as u64) as i32;
+        tel.can_rx_unknown =
+            (m.unknown_frames() + self.stats.can_ignored).min(i32::MAX as u64) as i32;
+        for (i, d) in m.drives().iter().enumerate().take(N_DRIVES) {
+            tel.heartbeat_age_ms[i] = heartbeat_age_ms(self.heartbeat_at_us[i], now);
+            tel.drive_state[i] = drive_state_code(d.state);
+        }
+    }
+
+    fn publish_shared(&self, tel: &WholebodyStatus, now: u64) {
+        let s = &self.shared;
+        s.ticks.store(self.stats.ticks, Ordering::Relaxed);
+        s.status_ticks
+            .store(self.stats.status_ticks, Ordering::Relaxed);
+        s.late.store(self.stats.late, Ordering::Relaxed);
+        s.commands_sent
+            .store(self.stats.commands_sent, Ordering::Relaxed);
+        s.max_latency_us
+            .store(self.stats.latency.max_us(), Ordering::Relaxed);
+        s.status_refused
+            .store(self.arm.counters().status_refused(), Ordering::Relaxed);
+        s.stage.store(
+            match self.stage {
+                Stage::Starting => STAGE_STARTING,
+                Stage::Running => STAGE_RUNNING,
+                Stage::Stopping { .. } => STAGE_STOPPING,
+                Stage::Done(_) => STAGE_DONE,
+            },
+            Ordering::Relaxed,
+        );
+        s.run_state.store(tel.run_state as i32, Ordering::Relaxed);
+        s.mode.store(tel.mode as i32, Ordering::Relaxed);
+        s.phase.store(tel.phase as i32, Ordering::Relaxed);
+        s.fault_flags.store(tel.fault_flags, Ordering::Relaxed);
+        s.limit_hits
+            .store(self.core.limit_counts().total(), Ordering::Relaxed);
+        s.can_errors.store(self.stats.can_errors, Ordering::Relaxed);
+        s.bus_load_permille.store(
+            (tel.can_bus_load * 1000.0).round().max(0.0) as u64,
+            Ordering::Relaxed,
+        );
+        match &self.base {
+            Some((_, m)) => {
+                s.unknown_frames
+                    .store(m.unknown_frames(), Ordering::Relaxed);
+                // A drive never heard from counts from the start of the loop.
+                let age = self
+                    .heartbeat_at_us
+                    .iter()
+                    .map(|t| now.saturating_sub(t.unwrap_or(0)) as i64)
+                    .max()
+                    .unwrap_or(-1);
+                s.heartbeat_age_us.store(age, Ordering::Relaxed);
+            }
+            None => s.heartbeat_age_us.store(-1, Ordering::Relaxed),
+        }
+    }
+}
+
+fn push_event(q: &mut Option<TelemetryProducer<Event>>, e: Event, stats: &mut LoopStats) {
+    if let Some(q) = q {
+        if !q.push(e) {
+            stats.events_dropped += 1;
+        }
+    }
+}
+
+fn send_all<B: BaseBus>(bus: &mut B, frames: MasterOut, stats: &mut LoopStats) {
+    for f in &frames {
+        if bus.send(f).is_err() {
+            stats.can_send_failed += 1;
+        } else {
+            stats.can_frames_sent += 1;
+            stats.can_bits += frame_bits(f.data().len());
+        }
+    }
+}
+
+/// Worst-case bits of a data frame of `len` bytes on the wire (stuffing included).
+fn frame_bits(len: usize) -> u64 {
+    protocol::can::busload::frame_bits_worst_case(len.min(8) as u8) as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::throttled;
+
+    #[test]
+    fn a_counter_is_reported_at_once_then_once_a_second() {
+        let mut reported = 0;
+        assert_eq!(throttled(7, 0, &mut reported), None, "nothing counted");
+        assert_eq!(
+            throttled(7, 3, &mut reported),
+            Some(3),
+            "first increase: at once"
+        );
+        assert_eq!(
+            throttled(8, 5, &mut reported),
+            None,
+            "then not before the second"
+        );
+        assert_eq!(
+            throttled(1000, 9, &mut reported),
+            Some(6),
+            "the totals since the last report"
+        );
+        assert_eq!(
+            throttled(2000, 9, &mut reported),
+            None,
+            "no increase, no report"
+        );
+        assert_eq!(reported, 9);
+    }
+}

@@ -1,0 +1,536 @@
+//! The demo's figures: summary, comparisons (see the module documentation of
+//! [`crate::demo`] for how each is computed) and their CSV series.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use controller::model::Model;
+use moca_scenario::Scenario;
+use serde_json::{json, Map, Value};
+
+use super::run::{run_mission, MissionVariant, Run, RunOptions};
+use super::DemoError;
+use crate::plot::{self, Figure, Series};
+use moca_config::{Config, Mode};
+
+/// One phase of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PhaseRecord {
+    pub name: String,
+    pub mode: Mode,
+    pub start_s: f64,
+    pub end_s: f64,
+}
+
+/// The contents of `summary.json`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    pub phases: Vec<PhaseRecord>,
+    pub door_angle_deg: f64,
+    /// Phase name -> max |p_ee - p_target|, m.
+    pub max_tracking_error_m: Vec<(String, f64)>,
+    /// Phase name -> base path length (sampled every 100 ms), m.
+    pub base_travel_m: Vec<(String, f64)>,
+    pub limit_hits: u64,
+    pub faults: Vec<String>,
+}
+
+/// Path length of planar points.
+pub fn path_length(p: &[[f64; 2]]) -> f64 {
+    p.windows(2)
+        .map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt())
+        .sum()
+}
+
+/// max(q_i) - min(q_i) per joint.
+pub fn joint_ranges<'a>(q: impl Iterator<Item = &'a [f64; 7]>) -> [f64; 7] {
+    let mut lo = [f64::INFINITY; 7];
+    let mut hi = [f64::NEG_INFINITY; 7];
+    let mut any = false;
+    for q in q {
+        any = true;
+        for i in 0..7 {
+            lo[i] = lo[i].min(q[i]);
+            hi[i] = hi[i].max(q[i]);
+        }
+    }
+    if !any {
+        return [0.0; 7];
+    }
+    std::array::from_fn(|i| hi[i] - lo[i])
+}
+
+/// The high-passed residual of a 3-D signal sampled every `dt` seconds: the
+/// signal minus its centred moving average over `window_s` (shrunk at the
+/// ends), per axis. Returns the residual norms.
+pub fn high_pass(e: &[[f64; 3]], dt: f64, window_s: f64) -> Vec<f64> {
+    let n = e.len();
+    let half = ((window_s / dt) / 2.0).round().max(1.0) as usize;
+    // Prefix sums per axis.
+    let mut pre = vec![[0.0; 3]; n + 1];
+    for i in 0..n {
+        for a in 0..3 {
+            pre[i + 1][a] = pre[i][a] + e[i][a];
+        }
+    }
+    (0..n)
+        .map(|i| {
+            let lo = i.saturating_sub(half);
+            let hi = (i + half + 1).min(n);
+            let k = (hi - lo) as f64;
+            let mut s = 0.0;
+            for a in 0..3 {
+                let mean = (pre[hi][a] - pre[lo][a]) / k;
+                s += (e[i][a] - mean).powi(2);
+            }
+            s.sqrt()
+        })
+        .collect()
+}
+
+/// RMS of the high-passed residual norm ([`high_pass`]).
+pub fn high_pass_rms(e: &[[f64; 3]], dt: f64, window_s: f64) -> f64 {
+    let r = high_pass(e, dt, window_s);
+    if r.is_empty() {
+        return 0.0;
+    }
+    (r.iter().map(|x| x * x).sum::<f64>() / r.len() as f64).sqrt()
+}
+
+fn err(s: &super::Sample) -> f64 {
+    (0..3)
+        .map(|a| (s.ee_world[a] - s.target[a]).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+impl Summary {
+    /// The figures of a run.
+    pub fn of(run: &Run) -> Summary {
+        let mut max_err = Vec::new();
+        let mut travel = Vec::new();
+        for (i, p) in run.phases.iter().enumerate() {
+            let e = run.phase_samples(i).map(err).fold(0.0, f64::max);
+            max_err.push((p.name.clone(), e));
+            let pts: Vec<[f64; 2]> = run
+                .phase_samples(i)
+                .step_by(100)
+                .map(|s| [s.base[0], s.base[1]])
+                .chain(run.phase_samples(i).last().map(|s| [s.base[0], s.base[1]]))
+                .collect();
+            travel.push((p.name.clone(), path_length(&pts)));
+        }
+        Summary {
+            phases: run.phases.clone(),
+            door_angle_deg: run.door_angle_deg,
+            max_tracking_error_m: max_err,
+            base_travel_m: travel,
+            limit_hits: run.limit_hits,
+            faults: run.faults.clone(),
+        }
+    }
+
+    /// `summary.json` (the keys are a contract).
+    pub fn to_json(&self) -> Value {
+        let obj = |v: &[(String, f64)]| {
+            let mut m = Map::new();
+            for (k, x) in v {
+                m.insert(k.clone(), json!(x));
+            }
+            Value::Object(m)
+        };
+        json!({
+            "phases": self.phases.iter().map(|p| json!({
+                "name": p.name, "mode": p.mode.name(), "start_s": p.start_s, "end_s": p.end_s,
+            })).collect::<Vec<_>>(),
+            "door_angle_deg": self.door_angle_deg,
+            "max_tracking_error_m": obj(&self.max_tracking_error_m),
+            "base_travel_m": obj(&self.base_travel_m),
+            "limit_hits": self.limit_hits,
+            "faults": self.faults,
+        })
+    }
+
+    /// A few lines for people.
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "phase          mode          start_s   end_s  max_err_mm  base_travel_m"
+        );
+        for (i, p) in self.phases.iter().enumerate() {
+            let _ = writeln!(
+                s,
+                "{:<14} {:<12} {:>8.3} {:>7.3} {:>11.1} {:>14.3}",
+                p.name,
+                p.mode.name(),
+                p.start_s,
+                p.end_s,
+                self.max_tracking_error_m.get(i).map_or(0.0, |x| x.1) * 1e3,
+                self.base_travel_m.get(i).map_or(0.0, |x| x.1),
+            );
+        }
+        let _ = writeln!(s, "door angle reached: {:.2} deg", self.door_angle_deg);
+        let _ = writeln!(s, "limit hits: {}", self.limit_hits);
+        if self.faults.is_empty() {
+            let _ = writeln!(s, "faults: none");
+        } else {
+            for f in &self.faults {
+                let _ = writeln!(s, "fault: {f}");
+            }
+        }
+        s
+    }
+}
+
+/// The contents of `comparisons.json` (mode name -> figure).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Comparisons {
+    pub fig4_joint_range_rad: BTreeMap<String, [f64; 7]>,
+    pub fig5_tracking_noise_m: BTreeMap<String, f64>,
+    pub fig6_mean_manipulability: BTreeMap<String, f64>,
+    pub fig6_mean_joint_limit_index: BTreeMap<String, f64>,
+    pub fig7_min_manipulability: BTreeMap<String, f64>,
+    pub fig7_min_joint_limit_index: BTreeMap<String, f64>,
+    /// Faults of each comparison run (run name -> reasons), for honesty.
+    pub run_faults: BTreeMap<String, Vec<String>>,
+}
+
+impl Comparisons {
+    /// `comparisons.json` (the keys are a contract; `run_faults` is extra).
+    pub fn to_json(&self) -> Value {
+        json!({
+            "fig4_joint_range_rad": self.fig4_joint_range_rad,
+            "fig5_tracking_noise_m": self.fig5_tracking_noise_m,
+            "fig6_mean_manipulability": self.fig6_mean_manipulability,
+            "fig6_mean_joint_limit_index": self.fig6_mean_joint_limit_index,
+            "fig7_min_manipulability": self.fig7_min_manipulability,
+            "fig7_min_joint_limit_index": self.fig7_min_joint_limit_index,
+            "run_faults": self.run_faults,
+        })
+    }
+}
+
+/// Index of the first phase with `mode` in the nominal run.
+fn phase_of(nominal: &Run, mode: Mode) -> Option<usize> {
+    nominal.phases.iter().position(|p| p.mode == mode)
+}
+
+/// Seconds of transition of phase `i` of a mission text.
+fn transition_s(mission: &str, i: usize) -> f64 {
+    moca_config::mission::from_toml_str(mission, std::path::Path::new("m.toml"))
+        .ok()
+        .and_then(|m| m.spec().phases.get(i).map(|p| p.transition_s))
+        .unwrap_or(0.0)
+}
+
+/// Tracking errors of phase `i` after its transition.
+fn phase_errors(run: &Run, i: usize) -> Vec<[f64; 3]> {
+    let t0 = run.phases.get(i).map_or(0.0, |p| p.start_s) + transition_s(&run.mission, i);
+    run.phase_samples(i)
+        .filter(|s| s.t >= t0)
+        .map(|s| std::array::from_fn(|a| s.ee_world[a] - s.target[a]))
+        .collect()
+}
+
+/// Window of the high-pass of Fig. 5, s.
+pub const FIG5_WINDOW_S: f64 = 0.5;
+
+/// Re-run the phases in the other modes and compute the comparisons. Returns
+/// the figures and the runs (named `"<phase>:<mode>"`).
+pub fn compare(
+    cfg: &Config,
+    model: &Model,
+    scenario: &Scenario,
+    mission: &str,
+    nominal: &Run,
+    opts: &RunOptions,
+) -> Result<(Comparisons, Vec<(String, Run)>), DemoError> {
+    let mut c = Comparisons::default();
+    let mut runs = Vec::new();
+    let loco = phase_of(nominal, Mode::Locomotion);
+    let manip = phase_of(nominal, Mode::Manipulation);
+    let open = phase_of(nominal, Mode::Mlm);
+    let variant = |i: usize, m: Mode, runs: &mut Vec<(String, Run)>| -> Result<(), DemoError> {
+        let r = run_mission(
+            cfg,
+            model,
+            scenario,
+            &MissionVariant::phase_in(mission, i, m),
+            opts,
+        )?;
+        let name = format!("{}:{}", nominal.phases[i].name, m.name());
+        runs.push((name, r));
+        Ok(())
+    };
+    if let Some(i) = loco {
+        variant(i, Mode::Clm, &mut runs)?;
+        variant(i, Mode::Mlm, &mut runs)?;
+    }
+    if let Some(i) = manip {
+        variant(i, Mode::Clm, &mut runs)?;
+        variant(i, Mode::Mlm, &mut runs)?;
+    }
+    if let Some(i) = open {
+        variant(i, Mode::Manipulation, &mut runs)?;
+        // Fig. 7: large interaction forces: the same door with FIG7_DOOR_LOAD x its
+        // hinge damping and closing spring, opened in MLM and in CLM.
+        let mut heavy = scenario.clone();
+        heavy.door.damping *= FIG7_DOOR_LOAD;
+        heavy.door.spring *= FIG7_DOOR_LOAD;
+        for m in [Mode::Mlm, Mode::Clm] {
+            let r = run_mission(
+                cfg,
+                model,
+                &heavy,
+                &MissionVariant::phase_in(mission, i, m),
+                opts,
+            )?;
+            runs.push((
+                format!("{}:{}:{}", nominal.phases[i].name, m.name(), HEAVY),
+                r,
+            ));
+        }
+    }
+    for (name, r) in &runs {
+        // A comparison run that stops at its last phase is complete; only real faults count.
+        let f: Vec<String> = r
+            .faults
+            .iter()
+            .filter(|f| !f.starts_with("timeout"))
+            .cloned()
+            .collect();
+        c.run_faults.insert(name.clone(), f);
+    }
+    let get = |i: usize, m: Mode| -> Option<&Run> {
+        let nominal_mode = nominal.phases.get(i).map(|p| p.mode);
+        if nominal_mode == Some(m) {
+            Some(nominal)
+        } else {
+            let name = format!("{}:{}", nominal.phases.get(i)?.name, m.name());
+            runs.iter().find(|(n, _)| *n == name).map(|(_, r)| r)
+        }
+    };
+    if let Some(i) = loco {
+        for m in [Mode::Locomotion, Mode::Clm, Mode::Mlm] {
+            if let Some(r) = get(i, m) {
+                let rng = joint_ranges(r.phase_samples(i).map(|s| &s.q));
+                c.fig4_joint_range_rad.insert(m.name().into(), rng);
+            }
+        }
+    }
+    if let Some(i) = manip {
+        for m in [Mode::Manipulation, Mode::Clm, Mode::Mlm] {
+            if let Some(r) = get(i, m) {
+                let e = phase_errors(r, i);
+                c.fig5_tracking_noise_m
+                    .insert(m.name().into(), high_pass_rms(&e, 1e-3, FIG5_WINDOW_S));
+            }
+        }
+    }
+    if let Some(i) = open {
+        for m in [Mode::Mlm, Mode::Manipulation, Mode::Clm] {
+            if let Some(r) = get(i, m) {
+                let (mut sm, mut so, mut n) = (0.0, 0.0, 0usize);
+                let (mut mm, mut mo) = (f64::INFINITY, f64::INFINITY);
+                for s in r.phase_samples(i) {
+                    sm += s.manipulability;
+                    so += s.joint_limit_index;
+                    n += 1;
+                    mm = mm.min(s.manipulability);
+                    mo = mo.min(s.joint_limit_index);
+                }
+                let n = n.max(1) as f64;
+                if m != Mode::Clm {
+                    c.fig6_mean_manipulability.insert(m.name().into(), sm / n);
+                    c.fig6_mean_joint_limit_index
+                        .insert(m.name().into(), so / n);
+                }
+                let _ = (mm, mo);
+            }
+        }
+        for m in [Mode::Mlm, Mode::Clm] {
+            if let Some(r) = heavy_run(&runs, nominal, m) {
+                let t0 = r.phases.get(i).map_or(0.0, |p| p.start_s) + transition_s(&r.mission, i);
+                let (mut mm, mut mo) = (f64::INFINITY, f64::INFINITY);
+                for s in r.phase_samples(i).filter(|s| s.t >= t0) {
+                    mm = mm.min(s.manipulability);
+                    mo = mo.min(s.joint_limit_index);
+                }
+                c.fig7_min_manipulability.insert(m.name().into(), mm);
+                c.fig7_min_joint_limit_index.insert(m.name().into(), mo);
+            }
+        }
+    }
+    Ok((c, runs))
+}
+
+/// (x, y) points of a plotted series.
+pub type Points = Vec<(f64, f64)>;
+
+/// Factor on the door's hinge damping and closing spring for Fig. 7's runs.
+pub const FIG7_DOOR_LOAD: f64 = 10.0;
+const HEAVY: &str = "heavy_door";
+
+/// Fig. 7's run (heavy door) whose door-opening phase ran in `mode`.
+pub fn heavy_run<'a>(runs: &'a [(String, Run)], nominal: &Run, mode: Mode) -> Option<&'a Run> {
+    let i = phase_of(nominal, Mode::Mlm)?;
+    let name = format!("{}:{}:{}", nominal.phases[i].name, mode.name(), HEAVY);
+    runs.iter().find(|(n, _)| *n == name).map(|(_, r)| r)
+}
+
+/// The run whose door-opening phase ran in `mode`.
+pub fn open_run<'a>(runs: &'a [(String, Run)], nominal: &'a Run, mode: Mode) -> Option<&'a Run> {
+    let i = phase_of(nominal, Mode::Mlm)?;
+    if mode == Mode::Mlm {
+        return Some(nominal);
+    }
+    let name = format!("{}:{}", nominal.phases[i].name, mode.name());
+    runs.iter().find(|(n, _)| *n == name).map(|(_, r)| r)
+}
+
+/// The run of Fig. 6 ([`open_run`]) or Fig. 7 ([`heavy_run`]) whose
+/// door-opening phase ran in `mode`.
+pub fn index_run<'a>(
+    fig: Figure,
+    runs: &'a [(String, Run)],
+    nominal: &'a Run,
+    mode: Mode,
+) -> Option<&'a Run> {
+    if fig == Figure::Fig7 {
+        heavy_run(runs, nominal, mode)
+    } else {
+        open_run(runs, nominal, mode)
+    }
+}
+
+/// Manipulability and omega over the door-opening phase, time from its start.
+pub fn open_series(r: &Run) -> (Points, Points) {
+    let i = r.phases.len().saturating_sub(1);
+    let t0 = r.phases.get(i).map_or(0.0, |p| p.start_s);
+    let a = r
+        .phase_samples(i)
+        .map(|s| (s.t - t0, s.manipulability))
+        .collect();
+    let b = r
+        .phase_samples(i)
+        .map(|s| (s.t - t0, s.joint_limit_index))
+        .collect();
+    (a, b)
+}
+
+/// High-passed tracking error norm over the manipulation phase, per mode
+/// (Fig. 5's lines, named by mode).
+pub fn fig5_series(runs: &[(String, Run)], nominal: &Run) -> Vec<Series> {
+    let Some(i) = phase_of(nominal, Mode::Manipulation) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for m in [Mode::Manipulation, Mode::Clm, Mode::Mlm] {
+        let r = if m == Mode::Manipulation {
+            Some(nominal)
+        } else {
+            let name = format!("{}:{}", nominal.phases[i].name, m.name());
+            runs.iter().find(|(n, _)| *n == name).map(|(_, r)| r)
+        };
+        if let Some(r) = r {
+            let e = phase_errors(r, i);
+            let h = high_pass(&e, 1e-3, FIG5_WINDOW_S);
+            out.push(Series {
+                name: m.name().to_string(),
+                points: h
+                    .iter()
+                    .enumerate()
+                    .map(|(k, v)| (k as f64 * 1e-3, *v))
+                    .collect(),
+            });
+        }
+    }
+    out
+}
+
+/// Fig. 3's series as CSV (every 10th tick).
+pub fn fig3_csv(run: &Run) -> String {
+    let mut s = String::from(
+        "t_s,phase,mode,ee_world_x,ee_world_y,ee_world_z,ee_robot_x,ee_robot_y,ee_robot_z,\
+         target_x,target_y,target_z,base_x,base_y,base_yaw,odom_x,odom_y,odom_yaw,\
+         manipulability,joint_limit_index,door_angle_rad,contact_force_n,blend,limit_flags\n",
+    );
+    for x in run.samples.iter().step_by(10) {
+        let mode = run.phases.get(x.phase).map_or("", |p| p.mode.name());
+        let _ = writeln!(
+            s,
+            "{:.3},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3},{:.4},{}",
+            x.t, x.phase, mode,
+            x.ee_world[0], x.ee_world[1], x.ee_world[2],
+            x.ee_robot[0], x.ee_robot[1], x.ee_robot[2],
+            x.target[0], x.target[1], x.target[2],
+            x.base[0], x.base[1], x.base[2],
+            x.odometry[0], x.odometry[1], x.odometry[2],
+            x.manipulability, x.joint_limit_index, x.door_angle, x.contact_force, x.blend, x.limit_flags
+        );
+    }
+    s
+}
+
+/// CSV files behind Figs. 4-7: (file name, text).
+pub fn comparison_csvs(
+    c: &Comparisons,
+    runs: &[(String, Run)],
+    nominal: &Run,
+) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let mut s = String::from("joint");
+    let modes: Vec<&String> = c.fig4_joint_range_rad.keys().collect();
+    for m in &modes {
+        let _ = write!(s, ",{m}");
+    }
+    s.push('\n');
+    for j in 0..7 {
+        let _ = write!(s, "{}", j + 1);
+        for m in &modes {
+            let _ = write!(s, ",{:.6}", c.fig4_joint_range_rad[*m][j]);
+        }
+        s.push('\n');
+    }
+    out.push(("fig4.csv".to_string(), s));
+
+    let f5 = fig5_series(runs, nominal);
+    out.push((
+        "fig5.csv".to_string(),
+        plot::long_csv(
+            ["mode", "t_in_phase_s", "highpassed_error_m"],
+            &f5,
+            10,
+            Some((3, 7)),
+        ),
+    ));
+
+    for fig in [Figure::Fig6, Figure::Fig7] {
+        let mut rows = Vec::new();
+        for &m in fig.compared_modes() {
+            if let Some(r) = index_run(fig, runs, nominal, m) {
+                let i = r.phases.len().saturating_sub(1);
+                let t0 = r.phases.get(i).map_or(0.0, |p| p.start_s);
+                for x in r.phase_samples(i).step_by(10) {
+                    rows.push(format!(
+                        "{},{:.3},{:.6},{:.6},{:.3}",
+                        m.name(),
+                        x.t - t0,
+                        x.manipulability,
+                        x.joint_limit_index,
+                        x.contact_force
+                    ));
+                }
+            }
+        }
+        let mut s =
+            String::from("mode,t_in_phase_s,manipulability,joint_limit_index,contact_force_n\n");
+        for r in rows {
+            s.push_str(&r);
+            s.push('\n');
+        }
+        out.push((format!("{}.csv", fig.name()), s));
+    }
+    out
+}

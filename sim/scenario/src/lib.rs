@@ -1,0 +1,298 @@
+//! Scenario files (TOML): where the base and the arm start, the door, the
+//! wheels' lag, noise and slip, friction, and the seed.
+//!
+//! Every section and field is optional except `arm.q`; missing ones take the
+//! defaults of the world's parameter structs. Unknown fields are errors (a
+//! typo must not silently fall back to a default). Errors name the file, the
+//! field (its dotted path) and the reason, with the line and column when the
+//! TOML parser knows them.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use moca_world::{ArmParams, BasePose, DoorParams, GraspParams, Mecanum, WheelParams, WorldParams};
+
+/// The shipped door scenario of Sec. IV (`sim/scenarios/door.toml`).
+pub const DOOR_TOML: &str = include_str!("../../scenarios/door.toml");
+
+/// Where the base starts and how its wheels behave.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BaseSection {
+    /// Initial x (m) in the world.
+    pub x: f64,
+    /// Initial y (m).
+    pub y: f64,
+    /// Initial yaw (rad).
+    pub yaw: f64,
+    /// Wheel drives, noise and slip.
+    pub wheels: WheelParams,
+    /// Mecanum geometry.
+    pub mecanum: Mecanum,
+}
+
+impl Default for BaseSection {
+    fn default() -> Self {
+        Self {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+            wheels: WheelParams::default(),
+            mecanum: Mecanum::default(),
+        }
+    }
+}
+
+/// Where the arm starts and its physics.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmSection {
+    /// Initial joint positions (rad).
+    pub q: [f64; 7],
+    /// Initial joint velocities (rad/s).
+    #[serde(default)]
+    pub dq: [f64; 7],
+    /// Viscous friction (Nm s/rad) per joint.
+    #[serde(default = "default_friction")]
+    pub friction: [f64; 7],
+    /// FCI gravity compensation (keep true; false is a physics-test mode).
+    #[serde(default = "default_true")]
+    pub gravity_compensation: bool,
+    /// tau_ext_hat_filtered low-pass cut-off (Hz).
+    #[serde(default = "default_cutoff")]
+    pub tau_ext_cutoff_hz: f64,
+    /// Reflex on torque / torque-rate / velocity violations, as the real arm does.
+    #[serde(default)]
+    pub reflex_on_limit_violation: bool,
+    /// Physics sub-steps per tick.
+    #[serde(default = "default_substeps")]
+    pub substeps: u32,
+    /// Hard joint stops with reflex (keep true; false is a physics-test mode).
+    #[serde(default = "default_true")]
+    pub joint_limits: bool,
+    /// The base's acceleration and turning act on the arm (keep true).
+    #[serde(default = "default_true")]
+    pub base_inertial_effects: bool,
+}
+
+fn default_friction() -> [f64; 7] {
+    ArmParams::default().friction
+}
+fn default_true() -> bool {
+    true
+}
+fn default_cutoff() -> f64 {
+    ArmParams::default().tau_ext_cutoff_hz
+}
+fn default_substeps() -> u32 {
+    1
+}
+
+impl ArmSection {
+    /// A section with `q` and every other field at its default.
+    pub fn at(q: [f64; 7]) -> Self {
+        let p = ArmParams::default();
+        Self {
+            q,
+            dq: [0.0; 7],
+            friction: p.friction,
+            gravity_compensation: p.gravity_compensation,
+            tau_ext_cutoff_hz: p.tau_ext_cutoff_hz,
+            reflex_on_limit_violation: p.reflex_on_limit_violation,
+            substeps: p.substeps,
+            joint_limits: p.joint_limits,
+            base_inertial_effects: p.base_inertial_effects,
+        }
+    }
+
+    /// The arm parameters of this section.
+    pub fn params(&self) -> ArmParams {
+        ArmParams {
+            friction: self.friction,
+            gravity_compensation: self.gravity_compensation,
+            tau_ext_cutoff_hz: self.tau_ext_cutoff_hz,
+            reflex_on_limit_violation: self.reflex_on_limit_violation,
+            substeps: self.substeps,
+            joint_limits: self.joint_limits,
+            base_inertial_effects: self.base_inertial_effects,
+        }
+    }
+}
+
+/// A whole scenario.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// A name for logs.
+    #[serde(default)]
+    pub name: String,
+    /// Seed of the wheel noise and slip.
+    #[serde(default)]
+    pub seed: u64,
+    /// The base.
+    #[serde(default)]
+    pub base: BaseSection,
+    /// The arm.
+    pub arm: ArmSection,
+    /// The door.
+    #[serde(default)]
+    pub door: DoorParams,
+    /// The grasp coupling.
+    #[serde(default)]
+    pub grasp: GraspParams,
+}
+
+/// A scenario error: which file, which field, why.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The OS's reason.
+        reason: String,
+    },
+    /// The TOML is malformed or a field has the wrong type or name.
+    Parse {
+        /// The file (or the label given to [`Scenario::from_toml_str`]).
+        file: PathBuf,
+        /// Dotted path of the field (empty when the TOML itself is malformed).
+        field: String,
+        /// Line and column (1-based), when known.
+        position: Option<(usize, usize)>,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A value parses but makes no sense.
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// Dotted path of the field.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ScenarioError::Io { file, reason } => {
+                write!(f, "scenario {}: cannot read: {reason}", file.display())
+            }
+            ScenarioError::Parse {
+                file,
+                field,
+                position,
+                reason,
+            } => {
+                write!(f, "scenario {}", file.display())?;
+                if let Some((l, c)) = position {
+                    write!(f, ":{l}:{c}")?;
+                }
+                if !field.is_empty() {
+                    write!(f, ": field `{field}`")?;
+                }
+                write!(f, ": {reason}")
+            }
+            ScenarioError::Invalid {
+                file,
+                field,
+                reason,
+            } => write!(f, "scenario {}: field `{field}`: {reason}", file.display()),
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
+
+impl Scenario {
+    /// The shipped door scenario of Sec. IV.
+    pub fn door() -> Scenario {
+        // The shipped file is parsed and validated by a test.
+        Self::from_toml_str(DOOR_TOML, "sim/scenarios/door.toml")
+            .unwrap_or_else(|_| Self::with_arm(ArmSection::at(DOOR_Q0)))
+    }
+
+    /// A scenario with default base, door and grasp, and the given arm section.
+    pub fn with_arm(arm: ArmSection) -> Scenario {
+        Scenario {
+            name: String::new(),
+            seed: 0,
+            base: BaseSection::default(),
+            arm,
+            door: DoorParams::default(),
+            grasp: GraspParams::default(),
+        }
+    }
+
+    /// Reads and validates a scenario file.
+    pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io {
+            file: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses and validates scenario text; `file` names it in errors.
+    pub fn from_toml_str(text: &str, file: impl AsRef<Path>) -> Result<Scenario, ScenarioError> {
+        let file = file.as_ref().to_path_buf();
+        let de = toml::Deserializer::new(text);
+        let s: Scenario = serde_path_to_error::deserialize(de).map_err(|e| {
+            let field = e.path().to_string();
+            let inner = e.into_inner();
+            ScenarioError::Parse {
+                file: file.clone(),
+                field: if field == "." { String::new() } else { field },
+                position: inner.span().map(|s| line_col(text, s.start)),
+                reason: inner.message().trim().to_string(),
+            }
+        })?;
+        s.validate()
+            .map_err(|(field, reason)| ScenarioError::Invalid {
+                file,
+                field,
+                reason,
+            })?;
+        Ok(s)
+    }
+
+    /// The world's parameters of this scenario.
+    pub fn world(&self) -> WorldParams {
+        let b = &self.base;
+        WorldParams {
+            seed: self.seed,
+            base_pose: BasePose {
+                x: b.x,
+                y: b.y,
+                yaw: b.yaw,
+            },
+            wheels: b.wheels,
+            mecanum: b.mecanum,
+            arm_q: self.arm.q,
+            arm_dq: self.arm.dq,
+            arm: self.arm.params(),
+            door: self.door,
+            grasp: self.grasp,
+        }
+    }
+
+    /// Range checks (the world's, [`WorldParams::validate`]); returns the field and the
+    /// reason of the first problem.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        self.world().validate()
+    }
+}
+
+/// The door scenario's initial arm configuration (rad).
+pub const DOOR_Q0: [f64; 7] = [0.0, -0.3, 0.0, -2.0, 0.0, 1.9, 0.785];

@@ -1,0 +1,524 @@
+//! The world as a library: the fake Panda on the mobile base, the four wheel
+//! drives and the door, stepped together. Pure computation, no I/O, no
+//! allocation per step, deterministic given the scenario's seed.
+//!
+//! One [`World::step`] (normally 1 ms):
+//! 1. the arm command is checked against the torque and torque-rate limits
+//!    ([`arm`]); in reflex or idle the arm is held by its brakes;
+//! 2. per physics sub-step: the handle coupling force (a spring-damper between
+//!    the TCP and the grasp point on the door) is evaluated at the current
+//!    state; the arm's velocities are updated by a linearly implicit Euler step
+//!    (friction and the coupling's stiffness and damping implicit, everything
+//!    else explicit) and its positions with the new velocities; the door gets the
+//!    opposite force as a hinge torque; the wheels and base advance ([`base`]);
+//!    the joint stops are enforced; the model is updated at the new state, so
+//!    that every accessor describes the same instant.
+
+pub mod arm;
+pub mod base;
+pub mod door;
+pub mod inertial;
+pub mod params;
+pub mod rng;
+
+use controller::kinematics::{update, Data};
+use controller::model::Model;
+use nalgebra::{Isometry3, SMatrix, SVector};
+
+pub use arm::{
+    ArmCommand, ArmParams, ArmStatus, ReflexReason, RobotMode, SuccessRate, TickViolations,
+    ViolationCounts,
+};
+pub use base::{BasePose, Mecanum, WheelParams};
+pub use door::DoorParams;
+pub use params::WorldParams;
+
+use arm::{Arm, ImplicitTerms, Mat7, Vec7};
+use base::Base;
+use door::Door;
+
+/// Handle grasp parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
+pub struct GraspParams {
+    /// A grasp succeeds when the TCP is this close to the handle (m).
+    pub tolerance: f64,
+    /// Coupling spring stiffness between TCP and grasp point (N/m).
+    pub stiffness: f64,
+    /// Coupling damping (N s/m).
+    pub damping: f64,
+}
+
+impl Default for GraspParams {
+    fn default() -> Self {
+        Self {
+            tolerance: 0.03,
+            stiffness: 2000.0,
+            damping: 50.0,
+        }
+    }
+}
+
+/// Ground truth, for tests and plots (not what the real robot reports).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundTruth {
+    /// Sim time (s).
+    pub time: f64,
+    /// Base pose in the world.
+    pub base_pose: BasePose,
+    /// Base velocity in the world (xdot, ydot, yawdot).
+    pub base_velocity: [f64; 3],
+    /// TCP pose in the world.
+    pub ee_pose: Isometry3<f64>,
+    /// TCP twist in the world (v then w).
+    pub ee_twist: [f64; 6],
+    /// Door angle (rad), 0 closed.
+    pub door_angle: f64,
+    /// Door rate (rad/s).
+    pub door_rate: f64,
+    /// Handle position in the world.
+    pub handle_position: [f64; 3],
+    /// True while the hand holds the handle.
+    pub grasped: bool,
+    /// Wrench the door exerts on the TCP (world frame, force then torque; the
+    /// coupling is a point contact, so the torque is zero) during the last step.
+    pub contact_wrench: [f64; 6],
+}
+
+/// Why a world cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WorldError {
+    /// The initial joint position is outside the model's limits.
+    #[error("initial arm.q[{joint}] = {q} rad is outside the joint limits [{min}, {max}]")]
+    InitialJointOutOfLimits {
+        /// Joint index, 0-based.
+        joint: usize,
+        /// The value.
+        q: f64,
+        /// Lower limit.
+        min: f64,
+        /// Upper limit.
+        max: f64,
+    },
+    /// A scenario number is not finite.
+    #[error("scenario field `{0}` is not a finite number")]
+    NonFinite(&'static str),
+    /// A scenario built in code fails the checks a scenario file gets.
+    #[error("scenario field `{field}`: {reason}")]
+    InvalidScenario {
+        /// Dotted path of the field.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Why a step was refused.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum StepError {
+    /// dt must be finite and positive.
+    #[error("time step dt = {0} s is not a positive finite number")]
+    InvalidTimeStep(f64),
+}
+
+/// Why a grasp failed.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum GraspError {
+    /// The TCP is too far from the handle.
+    #[error("grasp failed: the TCP is {distance:.3} m from the handle, more than the tolerance {tolerance:.3} m")]
+    TooFar {
+        /// TCP-handle distance (m).
+        distance: f64,
+        /// Tolerance (m).
+        tolerance: f64,
+    },
+    /// The hand already holds the handle.
+    #[error("grasp failed: the hand already holds the handle")]
+    AlreadyGrasped,
+}
+
+/// Why a release failed.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum ReleaseError {
+    /// Nothing to release.
+    #[error("release failed: the hand holds nothing")]
+    NotGrasped,
+}
+
+/// Why an error recovery failed.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum RecoverError {
+    /// Recovery only makes sense in reflex.
+    #[error("error recovery refused: the arm is not in reflex (mode {0:?})")]
+    NotInReflex(RobotMode),
+}
+
+/// The simulated world.
+#[derive(Debug, Clone)]
+pub struct World {
+    model: Model,
+    data: Data,
+    arm: Arm,
+    base: Base,
+    door: Door,
+    grasp: GraspParams,
+    last_cmd: ArmCommand,
+    contact_force: [f64; 3],
+    ee_twist: [f64; 6],
+    time: f64,
+}
+
+fn finite(x: f64, field: &'static str) -> Result<(), WorldError> {
+    if x.is_finite() {
+        Ok(())
+    } else {
+        Err(WorldError::NonFinite(field))
+    }
+}
+
+impl World {
+    /// Builds the world of `params` around the arm `model`.
+    pub fn new(model: Model, params: &WorldParams) -> Result<World, WorldError> {
+        params
+            .validate()
+            .map_err(|(field, reason)| WorldError::InvalidScenario { field, reason })?;
+        let q = Vec7::from_column_slice(&params.arm_q);
+        let dq = Vec7::from_column_slice(&params.arm_dq);
+        for i in 0..arm::N {
+            finite(q[i], "arm.q")?;
+            finite(dq[i], "arm.dq")?;
+            if q[i] < model.q_min[i] || q[i] > model.q_max[i] {
+                return Err(WorldError::InitialJointOutOfLimits {
+                    joint: i,
+                    q: q[i],
+                    min: model.q_min[i],
+                    max: model.q_max[i],
+                });
+            }
+        }
+        let pose = params.base_pose;
+        finite(pose.x, "base.x")?;
+        finite(pose.y, "base.y")?;
+        finite(pose.yaw, "base.yaw")?;
+        let data = Data::new(&model);
+        let mut w = World {
+            arm: Arm::new(params.arm, q, dq),
+            base: Base::new(params.wheels, params.mecanum, pose, params.seed),
+            door: Door::new(params.door),
+            grasp: params.grasp,
+            model,
+            data,
+            last_cmd: ArmCommand::default(),
+            contact_force: [0.0; 3],
+            ee_twist: [0.0; 6],
+            time: 0.0,
+        };
+        w.refresh_model();
+        Ok(w)
+    }
+
+    fn q10(&self) -> (SVector<f64, 10>, SVector<f64, 10>) {
+        let p = self.base.pose();
+        let v = self.base.velocity_world();
+        let mut q = SVector::<f64, 10>::zeros();
+        let mut dq = SVector::<f64, 10>::zeros();
+        q[0] = p.x;
+        q[1] = p.y;
+        q[2] = p.yaw;
+        dq[0] = v[0];
+        dq[1] = v[1];
+        dq[2] = v[2];
+        for i in 0..arm::N {
+            q[3 + i] = self.arm.q[i];
+            dq[3 + i] = self.arm.dq[i];
+        }
+        (q, dq)
+    }
+
+    fn refresh_model(&mut self) {
+        let (q, dq) = self.q10();
+        update(&self.model, &mut self.data, &q, &dq);
+        let t = self.data.jacobian * dq;
+        for k in 0..6 {
+            self.ee_twist[k] = t[k];
+        }
+    }
+
+    /// TCP position in the world, at the current state.
+    fn tcp(&self) -> [f64; 3] {
+        let p = self.data.ee_pose.translation.vector;
+        [p[0], p[1], p[2]]
+    }
+
+    /// One tick with the command `cmd` arriving in time.
+    pub fn step(
+        &mut self,
+        cmd: &ArmCommand,
+        wheel_cmd: &[f64; 4],
+        dt: f64,
+    ) -> Result<(), StepError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(StepError::InvalidTimeStep(dt));
+        }
+        self.arm.success.record(true);
+        self.last_cmd = *cmd;
+        self.advance(cmd, true, wheel_cmd, dt);
+        Ok(())
+    }
+
+    /// One tick whose arm command did not arrive in time: the previous command is
+    /// applied again (as FCI does) and the success rate drops. While the arm is
+    /// idle (no command yet, or just recovered) it stays idle and held.
+    pub fn step_missed(&mut self, wheel_cmd: &[f64; 4], dt: f64) -> Result<(), StepError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(StepError::InvalidTimeStep(dt));
+        }
+        self.arm.success.record(false);
+        let cmd = self.last_cmd;
+        self.advance(&cmd, false, wheel_cmd, dt);
+        Ok(())
+    }
+
+    /// One tick without a fresh command because the sim itself ran it before the bridge could
+    /// answer the last status (a catch-up tick after the sim stalled): as [`World::step_missed`],
+    /// but the success rate is not charged (the tick is left out of its window).
+    pub fn step_missed_by_sim(&mut self, wheel_cmd: &[f64; 4], dt: f64) -> Result<(), StepError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(StepError::InvalidTimeStep(dt));
+        }
+        let cmd = self.last_cmd;
+        self.advance(&cmd, false, wheel_cmd, dt);
+        Ok(())
+    }
+
+    fn advance(&mut self, cmd: &ArmCommand, fresh: bool, wheel_cmd: &[f64; 4], dt: f64) {
+        let tau = if !fresh && self.arm.mode == RobotMode::Idle {
+            self.arm.tick = TickViolations::default();
+            None
+        } else {
+            self.arm
+                .admit_command(cmd, &self.model.tau_max, self.model.dtau_max, dt)
+        };
+        let n = self.arm.params.substeps.max(1);
+        let h = dt / n as f64;
+        let (k, d) = (self.grasp.stiffness, self.grasp.damping);
+        for _ in 0..n {
+            // The base moves by its wheels alone; its motion over this sub-step
+            // shakes the arm (see `inertial`).
+            self.base.step(wheel_cmd, h);
+            // Coupling force at the current state (the model data is current).
+            let p = self.tcp();
+            let v = [self.ee_twist[0], self.ee_twist[1], self.ee_twist[2]];
+            let attach = self.door.attachment();
+            let f = match attach {
+                Some((pa, va)) => {
+                    let mut f = [0.0; 3];
+                    for a in 0..3 {
+                        f[a] = -k * (p[a] - pa[a]) - d * (v[a] - va[a]);
+                    }
+                    f
+                }
+                None => [0.0; 3],
+            };
+            self.contact_force = f;
+            // Linear rows of the world Jacobian, arm columns.
+            let jl: SMatrix<f64, 3, 7> = self.data.jacobian.fixed_view::<3, 7>(0, 3).into_owned();
+            let fv = SVector::<f64, 3>::new(f[0], f[1], f[2]);
+            let tau_ext = jl.transpose() * fv;
+            let g = self.data.gravity_arm;
+            match tau {
+                Some(tau) => {
+                    let mut tau_net = tau + tau_ext - self.data.coriolis_arm;
+                    if self.arm.params.base_inertial_effects {
+                        tau_net += inertial::base_inertial_torque(
+                            &self.model,
+                            &self.data,
+                            &self.base.motion(),
+                            &self.arm.dq,
+                        );
+                    }
+                    if !self.arm.params.gravity_compensation {
+                        tau_net -= g;
+                    }
+                    let implicit = if attach.is_some() {
+                        let jtj: Mat7 = jl.transpose() * jl;
+                        ImplicitTerms {
+                            damping: jtj * d,
+                            stiffness: jtj * k,
+                        }
+                    } else {
+                        ImplicitTerms::default()
+                    };
+                    let mass = self.data.mass_arm;
+                    if !self.arm.integrate(&mass, &tau_net, &implicit, h) {
+                        // M + dt(...) not positive definite: cannot happen for a valid
+                        // model; hold the arm rather than integrate garbage.
+                        self.arm.dq = Vec7::zeros();
+                    }
+                    self.arm.tau_j_d = tau;
+                    self.arm.tau_j = if self.arm.params.gravity_compensation {
+                        tau + g
+                    } else {
+                        tau
+                    };
+                }
+                None => {
+                    // Idle or reflex: the brakes hold the arm.
+                    self.arm.dq = Vec7::zeros();
+                    self.arm.tau_j_d = Vec7::zeros();
+                    // The brakes carry gravity and the contact: the sensors see them.
+                    self.arm.tau_j = if self.arm.params.gravity_compensation {
+                        g - tau_ext
+                    } else {
+                        -tau_ext
+                    };
+                }
+            }
+            self.arm.filter_tau_ext(&(-tau_ext), h);
+            if let Some((pa, _)) = attach {
+                let tau_door = self.door.torque_of(&pa, &[-f[0], -f[1], -f[2]]);
+                self.door.step(tau_door, h);
+            } else {
+                self.door.step(0.0, h);
+            }
+            if tau.is_some() {
+                self.arm
+                    .enforce_limits(&self.model.q_min, &self.model.q_max, &self.model.dq_max);
+            }
+            self.refresh_model();
+            self.time += h;
+        }
+    }
+
+    /// Closes the hand on the handle: succeeds when the TCP is within the grasp
+    /// tolerance of the handle; returns the TCP-handle distance. The grasp point
+    /// is where the TCP is (so the coupling starts unstretched) and moves with the door.
+    pub fn grasp(&mut self) -> Result<f64, GraspError> {
+        if self.door.is_attached() {
+            return Err(GraspError::AlreadyGrasped);
+        }
+        let p = self.tcp();
+        let h = self.door.handle_position();
+        let distance =
+            ((p[0] - h[0]).powi(2) + (p[1] - h[1]).powi(2) + (p[2] - h[2]).powi(2)).sqrt();
+        if distance <= self.grasp.tolerance {
+            self.door.attach(&p);
+            Ok(distance)
+        } else {
+            Err(GraspError::TooFar {
+                distance,
+                tolerance: self.grasp.tolerance,
+            })
+        }
+    }
+
+    /// Opens the hand.
+    pub fn release(&mut self) -> Result<(), ReleaseError> {
+        if !self.door.is_attached() {
+            return Err(ReleaseError::NotGrasped);
+        }
+        self.door.detach();
+        self.contact_force = [0.0; 3];
+        Ok(())
+    }
+
+    /// Automatic error recovery after a reflex: the arm becomes idle and accepts
+    /// torque again from the next command.
+    pub fn recover(&mut self) -> Result<(), RecoverError> {
+        if self.arm.mode != RobotMode::Reflex {
+            return Err(RecoverError::NotInReflex(self.arm.mode));
+        }
+        self.arm.mode = RobotMode::Idle;
+        self.arm.reflex = None;
+        Ok(())
+    }
+
+    /// The arm's status, as lcmt_panda_status carries it.
+    pub fn arm_status(&self) -> ArmStatus {
+        let a = &self.arm;
+        let mut s = ArmStatus {
+            q: [0.0; 7],
+            dq: [0.0; 7],
+            tau_j: [0.0; 7],
+            tau_j_d: [0.0; 7],
+            tau_ext_hat_filtered: [0.0; 7],
+            control_command_success_rate: a.success.rate(),
+            robot_mode: a.mode,
+            time: self.time,
+        };
+        for i in 0..arm::N {
+            s.q[i] = a.q[i];
+            s.dq[i] = a.dq[i];
+            s.tau_j[i] = a.tau_j[i];
+            s.tau_j_d[i] = a.tau_j_d[i];
+            s.tau_ext_hat_filtered[i] = a.tau_ext_filtered[i];
+        }
+        s
+    }
+
+    /// The arm (mode, reflex reason, violations).
+    pub fn arm(&self) -> &Arm {
+        &self.arm
+    }
+
+    /// Realised wheel speeds as the encoders see them (rad/s, FL FR RL RR).
+    pub fn wheel_velocities(&self) -> [f64; 4] {
+        self.base.wheel_velocities()
+    }
+
+    /// Wheel angles as the encoders integrate them (rad, unquantized).
+    pub fn wheel_positions(&self) -> [f64; 4] {
+        self.base.wheel_angles()
+    }
+
+    /// Encoder positions (counts).
+    pub fn encoder_counts(&self) -> [i64; 4] {
+        self.base.encoder_counts()
+    }
+
+    /// The base (wheel parameters, geometry, pose).
+    pub fn base(&self) -> &Base {
+        &self.base
+    }
+
+    /// The door.
+    pub fn door(&self) -> &Door {
+        &self.door
+    }
+
+    /// The arm model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The model data at the current state (M, C dq, g, Jacobians, TCP pose).
+    pub fn data(&self) -> &Data {
+        &self.data
+    }
+
+    /// Sim time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Ground truth at the current state.
+    pub fn ground_truth(&self) -> GroundTruth {
+        let f = self.contact_force;
+        GroundTruth {
+            time: self.time,
+            base_pose: self.base.pose(),
+            base_velocity: self.base.velocity_world(),
+            ee_pose: self.data.ee_pose,
+            ee_twist: self.ee_twist,
+            door_angle: self.door.angle(),
+            door_rate: self.door.rate(),
+            handle_position: self.door.handle_position(),
+            grasped: self.door.is_attached(),
+            contact_wrench: [f[0], f[1], f[2], 0.0, 0.0, 0.0],
+        }
+    }
+}
