@@ -1,0 +1,238 @@
+//! The wheel drives' sections: `[base]` (geometry, drive units, node-ids) and `[can]` (the
+//! bus and the CANopen master's options).
+
+use std::fmt;
+
+use serde::de::{self, Deserializer, Visitor};
+use serde::Deserialize;
+
+use moca_core::drives::{Drives, PerWheel, Wheel};
+
+use crate::{Errors, VelocityUnit};
+
+/// `[base.node_ids]`: the CANopen node-id of each wheel's drive, one key per wheel
+/// ([`Wheel::NAMES`]; another key is refused, a missing one keeps its default).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct WheelNodeIds(pub Drives);
+
+impl WheelNodeIds {
+    /// In [`Wheel::ALL`] order.
+    pub fn as_array(&self) -> PerWheel<u8> {
+        self.0.node_ids
+    }
+}
+
+impl<'de> Deserialize<'de> for WheelNodeIds {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = WheelNodeIds;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a table of node-ids per wheel")
+            }
+            fn visit_map<A: de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> Result<WheelNodeIds, A::Error> {
+                let mut out = Drives::default();
+                while let Some(key) = map.next_key::<String>()? {
+                    let wheel = Wheel::from_name(&key)
+                        .ok_or_else(|| de::Error::unknown_field(&key, &Wheel::NAMES))?;
+                    out.node_ids[wheel.index()] = map.next_value()?;
+                }
+                Ok(WheelNodeIds(out))
+            }
+        }
+        d.deserialize_map(V)
+    }
+}
+
+/// `[base]`: geometry and drive units of the mecanum base (protocols.md).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaseSection {
+    /// Wheel radius, m.
+    pub wheel_radius: f64,
+    /// Half the wheelbase (wheel centre x offset), m.
+    pub lx: f64,
+    /// Half the track (wheel centre y offset), m.
+    pub ly: f64,
+    /// Motor revolutions per wheel revolution.
+    pub gear_ratio: f64,
+    /// Encoder counts per motor revolution.
+    pub encoder_counts_per_rev: u32,
+    /// Unit of the drives' velocity objects.
+    pub velocity_unit: VelocityUnit,
+    /// +1 or -1 per wheel (front left, front right, rear left, rear right):
+    /// -1 where a drive is mounted mirrored.
+    pub wheel_direction: PerWheel<i8>,
+    /// CANopen node-ids of the drives.
+    pub node_ids: WheelNodeIds,
+}
+
+impl Default for BaseSection {
+    fn default() -> Self {
+        BaseSection {
+            wheel_radius: 0.12,
+            lx: 0.2225,
+            ly: 0.2045,
+            gear_ratio: 24.0,
+            encoder_counts_per_rev: 4096,
+            velocity_unit: VelocityUnit::CountsPerSecond,
+            wheel_direction: [1, -1, 1, -1],
+            node_ids: WheelNodeIds::default(),
+        }
+    }
+}
+
+/// `[can]`: the CAN bus to the drives.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CanSection {
+    /// SocketCAN interface name.
+    pub interface: String,
+    /// Bit rate of the bus, bit/s (for the bus-load check).
+    pub bitrate: u32,
+    /// The base cycle runs every `base_divider`-th 1 kHz tick (SYNC + RPDOs).
+    pub base_divider: u32,
+    /// Producer heartbeat time configured into the drives (0x1017), ms.
+    pub heartbeat_producer_ms: u16,
+    /// Timeout of one SDO transfer during configuration, ms.
+    pub sdo_timeout_ms: u32,
+    /// Highest worst-case bus load allowed at the base cycle rate (0..1].
+    pub max_bus_load: f64,
+    /// Retries of a timed-out SDO request before the drive is failed.
+    pub sdo_retries: u8,
+    /// Time from start to each drive's boot-up message, ms.
+    pub boot_timeout_ms: u32,
+    /// The drives' mode of operation (0x6060).
+    pub mode_of_operation: DriveMode,
+    /// Write the PDO mapping at start-up (off for drives that store theirs).
+    pub configure_pdo_mapping: bool,
+}
+
+/// CiA 402 velocity modes of operation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DriveMode {
+    /// 9: cyclic synchronous velocity (targets every SYNC).
+    CyclicSynchronousVelocity,
+    /// 3: profile velocity (the drive ramps itself).
+    ProfileVelocity,
+}
+
+impl Default for CanSection {
+    fn default() -> Self {
+        CanSection {
+            interface: "can0".into(),
+            bitrate: 1_000_000,
+            base_divider: 10,
+            heartbeat_producer_ms: 20,
+            sdo_timeout_ms: 100,
+            max_bus_load: 0.5,
+            sdo_retries: 2,
+            boot_timeout_ms: 2000,
+            mode_of_operation: DriveMode::CyclicSynchronousVelocity,
+            configure_pdo_mapping: true,
+        }
+    }
+}
+
+impl CanSection {
+    /// The base cycle rate, Hz, given the 1 kHz tick.
+    pub fn base_rate_hz(&self) -> f64 {
+        1000.0 / self.base_divider.max(1) as f64
+    }
+}
+
+impl BaseSection {
+    /// The checks of `[base]`: geometry, units, wheel directions and node-ids.
+    pub(crate) fn validate(&self, e: &mut Errors) {
+        e.in_range("base.wheel_radius", self.wheel_radius, 0.01, 1.0);
+        e.in_range("base.lx", self.lx, 0.01, 2.0);
+        e.in_range("base.ly", self.ly, 0.01, 2.0);
+        e.in_range("base.gear_ratio", self.gear_ratio, 0.01, 10_000.0);
+        if self.encoder_counts_per_rev == 0 {
+            e.push("base.encoder_counts_per_rev", "must be > 0");
+        }
+        for (i, &d) in self.wheel_direction.iter().enumerate() {
+            if d != 1 && d != -1 {
+                e.push(
+                    format!("base.wheel_direction[{i}]"),
+                    format!("must be 1 or -1, got {d}"),
+                );
+            }
+        }
+        self.node_ids.validate(e);
+    }
+}
+
+impl WheelNodeIds {
+    /// The checks of `[base.node_ids]`: valid CANopen node-ids, each used once.
+    fn validate(&self, e: &mut Errors) {
+        let ids = self.as_array();
+        for (i, &id) in ids.iter().enumerate() {
+            if !(1..=127).contains(&id) {
+                e.push(
+                    format!("base.node_ids.{}", Wheel::NAMES[i]),
+                    format!("a CANopen node-id must be in 1..=127, got {id}"),
+                );
+            }
+            if let Some(j) = ids[..i].iter().position(|&o| o == id) {
+                e.push(
+                    format!("base.node_ids.{}", Wheel::NAMES[i]),
+                    format!("node-id {id} is already used by {}", Wheel::NAMES[j]),
+                );
+            }
+        }
+    }
+}
+
+impl CanSection {
+    /// The checks of `[can]` on its own (the heartbeat against `[watchdog]` is a
+    /// cross-section check of [`crate::Config`]).
+    pub(crate) fn validate(&self, e: &mut Errors) {
+        let i = &self.interface;
+        if i.is_empty() || i.len() > 15 || i.contains(['/', ' ']) {
+            e.push(
+                "can.interface",
+                format!(
+                    "'{i}' is not a network interface name (1 to 15 characters, no '/' or space)"
+                ),
+            );
+        }
+        if !(10_000..=1_000_000).contains(&self.bitrate) {
+            e.push(
+                "can.bitrate",
+                format!(
+                    "must be in 10000..=1000000 bit/s (classic CAN), got {}",
+                    self.bitrate
+                ),
+            );
+        }
+        if !(1..=1000).contains(&self.base_divider) {
+            e.push(
+                "can.base_divider",
+                format!("must be in 1..=1000 ticks, got {}", self.base_divider),
+            );
+        }
+        if self.heartbeat_producer_ms == 0 {
+            e.push(
+                "can.heartbeat_producer_ms",
+                "must be > 0 (0 turns the drives' heartbeat off)",
+            );
+        }
+        if self.sdo_timeout_ms == 0 {
+            e.push("can.sdo_timeout_ms", "must be > 0");
+        }
+        if self.boot_timeout_ms == 0 {
+            e.push("can.boot_timeout_ms", "must be > 0");
+        }
+        if !(self.max_bus_load > 0.0 && self.max_bus_load <= 1.0) {
+            e.push(
+                "can.max_bus_load",
+                format!("must be in (0, 1], got {}", self.max_bus_load),
+            );
+        }
+    }
+}
