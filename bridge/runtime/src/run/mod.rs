@@ -41,9 +41,9 @@ use crate::telemetry::TelemetryProducer;
 pub use io::{ArmLink, BaseBus, BusRx, Clock, Inbox, LinkCounters, LinkError, SystemClock};
 use moca_core::bus_stats::{drive_state_code, heartbeat_age_ms, BusLoadMeter};
 use moca_core::canopen_master::{CanopenMaster, MasterEvent, MasterOut, Request};
-use moca_core::drives::N_DRIVES;
+use moca_core::drives::{PerWheel, N_DRIVES};
 use moca_core::safety::FaultKind;
-use moca_core::tick::{Core, CoreEvent, DriveHealth, TickInput};
+use moca_core::tick::{Core, CoreEvent, DriveHealth, TickInput, TickOutput};
 use moca_core::units::DriveUnits;
 
 /// Text of a reason, without allocation.
@@ -264,7 +264,7 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     base: Option<(B, CanopenMaster<N_DRIVES>)>,
     clock: C,
     units: DriveUnits,
-    node_ids: [u8; N_DRIVES],
+    node_ids: PerWheel<u8>,
     opts: RunOptions,
     telemetry: Option<TelemetryProducer<WholebodyStatus>>,
     events: Option<TelemetryProducer<Event>>,
@@ -275,7 +275,7 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     seen_status: bool,
     stop_request: Option<&'static str>,
     pending_resume: Option<u64>,
-    tpdo_counts: [u32; N_DRIVES],
+    tpdo_counts: PerWheel<u32>,
     stats: LoopStats,
     input: TickInput,
     inbox: Inbox,
@@ -283,14 +283,14 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     commands_refused_reported: u64,
     unknown_reported: u64,
     /// When each drive's last heartbeat arrived (None: never), control clock µs.
-    heartbeat_at_us: [Option<u64>; N_DRIVES],
+    heartbeat_at_us: PerWheel<Option<u64>>,
     /// The bus load over the last second.
     bus_load: BusLoadMeter,
     /// `stats.can_bits` already handed to `bus_load`.
     bits_metered: u64,
-    tpdo2_counts: [u32; N_DRIVES],
+    tpdo2_counts: PerWheel<u32>,
     /// Each drive's last position actual value (0x6064, counts): the odometry's reference.
-    last_positions: [Option<i32>; N_DRIVES],
+    last_positions: PerWheel<Option<i32>>,
 }
 
 /// A growing counter's report is due on its first increase, then at most once per 1000 ticks
@@ -320,7 +320,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         base: Option<(B, CanopenMaster<N_DRIVES>)>,
         clock: C,
         units: DriveUnits,
-        node_ids: [u8; N_DRIVES],
+        node_ids: PerWheel<u8>,
         opts: RunOptions,
     ) -> Self {
         RunLoop {
@@ -494,7 +494,38 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         if let Stage::Done(e) = &self.stage {
             return Some(e.clone());
         }
-        // 1. Wait for the arm.
+        // 1. Wait for the arm and read it.
+        let (got, now) = self.wait_for_input();
+        let resume = self.read_arm(got);
+        self.read_stop_requests(now);
+        // 2. Read the base.
+        self.read_base(now);
+        self.handle_resume(resume, now);
+        self.keep_stop_latched();
+        if let Some(exit) = self.start_when_ready(now) {
+            return Some(exit);
+        }
+        // 3. The core.
+        let out = self.tick(now);
+        // 4. Write: the arm first, then the base, the telemetry and the events.
+        let wall = self.clock.wall_us();
+        self.write_arm(&out, got, now, wall);
+        self.write_base(&out, now);
+        self.publish_telemetry(&out, wall, now);
+        self.handle_events(&out, now);
+        self.report_counters();
+        self.finish_when_stopped(now)
+    }
+
+    /// Wait for the next arm status (at most [`RunOptions::wait`]); returns whether one came
+    /// and the time of this tick (monotonic µs, taken when the wait ended).
+    ///
+    /// The loop's clock is the monotonic wall clock: the watchdogs, the base cycle and the stop
+    /// timing run on it. The mission and the controller run on the arm's own clock (robot_utime,
+    /// as libfranka hands its callback the robot's time step): the core advances them only on a
+    /// fresh status, so against a slowed or stalled arm (a lockstep sim) the mission follows the
+    /// arm instead of outrunning it.
+    fn wait_for_input(&mut self) -> (bool, u64) {
         let got = match self.arm.wait(self.opts.wait, &mut self.inbox) {
             Ok(g) => g,
             Err(e) => {
@@ -506,14 +537,13 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 false
             }
         };
-        let rx_us = self.clock.now_us();
+        (got, self.clock.now_us())
+    }
+
+    /// Take what the wait collected into the tick's input (the status if one came, the live
+    /// commands, MOCA_STOP); returns whether MOCA_RESUME arrived.
+    fn read_arm(&mut self, got: bool) -> bool {
         let inbox = self.inbox.take();
-        // The loop's clock is the monotonic wall clock: the watchdogs, the base cycle and the
-        // stop timing run on it. The mission and the controller run on the arm's own clock
-        // (robot_utime, as libfranka hands its callback the robot's time step): the core
-        // advances them only on a fresh status, so against a slowed or stalled arm (a lockstep
-        // sim) the mission follows the arm instead of outrunning it.
-        let now = rx_us;
         self.input.arm = None;
         if got {
             self.input.arm = inbox.status;
@@ -523,11 +553,14 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         self.input.commands = inbox.commands;
         self.input.stop = None;
         self.input.resume = false;
-        self.input.can_error_frame = None;
-        self.input.bus_off = false;
         if inbox.stop {
             self.input.stop = Some("MOCA_STOP");
         }
+        inbox.resume
+    }
+
+    /// A signal or [`RunLoop::request_stop`] stops the robot and begins the controlled stop.
+    fn read_stop_requests(&mut self, now: u64) {
         let signal = self.signals.as_ref().and_then(|s| s.pending());
         if let Some(sig) = signal.or(self.stop_request.take()) {
             if !matches!(self.stage, Stage::Stopping { .. }) {
@@ -544,12 +577,12 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 self.enter_stopping(now, exit);
             }
         }
+    }
 
-        // 2. The base.
-        self.read_base(now);
-
-        // Resume: re-enable the drives first, then let the core resume.
-        if inbox.resume {
+    /// Resume: re-enable the drives first, then let the core resume (or give up after
+    /// [`RunOptions::resume_timeout_us`]).
+    fn handle_resume(&mut self, resume: bool, now: u64) {
+        if resume {
             match &mut self.base {
                 Some((_, m)) => {
                     m.fault_reset();
@@ -578,60 +611,73 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 );
             }
         }
+    }
+
+    /// Keep the stop latched while stopping (a mission end latches it here).
+    fn keep_stop_latched(&mut self) {
         if matches!(self.stage, Stage::Stopping { .. }) && self.input.stop.is_none() {
-            // Keep the stop latched while stopping (a mission end latches it here).
             self.input.stop = Some("moca run (stopping)");
         }
+    }
 
-        // Starting -> running.
-        if self.stage == Stage::Starting {
-            let ready = self.drives_ready();
-            if ready && self.seen_status {
-                match self.core.start(now) {
-                    Ok(()) => {
-                        self.stage = Stage::Running;
-                        self.event(
-                            Event::SEVERITY_INFO,
-                            0,
-                            format_args!(
-                                "moca run: running after {:.1} s",
-                                now.saturating_sub(self.started_at_us) as f64 * 1e-6
-                            ),
-                        );
-                    }
-                    Err(e) => {
-                        let exit = Exit::new(2, format_args!("cannot start: {e}"));
-                        self.finish(exit.clone());
-                        return Some(exit);
-                    }
-                }
-            } else if let Some((node, f)) = self.base.as_ref().and_then(|(_, m)| m.first_fault()) {
-                let exit = Exit::new(
-                    2,
-                    format_args!("drive {}: {} ({f:?})", node.get(), f.describe()),
-                );
-                self.finish(exit.clone());
-                return Some(exit);
-            } else if now.saturating_sub(self.started_at_us) > self.opts.start_timeout_us {
-                let exit = if self.seen_status {
-                    Exit::new(
-                        2,
-                        format_args!("the drives did not reach operation enabled"),
-                    )
-                } else {
-                    Exit::new(2, format_args!("no valid arm status arrived"))
-                };
-                self.finish(exit.clone());
-                return Some(exit);
-            }
+    /// Starting -> running once the drives are enabled and a status came; `Some` when the
+    /// start failed (a drive fault, a timeout, the core refused).
+    fn start_when_ready(&mut self, now: u64) -> Option<Exit> {
+        if self.stage != Stage::Starting {
+            return None;
         }
+        let ready = self.drives_ready();
+        if ready && self.seen_status {
+            match self.core.start(now) {
+                Ok(()) => {
+                    self.stage = Stage::Running;
+                    self.event(
+                        Event::SEVERITY_INFO,
+                        0,
+                        format_args!(
+                            "moca run: running after {:.1} s",
+                            now.saturating_sub(self.started_at_us) as f64 * 1e-6
+                        ),
+                    );
+                }
+                Err(e) => {
+                    let exit = Exit::new(2, format_args!("cannot start: {e}"));
+                    self.finish(exit.clone());
+                    return Some(exit);
+                }
+            }
+        } else if let Some((node, f)) = self.base.as_ref().and_then(|(_, m)| m.first_fault()) {
+            let exit = Exit::new(
+                2,
+                format_args!("drive {}: {} ({f:?})", node.get(), f.describe()),
+            );
+            self.finish(exit.clone());
+            return Some(exit);
+        } else if now.saturating_sub(self.started_at_us) > self.opts.start_timeout_us {
+            let exit = if self.seen_status {
+                Exit::new(
+                    2,
+                    format_args!("the drives did not reach operation enabled"),
+                )
+            } else {
+                Exit::new(2, format_args!("no valid arm status arrived"))
+            };
+            self.finish(exit.clone());
+            return Some(exit);
+        }
+        None
+    }
 
-        // 3. The core.
+    /// Run the core on this tick's input.
+    fn tick(&mut self, now: u64) -> TickOutput {
         let out = self.core.tick(&self.input, now);
         self.stats.ticks += 1;
+        out
+    }
 
-        // 4. Write: the arm first.
-        let wall = self.clock.wall_us();
+    /// The torque command in answer to this tick's status (zeros while starting), its latency
+    /// since `rx_us`, then the gripper edge.
+    fn write_arm(&mut self, out: &TickOutput, got: bool, rx_us: u64, wall: i64) {
         let mut sent = false;
         match &mut self.stage {
             // Only in answer to a status (as libfranka's callback): a tick without one runs
@@ -661,48 +707,54 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         if let Some(g) = out.gripper {
             let _ = self.arm.send_gripper(wall, g);
         }
+    }
 
-        // The base.
-        let stopping = matches!(self.stage, Stage::Stopping { .. });
-        if let Some((bus, m)) = &mut self.base {
-            if out.quick_stop && self.pending_resume.is_none() && m.request() == Request::Enabled {
-                m.quick_stop();
+    /// The base: the quick stop, the disable once it stands still while stopping, and on a base
+    /// tick the wheel targets with the master's SYNC and RPDO1s.
+    fn write_base(&mut self, out: &TickOutput, now: u64) {
+        let Some((bus, m)) = &mut self.base else {
+            return;
+        };
+        if out.quick_stop && self.pending_resume.is_none() && m.request() == Request::Enabled {
+            m.quick_stop();
+        }
+        if let Stage::Stopping {
+            since_us,
+            disabled_at_us,
+            disable_cycles,
+            ..
+        } = &mut self.stage
+        {
+            if disabled_at_us.is_some() && out.base_due {
+                *disable_cycles += 1;
             }
-            if let Stage::Stopping {
-                since_us,
-                disabled_at_us,
-                disable_cycles,
-                ..
-            } = &mut self.stage
+            let mut counts: PerWheel<i32> = [0; N_DRIVES];
+            for (c, d) in counts.iter_mut().zip(m.drives()) {
+                *c = d.velocity_actual;
+            }
+            // Standing still: every wheel below 0.05 rad/s (the drives' 0x606C is noisy).
+            let still = self
+                .units
+                .from_drive(&counts)
+                .iter()
+                .all(|w| w.abs() < 0.05);
+            if disabled_at_us.is_none()
+                && (still || now.saturating_sub(*since_us) > self.opts.stop_timeout_us)
             {
-                if disabled_at_us.is_some() && out.base_due {
-                    *disable_cycles += 1;
-                }
-                let mut counts = [0i32; N_DRIVES];
-                for (c, d) in counts.iter_mut().zip(m.drives()) {
-                    *c = d.velocity_actual;
-                }
-                // Standing still: every wheel below 0.05 rad/s (the drives' 0x606C is noisy).
-                let still = self
-                    .units
-                    .from_drive(&counts)
-                    .iter()
-                    .all(|w| w.abs() < 0.05);
-                if disabled_at_us.is_none()
-                    && (still || now.saturating_sub(*since_us) > self.opts.stop_timeout_us)
-                {
-                    m.disable();
-                    *disabled_at_us = Some(now);
-                }
-            }
-            if out.base_due {
-                m.set_target_velocities(self.units.to_drive(&out.wheel_targets));
-                let frames = m.cycle(to_duration(now));
-                send_all(bus, frames, &mut self.stats);
+                m.disable();
+                *disabled_at_us = Some(now);
             }
         }
+        if out.base_due {
+            m.set_target_velocities(self.units.to_drive(&out.wheel_targets));
+            let frames = m.cycle(to_duration(now));
+            send_all(bus, frames, &mut self.stats);
+        }
+    }
 
-        // Telemetry and events.
+    /// The telemetry sample into its queue (with the bus members) and the status-line figures
+    /// into [`LoopShared`].
+    fn publish_telemetry(&mut self, out: &TickOutput, wall: i64, now: u64) {
         let mut tel = out.telemetry.clone();
         // MOCA_STATUS.utime is the bridge's wall clock (µs since the epoch) on every tick, as
         // wholebody_status.lcm says: one clock, monotonic for lcm-logger, lcm-spy, moca plot.
@@ -712,72 +764,93 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         if let Some(q) = &mut self.telemetry {
             q.push(tel);
         }
+    }
+
+    /// The core's events into the event queue; with `--exit-after-mission` a fault or the
+    /// mission's end begins the controlled stop.
+    fn handle_events(&mut self, out: &TickOutput, now: u64) {
+        let stopping = matches!(self.stage, Stage::Stopping { .. });
         let mut fault_exit = None;
         for ev in &out.events {
-            match ev {
-                CoreEvent::Fault(f) if matches!(f.kind, FaultKind::StopRequested { .. }) => {
-                    // A requested stop is not a fault of the robot.
-                    self.event(
-                        Event::SEVERITY_INFO,
-                        f.kind.code(),
-                        format_args!("stopped: {f}; MOCA_RESUME continues"),
-                    );
-                    if self.opts.exit_after_mission && !stopping {
-                        fault_exit = Some(Exit::new(1, format_args!("{f}")));
-                    }
-                }
-                CoreEvent::Fault(f) => {
-                    self.shared.faults.fetch_add(1, Ordering::Relaxed);
-                    let code = f.kind.code();
-                    self.event(
-                        Event::SEVERITY_FAULT,
-                        code,
-                        format_args!("fault: {f}; the robot is stopped until MOCA_RESUME"),
-                    );
-                    if self.opts.exit_after_mission && !stopping {
-                        fault_exit = Some(Exit::new(1, format_args!("fault: {f}")));
-                    }
-                }
-                CoreEvent::Resumed => self.event(Event::SEVERITY_INFO, 0, format_args!("resumed")),
-                CoreEvent::ResumeRefused(e) => self.event(
-                    Event::SEVERITY_WARNING,
-                    0,
-                    format_args!("resume refused: {e}"),
-                ),
-                CoreEvent::Controller(s) => self.event(
-                    Event::SEVERITY_WARNING,
-                    WholebodyStatus::FAULT_CONTROLLER,
-                    format_args!("controller: {s:?} (the command ramps to zero)"),
-                ),
-                CoreEvent::PhaseStarted { index, mode } => self.event(
-                    Event::SEVERITY_INFO,
-                    0,
-                    format_args!("phase {index} started ({})", mode.name()),
-                ),
-                CoreEvent::MissionDone => {
-                    self.event(Event::SEVERITY_INFO, 0, format_args!("mission complete"));
-                    if self.opts.exit_after_mission && !stopping {
-                        fault_exit = Some(Exit::new(0, format_args!("mission complete")));
-                    }
-                }
-                CoreEvent::MissionFailed(f) => {
-                    self.event(
-                        Event::SEVERITY_FAULT,
-                        0,
-                        format_args!("mission failed: {f}"),
-                    );
-                    if self.opts.exit_after_mission && !stopping {
-                        fault_exit = Some(Exit::new(1, format_args!("mission failed: {f}")));
-                    }
-                }
+            if let Some(e) = self.core_event(ev, stopping) {
+                fault_exit = Some(e);
             }
         }
         if let Some(e) = fault_exit {
             self.enter_stopping(now, e);
         }
-        self.master_events();
+    }
 
-        // Stopping -> done.
+    /// One core event into the event queue; `Some`: the exit it asks for with
+    /// `--exit-after-mission` (none while already `stopping`).
+    fn core_event(&mut self, ev: &CoreEvent, stopping: bool) -> Option<Exit> {
+        let exits = self.opts.exit_after_mission && !stopping;
+        match ev {
+            CoreEvent::Fault(f) if matches!(f.kind, FaultKind::StopRequested { .. }) => {
+                // A requested stop is not a fault of the robot.
+                self.event(
+                    Event::SEVERITY_INFO,
+                    f.kind.code(),
+                    format_args!("stopped: {f}; MOCA_RESUME continues"),
+                );
+                exits.then(|| Exit::new(1, format_args!("{f}")))
+            }
+            CoreEvent::Fault(f) => {
+                self.shared.faults.fetch_add(1, Ordering::Relaxed);
+                let code = f.kind.code();
+                self.event(
+                    Event::SEVERITY_FAULT,
+                    code,
+                    format_args!("fault: {f}; the robot is stopped until MOCA_RESUME"),
+                );
+                exits.then(|| Exit::new(1, format_args!("fault: {f}")))
+            }
+            CoreEvent::Resumed => {
+                self.event(Event::SEVERITY_INFO, 0, format_args!("resumed"));
+                None
+            }
+            CoreEvent::ResumeRefused(e) => {
+                self.event(
+                    Event::SEVERITY_WARNING,
+                    0,
+                    format_args!("resume refused: {e}"),
+                );
+                None
+            }
+            CoreEvent::Controller(s) => {
+                self.event(
+                    Event::SEVERITY_WARNING,
+                    WholebodyStatus::FAULT_CONTROLLER,
+                    format_args!("controller: {s:?} (the command ramps to zero)"),
+                );
+                None
+            }
+            CoreEvent::PhaseStarted { index, mode } => {
+                self.event(
+                    Event::SEVERITY_INFO,
+                    0,
+                    format_args!("phase {index} started ({})", mode.name()),
+                );
+                None
+            }
+            CoreEvent::MissionDone => {
+                self.event(Event::SEVERITY_INFO, 0, format_args!("mission complete"));
+                exits.then(|| Exit::new(0, format_args!("mission complete")))
+            }
+            CoreEvent::MissionFailed(f) => {
+                self.event(
+                    Event::SEVERITY_FAULT,
+                    0,
+                    format_args!("mission failed: {f}"),
+                );
+                exits.then(|| Exit::new(1, format_args!("mission failed: {f}")))
+            }
+        }
+    }
+
+    /// Stopping -> done once the base is disabled (three base cycles of disable voltage sent)
+    /// and the arm has had its zeros (or the stop timed out); `Some` then.
+    fn finish_when_stopped(&mut self, now: u64) -> Option<Exit> {
         if let Stage::Stopping {
             since_us,
             zero_sent,
@@ -786,7 +859,6 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             ..
         } = &self.stage
         {
-            // Three base cycles of disable voltage sent, then go.
             let base_done = self.base.is_none() || *disable_cycles >= 3;
             let arm_done = *zero_sent >= self.opts.zero_ticks
                 || now.saturating_sub(*since_us) > self.opts.stop_timeout_us;
@@ -821,15 +893,30 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         self.stage = Stage::Done(exit);
     }
 
+    /// Read the base into the tick's input: the frames that arrived, the drives' health and
+    /// wheel velocities, the odometry, the master's events (healthy drives without a base).
     fn read_base(&mut self, now: u64) {
         let mut health = self.node_ids.map(DriveHealth::healthy);
+        self.input.can_error_frame = None;
+        self.input.bus_off = false;
         self.input.base.wheel_velocities = None;
         self.input.base.wheel_angle_deltas = None;
-        let Some((bus, m)) = &mut self.base else {
-            self.input.drives = health;
-            return;
-        };
+        if self.base.is_some() {
+            let beat = self.receive_frames(now);
+            self.read_drives(&beat, &mut health);
+            self.read_odometry();
+            self.drain_master_events(&mut health);
+        }
+        self.input.drives = health;
+    }
+
+    /// Every CAN frame that arrived into the master (error frames and bus-off into the input),
+    /// then the master's timeouts; returns which drives sent a heartbeat.
+    fn receive_frames(&mut self, now: u64) -> PerWheel<bool> {
         let mut beat = [false; N_DRIVES];
+        let Some((bus, m)) = &mut self.base else {
+            return beat;
+        };
         // Bounded: a flooded bus cannot hold the tick (the rest waits for the next one).
         for _ in 0..256 {
             match bus.recv() {
@@ -865,8 +952,16 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         }
         let out = m.tick(to_duration(now));
         send_all(bus, out, &mut self.stats);
+        beat
+    }
+
+    /// Each drive's health, and the wheel velocities when a drive's TPDO1 is new.
+    fn read_drives(&mut self, beat: &PerWheel<bool>, health: &mut PerWheel<DriveHealth>) {
+        let Some((_, m)) = &self.base else {
+            return;
+        };
         let mut fresh = false;
-        let mut counts = [0i32; N_DRIVES];
+        let mut counts: PerWheel<i32> = [0; N_DRIVES];
         for (i, d) in m.drives().iter().enumerate() {
             health[i] = DriveHealth {
                 node_id: d.node.get(),
@@ -884,10 +979,16 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         if fresh {
             self.input.base.wheel_velocities = Some(self.units.from_drive(&counts));
         }
-        // Odometry from the encoders (TPDO2, 0x6064): the wheel angle turned since the last
-        // reading, whatever the clocks did meanwhile (velocity x dt overcounts whenever the
-        // loop's and the drives' time steps differ: a stall, a lockstep sim).
-        let mut turned = [0i32; N_DRIVES];
+    }
+
+    /// Odometry from the encoders (TPDO2, 0x6064): the wheel angle turned since the last
+    /// reading, whatever the clocks did meanwhile (velocity x dt overcounts whenever the loop's
+    /// and the drives' time steps differ: a stall, a lockstep sim).
+    fn read_odometry(&mut self) {
+        let Some((_, m)) = &self.base else {
+            return;
+        };
+        let mut turned: PerWheel<i32> = [0; N_DRIVES];
         let mut moved = false;
         for (i, d) in m.drives().iter().enumerate() {
             if d.tpdo2_count != self.tpdo2_counts[i] {
@@ -900,76 +1001,30 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             }
         }
         self.input.base.wheel_angle_deltas = moved.then(|| self.units.wheel_angles(&turned));
-        // EMCYs of this tick (the master latches them; the events carry the code).
-        while let Some(ev) = m.pop_event() {
-            match ev {
-                MasterEvent::Emcy { node, emcy } => {
-                    if emcy.error_code != 0 {
-                        if let Some(i) = self.node_ids.iter().position(|&n| n == node.get()) {
-                            health[i].emcy = Some((emcy.error_code, emcy.error_register.0));
-                        }
-                    }
-                    let mut e = Event {
-                        utime: self.clock.wall_us(),
-                        severity: Event::SEVERITY_WARNING,
-                        code: WholebodyStatus::FAULT_DRIVE_EMCY,
-                        reason: heapless::String::new(),
-                    };
-                    let _ = write!(
-                        Cut(&mut e.reason),
-                        "drive {}: EMCY 0x{:04X} register 0x{:02X}",
-                        node.get(),
-                        emcy.error_code,
-                        emcy.error_register.0
-                    );
-                    push_event(&mut self.events, e, &mut self.stats);
-                }
-                other => {
-                    let mut e = Event {
-                        utime: self.clock.wall_us(),
-                        severity: Event::SEVERITY_INFO,
-                        code: 0,
-                        reason: heapless::String::new(),
-                    };
-                    match other {
-                        MasterEvent::BootUp(n) => {
-                            let _ = write!(Cut(&mut e.reason), "drive {}: boot-up", n.get());
-                        }
-                        MasterEvent::Configured(n) => {
-                            let _ = write!(Cut(&mut e.reason), "drive {}: configured", n.get());
-                        }
-                        MasterEvent::Started => {
-                            let _ = write!(Cut(&mut e.reason), "drives: NMT start");
-                        }
-                        MasterEvent::StateChanged { node, from, to } => {
-                            let _ = write!(
-                                Cut(&mut e.reason),
-                                "drive {}: {from:?} -> {to:?}",
-                                node.get()
-                            );
-                        }
-                        MasterEvent::Fault { node, fault } => {
-                            e.severity = Event::SEVERITY_WARNING;
-                            let _ = write!(
-                                Cut(&mut e.reason),
-                                "drive {}: {} ({fault:?})",
-                                node.get(),
-                                fault.describe()
-                            );
-                        }
-                        MasterEvent::FaultCleared(n) => {
-                            let _ = write!(Cut(&mut e.reason), "drive {}: fault cleared", n.get());
-                        }
-                        MasterEvent::Emcy { .. } => {}
-                    }
-                    push_event(&mut self.events, e, &mut self.stats);
-                }
-            }
-        }
-        self.input.drives = health;
     }
 
-    fn master_events(&mut self) {
+    /// The master's events of this tick into the event queue; an EMCY also goes into its
+    /// drive's health (the master latches it; the event carries the code).
+    fn drain_master_events(&mut self, health: &mut PerWheel<DriveHealth>) {
+        let Some((_, m)) = &mut self.base else {
+            return;
+        };
+        while let Some(ev) = m.pop_event() {
+            if let MasterEvent::Emcy { node, emcy } = &ev {
+                if emcy.error_code != 0 {
+                    if let Some(i) = self.node_ids.iter().position(|&n| n == node.get()) {
+                        health[i].emcy = Some((emcy.error_code, emcy.error_register.0));
+                    }
+                }
+            }
+            let e = master_event(&ev, self.clock.wall_us());
+            push_event(&mut self.events, e, &mut self.stats);
+        }
+    }
+
+    /// Report the refused statuses, the refused live commands and the CAN frames of unknown
+    /// ids (each throttled).
+    fn report_counters(&mut self) {
         let c = self.arm.counters();
         let ticks = self.stats.ticks;
         // Each counter below is reported at once on its first increase, then at most once per
@@ -1098,6 +1153,59 @@ fn push_event(q: &mut Option<TelemetryProducer<Event>>, e: Event, stats: &mut Lo
             stats.events_dropped += 1;
         }
     }
+}
+
+/// The MOCA_EVENT of a master event (an EMCY or a drive fault is a warning, the rest
+/// information), stamped `utime`.
+fn master_event(ev: &MasterEvent, utime: i64) -> Event {
+    let mut e = Event {
+        utime,
+        severity: Event::SEVERITY_INFO,
+        code: 0,
+        reason: heapless::String::new(),
+    };
+    match ev {
+        MasterEvent::Emcy { node, emcy } => {
+            e.severity = Event::SEVERITY_WARNING;
+            e.code = WholebodyStatus::FAULT_DRIVE_EMCY;
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: EMCY 0x{:04X} register 0x{:02X}",
+                node.get(),
+                emcy.error_code,
+                emcy.error_register.0
+            );
+        }
+        MasterEvent::BootUp(n) => {
+            let _ = write!(Cut(&mut e.reason), "drive {}: boot-up", n.get());
+        }
+        MasterEvent::Configured(n) => {
+            let _ = write!(Cut(&mut e.reason), "drive {}: configured", n.get());
+        }
+        MasterEvent::Started => {
+            let _ = write!(Cut(&mut e.reason), "drives: NMT start");
+        }
+        MasterEvent::StateChanged { node, from, to } => {
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: {from:?} -> {to:?}",
+                node.get()
+            );
+        }
+        MasterEvent::Fault { node, fault } => {
+            e.severity = Event::SEVERITY_WARNING;
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: {} ({fault:?})",
+                node.get(),
+                fault.describe()
+            );
+        }
+        MasterEvent::FaultCleared(n) => {
+            let _ = write!(Cut(&mut e.reason), "drive {}: fault cleared", n.get());
+        }
+    }
+    e
 }
 
 fn send_all<B: BaseBus>(bus: &mut B, frames: MasterOut, stats: &mut LoopStats) {
