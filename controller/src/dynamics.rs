@@ -15,7 +15,8 @@
 
 use nalgebra::{Matrix3, SVector, Vector3};
 
-use crate::kinematics::{arm_chain, Data};
+use crate::chain::{arm_chain, base_pose};
+use crate::data::Data;
 use crate::model::{Model, NA, NQ};
 
 /// Spatial inertia (m, h = m c, I_O) times motion (w, v): momentum (n, f) with
@@ -105,7 +106,7 @@ pub fn potential_energy(model: &Model, q: &SVector<f64, NQ>) -> f64 {
     let mut pos = [Vector3::zeros(); NA];
     let qr = [q[3], q[4], q[5], q[6], q[7], q[8], q[9]];
     arm_chain(model, &qr, &mut rot, &mut pos);
-    let world = crate::kinematics::base_pose(q[0], q[1], q[2]) * model.mount;
+    let world = base_pose(q[0], q[1], q[2]) * model.mount;
     let mut v = 0.0;
     for i in 0..NA {
         let b = &model.inertias[i];

@@ -12,136 +12,23 @@
 //! going through a general rigid-body library (none in Rust is no_std and
 //! allocation-free for this).
 
-#[allow(unused_imports)] // sin_cos in no_std builds (libm through simba)
-use nalgebra::ComplexField;
 use nalgebra::{
     Isometry3, Matrix3, Rotation3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3,
 };
 
+use crate::chain::arm_chain;
+use crate::dynamics::{crba, rnea_coriolis, rnea_gravity};
 use crate::model::{Model, NA, NQ};
 
-/// Preallocated per-tick workspace, updated in place (no allocation).
-#[derive(Clone, Debug)]
-pub struct Data {
-    /// Configuration of the last update (x, y, yaw, q1..q7).
-    pub q: SVector<f64, NQ>,
-    /// Velocity of the last update.
-    pub dq: SVector<f64, NQ>,
-    /// Root link in the world.
-    pub base_pose: Isometry3<f64>,
-    /// Arm base frame (link0) in the world: `base_pose * model.mount`.
-    pub arm_base_pose: Isometry3<f64>,
-    /// TCP in the world.
-    pub ee_pose: Isometry3<f64>,
-    /// TCP in the arm's base frame (link0).
-    pub ee_pose_arm: Isometry3<f64>,
-    /// Whole-body Jacobian J_wb at the TCP, world frame, rows (v, w), columns (x, y, yaw, q1..q7).
-    pub jacobian: SMatrix<f64, 6, NQ>,
-    /// The arm's Jacobian at the TCP, expressed in link0 (used for manipulability).
-    pub jacobian_arm: SMatrix<f64, 6, NA>,
-    /// TCP twist in the world, `jacobian * dq`.
-    pub ee_twist: SVector<f64, 6>,
-    /// Arm joint-space inertia M_r (CRBA, fixed arm base).
-    pub mass_arm: SMatrix<f64, NA, NA>,
-    /// C_r(q_r, dq_r) dq_r (RNEA without gravity, zero acceleration).
-    pub coriolis_arm: SVector<f64, NA>,
-    /// Gravity torques g_r (world gravity, flat base).
-    pub gravity_arm: SVector<f64, NA>,
-    /// Rotation of link i (i = 1..7 at index i-1) in link0.
-    pub link_rot: [Matrix3<f64>; NA],
-    /// Origin of link i in link0.
-    pub link_pos: [Vector3<f64>; NA],
-    /// TCP rotation in link0.
-    pub tcp_rot_arm: Matrix3<f64>,
-    /// TCP position in link0.
-    pub tcp_pos_arm: Vector3<f64>,
-    // Joint motion subspaces in link0 at its origin: angular (axis) and linear part (p x axis).
-    pub(crate) s_w: [Vector3<f64>; NA],
-    pub(crate) s_v: [Vector3<f64>; NA],
-    // Body inertias in link0 about its origin: mass, first moment m*c, rotational inertia.
-    pub(crate) body_m: [f64; NA],
-    pub(crate) body_h: [Vector3<f64>; NA],
-    pub(crate) body_i: [Matrix3<f64>; NA],
-}
-
-impl Data {
-    /// A workspace for `model` (all zeros until the first [`update`]).
-    pub fn new(_model: &Model) -> Data {
-        let z3 = Vector3::zeros();
-        Data {
-            q: SVector::zeros(),
-            dq: SVector::zeros(),
-            base_pose: Isometry3::identity(),
-            arm_base_pose: Isometry3::identity(),
-            ee_pose: Isometry3::identity(),
-            ee_pose_arm: Isometry3::identity(),
-            jacobian: SMatrix::zeros(),
-            jacobian_arm: SMatrix::zeros(),
-            ee_twist: SVector::zeros(),
-            mass_arm: SMatrix::zeros(),
-            coriolis_arm: SVector::zeros(),
-            gravity_arm: SVector::zeros(),
-            link_rot: [Matrix3::identity(); NA],
-            link_pos: [z3; NA],
-            tcp_rot_arm: Matrix3::identity(),
-            tcp_pos_arm: z3,
-            s_w: [z3; NA],
-            s_v: [z3; NA],
-            body_m: [0.0; NA],
-            body_h: [z3; NA],
-            body_i: [Matrix3::zeros(); NA],
-        }
-    }
-}
-
-/// Rotation of joint i's frame in its parent's frame at angle `qi`: origin rotation times the joint rotation.
-#[inline(always)]
-fn joint_rot(model: &Model, i: usize, qi: f64) -> Matrix3<f64> {
-    let (s, c) = qi.sin_cos();
-    let a = &model.origin_rot[i];
-    if model.axis_z[i] {
-        // a * Rz(q), by columns.
-        let c0 = a.column(0) * c + a.column(1) * s;
-        let c1 = a.column(1) * c - a.column(0) * s;
-        Matrix3::from_columns(&[c0, c1, a.column(2).into_owned()])
-    } else {
-        let k = model.joint_axes[i].cross_matrix();
-        a * (Matrix3::identity() + k * s + k * k * (1.0 - c))
-    }
-}
-
-/// The arm chain in link0: rotations and origins of links 1..7 for arm angles `q_r`.
-#[inline(always)]
-pub(crate) fn arm_chain(
-    model: &Model,
-    q_r: &[f64; NA],
-    rot: &mut [Matrix3<f64>; NA],
-    pos: &mut [Vector3<f64>; NA],
-) {
-    let mut r_prev = Matrix3::identity();
-    let mut p_prev = Vector3::zeros();
-    for i in 0..NA {
-        let t = &model.joint_origins[i].translation.vector;
-        let p = p_prev + r_prev * t;
-        let r = r_prev * joint_rot(model, i, q_r[i]);
-        rot[i] = r;
-        pos[i] = p;
-        r_prev = r;
-        p_prev = p;
-    }
-}
+// The workspace and the base placement live below both this module and `dynamics`
+// (so the dependency runs kinematics -> dynamics -> data/chain only); their public
+// paths stay here.
+pub use crate::chain::base_pose;
+pub use crate::data::Data;
 
 #[inline(always)]
 fn arm_angles(q: &SVector<f64, NQ>) -> [f64; NA] {
     [q[3], q[4], q[5], q[6], q[7], q[8], q[9]]
-}
-
-/// Root link pose in the world for base coordinates (x, y, yaw).
-pub fn base_pose(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(x, y, 0.0),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
-    )
 }
 
 fn iso_from(r: &Matrix3<f64>, p: &Vector3<f64>) -> Isometry3<f64> {
@@ -220,9 +107,9 @@ pub fn update(model: &Model, data: &mut Data, q: &SVector<f64, NQ>, dq: &SVector
     compute_jacobian(model, data);
     data.dq = *dq;
     data.ee_twist = data.jacobian * dq;
-    crate::dynamics::crba(model, data);
-    crate::dynamics::rnea_coriolis(model, data, dq);
-    crate::dynamics::rnea_gravity(model, data);
+    crba(model, data);
+    rnea_coriolis(model, data, dq);
+    rnea_gravity(model, data);
 }
 
 /// Translational rows of the arm's Jacobian at the TCP in link0 for arm angles `q_r`

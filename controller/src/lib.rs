@@ -3,7 +3,12 @@
 //! RA-L 2021. No I/O, no heap allocation on the control path.
 #![cfg_attr(not(feature = "std"), no_std)]
 
-// Robot model (Pinocchio-style Model / Data split), kinematics, dynamics.
+// Robot model (Pinocchio-style Model / Data split), kinematics, dynamics. Layers,
+// bottom up: model; data (the workspace) and chain (the joint-frame recursion);
+// dynamics (CRBA, RNEA); kinematics (FK, Jacobians and the per-tick `update` that
+// also runs the dynamics). `Data` and `base_pose` are public as `kinematics::*`.
+mod chain;
+mod data;
 pub mod dynamics;
 pub mod kinematics;
 pub mod model;

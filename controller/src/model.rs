@@ -369,6 +369,20 @@ fn source_label(s: &'static str) -> Source {
     }
 }
 
+/// Whether every value is finite.
+fn finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// A `BadConfig` error for the [`ModelConfig`] field `field`.
+fn bad_config(file: &Source, field: &'static str, reason: &'static str) -> ModelError {
+    ModelError::BadConfig {
+        file: Source::clone(file),
+        field,
+        reason,
+    }
+}
+
 const HP: f64 = core::f64::consts::FRAC_PI_2;
 
 impl Model {
@@ -494,40 +508,10 @@ impl Model {
         }
     }
 
+    /// Apply the overrides of `cfg` to `p`: the mount, then (given in the flange frame, so the
+    /// flange link must exist) the payload and the TCP offset.
     fn apply_config(p: &mut Parts, cfg: &ModelConfig, file: &Source) -> Result<(), ModelError> {
-        let bad = |field: &'static str, reason: &'static str| ModelError::BadConfig {
-            file: Source::clone(file),
-            field,
-            reason,
-        };
-        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
-        if cfg.mount_xyz.is_some() || cfg.mount_rpy.is_some() {
-            let xyz = cfg.mount_xyz.unwrap_or([
-                p.mount.translation.x,
-                p.mount.translation.y,
-                p.mount.translation.z,
-            ]);
-            let rpy = match cfg.mount_rpy {
-                Some(r) => r,
-                None => {
-                    let (r, pi, y) = p.mount.rotation.euler_angles();
-                    [r, pi, y]
-                }
-            };
-            if !finite(&xyz) {
-                return Err(bad("mount_xyz", "not finite"));
-            }
-            if !finite(&rpy) {
-                return Err(bad("mount_rpy", "not finite"));
-            }
-            // Keep the exact original rotation when only the translation is overridden.
-            let rot = if cfg.mount_rpy.is_some() {
-                iso([0.0; 3], rpy).rotation
-            } else {
-                p.mount.rotation
-            };
-            p.mount = Isometry3::from_parts(Translation3::new(xyz[0], xyz[1], xyz[2]), rot);
-        }
+        Self::apply_mount(p, cfg, file)?;
         let needs_flange = cfg.payload_mass.is_some()
             || cfg.payload_com.is_some()
             || cfg.payload_inertia.is_some()
@@ -544,39 +528,100 @@ impl Model {
                 })
             }
         };
-        if cfg.payload_mass.is_some() || cfg.payload_com.is_some() || cfg.payload_inertia.is_some()
-        {
-            let old = p.payload.transformed(&flange.inverse());
-            let mass = cfg.payload_mass.unwrap_or(old.mass);
-            if !mass.is_finite() || mass < 0.0 {
-                return Err(bad("payload_mass", "must be finite and >= 0"));
-            }
-            let com = match cfg.payload_com {
-                Some(c) if !finite(&c) => return Err(bad("payload_com", "not finite")),
-                Some(c) => Vector3::new(c[0], c[1], c[2]),
-                None => old.com,
-            };
-            let inertia_com = match cfg.payload_inertia {
-                Some(i) => {
-                    let m = Inertia::from_urdf(1.0, [0.0; 3], i).inertia_com;
-                    if !finite(&i) || (mass > 0.0 && m.cholesky().is_none()) {
-                        return Err(bad("payload_inertia", "not symmetric positive definite"));
-                    }
-                    m
-                }
-                None if old.mass > 0.0 => old.inertia_com * (mass / old.mass),
-                None => Matrix3::zeros(),
-            };
-            p.payload = Inertia {
-                mass,
-                com,
-                inertia_com,
-            }
-            .transformed(&flange);
+        Self::apply_payload(p, cfg, &flange, file)?;
+        Self::apply_tcp_offset(p, cfg, &flange, file)
+    }
+
+    /// The mount overrides (`mount_xyz`, `mount_rpy`; each keeps the URDF's other part).
+    fn apply_mount(p: &mut Parts, cfg: &ModelConfig, file: &Source) -> Result<(), ModelError> {
+        if cfg.mount_xyz.is_none() && cfg.mount_rpy.is_none() {
+            return Ok(());
         }
+        let xyz = cfg.mount_xyz.unwrap_or([
+            p.mount.translation.x,
+            p.mount.translation.y,
+            p.mount.translation.z,
+        ]);
+        let rpy = match cfg.mount_rpy {
+            Some(r) => r,
+            None => {
+                let (r, pi, y) = p.mount.rotation.euler_angles();
+                [r, pi, y]
+            }
+        };
+        if !finite(&xyz) {
+            return Err(bad_config(file, "mount_xyz", "not finite"));
+        }
+        if !finite(&rpy) {
+            return Err(bad_config(file, "mount_rpy", "not finite"));
+        }
+        // Keep the exact original rotation when only the translation is overridden.
+        let rot = if cfg.mount_rpy.is_some() {
+            iso([0.0; 3], rpy).rotation
+        } else {
+            p.mount.rotation
+        };
+        p.mount = Isometry3::from_parts(Translation3::new(xyz[0], xyz[1], xyz[2]), rot);
+        Ok(())
+    }
+
+    /// The payload overrides (mass, COM, inertia in the flange frame; unset ones keep the
+    /// URDF payload's, its inertia scaled by the mass ratio).
+    fn apply_payload(
+        p: &mut Parts,
+        cfg: &ModelConfig,
+        flange: &Isometry3<f64>,
+        file: &Source,
+    ) -> Result<(), ModelError> {
+        if cfg.payload_mass.is_none() && cfg.payload_com.is_none() && cfg.payload_inertia.is_none()
+        {
+            return Ok(());
+        }
+        let old = p.payload.transformed(&flange.inverse());
+        let mass = cfg.payload_mass.unwrap_or(old.mass);
+        if !mass.is_finite() || mass < 0.0 {
+            return Err(bad_config(file, "payload_mass", "must be finite and >= 0"));
+        }
+        let com = match cfg.payload_com {
+            Some(c) if !finite(&c) => return Err(bad_config(file, "payload_com", "not finite")),
+            Some(c) => Vector3::new(c[0], c[1], c[2]),
+            None => old.com,
+        };
+        let inertia_com = match cfg.payload_inertia {
+            Some(i) => {
+                let m = Inertia::from_urdf(1.0, [0.0; 3], i).inertia_com;
+                if !finite(&i) || (mass > 0.0 && m.cholesky().is_none()) {
+                    return Err(bad_config(
+                        file,
+                        "payload_inertia",
+                        "not symmetric positive definite",
+                    ));
+                }
+                m
+            }
+            None if old.mass > 0.0 => old.inertia_com * (mass / old.mass),
+            None => Matrix3::zeros(),
+        };
+        p.payload = Inertia {
+            mass,
+            com,
+            inertia_com,
+        }
+        .transformed(flange);
+        Ok(())
+    }
+
+    /// The TCP offset override (position in the flange frame; the TCP's orientation relative to
+    /// the flange is kept).
+    fn apply_tcp_offset(
+        p: &mut Parts,
+        cfg: &ModelConfig,
+        flange: &Isometry3<f64>,
+        file: &Source,
+    ) -> Result<(), ModelError> {
         if let Some(t) = cfg.tcp_offset {
             if !finite(&t) {
-                return Err(bad("tcp_offset", "not finite"));
+                return Err(bad_config(file, "tcp_offset", "not finite"));
             }
             let rel_rot = flange.rotation.inverse() * p.tcp.rotation;
             p.tcp = flange * Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), rel_rot);
@@ -730,184 +775,315 @@ mod parse {
         }
     }
 
+    /// The rigid body a link belongs to: the base (root link's body) or arm body k (0-based).
     #[derive(Clone, Copy, PartialEq)]
     enum Body {
         Base,
         Arm(usize),
     }
 
+    /// URDF -> Parts: index the tree and find its root, find the chain from the root to the
+    /// TCP link and its 7 arm joints, place every link on its body, then read the inertias
+    /// (each arm link's own, and the payload: what is rigid after link 7), the joints, their
+    /// limits, and the mount, flange and TCP transforms. Checks run in this order, so a URDF
+    /// with several faults reports the first.
     fn parts_from_robot(
         robot: &Robot,
         cfg: &ModelConfig,
         file: &Source,
     ) -> Result<Parts, ModelError> {
-        let f = || file.clone();
-        let links: HashMap<&str, &urdf_rs::Link> =
-            robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
-        // parent joint of each link
-        let mut parent: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
-        for j in &robot.joints {
-            for l in [&j.parent.link, &j.child.link] {
-                if !links.contains_key(l.as_str()) {
-                    return Err(ModelError::MissingLink {
-                        file: f(),
-                        link: name(l),
-                    });
+        let tree = Tree::index(robot, file)?;
+        let root = tree.root(robot, file)?;
+        let tcp_name = tree.tcp_link(cfg, file)?;
+        let chain = tree.chain_to(tcp_name, robot.joints.len(), file)?;
+        let arm = arm_joints(&chain, tcp_name, file)?;
+        let placed = place_links(robot, root, &arm, file)?;
+        let (links, payload) = read_inertias(robot, &placed, file)?;
+        let joints = read_joints(&arm, &placed, file)?;
+        let base_link = arm[0].parent.link.as_str();
+        Ok(Parts {
+            root_link: name(root),
+            base_link: name(base_link),
+            tcp_link: name(tcp_name),
+            joints,
+            links,
+            payload,
+            mount: placed.transform(base_link),
+            flange: placed.flange(),
+            tcp: placed.transform(tcp_name),
+            // Continuous joints take the URDF's limit values too (validate() refuses lower >= upper).
+            q_min: read_limit(&arm, |l| l.lower),
+            q_max: read_limit(&arm, |l| l.upper),
+            dq_max: read_limit(&arm, |l| l.velocity),
+            tau_max: read_limit(&arm, |l| l.effort),
+        })
+    }
+
+    /// A `BadTree` error for `link`.
+    fn bad_tree(file: &Source, link: &str, reason: &'static str) -> ModelError {
+        ModelError::BadTree {
+            file: file.clone(),
+            link: name(link),
+            reason,
+        }
+    }
+
+    /// A `BadJoint` error for `joint`.
+    fn bad_joint(file: &Source, joint: &str, reason: &'static str) -> ModelError {
+        ModelError::BadJoint {
+            file: file.clone(),
+            joint: name(joint),
+            reason,
+        }
+    }
+
+    /// A `MissingLink` error for `link`.
+    fn missing_link(file: &Source, link: &str) -> ModelError {
+        ModelError::MissingLink {
+            file: file.clone(),
+            link: name(link),
+        }
+    }
+
+    /// The URDF's links by name and the parent joint of each link.
+    struct Tree<'a> {
+        links: HashMap<&'a str, &'a urdf_rs::Link>,
+        parent: HashMap<&'a str, &'a urdf_rs::Joint>,
+    }
+
+    impl<'a> Tree<'a> {
+        /// Index links and parent joints, refusing joints to unknown links and links with two parents.
+        fn index(robot: &'a Robot, file: &Source) -> Result<Self, ModelError> {
+            let links: HashMap<&str, &urdf_rs::Link> =
+                robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
+            let mut parent: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
+            for j in &robot.joints {
+                for l in [&j.parent.link, &j.child.link] {
+                    if !links.contains_key(l.as_str()) {
+                        return Err(missing_link(file, l));
+                    }
+                }
+                if parent.insert(j.child.link.as_str(), j).is_some() {
+                    return Err(bad_tree(
+                        file,
+                        &j.child.link,
+                        "link is the child of two joints",
+                    ));
                 }
             }
-            if parent.insert(j.child.link.as_str(), j).is_some() {
-                return Err(ModelError::BadTree {
-                    file: f(),
-                    link: name(&j.child.link),
-                    reason: "link is the child of two joints",
-                });
+            Ok(Tree { links, parent })
+        }
+
+        /// The single link without a parent joint (the root link the planar base carries).
+        fn root(&self, robot: &'a Robot, file: &Source) -> Result<&'a str, ModelError> {
+            let roots: Vec<&str> = robot
+                .links
+                .iter()
+                .map(|l| l.name.as_str())
+                .filter(|l| !self.parent.contains_key(l))
+                .collect();
+            match roots.as_slice() {
+                [r] => Ok(*r),
+                [] => Err(bad_tree(
+                    file,
+                    &robot.name,
+                    "no root link (the joints form a loop)",
+                )),
+                [_, second, ..] => Err(bad_tree(
+                    file,
+                    second,
+                    "more than one root link (link not connected to the tree)",
+                )),
             }
         }
-        let roots: Vec<&str> = robot
-            .links
+
+        /// The TCP link's name (`cfg.tcp_link` or [`DEFAULT_TCP_LINK`]), which must be in the URDF.
+        fn tcp_link<'c>(&self, cfg: &'c ModelConfig, file: &Source) -> Result<&'c str, ModelError> {
+            let tcp_name: &str = cfg
+                .tcp_link
+                .as_ref()
+                .map(|s| s.as_str())
+                .unwrap_or(DEFAULT_TCP_LINK);
+            if !self.links.contains_key(tcp_name) {
+                return Err(missing_link(file, tcp_name));
+            }
+            Ok(tcp_name)
+        }
+
+        /// The joints from the root link down to `tcp` (root first), refusing a loop.
+        fn chain_to(
+            &self,
+            tcp: &str,
+            n_joints: usize,
+            file: &Source,
+        ) -> Result<Vec<&'a urdf_rs::Joint>, ModelError> {
+            let mut path: Vec<&urdf_rs::Joint> = Vec::new();
+            let mut cur = tcp;
+            while let Some(j) = self.parent.get(cur) {
+                if path.len() > n_joints {
+                    return Err(bad_tree(file, cur, "loop in the kinematic tree"));
+                }
+                path.push(j);
+                cur = j.parent.link.as_str();
+            }
+            path.reverse();
+            Ok(path)
+        }
+    }
+
+    /// The chain's moving joints, which must be exactly 7 (the chain may also hold fixed joints).
+    fn arm_joints<'a>(
+        chain: &[&'a urdf_rs::Joint],
+        tcp: &str,
+        file: &Source,
+    ) -> Result<Vec<&'a urdf_rs::Joint>, ModelError> {
+        let moving: Vec<&urdf_rs::Joint> = chain
             .iter()
-            .map(|l| l.name.as_str())
-            .filter(|l| !parent.contains_key(l))
-            .collect();
-        let root = match roots.as_slice() {
-            [r] => *r,
-            [] => {
-                return Err(ModelError::BadTree {
-                    file: f(),
-                    link: name(&robot.name),
-                    reason: "no root link (the joints form a loop)",
-                })
-            }
-            [_, second, ..] => {
-                return Err(ModelError::BadTree {
-                    file: f(),
-                    link: name(second),
-                    reason: "more than one root link (link not connected to the tree)",
-                })
-            }
-        };
-        let tcp_name: &str = cfg
-            .tcp_link
-            .as_ref()
-            .map(|s| s.as_str())
-            .unwrap_or(DEFAULT_TCP_LINK);
-        if !links.contains_key(tcp_name) {
-            return Err(ModelError::MissingLink {
-                file: f(),
-                link: name(tcp_name),
-            });
-        }
-        // chain root -> tcp
-        let mut path: Vec<&urdf_rs::Joint> = Vec::new();
-        let mut cur = tcp_name;
-        while let Some(j) = parent.get(cur) {
-            if path.len() > robot.joints.len() {
-                return Err(ModelError::BadTree {
-                    file: f(),
-                    link: name(cur),
-                    reason: "loop in the kinematic tree",
-                });
-            }
-            path.push(j);
-            cur = j.parent.link.as_str();
-        }
-        path.reverse();
-        let moving: Vec<&&urdf_rs::Joint> = path
-            .iter()
+            .copied()
             .filter(|j| matches!(j.joint_type, JointType::Revolute | JointType::Continuous))
             .collect();
-        for j in &path {
+        for j in chain {
             if !matches!(
                 j.joint_type,
                 JointType::Revolute | JointType::Continuous | JointType::Fixed
             ) {
-                return Err(ModelError::BadJoint { file: f(), joint: name(&j.name), reason: "joint type not supported on the root-to-tcp chain (revolute, continuous, fixed only)" });
+                return Err(bad_joint(file, &j.name, "joint type not supported on the root-to-tcp chain (revolute, continuous, fixed only)"));
             }
         }
         if moving.len() != NA {
             return Err(ModelError::MissingJoint {
-                file: f(),
-                link: name(tcp_name),
+                file: file.clone(),
+                link: name(tcp),
                 found: moving.len(),
             });
         }
-        let arm_index = |jn: &str| moving.iter().position(|j| j.name == jn);
+        Ok(moving)
+    }
 
-        // Walk the whole tree from the root: body and body->link transform of each link.
+    /// Every link reachable from the root, placed on its body, and the arm joints' frames.
+    struct Placement<'a> {
+        /// Each link's body and the body frame -> link frame transform.
+        place: HashMap<&'a str, (Body, Isometry3<f64>)>,
+        /// Arm joint k's origin in body k-1's frame (joint 1's in link0's, not the root's).
+        origins: [Isometry3<f64>; NA],
+        /// Arm joint k's child link (the link whose frame is body k's).
+        child_links: [&'a str; NA],
+    }
+
+    impl Placement<'_> {
+        /// The transform from `link`'s body frame to the link (panics if `link` was not placed).
+        fn transform(&self, link: &str) -> Isometry3<f64> {
+            self.place[link].1
+        }
+
+        /// Link 7 -> flange, if the URDF has the flange link rigidly attached to link 7.
+        fn flange(&self) -> Option<Isometry3<f64>> {
+            self.place.get(FLANGE_LINK).and_then(|(b, t)| {
+                if *b == Body::Arm(NA - 1) {
+                    Some(*t)
+                } else {
+                    None
+                }
+            })
+        }
+    }
+
+    /// Walk the whole tree from the root: each link's body and body -> link transform.
+    fn place_links<'a>(
+        robot: &'a Robot,
+        root: &'a str,
+        arm: &[&urdf_rs::Joint],
+        file: &Source,
+    ) -> Result<Placement<'a>, ModelError> {
         let mut children: HashMap<&str, Vec<&urdf_rs::Joint>> = HashMap::new();
         for j in &robot.joints {
             children.entry(j.parent.link.as_str()).or_default().push(j);
         }
-        let mut place: HashMap<&str, (Body, Isometry3<f64>)> = HashMap::new();
-        place.insert(root, (Body::Base, Isometry3::identity()));
+        let mut placed = Placement {
+            place: HashMap::new(),
+            origins: [Isometry3::identity(); NA],
+            child_links: [""; NA],
+        };
+        placed
+            .place
+            .insert(root, (Body::Base, Isometry3::identity()));
         let mut stack = vec![root];
-        let mut origins: [Isometry3<f64>; NA] = [Isometry3::identity(); NA];
-        let mut child_links: [&str; NA] = [""; NA];
         while let Some(l) = stack.pop() {
-            let (body, t) = place[l];
+            let (body, t) = placed.place[l];
             for j in children.get(l).map(|v| v.as_slice()).unwrap_or(&[]) {
-                let o = pose(&j.origin);
-                let entry = match j.joint_type {
-                    JointType::Fixed => (body, t * o),
-                    JointType::Revolute | JointType::Continuous => match arm_index(&j.name) {
-                        Some(k) => {
-                            let expected_parent =
-                                if k == 0 { Body::Base } else { Body::Arm(k - 1) };
-                            if body != expected_parent {
-                                return Err(ModelError::BadJoint {
-                                    file: f(),
-                                    joint: name(&j.name),
-                                    reason: "unexpected joint order",
-                                });
-                            }
-                            // Joint 1's origin stays in link0's frame; the root->link0 part is the mount.
-                            origins[k] = if k == 0 { o } else { t * o };
-                            child_links[k] = j.child.link.as_str();
-                            (Body::Arm(k), Isometry3::identity())
-                        }
-                        None => {
-                            return Err(ModelError::BadJoint {
-                                file: f(),
-                                joint: name(&j.name),
-                                reason: "moving joint off the root-to-tcp chain is not supported",
-                            })
-                        }
-                    },
-                    _ => {
-                        return Err(ModelError::BadJoint {
-                            file: f(),
-                            joint: name(&j.name),
-                            reason: "joint type not supported (revolute, continuous, fixed only)",
-                        })
-                    }
-                };
-                place.insert(j.child.link.as_str(), entry);
+                let entry = place_child(&mut placed, j, body, &t, arm, file)?;
+                placed.place.insert(j.child.link.as_str(), entry);
                 stack.push(j.child.link.as_str());
             }
         }
-        let base_link = moving[0].parent.link.as_str();
-        let mount = place[base_link].1;
+        Ok(placed)
+    }
 
+    /// Body and body -> link transform of joint `j`'s child, whose parent is on `body` at `t`:
+    /// a fixed joint keeps the body, arm joint k starts body k (and records its origin).
+    fn place_child<'a>(
+        placed: &mut Placement<'a>,
+        j: &'a urdf_rs::Joint,
+        body: Body,
+        t: &Isometry3<f64>,
+        arm: &[&urdf_rs::Joint],
+        file: &Source,
+    ) -> Result<(Body, Isometry3<f64>), ModelError> {
+        let o = pose(&j.origin);
+        match j.joint_type {
+            JointType::Fixed => Ok((body, t * o)),
+            JointType::Revolute | JointType::Continuous => {
+                match arm.iter().position(|a| a.name == j.name) {
+                    Some(k) => {
+                        let expected_parent = if k == 0 { Body::Base } else { Body::Arm(k - 1) };
+                        if body != expected_parent {
+                            return Err(bad_joint(file, &j.name, "unexpected joint order"));
+                        }
+                        // Joint 1's origin stays in link0's frame; the root->link0 part is the mount.
+                        placed.origins[k] = if k == 0 { o } else { t * o };
+                        placed.child_links[k] = j.child.link.as_str();
+                        Ok((Body::Arm(k), Isometry3::identity()))
+                    }
+                    None => Err(bad_joint(
+                        file,
+                        &j.name,
+                        "moving joint off the root-to-tcp chain is not supported",
+                    )),
+                }
+            }
+            _ => Err(bad_joint(
+                file,
+                &j.name,
+                "joint type not supported (revolute, continuous, fixed only)",
+            )),
+        }
+    }
+
+    /// Each arm body's own inertia and the payload (link-7 body minus link 7), checked, in body frames.
+    fn read_inertias(
+        robot: &Robot,
+        placed: &Placement<'_>,
+        file: &Source,
+    ) -> Result<([Inertia; NA], Inertia), ModelError> {
         let mut own = [Inertia::zero(); NA];
         let mut payload = Inertia::zero();
         for l in &robot.links {
             let li = inertia(l);
             let lname = l.name.as_str();
-            let is_arm_link = child_links.contains(&lname);
-            if is_arm_link {
+            let is_arm_link = placed.child_links.contains(&lname);
+            // Arm links must be physical bodies; other links may also carry no inertial at all.
+            if is_arm_link || !li.all_zero() {
                 li.check().map_err(|reason| ModelError::BadInertia {
-                    file: f(),
-                    link: name(lname),
-                    reason,
-                })?;
-            } else if !li.all_zero() {
-                li.check().map_err(|reason| ModelError::BadInertia {
-                    file: f(),
+                    file: file.clone(),
                     link: name(lname),
                     reason,
                 })?;
             }
-            let (body, t) = place[lname];
+            let Some(&(body, t)) = placed.place.get(lname) else {
+                // A link no chain from the root reaches (e.g. two links that are each
+                // other's parent): refused, never a panic.
+                return Err(bad_tree(file, lname, "is not connected to the root link"));
+            };
             if let Body::Arm(k) = body {
                 let lt = li.transformed(&t);
                 if is_arm_link {
@@ -920,51 +1096,38 @@ mod parse {
             }
         }
         // Fixed links merged into bodies 1..6 are in `own` too; validate() checks the sums.
-        for j in &moving {
+        Ok((own, payload))
+    }
+
+    /// The 7 arm joints: names, child links, origins and unit axes (refusing zero or non-finite axes).
+    fn read_joints(
+        arm: &[&urdf_rs::Joint],
+        placed: &Placement<'_>,
+        file: &Source,
+    ) -> Result<[JointInfo; NA], ModelError> {
+        for j in arm {
             let a = j.axis.xyz.0;
             let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
             if !(n.is_finite() && n > 1e-9) {
-                return Err(ModelError::BadJoint {
-                    file: f(),
-                    joint: name(&j.name),
-                    reason: "zero or non-finite axis",
-                });
+                return Err(bad_joint(file, &j.name, "zero or non-finite axis"));
             }
         }
-        let joints: [JointInfo; NA] = core::array::from_fn(|k| {
-            let a = moving[k].axis.xyz.0;
+        Ok(core::array::from_fn(|k| {
+            let a = arm[k].axis.xyz.0;
             JointInfo {
-                name: name(&moving[k].name),
-                link: name(child_links[k]),
-                origin: origins[k],
+                name: name(&arm[k].name),
+                link: name(placed.child_links[k]),
+                origin: placed.origins[k],
                 axis: Unit::new_normalize(Vector3::new(a[0], a[1], a[2])),
             }
-        });
-        let lim = |k: usize| &moving[k].limit;
-        // Continuous joints take the URDF's limit values too (validate() refuses lower >= upper).
-        let q_min: [f64; NA] = core::array::from_fn(|k| lim(k).lower);
-        let q_max: [f64; NA] = core::array::from_fn(|k| lim(k).upper);
-        let flange = place.get(FLANGE_LINK).and_then(|(b, t)| {
-            if *b == Body::Arm(NA - 1) {
-                Some(*t)
-            } else {
-                None
-            }
-        });
-        Ok(Parts {
-            root_link: name(root),
-            base_link: name(base_link),
-            tcp_link: name(tcp_name),
-            joints,
-            links: own,
-            payload,
-            mount,
-            flange,
-            tcp: place[tcp_name].1,
-            q_min,
-            q_max,
-            dq_max: core::array::from_fn(|k| lim(k).velocity),
-            tau_max: core::array::from_fn(|k| lim(k).effort),
-        })
+        }))
+    }
+
+    /// One limit field (lower, upper, velocity or effort) of the 7 arm joints.
+    fn read_limit(
+        arm: &[&urdf_rs::Joint],
+        field: impl Fn(&urdf_rs::JointLimit) -> f64,
+    ) -> [f64; NA] {
+        core::array::from_fn(|k| field(&arm[k].limit))
     }
 }

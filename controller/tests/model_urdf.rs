@@ -217,6 +217,22 @@ fn error_removed_joint_breaks_tree() {
 }
 
 #[test]
+fn error_links_not_connected_to_the_root() {
+    // Two extra links, each the other's parent: no chain from the root reaches them. This
+    // panicked once (an index into the placed links); it is a tree error naming one of them.
+    let extra = r#"<link name="orphan_a"/><link name="orphan_b"/>
+<joint name="orphan_ab" type="fixed"><parent link="orphan_a"/><child link="orphan_b"/></joint>
+<joint name="orphan_ba" type="fixed"><parent link="orphan_b"/><child link="orphan_a"/></joint>
+</robot>"#;
+    let t = urdf_text().replace("</robot>", extra);
+    let e = err_of(&t);
+    assert!(
+        matches!(e, ModelError::BadTree { ref link, .. } if link.as_str().starts_with("orphan_")),
+        "{e:?}"
+    );
+}
+
+#[test]
 fn error_non_positive_definite_inertia() {
     let t = urdf_text().replace("ixx=\"0.037242\"", "ixx=\"-0.037242\"");
     let e = err_of(&t);
