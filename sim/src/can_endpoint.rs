@@ -36,7 +36,7 @@ impl fmt::Display for EndpointError {
             EndpointError::NoSocketCan { name, source } => write!(
                 f,
                 "cannot open CAN interface '{name}': this kernel has no SocketCAN ({source}); on a kernel with CAN: \
-                 modprobe vcan; ip link add dev {name} type vcan; ip link set up {name} (here: run under scripts/hil-run)"
+                 modprobe vcan; ip link add dev {name} type vcan; ip link set up {name} (here: run under tests/hil/hil-run)"
             ),
             EndpointError::Io { what, name, source } => write!(f, "CAN interface '{name}': {what}: {source}"),
         }

@@ -20,6 +20,7 @@ use protocol::can::NodeId;
 use sim::can_endpoint::EndpointError;
 use sim::runner::{world_for, BaseConfig, ClockMode, FaultSpec, RunConfig, RunError, Runner};
 use sim::scenario::Scenario;
+use sim::world::{PerWheel, N_WHEELS};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Clock {
@@ -75,10 +76,10 @@ struct Args {
     #[arg(long, default_value_t = 200, value_name = "US")]
     late_threshold_us: u64,
     /// Drive node-ids: front left, front right, rear left, rear right.
-    #[arg(long, value_delimiter = ',', num_args = 4, default_values_t = [1u8, 2, 3, 4], value_name = "ID")]
+    #[arg(long, value_delimiter = ',', num_args = N_WHEELS, default_values_t = [1u8, 2, 3, 4], value_name = "ID")]
     nodes: Vec<u8>,
     /// Mounting direction per wheel (+1 / -1), as the bridge's base.wheel_direction.
-    #[arg(long, value_delimiter = ',', num_args = 4, default_values_t = [1i8, -1, 1, -1], allow_negative_numbers = true, value_name = "D")]
+    #[arg(long, value_delimiter = ',', num_args = N_WHEELS, default_values_t = [1i8, -1, 1, -1], allow_negative_numbers = true, value_name = "D")]
     wheel_direction: Vec<i8>,
     /// Producer heartbeat of the drives from boot (ms; 0: off until a master writes 0x1017).
     #[arg(long, default_value_t = 0, value_name = "MS")]
@@ -128,8 +129,8 @@ fn main() -> ExitCode {
             );
         }
     }
-    let mut nodes = [NodeId::new(1).expect("node-id"); 4];
-    for (i, &n) in args.nodes.iter().enumerate().take(4) {
+    let mut nodes: PerWheel<NodeId> = [NodeId::new(1).expect("node-id"); N_WHEELS];
+    for (i, &n) in args.nodes.iter().enumerate().take(N_WHEELS) {
         match NodeId::new(n) {
             Ok(id) => nodes[i] = id,
             Err(_) => return fail(2, format!("--nodes: {n} is not a node-id (1-127)")),
@@ -181,7 +182,7 @@ fn main() -> ExitCode {
     if with_base {
         let mut b = BaseConfig::new(&args.can);
         b.nodes = nodes;
-        for (i, &d) in args.wheel_direction.iter().enumerate().take(4) {
+        for (i, &d) in args.wheel_direction.iter().enumerate().take(N_WHEELS) {
             b.wheel_direction[i] = d as f64;
         }
         b.heartbeat_ms = args.heartbeat_ms;
@@ -225,7 +226,7 @@ fn main() -> ExitCode {
                 2,
                 format!(
                     "{e}\n  (on a kernel without SocketCAN, like this project's dev and CI machines, run it under \
-                     scripts/hil-run, which provides vcan0; or run without the base: --no-base)"
+                     tests/hil/hil-run, which provides vcan0; or run without the base: --no-base)"
                 ),
             )
         }

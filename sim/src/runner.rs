@@ -59,7 +59,7 @@ use crate::panda_lcm::{
     Answer, AnswerStats, CommandVerdict, PandaConfig, PandaError, PandaLcm, PandaStats,
 };
 use crate::scenario::Scenario;
-use crate::world::{ArmCommand, RobotMode, StepError, World};
+use crate::world::{ArmCommand, PerWheel, RobotMode, StepError, World, N_WHEELS};
 
 /// How the sim keeps time.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -193,10 +193,10 @@ pub struct BaseConfig {
     /// SocketCAN interface.
     pub iface: String,
     /// Node-ids, front left, front right, rear left, rear right (default 1-4).
-    pub nodes: [NodeId; 4],
+    pub nodes: PerWheel<NodeId>,
     /// +1 or -1 per wheel: -1 where a drive is mounted mirrored (default 1, -1, 1, -1, as the
     /// bridge's `base.wheel_direction`): wheel rad/s = direction x drive velocity.
-    pub wheel_direction: [f64; 4],
+    pub wheel_direction: PerWheel<f64>,
     /// Producer heartbeat time of the drives after boot (ms, 0 = off until a master sets 0x1017).
     pub heartbeat_ms: u16,
 }
@@ -431,12 +431,12 @@ impl fmt::Display for RunReport {
 
 struct BaseLink {
     ep: CanEndpoint,
-    direction: [f64; 4],
+    direction: PerWheel<f64>,
 }
 
 impl BaseLink {
     /// The drives take their frames and advance; returns the wheel speeds (rad/s) they realise.
-    fn step(&mut self, now: Duration, dt: f64) -> Result<[f64; 4], EndpointError> {
+    fn step(&mut self, now: Duration, dt: f64) -> Result<PerWheel<f64>, EndpointError> {
         self.ep.step(now, dt)?;
         Ok(wheel_commands(self.ep.drives(), &self.direction))
     }
@@ -444,9 +444,9 @@ impl BaseLink {
 
 /// The world's wheel commands (rad/s, FL FR RL RR) from the drives' velocity loops:
 /// `direction[i] x` drive `i`'s [`Drive::wheel_velocity`]. Wheels without a drive get 0.
-pub fn wheel_commands(drives: &[Drive], direction: &[f64; 4]) -> [f64; 4] {
-    let mut w = [0.0; 4];
-    for (i, d) in drives.iter().enumerate().take(4) {
+pub fn wheel_commands(drives: &[Drive], direction: &PerWheel<f64>) -> PerWheel<f64> {
+    let mut w = [0.0; N_WHEELS];
+    for (i, d) in drives.iter().enumerate().take(N_WHEELS) {
         w[i] = direction[i] * d.wheel_velocity();
     }
     w
@@ -485,11 +485,11 @@ pub fn drive_feedback(
 
 /// Feeds the world's wheel encoders (with ripple, without slip) into the drives as their 0x606C
 /// and 0x6064 ([`Drive::set_feedback`]); drive `i` is wheel `i` (FL FR RL RR).
-pub fn feed_encoders(drives: &mut [Drive], direction: &[f64; 4], world: &World) {
+pub fn feed_encoders(drives: &mut [Drive], direction: &PerWheel<f64>, world: &World) {
     let w = world.wheel_velocities();
     let c = world.encoder_counts();
     let per_rev = world.base().params().counts_per_rev;
-    for (i, d) in drives.iter_mut().enumerate().take(4) {
+    for (i, d) in drives.iter_mut().enumerate().take(N_WHEELS) {
         let (v, p) = drive_feedback(d.config(), direction[i], w[i], c[i], per_rev);
         d.set_feedback(v, p);
     }
@@ -497,7 +497,7 @@ pub fn feed_encoders(drives: &mut [Drive], direction: &[f64; 4], world: &World) 
 
 /// The drives configured from the scenario's wheels: their velocity loop is the wheels' lag and
 /// acceleration limit; counts per wheel revolution as the scenario's encoder.
-pub fn drive_configs(base: &BaseConfig, scenario: &Scenario) -> [DriveConfig; 4] {
+pub fn drive_configs(base: &BaseConfig, scenario: &Scenario) -> PerWheel<DriveConfig> {
     let w = &scenario.base.wheels;
     base.nodes.map(|n| {
         let mut c = DriveConfig::new(n);
@@ -752,7 +752,7 @@ impl Runner {
         self.apply_faults(now)?;
         let wheels = match &mut self.base {
             Some(b) => b.step(now, dt)?,
-            None => [0.0; 4],
+            None => [0.0; N_WHEELS],
         };
         let before = self.world.arm().mode();
         match verdict {

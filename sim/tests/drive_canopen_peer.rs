@@ -1,8 +1,8 @@
 //! A real peer: the Python `canopen` package (PyPI) as CANopen master over socketcan drives one
 //! virtual drive (`sim::can_endpoint`) to operation enabled and reads its velocity back.
 //!
-//! Runs only under `scripts/hil-run` (`MOCA_HIL=1`, `HIL_IFACE`); otherwise it says that it skips.
-//! `scripts/hil-cargo-test -p sim --test drive_canopen_peer -- --nocapture`
+//! Runs only under `tests/hil/hil-run` (`MOCA_HIL=1`, `HIL_IFACE`); otherwise it says that it skips.
+//! `tests/hil/hil-cargo-test -p sim --test drive_canopen_peer -- --nocapture`
 //! Python: `$MOCA_PYTHON`, else the workspace's `.venv/bin/python` (needs canopen, python-can).
 
 use protocol::can::NodeId;
@@ -28,7 +28,7 @@ fn python_canopen_master_enables_a_virtual_drive() {
     if std::env::var("MOCA_HIL").as_deref() != Ok("1") {
         let _ = writeln!(
             std::io::stderr(),
-            "SKIPPED python_canopen_master_enables_a_virtual_drive: MOCA_HIL is not 1 (run under scripts/hil-run)"
+            "SKIPPED python_canopen_master_enables_a_virtual_drive: MOCA_HIL is not 1 (run under tests/hil/hil-run)"
         );
         return;
     }

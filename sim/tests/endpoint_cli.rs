@@ -34,7 +34,7 @@ fn a_missing_can_interface_is_named_with_how_to_create_it() {
         err.contains("ip link add dev mocasimnope0 type vcan; ip link set up mocasimnope0"),
         "{err}"
     );
-    assert!(err.contains("scripts/hil-run"), "{err}");
+    assert!(err.contains("tests/hil/hil-run"), "{err}");
 }
 
 #[test]

@@ -15,7 +15,7 @@
 //!   slip velocity `s w` scales with the speed by construction and is zero at rest.
 //!
 //! # Conventions
-//! - Wheel order: FL, FR, RL, RR (indices 0..4).
+//! - Wheel order: FL, FR, RL, RR (indices 0..[`N_WHEELS`], a [`PerWheel`] array).
 //! - Base frame: x forward, y left, z up; yaw about world z, counter-clockwise positive.
 //! - A positive wheel speed (rad/s) rolls that wheel's contact point forward: all four
 //!   wheels at the same positive speed drive the base straight ahead (+x). Mirroring of
@@ -42,7 +42,19 @@
 use super::inertial::BaseMotion;
 use super::rng::Rng;
 
-/// Wheel order FL, FR, RL, RR.
+/// The number of wheels of the sim's base (see [`PerWheel`]).
+pub const N_WHEELS: usize = 4;
+
+/// One value per wheel of the sim's base, in the order FL, FR, RL, RR (indices [`FL`], [`FR`],
+/// [`RL`], [`RR`]), the order of the mecanum kinematics ([`Mecanum::forward`],
+/// [`Mecanum::inverse`]); drive `i` of the virtual base is wheel `i`.
+///
+/// This is the virtual robot's own wheel set: the sim is the robot on the other end of the
+/// wire and does not depend on the bridge's crates, so it does not share their per-wheel type.
+/// `PerWheel<f64>` is the same type as `[f64; 4]`.
+pub type PerWheel<T> = [T; N_WHEELS];
+
+/// Wheel order FL, FR, RL, RR: front left.
 pub const FL: usize = 0;
 /// Front right.
 pub const FR: usize = 1;
@@ -79,7 +91,7 @@ impl Default for Mecanum {
 
 impl Mecanum {
     /// Base twist (vx, vy, wz) in the base frame from wheel speeds (rad/s, FL FR RL RR).
-    pub fn forward(&self, w: &[f64; 4]) -> [f64; 3] {
+    pub fn forward(&self, w: &PerWheel<f64>) -> [f64; 3] {
         let r4 = self.radius / 4.0;
         let l = self.lx + self.ly;
         [
@@ -90,7 +102,7 @@ impl Mecanum {
     }
 
     /// Wheel speeds (rad/s, FL FR RL RR) that realise the base-frame twist (vx, vy, wz).
-    pub fn inverse(&self, t: &[f64; 3]) -> [f64; 4] {
+    pub fn inverse(&self, t: &[f64; 3]) -> PerWheel<f64> {
         let l = self.lx + self.ly;
         let r = self.radius;
         [
@@ -190,13 +202,13 @@ pub struct Base {
     params: WheelParams,
     geometry: Mecanum,
     /// Realised wheel speeds seen by the encoders (rad/s), before ripple.
-    omega: [f64; 4],
+    omega: PerWheel<f64>,
     /// Realised wheel speeds including ripple (rad/s): what the encoders integrate.
-    omega_measured: [f64; 4],
+    omega_measured: PerWheel<f64>,
     /// Wheel angles (rad) as the encoders see them.
-    angle: [f64; 4],
+    angle: PerWheel<f64>,
     /// Ground speeds of the wheels after slip (rad/s): what moves the base.
-    omega_ground: [f64; 4],
+    omega_ground: PerWheel<f64>,
     pose: BasePose,
     /// World-frame base velocity (xdot, ydot, yawdot).
     velocity_world: [f64; 3],
@@ -205,7 +217,7 @@ pub struct Base {
     motion: BaseMotion,
     /// Unit Ornstein-Uhlenbeck state per wheel (stationary variance 1); the ripple is
     /// this times [`WheelParams::ripple_std`] of the wheel's speed.
-    ripple_unit: [f64; 4],
+    ripple_unit: PerWheel<f64>,
     rng: Rng,
 }
 
@@ -215,15 +227,15 @@ impl Base {
         Self {
             params,
             geometry,
-            omega: [0.0; 4],
-            omega_measured: [0.0; 4],
-            angle: [0.0; 4],
-            omega_ground: [0.0; 4],
+            omega: [0.0; N_WHEELS],
+            omega_measured: [0.0; N_WHEELS],
+            angle: [0.0; N_WHEELS],
+            omega_ground: [0.0; N_WHEELS],
             pose,
             velocity_world: [0.0; 3],
             smooth_velocity: [0.0; 3],
             motion: BaseMotion::default(),
-            ripple_unit: [0.0; 4],
+            ripple_unit: [0.0; N_WHEELS],
             rng: Rng::seed_from_u64(seed),
         }
     }
@@ -231,7 +243,7 @@ impl Base {
     /// Advances the wheels by `dt` towards `cmd` (rad/s, FL FR RL RR) and integrates the pose.
     /// Non-finite commands are treated as zero.
     #[allow(clippy::needless_range_loop)] // five per-wheel arrays indexed together
-    pub fn step(&mut self, cmd: &[f64; 4], dt: f64) {
+    pub fn step(&mut self, cmd: &PerWheel<f64>, dt: f64) {
         let p = &self.params;
         // Exact discretisation of the first-order lag over dt, then the acceleration limit.
         let alpha = if p.time_constant > 0.0 {
@@ -247,7 +259,7 @@ impl Base {
         } else {
             (0.0, 1.0)
         };
-        for i in 0..4 {
+        for i in 0..N_WHEELS {
             let c = if cmd[i].is_finite() { cmd[i] } else { 0.0 };
             let dw = (alpha * (c - self.omega[i])).clamp(-max_dw, max_dw);
             self.omega[i] += dw;
@@ -310,24 +322,24 @@ impl Base {
     }
 
     /// Realised wheel speeds (rad/s, FL FR RL RR) as the encoders see them (with ripple).
-    pub fn wheel_velocities(&self) -> [f64; 4] {
+    pub fn wheel_velocities(&self) -> PerWheel<f64> {
         self.omega_measured
     }
 
     /// Lagged wheel speeds (rad/s) without ripple: the drives' velocity loop state.
-    pub fn wheel_velocities_ideal(&self) -> [f64; 4] {
+    pub fn wheel_velocities_ideal(&self) -> PerWheel<f64> {
         self.omega
     }
 
     /// Wheel angles (rad) as integrated by the encoders (unquantized).
-    pub fn wheel_angles(&self) -> [f64; 4] {
+    pub fn wheel_angles(&self) -> PerWheel<f64> {
         self.angle
     }
 
     /// Encoder positions (counts, floor-quantized wheel angle).
-    pub fn encoder_counts(&self) -> [i64; 4] {
+    pub fn encoder_counts(&self) -> PerWheel<i64> {
         let k = self.params.counts_per_rev as f64 / core::f64::consts::TAU;
-        let mut c = [0i64; 4];
+        let mut c = [0i64; N_WHEELS];
         for (ci, a) in c.iter_mut().zip(self.angle.iter()) {
             *ci = (a * k).floor() as i64;
         }

@@ -29,7 +29,7 @@ pub use arm::{
     ArmCommand, ArmParams, ArmStatus, ReflexReason, RobotMode, SuccessRate, TickViolations,
     ViolationCounts,
 };
-pub use base::{BasePose, Mecanum, WheelParams};
+pub use base::{BasePose, Mecanum, PerWheel, WheelParams, N_WHEELS};
 pub use door::DoorParams;
 pub use params::WorldParams;
 
@@ -258,7 +258,7 @@ impl World {
     pub fn step(
         &mut self,
         cmd: &ArmCommand,
-        wheel_cmd: &[f64; 4],
+        wheel_cmd: &PerWheel<f64>,
         dt: f64,
     ) -> Result<(), StepError> {
         if !(dt.is_finite() && dt > 0.0) {
@@ -273,7 +273,7 @@ impl World {
     /// One tick whose arm command did not arrive in time: the previous command is
     /// applied again (as FCI does) and the success rate drops. While the arm is
     /// idle (no command yet, or just recovered) it stays idle and held.
-    pub fn step_missed(&mut self, wheel_cmd: &[f64; 4], dt: f64) -> Result<(), StepError> {
+    pub fn step_missed(&mut self, wheel_cmd: &PerWheel<f64>, dt: f64) -> Result<(), StepError> {
         if !(dt.is_finite() && dt > 0.0) {
             return Err(StepError::InvalidTimeStep(dt));
         }
@@ -286,7 +286,11 @@ impl World {
     /// One tick without a fresh command because the sim itself ran it before the bridge could
     /// answer the last status (a catch-up tick after the sim stalled): as [`World::step_missed`],
     /// but the success rate is not charged (the tick is left out of its window).
-    pub fn step_missed_by_sim(&mut self, wheel_cmd: &[f64; 4], dt: f64) -> Result<(), StepError> {
+    pub fn step_missed_by_sim(
+        &mut self,
+        wheel_cmd: &PerWheel<f64>,
+        dt: f64,
+    ) -> Result<(), StepError> {
         if !(dt.is_finite() && dt > 0.0) {
             return Err(StepError::InvalidTimeStep(dt));
         }
@@ -295,7 +299,7 @@ impl World {
         Ok(())
     }
 
-    fn advance(&mut self, cmd: &ArmCommand, fresh: bool, wheel_cmd: &[f64; 4], dt: f64) {
+    fn advance(&mut self, cmd: &ArmCommand, fresh: bool, wheel_cmd: &PerWheel<f64>, dt: f64) {
         let tau = if !fresh && self.arm.mode == RobotMode::Idle {
             self.arm.tick = TickViolations::default();
             None
@@ -466,17 +470,17 @@ impl World {
     }
 
     /// Realised wheel speeds as the encoders see them (rad/s, FL FR RL RR).
-    pub fn wheel_velocities(&self) -> [f64; 4] {
+    pub fn wheel_velocities(&self) -> PerWheel<f64> {
         self.base.wheel_velocities()
     }
 
     /// Wheel angles as the encoders integrate them (rad, unquantized).
-    pub fn wheel_positions(&self) -> [f64; 4] {
+    pub fn wheel_positions(&self) -> PerWheel<f64> {
         self.base.wheel_angles()
     }
 
     /// Encoder positions (counts).
-    pub fn encoder_counts(&self) -> [i64; 4] {
+    pub fn encoder_counts(&self) -> PerWheel<i64> {
         self.base.encoder_counts()
     }
 
