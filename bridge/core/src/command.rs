@@ -251,6 +251,12 @@ impl Commander {
     /// live commands lead from now on.
     pub fn hold_here(&mut self, fb: &MissionFeedback) {
         self.manual = true;
+        self.start_at(fb);
+        self.t0 = None;
+    }
+
+    /// The measured pose becomes the start, the goal and the last target.
+    fn start_at(&mut self, fb: &MissionFeedback) {
         let here = Pose {
             p: Vector3::from(fb.ee_position),
             q: quat(fb.ee_quaternion_wxyz),
@@ -258,7 +264,6 @@ impl Commander {
         self.start = here;
         self.goal = here;
         self.last = here;
-        self.t0 = None;
         self.started = true;
     }
 
@@ -266,14 +271,7 @@ impl Commander {
     pub fn tick(&mut self, t: f64, fb: &MissionFeedback) -> Setpoint {
         let first = !self.started;
         if first && fb.ee_position.iter().all(|x| x.is_finite()) {
-            self.started = true;
-            let here = Pose {
-                p: Vector3::from(fb.ee_position),
-                q: quat(fb.ee_quaternion_wxyz),
-            };
-            self.start = here;
-            self.goal = here;
-            self.last = here;
+            self.start_at(fb);
         }
         if !self.manual {
             if let Some(m) = self.mission.as_mut() {

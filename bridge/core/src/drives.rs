@@ -1,7 +1,8 @@
 //! The set of wheel drives: how many, which wheel each one turns, and the order every
-//! per-wheel array in the product uses. This is the one home of "four wheels": the tick,
-//! the CANopen master, the run loop, the drive units, the configuration and the sim all
-//! take their count and order from here.
+//! per-wheel array of the bridge uses. This is the bridge's one home of "four wheels": the
+//! tick, the CANopen master, the run loop, the drive units and the configuration take their
+//! count and order from here. (The sim is the robot on the other end of the wire and has
+//! its own: `moca_world::N_WHEELS`.)
 //!
 //! The order is the controller's mecanum kinematics' (`controller::base`: front left,
 //! front right, rear left, rear right). Which CANopen node drives which wheel is a

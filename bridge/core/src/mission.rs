@@ -1,4 +1,5 @@
-//! The mission: the finite state machine of Sec. IV, read from a TOML file.
+//! The mission: the finite state machine of Sec. IV (its file, `config/missions/*.toml`, is
+//! read by moca-config's `mission` module).
 //!
 //! A mission is a list of phases run in order. Each phase names a motion
 //! mode, the time to blend into it (the sigmoid transition is the
@@ -8,7 +9,7 @@
 //! the target holds still; its motion starts when the transition is over.
 //!
 //! [`Mission::tick`] is pure logic: time and feedback in, targets out; no
-//! allocation and bounded time after [`Mission::load`]/[`Mission::from_file`].
+//! allocation and bounded time after [`Mission::new`].
 
 use std::f64::consts::PI;
 use std::fmt;

@@ -190,6 +190,22 @@ pub struct TickOutput {
     pub events: heapless::Vec<CoreEvent, MAX_EVENTS>,
 }
 
+impl TickOutput {
+    /// Nothing to send yet: zero torque (not sent), zero wheel targets, no event.
+    fn idle(base_due: bool) -> TickOutput {
+        TickOutput {
+            tau: [0.0; 7],
+            arm_active: false,
+            wheel_targets: [0.0; N_DRIVES],
+            base_due,
+            quick_stop: false,
+            gripper: None,
+            telemetry: WholebodyStatus::default(),
+            events: heapless::Vec::new(),
+        }
+    }
+}
+
 /// Why a core cannot be built.
 #[derive(Debug, thiserror::Error)]
 pub enum CoreError {
@@ -427,10 +443,55 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         true
     }
 
-    /// One tick at `now_us` (monotonic µs). See the module documentation.
-    #[allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
+    /// One tick at `now_us` (monotonic µs). See the module documentation: its numbered
+    /// stages are the calls below, in order.
     pub fn tick(&mut self, input: &TickInput, now_us: u64) -> TickOutput {
         let mut events: heapless::Vec<CoreEvent, MAX_EVENTS> = heapless::Vec::new();
+        let (dt, base_due) = self.advance_loop_clock(now_us);
+
+        // 1. Safety: read what arrived.
+        let fresh = self.read_arm(input, now_us);
+        let arm_dt = self.advance_arm_clock(fresh);
+        let t = self.arm_t_us as f64 * 1e-6;
+        // The controller's step (integrators and the torque rate limit): at most one FCI
+        // period. After missed statuses the arm's clock jumps, but the arm still holds the last
+        // command (or zero): the next command may change by one period's rate, no more.
+        let ctrl_dt = arm_dt.min(ARM_PERIOD_S);
+        self.read_base_health(input, now_us);
+        self.apply_requests(input, now_us, &mut events);
+        let verdict = self.safety.check(now_us);
+        if let Verdict::Stop { fault, new: true } = verdict {
+            let _ = events.push(CoreEvent::Fault(fault));
+        }
+
+        // 2. Odometry.
+        self.update_odometry(input, arm_dt);
+
+        // 3. + 4. Setpoint and control, or 5. the stop path.
+        let mut out = TickOutput::idle(base_due);
+        let mut tel = self.telemetry_header(input, now_us, dt);
+        let run = matches!(verdict, Verdict::Run) && self.arm.is_some();
+        match (run, fresh, self.arm) {
+            (true, false, _) => self.hold_between_statuses(&mut out, &mut tel),
+            (true, true, Some(arm)) => {
+                self.control(input, &arm, t, ctrl_dt, &mut out, &mut tel, &mut events)
+            }
+            _ => self.stop(verdict, fresh, ctrl_dt, &mut out, &mut tel),
+        }
+
+        self.state_telemetry(&mut tel, &out);
+        if run && fresh {
+            self.last_tel = tel.clone();
+        }
+        out.telemetry = tel;
+        out.events = events;
+        out
+    }
+
+    /// The loop's clock: this tick's period `dt` (s, 1 ms on the first tick, at most 10 ms)
+    /// and whether this is a base tick.
+    #[allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
+    fn advance_loop_clock(&mut self, now_us: u64) -> (f64, bool) {
         let dt = match self.last_us {
             Some(l) if now_us > l => ((now_us - l) as f64 * 1e-6).min(0.01),
             _ => 1e-3,
@@ -438,20 +499,28 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         self.last_us = Some(now_us);
         let base_due = self.ticks % self.base_divider == 0;
         self.ticks = self.ticks.wrapping_add(1);
+        (dt, base_due)
+    }
 
-        // 1. Safety: read what arrived.
-        // `fresh`: an accepted status arrived this tick. Only then do the mission, the
-        // controller and the torque ramp advance, by the arm's own time step (libfranka's
-        // callback runs once per robot state, with the robot's period).
-        let mut fresh = false;
+    /// Stage 1a: the arm status, if one arrived, checked. `true` (fresh): an accepted status
+    /// arrived this tick. Only then do the mission, the controller and the torque ramp
+    /// advance, by the arm's own time step (libfranka's callback runs once per robot state,
+    /// with the robot's period).
+    fn read_arm(&mut self, input: &TickInput, now_us: u64) -> bool {
         if let Some(a) = &input.arm {
             self.safety.on_status(now_us);
             if self.check_arm(a, now_us) {
                 self.arm = Some(*a);
-                fresh = true;
+                return true;
             }
         }
-        let arm_dt = match (fresh, self.arm) {
+        false
+    }
+
+    /// Stage 1b: the control clock advances by the arm's time step on a fresh status (s;
+    /// 0 otherwise).
+    fn advance_arm_clock(&mut self, fresh: bool) -> f64 {
+        match (fresh, self.arm) {
             (true, Some(a)) => {
                 let step = match self.last_robot_us {
                     Some(l) if a.robot_utime > l => ((a.robot_utime - l) as f64 * 1e-6).min(0.01),
@@ -463,12 +532,12 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
                 step
             }
             _ => 0.0,
-        };
-        let t = self.arm_t_us as f64 * 1e-6;
-        // The controller's step (integrators and the torque rate limit): at most one FCI
-        // period. After missed statuses the arm's clock jumps, but the arm still holds the last
-        // command (or zero): the next command may change by one period's rate, no more.
-        let ctrl_dt = arm_dt.min(ARM_PERIOD_S);
+        }
+    }
+
+    /// Stage 1c: the drives' heartbeats, EMCYs and states and the bus errors, reported to the
+    /// supervisor.
+    fn read_base_health(&mut self, input: &TickInput, now_us: u64) {
         let running = matches!(self.safety.state(), crate::safety::State::Running);
         for d in &input.drives {
             if d.heartbeat {
@@ -501,6 +570,16 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         if input.bus_off {
             self.safety.report(FaultKind::BusOff, now_us);
         }
+    }
+
+    /// Stage 1d: a stop request latches a fault; a resume request clears one when the
+    /// supervisor allows it.
+    fn apply_requests(
+        &mut self,
+        input: &TickInput,
+        now_us: u64,
+        events: &mut heapless::Vec<CoreEvent, MAX_EVENTS>,
+    ) {
         if let Some(by) = input.stop {
             self.safety.report(FaultKind::StopRequested { by }, now_us);
         }
@@ -524,12 +603,11 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
                 }
             }
         }
-        let verdict = self.safety.check(now_us);
-        if let Verdict::Stop { fault, new: true } = verdict {
-            let _ = events.push(CoreEvent::Fault(fault));
-        }
+    }
 
-        // 2. Odometry.
+    /// Stage 2: the base pose from the wheels (encoder deltas when the drives send them,
+    /// velocity x the arm's step otherwise), or an external estimate.
+    fn update_odometry(&mut self, input: &TickInput, arm_dt: f64) {
         if let Some(w) = input.base.wheel_velocities {
             if w.iter().all(|x| x.is_finite()) {
                 self.wheels = Vector4::from(w);
@@ -554,179 +632,186 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             }
             _ => {}
         }
+    }
 
-        // 3. + 4. Setpoint and control.
-        let mut out = TickOutput {
-            tau: [0.0; 7],
-            arm_active: false,
-            wheel_targets: [0.0; N_DRIVES],
-            base_due,
-            quick_stop: false,
-            gripper: None,
-            telemetry: WholebodyStatus::default(),
-            events: heapless::Vec::new(),
-        };
+    /// The telemetry sample's clocks (and no bus: `moca run` fills the bus members in; the
+    /// demo reports load 0, ages -1).
+    fn telemetry_header(&self, input: &TickInput, now_us: u64, dt: f64) -> WholebodyStatus {
         let mut tel = WholebodyStatus {
             utime: input.arm.map_or(now_us as i64, |a| a.utime),
             robot_utime: self.arm.map_or(0, |a| a.robot_utime),
             period_us: (dt * 1e6) as i32,
             ..WholebodyStatus::default()
         };
-        // No bus in the core: `moca run` fills these in; the demo reports load 0, ages -1.
         crate::bus_stats::no_bus(&mut tel);
-        let arm = self.arm;
-        let run = matches!(verdict, Verdict::Run) && arm.is_some();
-        if run && !fresh {
-            // Running, but no new arm status this tick: nothing for the arm (the run loop
-            // answers statuses only), the base keeps the last targets, the mission waits.
-            out.tau = self.prev_tau.into();
-            out.wheel_targets = self.last_wheel_targets;
-            tel = WholebodyStatus {
-                period_us: tel.period_us,
-                ..self.last_tel.clone()
-            };
-        } else if let (true, Some(arm)) = (run, arm) {
-            let (q, dq) = self.q10(&arm);
-            if self.ticks == 1 || self.setpoint.is_none() {
-                // First tick: the mission starts from the measured pose.
-                model_update(&self.model, &mut self.data, &q, &dq);
-            }
-            for c in &input.commands {
-                self.commander.command(*c, t);
-            }
-            let fb = self.feedback(input);
-            let sp = self.commander.tick(t, &fb);
-            if let Some(tr) = sp.mode_switch {
-                self.transition = tr;
-            }
-            if let Some(i) = sp.phase_index {
-                let new_phase = self.setpoint.as_ref().and_then(|p| p.phase_index) != Some(i);
-                if new_phase {
-                    let _ = events.push(CoreEvent::PhaseStarted {
-                        index: i,
-                        mode: sp.mode,
-                    });
-                }
-            }
-            if sp.mission_done && !self.done_announced {
-                self.done_announced = true;
-                let _ = events.push(CoreEvent::MissionDone);
-            }
-            if let (Some(f), false) = (sp.mission_failed, self.failed_announced) {
-                self.failed_announced = true;
-                let _ = events.push(CoreEvent::MissionFailed(f));
-            }
-            let target = Isometry3::from_parts(
-                Translation3::from(Vector3::from(sp.target_position)),
-                quat(sp.target_quaternion_wxyz),
-            );
-            let mut ci = ControllerInput::new(q, target, sp.mode);
-            ci.dq = dq;
-            ci.tau_ext = Vector7::from(arm.tau_ext);
-            ci.target_twist = Vector6::from(sp.target_twist);
-            ci.transition_time = self.transition;
-            let co = self
-                .controller
-                .update(&self.model, &mut self.data, &ci, ctrl_dt);
-            if co.status != Status::Ok {
-                let _ = events.push(CoreEvent::Controller(co.status));
-                tel.fault_flags |= WholebodyStatus::FAULT_CONTROLLER;
-            }
-            let l = co.telemetry.limits;
-            self.limits.arm_torque += l.arm_torque as u64;
-            self.limits.arm_torque_rate += l.arm_torque_rate as u64;
-            self.limits.base_velocity += l.base_velocity as u64;
-            self.limits.base_acceleration += l.base_acceleration as u64;
-            let flag = |on: bool, bit: i32| if on { bit } else { 0 };
-            tel.limit_flags = flag(l.arm_torque, WholebodyStatus::LIMIT_ARM_TORQUE)
-                | flag(l.arm_torque_rate, WholebodyStatus::LIMIT_ARM_TORQUE_RATE)
-                | flag(l.base_velocity, WholebodyStatus::LIMIT_BASE_VELOCITY)
-                | flag(
-                    l.base_acceleration,
-                    WholebodyStatus::LIMIT_BASE_ACCELERATION,
-                );
-            self.prev_tau = co.tau_arm;
-            out.tau = co.tau_arm.into();
-            out.arm_active = true;
-            for i in 0..N_DRIVES {
-                let w = co.wheel_speeds[i];
-                out.wheel_targets[i] = if w.is_finite() { w } else { 0.0 };
-            }
-            self.last_wheel_targets = out.wheel_targets;
-            if self.gripper != Some(sp.gripper) {
-                // The initial state is not an edge unless it differs from open.
-                if self.gripper.is_some() || sp.gripper != Gripper::Open {
-                    out.gripper = Some(sp.gripper);
-                }
-                self.gripper = Some(sp.gripper);
-            }
-            let tm = &co.telemetry;
-            tel.mode = tm.mode_from.code();
-            tel.mode_from = tm.mode_from.code();
-            tel.mode_to = tm.mode_to.code();
-            if tm.blend >= 1.0 {
-                tel.mode = tel.mode_to;
-            }
-            // wholebody_status.lcm: mode_from = mode_to and blend = 0 when no transition runs
-            // (the controller reports a finished blend as 1).
-            tel.blend = if tel.mode_from == tel.mode_to {
-                0.0
-            } else {
-                tm.blend
-            };
-            tel.phase = sp.phase_code;
-            tel.ee_target_position = sp.target_position;
-            tel.ee_target_quaternion = sp.target_quaternion_wxyz;
-            for i in 0..6 {
-                tel.f_c[i] = tm.f_c[i];
-            }
-            for i in 0..10 {
-                tel.tau_task[i] = tm.tau_task[i];
-                tel.tau_null[i] = tm.tau_null[i];
-                tel.tau[i] = tm.tau[i];
-            }
-            tel.manipulability = tm.manipulability;
-            tel.joint_limit_index = tm.joint_limit_index;
-            tel.run_state = WholebodyStatus::RUN_RUNNING;
-            self.mode = sp.mode;
-            self.setpoint = Some(sp);
-        } else {
-            // 5. The stop path: torque ramps to zero within the rate limit, base stops.
-            let limits = self.controller.config().arm_limits;
-            // One ramp step per arm status (the only ticks whose torque is sent).
-            let (tau, _, _) = limit_arm_torque(&self.prev_tau, &Vector7::zeros(), &limits, ctrl_dt);
-            self.prev_tau = tau;
-            self.last_wheel_targets = [0.0; N_DRIVES];
-            out.tau = tau.into();
-            match verdict {
-                Verdict::Stop { fault, .. } => {
-                    out.quick_stop = true;
-                    tel.fault_flags |= fault.kind.code();
-                    tel.run_state = match fault.kind {
-                        FaultKind::StopRequested { .. } => WholebodyStatus::RUN_STOPPED,
-                        _ => WholebodyStatus::RUN_FAULT,
-                    };
-                }
-                _ => tel.run_state = WholebodyStatus::RUN_STARTING,
-            }
-            // The model follows the arm's statuses, not the loop's idle ticks.
-            if let (true, Some(a)) = (fresh, arm) {
-                let (q, dq) = self.q10(&a);
-                model_update(&self.model, &mut self.data, &q, &dq);
-            }
-            tel.mode = self.mode.code();
-            tel.mode_from = tel.mode;
-            tel.mode_to = tel.mode;
-            tel.blend = 0.0;
-            // The phase stopped in (DONE after the mission), IDLE before any.
-            tel.phase = self
-                .setpoint
-                .as_ref()
-                .map_or(WholebodyStatus::PHASE_IDLE, |sp| sp.phase_code);
-        }
+        tel
+    }
 
-        // Telemetry: state.
-        let (q, dq) = match arm {
+    /// Running, but no new arm status this tick: nothing for the arm (the run loop answers
+    /// statuses only), the base keeps the last targets, the mission waits.
+    fn hold_between_statuses(&self, out: &mut TickOutput, tel: &mut WholebodyStatus) {
+        out.tau = self.prev_tau.into();
+        out.wheel_targets = self.last_wheel_targets;
+        *tel = WholebodyStatus {
+            period_us: tel.period_us,
+            ..self.last_tel.clone()
+        };
+    }
+
+    /// Stages 3 and 4 on a fresh status: the setpoint (live commands, the mission), then the
+    /// controller, its limits and the outputs.
+    #[allow(clippy::too_many_arguments)] // the tick's stage: inputs, clocks and its outputs
+    fn control(
+        &mut self,
+        input: &TickInput,
+        arm: &ArmState,
+        t: f64,
+        ctrl_dt: f64,
+        out: &mut TickOutput,
+        tel: &mut WholebodyStatus,
+        events: &mut heapless::Vec<CoreEvent, MAX_EVENTS>,
+    ) {
+        let (q, dq) = self.q10(arm);
+        if self.ticks == 1 || self.setpoint.is_none() {
+            // First tick: the mission starts from the measured pose.
+            model_update(&self.model, &mut self.data, &q, &dq);
+        }
+        let sp = self.setpoint_of(input, t, events);
+        let target = Isometry3::from_parts(
+            Translation3::from(Vector3::from(sp.target_position)),
+            quat(sp.target_quaternion_wxyz),
+        );
+        let mut ci = ControllerInput::new(q, target, sp.mode);
+        ci.dq = dq;
+        ci.tau_ext = Vector7::from(arm.tau_ext);
+        ci.target_twist = Vector6::from(sp.target_twist);
+        ci.transition_time = self.transition;
+        let co = self
+            .controller
+            .update(&self.model, &mut self.data, &ci, ctrl_dt);
+        if co.status != Status::Ok {
+            let _ = events.push(CoreEvent::Controller(co.status));
+            tel.fault_flags |= WholebodyStatus::FAULT_CONTROLLER;
+        }
+        self.count_limits(&co.telemetry.limits, tel);
+        self.prev_tau = co.tau_arm;
+        out.tau = co.tau_arm.into();
+        out.arm_active = true;
+        for i in 0..N_DRIVES {
+            let w = co.wheel_speeds[i];
+            out.wheel_targets[i] = if w.is_finite() { w } else { 0.0 };
+        }
+        self.last_wheel_targets = out.wheel_targets;
+        if self.gripper != Some(sp.gripper) {
+            // The initial state is not an edge unless it differs from open.
+            if self.gripper.is_some() || sp.gripper != Gripper::Open {
+                out.gripper = Some(sp.gripper);
+            }
+            self.gripper = Some(sp.gripper);
+        }
+        control_telemetry(&co.telemetry, &sp, tel);
+        self.mode = sp.mode;
+        self.setpoint = Some(sp);
+    }
+
+    /// Stage 3: live commands to the commander, this tick's setpoint from it, and the events
+    /// it raises (a new phase, the mission done or failed).
+    fn setpoint_of(
+        &mut self,
+        input: &TickInput,
+        t: f64,
+        events: &mut heapless::Vec<CoreEvent, MAX_EVENTS>,
+    ) -> Setpoint {
+        for c in &input.commands {
+            self.commander.command(*c, t);
+        }
+        let fb = self.feedback(input);
+        let sp = self.commander.tick(t, &fb);
+        if let Some(tr) = sp.mode_switch {
+            self.transition = tr;
+        }
+        if let Some(i) = sp.phase_index {
+            let new_phase = self.setpoint.as_ref().and_then(|p| p.phase_index) != Some(i);
+            if new_phase {
+                let _ = events.push(CoreEvent::PhaseStarted {
+                    index: i,
+                    mode: sp.mode,
+                });
+            }
+        }
+        if sp.mission_done && !self.done_announced {
+            self.done_announced = true;
+            let _ = events.push(CoreEvent::MissionDone);
+        }
+        if let (Some(f), false) = (sp.mission_failed, self.failed_announced) {
+            self.failed_announced = true;
+            let _ = events.push(CoreEvent::MissionFailed(f));
+        }
+        sp
+    }
+
+    /// The limit hits of this update: counted, and flagged in the telemetry.
+    fn count_limits(&mut self, l: &controller::limits::LimitFlags, tel: &mut WholebodyStatus) {
+        self.limits.arm_torque += l.arm_torque as u64;
+        self.limits.arm_torque_rate += l.arm_torque_rate as u64;
+        self.limits.base_velocity += l.base_velocity as u64;
+        self.limits.base_acceleration += l.base_acceleration as u64;
+        let flag = |on: bool, bit: i32| if on { bit } else { 0 };
+        tel.limit_flags = flag(l.arm_torque, WholebodyStatus::LIMIT_ARM_TORQUE)
+            | flag(l.arm_torque_rate, WholebodyStatus::LIMIT_ARM_TORQUE_RATE)
+            | flag(l.base_velocity, WholebodyStatus::LIMIT_BASE_VELOCITY)
+            | flag(
+                l.base_acceleration,
+                WholebodyStatus::LIMIT_BASE_ACCELERATION,
+            );
+    }
+
+    /// Stage 5, the stop path: the torque ramps to zero within the rate limit, the base
+    /// stops (quick stop on a fault).
+    fn stop(
+        &mut self,
+        verdict: Verdict,
+        fresh: bool,
+        ctrl_dt: f64,
+        out: &mut TickOutput,
+        tel: &mut WholebodyStatus,
+    ) {
+        let limits = self.controller.config().arm_limits;
+        // One ramp step per arm status (the only ticks whose torque is sent).
+        let (tau, _, _) = limit_arm_torque(&self.prev_tau, &Vector7::zeros(), &limits, ctrl_dt);
+        self.prev_tau = tau;
+        self.last_wheel_targets = [0.0; N_DRIVES];
+        out.tau = tau.into();
+        match verdict {
+            Verdict::Stop { fault, .. } => {
+                out.quick_stop = true;
+                tel.fault_flags |= fault.kind.code();
+                tel.run_state = match fault.kind {
+                    FaultKind::StopRequested { .. } => WholebodyStatus::RUN_STOPPED,
+                    _ => WholebodyStatus::RUN_FAULT,
+                };
+            }
+            _ => tel.run_state = WholebodyStatus::RUN_STARTING,
+        }
+        // The model follows the arm's statuses, not the loop's idle ticks.
+        if let (true, Some(a)) = (fresh, self.arm) {
+            let (q, dq) = self.q10(&a);
+            model_update(&self.model, &mut self.data, &q, &dq);
+        }
+        tel.mode = self.mode.code();
+        tel.mode_from = tel.mode;
+        tel.mode_to = tel.mode;
+        tel.blend = 0.0;
+        // The phase stopped in (DONE after the mission), IDLE before any.
+        tel.phase = self
+            .setpoint
+            .as_ref()
+            .map_or(WholebodyStatus::PHASE_IDLE, |sp| sp.phase_code);
+    }
+
+    /// The telemetry's state members: joints, base, hand, wheels.
+    fn state_telemetry(&self, tel: &mut WholebodyStatus, out: &TickOutput) {
+        let (q, dq) = match self.arm {
             Some(a) => self.q10(&a),
             None => (Vector10::zeros(), Vector10::zeros()),
         };
@@ -742,12 +827,6 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         tel.ee_quaternion = [r.w, r.i, r.j, r.k];
         tel.wheel_target = out.wheel_targets;
         tel.wheel_actual = self.wheels.into();
-        if run && fresh {
-            self.last_tel = tel.clone();
-        }
-        out.telemetry = tel;
-        out.events = events;
-        out
     }
 
     fn feedback(&self, input: &TickInput) -> MissionFeedback {
@@ -760,4 +839,40 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             door_angle_rad: input.door_angle_rad,
         }
     }
+}
+
+/// The telemetry of a controller update: mode and blend, phase, target, wrench, torques and
+/// the nullspace indices.
+fn control_telemetry(
+    tm: &controller::controller::Telemetry,
+    sp: &Setpoint,
+    tel: &mut WholebodyStatus,
+) {
+    tel.mode = tm.mode_from.code();
+    tel.mode_from = tm.mode_from.code();
+    tel.mode_to = tm.mode_to.code();
+    if tm.blend >= 1.0 {
+        tel.mode = tel.mode_to;
+    }
+    // wholebody_status.lcm: mode_from = mode_to and blend = 0 when no transition runs
+    // (the controller reports a finished blend as 1).
+    tel.blend = if tel.mode_from == tel.mode_to {
+        0.0
+    } else {
+        tm.blend
+    };
+    tel.phase = sp.phase_code;
+    tel.ee_target_position = sp.target_position;
+    tel.ee_target_quaternion = sp.target_quaternion_wxyz;
+    for i in 0..6 {
+        tel.f_c[i] = tm.f_c[i];
+    }
+    for i in 0..10 {
+        tel.tau_task[i] = tm.tau_task[i];
+        tel.tau_null[i] = tm.tau_null[i];
+        tel.tau[i] = tm.tau[i];
+    }
+    tel.manipulability = tm.manipulability;
+    tel.joint_limit_index = tm.joint_limit_index;
+    tel.run_state = WholebodyStatus::RUN_RUNNING;
 }

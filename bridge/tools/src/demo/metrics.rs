@@ -8,19 +8,10 @@ use controller::model::Model;
 use moca_scenario::Scenario;
 use serde_json::{json, Map, Value};
 
-use super::run::{run_mission, MissionVariant, Run, RunOptions};
+use super::run::{run_mission, MissionVariant, PhaseRecord, Run, RunOptions};
 use super::DemoError;
 use crate::plot::{self, Figure, Series};
 use moca_config::{Config, Mode};
-
-/// One phase of a run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PhaseRecord {
-    pub name: String,
-    pub mode: Mode,
-    pub start_s: f64,
-    pub end_s: f64,
-}
 
 /// The contents of `summary.json`.
 #[derive(Debug, Clone, PartialEq)]

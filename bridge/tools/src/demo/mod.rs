@@ -41,13 +41,13 @@
 mod metrics;
 mod run;
 
-pub use metrics::{high_pass_rms, joint_ranges, path_length, Comparisons, PhaseRecord, Summary};
-pub use run::{arm_state, run_mission, MissionVariant, Run, RunOptions, Sample};
+pub use metrics::{high_pass_rms, joint_ranges, path_length, Comparisons, Summary};
+pub use run::{arm_state, run_mission, MissionVariant, PhaseRecord, Run, RunOptions, Sample};
 
 use std::path::{Path, PathBuf};
 
 use crate::plot::{self, Band, Figure, FigureSeries, PlotStats, Series};
-use moca_config::{Config, Mode};
+use moca_config::Config;
 
 /// Why the demo could not run or write its results.
 #[derive(Debug, thiserror::Error)]
@@ -210,16 +210,6 @@ pub fn run_door(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     })
 }
 
-/// Colour index of a mode in plots (bands and series).
-pub fn mode_index(m: Mode) -> usize {
-    match m {
-        Mode::Clm => 0,
-        Mode::Locomotion => 1,
-        Mode::Manipulation => 2,
-        Mode::Mlm => 3,
-    }
-}
-
 /// The shaded bands of a run's phases (`name (mode)`, coloured by mode).
 pub fn phase_bands(phases: &[PhaseRecord]) -> Vec<Band> {
     phases
@@ -228,7 +218,8 @@ pub fn phase_bands(phases: &[PhaseRecord]) -> Vec<Band> {
             start: p.start_s,
             end: p.end_s,
             label: format!("{} ({})", p.name, p.mode),
-            color: mode_index(p.mode),
+            // Colour of the mode: its index in Table II.
+            color: p.mode.index(),
         })
         .collect()
 }
