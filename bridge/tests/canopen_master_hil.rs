@@ -2,8 +2,8 @@
 //! (`sim::can_endpoint`, in a thread): boot-up, configuration, operation enabled, velocity
 //! following, heartbeat loss. The bridge's loop is stood in for by a 1 ms loop here.
 //!
-//! Runs only under `scripts/hil-run` (`MOCA_HIL=1`, `HIL_IFACE`); otherwise it says that it skips.
-//! `scripts/hil-cargo-test -p bridge --test canopen_master_hil -- --nocapture`
+//! Runs only under `tests/hil/hil-run` (`MOCA_HIL=1`, `HIL_IFACE`); otherwise it says that it skips.
+//! `tests/hil/hil-cargo-test -p bridge --test canopen_master_hil -- --nocapture`
 
 use moca_core::canopen_master::{CanopenMaster, DriveFault, MasterConfig, MasterOut};
 use protocol::can::frame::{raw_from_frame, raw_to_frame};
@@ -32,7 +32,7 @@ fn master_over_socketcan_against_virtual_drives() {
     if std::env::var("MOCA_HIL").as_deref() != Ok("1") {
         let _ = writeln!(
             std::io::stderr(),
-            "SKIPPED master_over_socketcan_against_virtual_drives: MOCA_HIL is not 1 (run under scripts/hil-run)"
+            "SKIPPED master_over_socketcan_against_virtual_drives: MOCA_HIL is not 1 (run under tests/hil/hil-run)"
         );
         return;
     }

@@ -2,7 +2,7 @@
 # The HIL suite. Run it through the runner, which provides vcan0 and the LCM
 # multicast route (natively or inside user-mode-linux):
 #
-#   scripts/hil-run -- tests/hil/run-all.sh
+#   tests/hil/hil-run -- tests/hil/run-all.sh
 #
 # It runs, in name order, every executable file in tests/hil/checks/ and then
 # every prebuilt Rust test binary listed in HIL_TEST_BINS (colon-separated,

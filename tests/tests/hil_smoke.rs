@@ -1,6 +1,6 @@
 //! HIL smoke test: raw SocketCAN on the runner's vcan interface.
 //!
-//! Runs only under `scripts/hil-run`, which sets `MOCA_HIL=1` and `HIL_IFACE`
+//! Runs only under `tests/hil/hil-run`, which sets `MOCA_HIL=1` and `HIL_IFACE`
 //! (default `vcan0`). Without `MOCA_HIL=1` every test here returns early and
 //! says so on stderr (written to the file descriptor directly, so libtest's
 //! output capture does not hide it). With `MOCA_HIL=1` a missing interface
@@ -27,7 +27,7 @@ fn hil_iface(test: &str) -> Option<String> {
         // Direct write to fd 2: visible even when libtest captures output.
         let _ = writeln!(
             std::io::stderr(),
-            "SKIPPED {test}: MOCA_HIL is not 1 (run under scripts/hil-run, which provides vcan0)"
+            "SKIPPED {test}: MOCA_HIL is not 1 (run under tests/hil/hil-run, which provides vcan0)"
         );
         return None;
     }

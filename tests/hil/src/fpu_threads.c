@@ -2,7 +2,7 @@
  * Guest FPU state per thread: 4 threads each keep their own value in a
  * vector register across sched_yield() and preemption, and check it is still
  * theirs. ymm15 covers the AVX state UML saves itself; zmm31 (AVX-512 only)
- * covers what scripts/uml-xstate-shim.c carries. Exit 0 = all intact,
+ * covers what tests/hil/uml-xstate-shim.c carries. Exit 0 = all intact,
  * 1 = a thread saw another's (or a zeroed) register, 77 = CPU lacks AVX2.
  */
 #include <cpuid.h>

@@ -1,5 +1,5 @@
 #!/bin/bash
-# PID 1 inside user-mode-linux, started by scripts/hil-run (never run by hand).
+# PID 1 inside user-mode-linux, started by tests/hil/hil-run (never run by hand).
 #
 # The root filesystem is the host's own (hostfs), so every path is the same
 # as on the host. hil-run passes the run directory as the kernel parameter
