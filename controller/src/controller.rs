@@ -215,6 +215,9 @@ pub struct ControllerInput {
     pub mode: Mode,
     /// Transition time to the commanded mode (s).
     pub transition_time: f64,
+    /// Scale of the Cartesian stiffness, in [0, 1] (1: Table III's K). A resume from the
+    /// stop's hold ramps it from 0 so the arm does not jump to a target it drifted from.
+    pub stiffness_scale: f64,
 }
 
 impl ControllerInput {
@@ -228,6 +231,7 @@ impl ControllerInput {
             target_twist: Vector6::zeros(),
             mode,
             transition_time: 0.0,
+            stiffness_scale: 1.0,
         }
     }
 }
@@ -247,6 +251,8 @@ pub enum InputError {
     NonFiniteTargetTwist,
     /// The period dt is not finite and positive.
     BadPeriod,
+    /// The stiffness scale is not in [0, 1].
+    BadStiffnessScale,
 }
 
 /// Outcome of a tick.
@@ -414,7 +420,13 @@ impl Controller {
 
     /// Back to rest: zero previous torque, base admittance at rest, settled in `mode`.
     pub fn reset(&mut self, mode: Mode) {
-        self.prev_tau = Vector7::zeros();
+        self.reset_from(mode, &Vector7::zeros());
+    }
+
+    /// Start again in `mode` from the arm torque `tau` last commanded (e.g. the stop's hold):
+    /// the torque-rate limit ramps from it, so a resume does not jump.
+    pub fn reset_from(&mut self, mode: Mode, tau: &Vector7) {
+        self.prev_tau = *tau;
         self.damping_v = None;
         self.admittance.reset();
         self.blend = ModeBlend::new(mode);
@@ -444,6 +456,9 @@ impl Controller {
         }
         if !input.target_twist.iter().all(|x| x.is_finite()) {
             return Err(InputError::NonFiniteTargetTwist);
+        }
+        if !(0.0..=1.0).contains(&input.stiffness_scale) {
+            return Err(InputError::BadStiffnessScale);
         }
         Ok(())
     }
@@ -543,7 +558,8 @@ impl Controller {
             | Err(DampingError::BadDampingRatio) => damping_fallback = true,
         }
         let e = pose_error(&data.ee_pose, &input.target);
-        let f_c = -(self.k * e) - self.d * (data.ee_twist - input.target_twist);
+        let f_c =
+            -(self.k * e) * input.stiffness_scale - self.d * (data.ee_twist - input.target_twist);
 
         // Secondary task input.
         let (t0, manip, omega) = self.compute_tau0(model, data);

@@ -21,4 +21,5 @@ pub mod impedance;
 pub mod limits;
 pub mod modes;
 pub mod nullspace;
+pub mod stop;
 pub mod wbc;
