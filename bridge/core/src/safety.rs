@@ -57,6 +57,10 @@ pub enum FaultKind {
     },
     /// A stop was requested (LCM MOCA_STOP, SIGINT/SIGTERM, the operator).
     StopRequested { by: &'static str },
+    /// The controller could not compute a command (refused input, a singular WBC).
+    Controller {
+        status: controller::controller::Status,
+    },
     /// The arm's driver is not in a mode that accepts torque commands (libfranka robot mode,
     /// drake numbering: 1 idle and 2 move do; 4 is a reflex, 5 user stopped, 6 automatic error
     /// recovery, 3 guiding, 0 other).
@@ -104,6 +108,7 @@ impl FaultKind {
             // FAULT_ESTOP is "stop command / emergency stop" in wholebody_status.lcm: a stop
             // command (or a signal) is told apart from a fault by RUN_STOPPED, not by the flag.
             FaultKind::StopRequested { .. } => W::FAULT_ESTOP,
+            FaultKind::Controller { .. } => W::FAULT_CONTROLLER,
         }
     }
 }
@@ -168,6 +173,10 @@ impl fmt::Display for FaultKind {
                 write!(f, "{what} = {value} is beyond its limit {limit}: input refused")
             }
             FaultKind::StopRequested { by } => write!(f, "stop requested by {by}"),
+            FaultKind::Controller { status } => write!(
+                f,
+                "the controller could not compute a command ({status:?}): the arm is stopped under control; check the target and the pose, then resume"
+            ),
             FaultKind::ArmMode { robot_mode } => {
                 let (name, hint) = robot_mode_hint(robot_mode);
                 write!(

@@ -14,9 +14,11 @@
 //! 4. control: the [`Controller`] computes the arm torque and the base
 //!    velocity reference (torque and torque-rate limited; base velocity and
 //!    acceleration limited);
-//! 5. output: on a fault the arm torque ramps to zero within the rate limit
-//!    and `arm_active` is false (the run loop stops sending, so FCI falls to
-//!    zero torque), the wheel targets are zero and `quick_stop` is set; wheel
+//! 5. output: on a fault (any stop cause) the arm gets the controlled stop on every
+//!    status (`arm_active` stays true): joint damping from the last command within the
+//!    torque-rate limit until it is still, then a joint impedance hold where it came to
+//!    rest (`controller::stop`), until a resume, which ramps the Cartesian stiffness back
+//!    from zero; the wheel targets are zero and `quick_stop` is set; wheel
 //!    targets are due every `base_divider`-th tick; the gripper command is an
 //!    edge; the telemetry sample is the `moca.wholebody_status` message.
 //!
@@ -31,6 +33,7 @@ use controller::kinematics::{update as model_update, Data};
 use controller::limits::limit_arm_torque;
 use controller::model::Model;
 use controller::modes::Mode;
+use controller::stop::{JointStop, StopGains};
 use controller::wbc::{Vector10, Vector7};
 use embedded_hal::digital::{InputPin, OutputPin};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4, Vector6};
@@ -159,7 +162,7 @@ pub enum CoreEvent {
     Resumed,
     /// A resume was refused, with the reason.
     ResumeRefused(crate::safety::ResumeError),
-    /// The controller refused the state or failed (the command ramps to zero).
+    /// The controller refused the state or failed (a stop cause: the stop path takes over).
     Controller(Status),
     /// Mission phase `index` started.
     PhaseStarted { index: usize, mode: Mode },
@@ -172,9 +175,10 @@ pub enum CoreEvent {
 /// Everything to write at the end of a tick.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TickOutput {
-    /// Arm torque command (Nm, no gravity), torque and torque-rate limited; ramps to zero on a fault.
+    /// Arm torque command (Nm, no gravity), torque and torque-rate limited; the stop's on a fault.
     pub tau: [f64; 7],
-    /// Send the torque command (false on a fault or before the start: the driver falls to zero torque).
+    /// Send the torque command: on every accepted status once started, stopped or not (false
+    /// without a status to answer, and before the start).
     pub arm_active: bool,
     /// Wheel velocity targets FL, FR, RL, RR (rad/s), limited; zero on a fault.
     pub wheel_targets: PerWheel<f64>,
@@ -182,6 +186,8 @@ pub struct TickOutput {
     pub base_due: bool,
     /// Quick-stop the drives (a fault latched or persists).
     pub quick_stop: bool,
+    /// The arm's stop holds the pose it came to rest in (the arm is still).
+    pub arm_held: bool,
     /// The gripper command, on the tick the desired state changes.
     pub gripper: Option<Gripper>,
     /// The telemetry sample.
@@ -199,6 +205,7 @@ impl TickOutput {
             wheel_targets: [0.0; N_DRIVES],
             base_due,
             quick_stop: false,
+            arm_held: false,
             gripper: None,
             telemetry: WholebodyStatus::default(),
             events: heapless::Vec::new(),
@@ -242,6 +249,10 @@ pub struct CoreParams {
     pub drives: Drives,
     /// Watchdogs and the e-stop level.
     pub safety: SafetyConfig,
+    /// The arm's controlled stop: damping, then the hold (`controller::stop`).
+    pub stop: StopGains,
+    /// A resume ramps the Cartesian stiffness from 0 to K over this time (s; 0: at once).
+    pub resume_ramp_s: f64,
 }
 
 fn quat(q: PerWheel<f64>) -> UnitQuaternion<f64> {
@@ -282,6 +293,11 @@ pub struct Core<E: InputPin, O: OutputPin> {
     setpoint: Option<Setpoint>,
     done_announced: bool,
     failed_announced: bool,
+    /// The arm's controlled stop.
+    joint_stop: JointStop,
+    /// The arm time (s) of the last resume: the Cartesian stiffness ramps from it.
+    resumed_at: Option<f64>,
+    resume_ramp_s: f64,
 }
 
 impl<E: InputPin, O: OutputPin> Core<E, O> {
@@ -329,6 +345,9 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             setpoint: None,
             done_announced: false,
             failed_announced: false,
+            joint_stop: JointStop::new(params.stop),
+            resumed_at: None,
+            resume_ramp_s: params.resume_ramp_s,
         })
     }
 
@@ -462,6 +481,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         let verdict = self.safety.check(now_us);
         if let Verdict::Stop { fault, new: true } = verdict {
             let _ = events.push(CoreEvent::Fault(fault));
+            self.joint_stop.restart();
         }
 
         // 2. Odometry.
@@ -587,10 +607,12 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             match self.safety.resume(now_us) {
                 Ok(()) => {
                     let _ = events.push(CoreEvent::Resumed);
-                    // While stopped no torque was sent (the arm fell to zero torque) and the
-                    // base stood: the rate limiters restart from zero, the admittance at rest.
-                    self.controller.reset(self.mode);
-                    self.prev_tau = Vector7::zeros();
+                    // While stopped the arm was held (the stop torque was commanded on every
+                    // status) and the base stood: the torque-rate limit ramps from the hold's
+                    // torque, the admittance restarts at rest, the Cartesian stiffness ramps
+                    // from zero.
+                    self.controller.reset_from(self.mode, &self.prev_tau);
+                    self.resumed_at = Some(self.arm_t_us as f64 * 1e-6);
                     self.last_wheel_targets = [0.0; N_DRIVES];
                     // Resume where the robot is, not where the mission was.
                     if self.arm.is_some() {
@@ -686,12 +708,18 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         ci.tau_ext = Vector7::from(arm.tau_ext);
         ci.target_twist = Vector6::from(sp.target_twist);
         ci.transition_time = self.transition;
+        ci.stiffness_scale = self.stiffness_scale(t);
         let co = self
             .controller
             .update(&self.model, &mut self.data, &ci, ctrl_dt);
         if co.status != Status::Ok {
             let _ = events.push(CoreEvent::Controller(co.status));
             tel.fault_flags |= WholebodyStatus::FAULT_CONTROLLER;
+            // A controller that cannot compute a command is a stop cause: from the next
+            // status on, the stop path commands the arm.
+            let now_us = self.last_us.unwrap_or(0);
+            self.safety
+                .report(FaultKind::Controller { status: co.status }, now_us);
         }
         self.count_limits(&co.telemetry.limits, tel);
         self.prev_tau = co.tau_arm;
@@ -766,8 +794,11 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             );
     }
 
-    /// Stage 5, the stop path: the torque ramps to zero within the rate limit, the base
-    /// stops (quick stop on a fault).
+    /// Stage 5, the stop path. Stopped (a latched fault or stop request) the arm gets the
+    /// controlled stop on every status: joint damping until it is still, then the hold
+    /// (`controller::stop`), ramped from the last command within the torque-rate limit. It is
+    /// commanded, never left to the driver's expiry. Before the start the torque ramps to zero
+    /// and nothing is sent. The base stops (quick stop on a fault).
     fn stop(
         &mut self,
         verdict: Verdict,
@@ -777,11 +808,22 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         tel: &mut WholebodyStatus,
     ) {
         let limits = self.controller.config().arm_limits;
+        let stopped = matches!(verdict, Verdict::Stop { .. });
+        let desired = match (stopped, fresh, self.arm) {
+            (true, true, Some(a)) => {
+                out.arm_active = true;
+                self.joint_stop
+                    .torque(&Vector7::from(a.q), &Vector7::from(a.dq), ctrl_dt)
+            }
+            (true, _, _) => self.prev_tau,
+            _ => Vector7::zeros(),
+        };
         // One ramp step per arm status (the only ticks whose torque is sent).
-        let (tau, _, _) = limit_arm_torque(&self.prev_tau, &Vector7::zeros(), &limits, ctrl_dt);
+        let (tau, _, _) = limit_arm_torque(&self.prev_tau, &desired, &limits, ctrl_dt);
         self.prev_tau = tau;
         self.last_wheel_targets = [0.0; N_DRIVES];
         out.tau = tau.into();
+        out.arm_held = stopped && self.joint_stop.is_holding();
         match verdict {
             Verdict::Stop { fault, .. } => {
                 out.quick_stop = true;
@@ -807,6 +849,15 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             .setpoint
             .as_ref()
             .map_or(WholebodyStatus::PHASE_IDLE, |sp| sp.phase_code);
+    }
+
+    /// The Cartesian stiffness scale at arm time `t`: ramping from 0 to 1 over
+    /// `resume_ramp_s` after a resume, 1 otherwise.
+    fn stiffness_scale(&self, t: f64) -> f64 {
+        match self.resumed_at {
+            Some(t0) if self.resume_ramp_s > 0.0 => ((t - t0) / self.resume_ramp_s).clamp(0.0, 1.0),
+            _ => 1.0,
+        }
     }
 
     /// The telemetry's state members: joints, base, hand, wheels.
