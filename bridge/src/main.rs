@@ -282,6 +282,9 @@ fn main() -> ExitCode {
             for n in &r.notes {
                 println!("ok: {n}");
             }
+            for w in &r.warnings {
+                eprintln!("warning: {w}");
+            }
             for p in &r.problems {
                 eprintln!("{p}");
             }

@@ -6,7 +6,7 @@ use serde::Deserialize;
 use crate::{
     AdmittanceSection, BaseSection, CanSection, Errors, FieldError, ImpedanceSection, LcmSection,
     LimitsSection, LoggingSection, MissionSection, ModelSection, ModesSection, NullspaceSection,
-    RealtimeSection, SafetySection, WatchdogSection, WbcSection,
+    RealtimeSection, SafetySection, StopSection, WatchdogSection, WbcSection,
 };
 
 /// The whole configuration.
@@ -43,6 +43,8 @@ pub struct Config {
     pub realtime: RealtimeSection,
     /// `[safety]`: the e-stop input and the enable output.
     pub safety: SafetySection,
+    /// `[stop]`: the arm's controlled stop.
+    pub stop: StopSection,
 }
 
 impl Config {
@@ -65,6 +67,7 @@ impl Config {
         self.mission.validate(&mut e);
         self.safety.validate(&mut e);
         self.realtime.validate(&mut e);
+        self.stop.validate(&mut e);
         e.0
     }
 

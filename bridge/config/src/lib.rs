@@ -30,6 +30,7 @@ pub mod limits;
 pub mod load;
 pub mod mission;
 mod params;
+pub mod stop;
 pub mod system;
 
 pub use controller::modes::Mode;
@@ -48,6 +49,7 @@ pub use limits::{
     ArmLimits, BaseLimits, LimitsSection, BASE_TOP_SPEED, FRANKA_TAU_MAX, FRANKA_TAU_RATE_MAX,
 };
 pub use load::{line_col, locate, locate_all, parse_toml, render, ConfigError};
+pub use stop::StopSection;
 pub use system::{
     GpioLine, Level, LogLevel, LoggingSection, MissionSection, RealtimeSection, SafetySection,
     WatchdogSection,

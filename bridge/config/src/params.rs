@@ -170,6 +170,8 @@ impl Config {
             base_divider: self.can.base_divider,
             drives: self.drives(),
             safety: self.safety_params(),
+            stop: self.stop.gains(),
+            resume_ramp_s: self.stop.resume_ramp_s,
         }
     }
 

@@ -15,6 +15,11 @@ pub struct WatchdogSection {
     pub status_timeout_ms: f64,
     /// Consumer heartbeat time for the drives, ms (longer than the producer time).
     pub heartbeat_consumer_ms: u16,
+    /// drake-franka-driver's `--expire_sec` as the driver is run, in ms (its default 100):
+    /// how long the driver keeps applying moca's last command after moca falls silent.
+    /// Not sent anywhere; `moca check` compares it with the watchdog
+    /// (config/systemd/drake-franka-driver.service runs the driver with it).
+    pub driver_expire_ms: f64,
 }
 
 impl Default for WatchdogSection {
@@ -22,6 +27,7 @@ impl Default for WatchdogSection {
         WatchdogSection {
             status_timeout_ms: 10.0,
             heartbeat_consumer_ms: 50,
+            driver_expire_ms: 100.0,
         }
     }
 }
@@ -136,6 +142,12 @@ impl WatchdogSection {
                 ),
             );
         }
+        e.in_range(
+            "watchdog.driver_expire_ms",
+            self.driver_expire_ms,
+            1.0,
+            1000.0,
+        );
     }
 }
 

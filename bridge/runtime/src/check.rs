@@ -17,6 +17,8 @@ pub struct CheckOptions {
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
 pub struct CheckReport {
     pub problems: Vec<String>,
+    /// Valid, but probably not what a robot wants (the check still passes).
+    pub warnings: Vec<String>,
     pub notes: Vec<String>,
 }
 
@@ -74,6 +76,8 @@ pub fn check(path: &Path, opts: CheckOptions) -> CheckReport {
             .problems
             .push(at(path, &src, "model.urdf", &e.to_string())),
     }
+
+    driver_expiry(&cfg, path, &src, &mut r);
 
     if let Err(e) = cfg.controller_config(moca_config::Mode::Clm).validate() {
         r.problems.push(format!(
@@ -268,6 +272,42 @@ fn interfaces(cfg: &Config, path: &Path, src: &str, r: &mut CheckReport) {
             _ => {}
         }
     }
+}
+
+/// The driver's expiry against moca's watchdog: drake-franka-driver applies moca's last command
+/// until it is `--expire_sec` old, then damps (franka_driver.cc, DoTorqueControl).
+fn driver_expiry(cfg: &Config, path: &Path, src: &str, r: &mut CheckReport) {
+    let (expire, watchdog) = (
+        cfg.watchdog.driver_expire_ms,
+        cfg.watchdog.status_timeout_ms,
+    );
+    if expire > 100.0 {
+        r.warnings.push(at(
+            path,
+            src,
+            "watchdog.driver_expire_ms",
+            &format!(
+                "the driver keeps applying moca's last command for {expire} ms after moca falls \
+                 silent (a crash, SIGKILL, a cable): run it with --expire_sec 0.1 or less \
+                 (the driver's default 0.1 s; its README uses 0.05)"
+            ),
+        ));
+    }
+    if expire <= watchdog {
+        r.warnings.push(at(
+            path,
+            src,
+            "watchdog.driver_expire_ms",
+            &format!(
+                "the driver's expiry ({expire} ms) is not longer than moca's status watchdog \
+                 ({watchdog} ms): a stall the watchdog tolerates already makes the driver drop \
+                 commands and damp the arm under a running mission"
+            ),
+        ));
+    }
+    r.notes.push(format!(
+        "drake-franka-driver expiry {expire} ms (watchdog.driver_expire_ms), status watchdog {watchdog} ms"
+    ));
 }
 
 #[cfg(test)]

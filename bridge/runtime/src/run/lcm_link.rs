@@ -3,7 +3,8 @@
 //!
 //! The status is checked in the handler with the protocol's zero-copy view (fingerprint, array
 //! counts and length, finite doubles), then for 7 joints and freshness (utime newer than the last
-//! one and not older than [`STATUS_MAX_AGE_US`] by the wall clock), and copied into an
+//! one, and delayed by at most [`STATUS_MAX_AGE_US`] beyond the fastest delivery seen: the
+//! driver PC's clock may be off ours by any amount), and copied into an
 //! [`ArmState`]; refusals are counted by reason. Handlers run on the calling thread inside
 //! `lcm_handle`; they write into a slot behind an uncontended mutex (no allocation).
 //! Waiting is `ppoll` on liblcm's descriptor with a microsecond deadline (`lcm_handle_timeout`
@@ -37,7 +38,16 @@ struct Shared {
     inbox: Inbox,
     counters: LinkCounters,
     last_utime: i64,
+    /// The smallest (our wall clock - the status's utime) seen, µs, rising by
+    /// [`OFFSET_FLOOR_RISE_US`] a status: the driver PC's clock offset plus the fastest
+    /// delivery. Freshness is judged against it, so two PCs whose clocks disagree (by seconds)
+    /// still work, and a status delayed beyond [`STATUS_MAX_AGE_US`] is still stale.
+    offset_floor: Option<i64>,
 }
+
+/// How fast the offset floor may rise per status (µs): 1 µs a status is 1 ms/s, far more
+/// than two NTP-disciplined clocks drift, far less than a delay that matters.
+pub const OFFSET_FLOOR_RISE_US: i64 = 1;
 
 fn wall_us() -> i64 {
     std::time::SystemTime::now()
@@ -67,7 +77,12 @@ fn accept_status(bytes: &[u8], s: &mut Shared, now_wall: i64) -> Option<ArmState
         return None;
     }
     let utime = v.utime();
-    if utime <= s.last_utime || now_wall.saturating_sub(utime) > STATUS_MAX_AGE_US {
+    let offset = now_wall.saturating_sub(utime);
+    let floor = s.offset_floor.map_or(offset, |f| {
+        f.saturating_add(OFFSET_FLOOR_RISE_US).min(offset)
+    });
+    s.offset_floor = Some(floor);
+    if utime <= s.last_utime || offset.saturating_sub(floor) > STATUS_MAX_AGE_US {
         s.counters.status_stale += 1;
         return None;
     }

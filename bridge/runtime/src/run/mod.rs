@@ -16,9 +16,11 @@
 //!
 //! Stages: starting (drives boot, configure and enable; zero torque answers each status so that
 //! the driver and a lockstep sim keep ticking) -> running -> stopping (a signal, a finished
-//! mission with `--exit-after-mission`, or a fault with it: the base quick-stops, the arm torque
-//! ramps to zero within the rate limit and zeros are sent for [`RunOptions::zero_ticks`] ticks,
-//! then the drives are disabled) -> done with an [`Exit`].
+//! mission with `--exit-after-mission`, or a fault with it: the base quick-stops, the arm gets
+//! the controlled stop on every status (joint damping, then the hold once it is still) until it
+//! has been held for [`RunOptions::held_ticks`] statuses (or [`RunOptions::stop_timeout_us`]
+//! passed), then the drives are disabled) -> done with an [`Exit`]. Once `moca` exits, the
+//! driver applies the last command (the hold) until it expires and then damps.
 //!
 //! Nothing in `step` allocates (tested with a counting allocator, `tests/run_alloc.rs`).
 
@@ -80,11 +82,12 @@ pub struct RunOptions {
     pub wait: Duration,
     /// A command sent later than this after its status arrived is late, µs.
     pub late_us: u64,
-    /// Ticks of zero torque sent after the ramp to zero in a controlled stop.
-    pub zero_ticks: u32,
+    /// Statuses answered with the stop's hold (the arm still) before a controlled stop exits.
+    pub held_ticks: u32,
     /// Longest time for the drives to boot, configure and enable, µs.
     pub start_timeout_us: u64,
-    /// Longest time the base gets to stop before its drives are disabled, µs.
+    /// Longest time the arm and the base get to come to rest in a controlled stop before the
+    /// drives are disabled and the loop exits anyway, µs.
     pub stop_timeout_us: u64,
     /// Longest time for the drives to re-enable after a resume request, µs.
     pub resume_timeout_us: u64,
@@ -96,9 +99,9 @@ impl Default for RunOptions {
             exit_after_mission: false,
             wait: Duration::from_millis(2),
             late_us: 1000,
-            zero_ticks: 10,
+            held_ticks: 10,
             start_timeout_us: 30_000_000,
-            stop_timeout_us: 1_000_000,
+            stop_timeout_us: 3_000_000,
             resume_timeout_us: 3_000_000,
         }
     }
@@ -132,7 +135,7 @@ pub enum Stage {
     /// A controlled stop before exit.
     Stopping {
         since_us: u64,
-        zero_sent: u32,
+        held_sent: u32,
         disabled_at_us: Option<u64>,
         /// Base cycles sent since the drives were disabled.
         disable_cycles: u32,
@@ -482,7 +485,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         );
         self.stage = Stage::Stopping {
             since_us: now,
-            zero_sent: 0,
+            held_sent: 0,
             disabled_at_us: None,
             disable_cycles: 0,
             exit,
@@ -679,19 +682,26 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
     /// since `rx_us`, then the gripper edge.
     fn write_arm(&mut self, out: &TickOutput, got: bool, rx_us: u64, wall: i64) {
         let mut sent = false;
+        // A command carries the utime of the status it answers, as libfranka's callback
+        // answers the state it was given: drake-franka-driver drops a command whose utime is
+        // more than expire_sec from ITS wall clock, so this holds whatever our clock says.
+        let stamp = match (got, self.input.arm) {
+            (true, Some(a)) => a.utime,
+            _ => wall,
+        };
         match &mut self.stage {
             // Only in answer to a status (as libfranka's callback): a tick without one runs
             // the watchdogs and the base, and sends nothing to the arm.
             Stage::Running if out.arm_active && got => {
-                sent = self.arm.send_torque(wall, &out.tau).is_ok();
+                sent = self.arm.send_torque(stamp, &out.tau).is_ok();
             }
             Stage::Starting if got => {
-                sent = self.arm.send_torque(wall, &[0.0; 7]).is_ok();
+                sent = self.arm.send_torque(stamp, &[0.0; 7]).is_ok();
             }
-            Stage::Stopping { zero_sent, .. } if got => {
-                sent = self.arm.send_torque(wall, &out.tau).is_ok();
-                if out.tau.iter().all(|t| *t == 0.0) {
-                    *zero_sent += 1;
+            Stage::Stopping { held_sent, .. } if got => {
+                sent = self.arm.send_torque(stamp, &out.tau).is_ok();
+                if out.arm_held {
+                    *held_sent += 1;
                 }
             }
             _ => {}
@@ -853,14 +863,14 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
     fn finish_when_stopped(&mut self, now: u64) -> Option<Exit> {
         if let Stage::Stopping {
             since_us,
-            zero_sent,
+            held_sent,
             disable_cycles,
             exit,
             ..
         } = &self.stage
         {
             let base_done = self.base.is_none() || *disable_cycles >= 3;
-            let arm_done = *zero_sent >= self.opts.zero_ticks
+            let arm_done = *held_sent >= self.opts.held_ticks
                 || now.saturating_sub(*since_us) > self.opts.stop_timeout_us;
             if base_done && arm_done {
                 let e = exit.clone();
