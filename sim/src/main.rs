@@ -4,7 +4,12 @@
 //! ```text
 //! moca-sim --can vcan0 --lcm 'udpm://239.255.76.67:7667?ttl=0' [--scenario FILE] --clock realtime|lockstep [--no-base]
 //!          [--rt-priority N] [--no-mlockall]
+//!          [--expire-sec S] [--torque-kd-scale K] [--latch] [--joint-torque-limit NM]
+//!          [--cartesian-force-limit N] [--clock-offset-ms MS] [--restart-after-s S]
 //! ```
+//! The fake arm's driver flags are drake-franka-driver's (`franka_driver.cc`, same names with
+//! dashes, same defaults); `--clock-offset-ms` and `--restart-after-s` are the sim's: the
+//! driver PC's clock and its supervisor (see `sim::panda_driver`).
 //! Exit status: 0 after a clean stop (SIGINT, SIGTERM, `--duration`), 2 for bad arguments, a bad
 //! scenario, a missing CAN interface or LCM, 1 for a failure while running.
 
@@ -18,6 +23,7 @@ use clap::{Parser, ValueEnum};
 use controller::model::Model;
 use protocol::can::NodeId;
 use sim::can_endpoint::EndpointError;
+use sim::panda_driver::DriverConfig;
 use sim::runner::{world_for, BaseConfig, ClockMode, FaultSpec, RunConfig, RunError, Runner};
 use sim::scenario::Scenario;
 use sim::world::{PerWheel, N_WHEELS};
@@ -57,9 +63,39 @@ struct Args {
     /// Stop after this much sim time (s).
     #[arg(long, value_name = "S", alias = "exit-after")]
     duration: Option<f64>,
-    /// drake-franka-driver's expire_sec: commands whose utime differs more from the wall clock are dropped.
+    /// drake-franka-driver's --expire_sec: a command whose utime differs more from the driver's
+    /// wall clock is dropped, and the driver damps until a fresh one arrives.
     #[arg(long, default_value_t = 0.1, value_name = "S")]
     expire_sec: f64,
+    /// drake-franka-driver's --torque_kd_scale: scales the damping -kd * dq it applies without a
+    /// command (kd = 37.5, 50, 37.5, 25, 5, 3.75, 2.5 Nm s/rad).
+    #[arg(long, default_value_t = 1.0, value_name = "K")]
+    torque_kd_scale: f64,
+    /// drake-franka-driver's --latch: re-use the previous command when there is none; in torque
+    /// mode the driver never keeps a previous command, so this changes nothing (as there).
+    #[arg(long)]
+    latch: bool,
+    /// drake-franka-driver's --joint_torque_limit: collision threshold on each joint's external
+    /// torque (Nm); above it the arm reflexes and the driver exits.
+    #[arg(long, default_value_t = 100.0, value_name = "NM")]
+    joint_torque_limit: f64,
+    /// drake-franka-driver's --cartesian_force_limit: collision threshold on each component of
+    /// the external wrench at the TCP (N, Nm); above it the arm reflexes and the driver exits.
+    #[arg(long, default_value_t = 100.0, value_name = "N")]
+    cartesian_force_limit: f64,
+    /// The fake driver's PC clock runs this far ahead of the true wall clock (ms, may be
+    /// negative): shifts the status utime and the clock commands expire against.
+    #[arg(
+        long,
+        default_value_t = 0,
+        allow_negative_numbers = true,
+        value_name = "MS"
+    )]
+    clock_offset_ms: i64,
+    /// A supervisor (systemd Restart=) restarts the fake driver this long after it exited
+    /// (s); without it the driver stays down (no PANDA_STATUS) until moca-sim ends.
+    #[arg(long, value_name = "S")]
+    restart_after_s: Option<f64>,
     /// Lockstep: longest wait for one command before the tick runs as missed (ms).
     #[arg(long, default_value_t = 500, value_name = "MS")]
     lockstep_timeout_ms: u64,
@@ -115,12 +151,47 @@ fn fail(code: u8, msg: impl std::fmt::Display) -> ExitCode {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if !(args.expire_sec.is_finite() && args.expire_sec > 0.0) {
+    // the driver's own checks (DoMain): expire_sec >= 0 and finite, limits > 0
+    if !(args.expire_sec.is_finite() && args.expire_sec >= 0.0) {
         return fail(
             2,
-            format!("--expire-sec {} must be a positive number", args.expire_sec),
+            format!(
+                "--expire-sec {} must be a number of seconds >= 0",
+                args.expire_sec
+            ),
         );
     }
+    if !(args.torque_kd_scale.is_finite() && args.torque_kd_scale >= 0.0) {
+        return fail(
+            2,
+            format!(
+                "--torque-kd-scale {} must be a finite number >= 0",
+                args.torque_kd_scale
+            ),
+        );
+    }
+    for (flag, v) in [
+        ("--joint-torque-limit", args.joint_torque_limit),
+        ("--cartesian-force-limit", args.cartesian_force_limit),
+    ] {
+        if v.is_nan() || v <= 0.0 {
+            return fail(2, format!("{flag} {v} must be positive"));
+        }
+    }
+    if let Some(r) = args.restart_after_s {
+        if !(r.is_finite() && r >= 0.0) {
+            return fail(
+                2,
+                format!("--restart-after-s {r} must be a number of seconds >= 0"),
+            );
+        }
+    }
+    let Some(clock_offset_us) = args.clock_offset_ms.checked_mul(1000) else {
+        return fail(
+            2,
+            format!("--clock-offset-ms {} is out of range", args.clock_offset_ms),
+        );
+    };
     if let Some(d) = args.duration {
         if !(d.is_finite() && d >= 0.0) {
             return fail(
@@ -165,7 +236,23 @@ fn main() -> ExitCode {
     cfg.panda.command_channel = args.command_channel;
     cfg.panda.gripper_channel = args.gripper_channel;
     cfg.panda.event_channel = args.event_channel;
-    cfg.panda.expire = Duration::from_secs_f64(args.expire_sec);
+    let (Ok(expire), Ok(restart_after)) = (
+        Duration::try_from_secs_f64(args.expire_sec),
+        args.restart_after_s
+            .map(Duration::try_from_secs_f64)
+            .transpose(),
+    ) else {
+        return fail(2, "--expire-sec or --restart-after-s is out of range");
+    };
+    cfg.panda.driver = DriverConfig {
+        expire,
+        torque_kd_scale: args.torque_kd_scale,
+        latch: args.latch,
+        joint_torque_limit: args.joint_torque_limit,
+        cartesian_force_limit: args.cartesian_force_limit,
+        clock_offset_us,
+        restart_after,
+    };
     cfg.truth_channel = args.truth_channel;
     // ticks per ground-truth message at 1 kHz; 0 Hz turns it off
     cfg.truth_divider = 1000u32.checked_div(args.truth_hz).map_or(0, |d| d.max(1));
@@ -244,6 +331,20 @@ fn main() -> ExitCode {
                 b.iface,
                 b.nodes.map(|n| n.get())
             ))
+    );
+    let d = &cfg.panda.driver;
+    eprintln!(
+        "moca-sim: panda driver (drake-franka-driver, torque mode): expire_sec {}, torque_kd_scale {}, latch {}, joint_torque_limit {} Nm, cartesian_force_limit {}; clock offset {} ms; {}",
+        d.expire.as_secs_f64(),
+        d.torque_kd_scale,
+        d.latch,
+        d.joint_torque_limit,
+        d.cartesian_force_limit,
+        d.clock_offset_us / 1000,
+        d.restart_after.map_or("no restart after an exit".to_string(), |r| format!(
+            "restarted {} s after an exit",
+            r.as_secs_f64()
+        ))
     );
     match runner.run(&stop) {
         Ok(report) => {

@@ -1,37 +1,47 @@
-//! The fake Panda on LCM, behaving like drake-franka-driver in torque mode.
+//! The fake Panda on LCM, behaving like drake-franka-driver in torque mode; the driver's logic
+//! itself (what it applies each tick, expiry, damping, exceptions, restart) is the pure
+//! [`crate::panda_driver::FakeDriver`], documented there with where each behaviour comes from
+//! (`franka_driver.cc`, `DoTorqueControl` / `ControlLoop`).
 //!
-//! - Publishes `drake.lcmt_panda_status` on `PANDA_STATUS` once per tick ([`PandaLcm::publish_status`]):
-//!   `utime` = the wall clock in microseconds since the Unix epoch (as the driver stamps it),
-//!   `robot_utime` = sim time, `control_mode` = 4 (torque), `robot_mode` from the world (kReflex
-//!   after a joint stop), `joint_torque_external` = the world's filtered external torque
-//!   (libfranka's `tau_ext_hat_filtered`), `control_command_success_rate` from the world.
-//!   In torque mode `q_d = q`, `dq_d = dq`, `ddq_d = 0`.
-//! - Takes `drake.lcmt_panda_command` on `PANDA_COMMAND` ([`PandaLcm::take_command`], once per
-//!   tick): the newest command since the last tick is judged as the driver does:
-//!   - `control_mode_expected != 4`, or counts other than (0 positions, 0 velocities, 7 torques):
-//!     a mode error, counted and reported (log line and `MOCA_EVENT`, rate-limited), the arm gets
-//!     zero torque;
-//!   - `|wall clock - utime| > expire` (default 0.1 s, the driver's `expire_sec`): dropped, the
-//!     arm gets zero torque;
-//!   - no command since the last tick: missing; the world repeats the previous command (as FCI
-//!     does) and the success rate drops.
+//! - Publishes `drake.lcmt_panda_status` on `PANDA_STATUS` once per tick while the driver runs
+//!   ([`PandaLcm::publish_status`]): `utime` = the fake driver's wall clock in microseconds since
+//!   the Unix epoch (the true wall clock plus `--clock-offset-ms`), `robot_utime` = sim time,
+//!   `control_mode` = 4 (torque), `robot_mode` from the world (kMove under the driver's torque
+//!   control), `joint_torque_external` = the world's filtered external torque (libfranka's
+//!   `tau_ext_hat_filtered`), `control_command_success_rate` from the world: the share of the
+//!   last 100 ticks a bridge command arrived for (a deliberate difference: on the real driver
+//!   libfranka's figure only sees the driver's own callback, which answers every tick with the
+//!   held command or its damping, so it stays near 1 when the bridge misses). In torque mode
+//!   `q_d = q`, `dq_d = dq`, `ddq_d = 0`. After the driver exited (an exception) nothing is
+//!   published until a supervisor restarts it (`--restart-after-s`).
+//! - Takes `drake.lcmt_panda_command` on `PANDA_COMMAND` ([`PandaLcm::control_tick`], once per
+//!   tick): the newest command since the last tick replaces the driver's `command_`, which is
+//!   applied every tick until a newer one arrives or it expires (then the driver's damping
+//!   `-kd * dq`, gravity compensated by the world); a command that is not a torque command
+//!   (`control_mode_expected != 4`, or counts other than (0 positions, 0 velocities, 7 torques))
+//!   is an exception, and so is a reflex of the world's arm ([`PandaLcm::control_exception`]):
+//!   the state is logged, the arm recovered to kIdle, the driver exits (its status stream stops).
 //!
 //!   Commands are decoded with non-finite values allowed, so a NaN torque reaches the world,
-//!   which goes into reflex as libfranka does; undecodable bytes are counted and ignored.
-//! - Gripper: `moca.gripper_command` on `MOCA_GRIPPER_CMD`; a grasp closes the hand on the door
+//!   which goes into reflex as libfranka does (there: an exception from its finite check);
+//!   undecodable bytes are counted and ignored.
+//! - Gripper: `moca.gripper_command` on `MOCA_GRIPPER_CMD` (a separate driver on the real robot,
+//!   so it keeps working while the arm's driver is down); a grasp closes the hand on the door
 //!   handle when the TCP is within the scenario's tolerance and fails visibly otherwise (a log
 //!   line and a `moca.event` warning on `MOCA_EVENT`), see [`PandaLcm::apply_gripper`].
 
-use std::fmt::Write as _;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use moca_lcm::{Channel, Lcm};
 use protocol::lcm::{Event, GripperCommand, PandaCommand, PandaStatus};
 
+use crate::panda_driver::{
+    DriverConfig, DriverException, DriverTick, Expiry, FakeDriver, TorqueSource,
+};
 use crate::world::{ArmCommand, World};
 
-/// Channel names and the driver's expiry.
+/// Channel names and the driver's flags.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PandaConfig {
     /// `drake.lcmt_panda_status` (default `PANDA_STATUS`).
@@ -42,8 +52,9 @@ pub struct PandaConfig {
     pub gripper_channel: String,
     /// `moca.event` (default `MOCA_EVENT`).
     pub event_channel: String,
-    /// drake-franka-driver's `expire_sec` (default 0.1 s).
-    pub expire: Duration,
+    /// The fake drake-franka-driver's flags (expiry, damping, collision thresholds), clock
+    /// offset and supervisor.
+    pub driver: DriverConfig,
 }
 
 impl Default for PandaConfig {
@@ -53,7 +64,7 @@ impl Default for PandaConfig {
             command_channel: "PANDA_COMMAND".into(),
             gripper_channel: "MOCA_GRIPPER_CMD".into(),
             event_channel: "MOCA_EVENT".into(),
-            expire: Duration::from_millis(100),
+            driver: DriverConfig::default(),
         }
     }
 }
@@ -79,19 +90,21 @@ pub enum PandaError {
     },
 }
 
-/// How the command of one tick was judged.
+/// What arrived for one tick, as the success rate ([`AnswerStats`]) judges it (the driver's
+/// reaction is the [`DriverTick`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum CommandVerdict {
-    /// A fresh torque command: apply it.
+    /// A fresh torque command, in time: applied.
     Apply(ArmCommand),
-    /// No command since the last tick (counts against the success rate).
+    /// No command since the last tick (counts against the success rate; the driver applies its
+    /// held command or its damping).
     Missing,
-    /// `|wall clock - utime|` exceeded the expiry: dropped, zero torque.
+    /// A fresh command, but `|driver wall clock - utime|` exceeded the expiry: dropped, damping.
     Expired {
-        /// Wall clock minus the command's utime (us).
+        /// Driver wall clock minus the command's utime (us).
         age_us: i64,
     },
-    /// Not a torque-mode command: an error, zero torque.
+    /// Not a torque-mode command: an exception, the driver exits.
     ModeMismatch {
         /// `control_mode_expected` of the command.
         expected: i8,
@@ -111,14 +124,24 @@ pub struct PandaStats {
     pub commands_received: u64,
     /// Commands that arrived in the same tick as a newer one (only the newest counts).
     pub commands_superseded: u64,
-    /// Commands applied.
+    /// Commands applied in the tick they arrived.
     pub commands_applied: u64,
-    /// Ticks without a command.
+    /// Ticks (while the driver ran) without a command.
     pub commands_missing: u64,
-    /// Commands dropped as expired.
+    /// Ticks that applied a held command again (arrived in an earlier tick, not yet expired).
+    pub commands_held: u64,
+    /// Commands dropped as expired (on arrival, or held until they expired).
     pub commands_expired: u64,
-    /// Commands with the wrong mode or counts (errors).
+    /// Ticks of the driver's damping controller (before the first command, after an expiry).
+    pub damping_ticks: u64,
+    /// Commands with the wrong mode or counts (each an exception).
     pub mode_errors: u64,
+    /// Times the driver exited (an exception: a wrong command or a reflex).
+    pub driver_exits: u64,
+    /// Times the supervisor restarted it.
+    pub driver_restarts: u64,
+    /// Commands received while the driver was down (lost).
+    pub commands_lost: u64,
     /// Bytes on the command or gripper channel that did not decode.
     pub decode_errors: u64,
     /// Gripper commands received.
@@ -233,7 +256,7 @@ impl AnswerStats {
 #[derive(Debug, Default)]
 struct Inbox {
     latest: Option<PandaCommand>,
-    /// Highest command utime ever received (for lockstep).
+    /// Highest command utime received since the last status was published (for lockstep).
     newest_utime: Option<i64>,
     received: u64,
     superseded: u64,
@@ -252,14 +275,18 @@ pub struct PandaLcm {
     buf: Vec<u8>,
     status: PandaStatus,
     stats: PandaStats,
-    /// Tick of the last mode-error event (rate limit: one per second of ticks).
-    last_mode_event: Option<u64>,
-    ticks: u64,
+    driver: FakeDriver,
 }
 
 fn lock(inbox: &Mutex<Inbox>) -> std::sync::MutexGuard<'_, Inbox> {
     // A handler that panicked is resumed by moca-lcm; the data stays usable.
     inbox.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// `[a, b, ...]` with 4 decimals (rad, rad/s).
+fn joints(x: &[f64]) -> String {
+    let v: Vec<String> = x.iter().map(|v| format!("{v:.4}")).collect();
+    format!("[{}]", v.join(", "))
 }
 
 fn fill(v: &mut heapless::Vec<f64, 7>, x: &[f64; 7]) {
@@ -270,6 +297,7 @@ fn fill(v: &mut heapless::Vec<f64, 7>, x: &[f64; 7]) {
 impl PandaLcm {
     /// Opens LCM at `url` and subscribes to the command and gripper channels.
     pub fn new(url: &str, cfg: PandaConfig) -> Result<PandaLcm, PandaError> {
+        let cfg_driver = cfg.driver;
         let mut lcm = Lcm::new(url).map_err(|source| PandaError::Create {
             url: url.into(),
             source,
@@ -334,8 +362,7 @@ impl PandaLcm {
             buf: vec![0; PandaStatus::MAX_ENCODED_LEN.max(Event::MAX_ENCODED_LEN)],
             status: PandaStatus::default(),
             stats: PandaStats::default(),
-            last_mode_event: None,
-            ticks: 0,
+            driver: FakeDriver::new(cfg_driver),
         })
     }
 
@@ -375,16 +402,29 @@ impl PandaLcm {
         }
     }
 
-    /// The highest command utime received so far (lockstep waits for it to reach a status utime).
+    /// The highest command utime received since the last status was published (lockstep waits
+    /// for it to reach that status' utime).
     pub fn newest_command_utime(&self) -> Option<i64> {
         lock(&self.inbox).newest_utime
     }
 
-    /// Publishes the world's arm state; `wall_utime` is the status `utime`.
-    pub fn publish_status(&mut self, world: &World, wall_utime: i64) {
+    /// The fake driver.
+    pub fn driver(&self) -> &FakeDriver {
+        &self.driver
+    }
+
+    /// Publishes the world's arm state if the driver runs, stamped with its wall clock at true
+    /// wall time `true_wall`; returns the stamped utime (`None`: the driver is down, nothing
+    /// published).
+    pub fn publish_status(&mut self, world: &World, true_wall: i64) -> Option<i64> {
+        if !self.driver.is_running() {
+            return None;
+        }
+        let utime = self.driver.wall_utime(true_wall);
+        lock(&self.inbox).newest_utime = None;
         let a = world.arm_status();
         let s = &mut self.status;
-        s.utime = wall_utime;
+        s.utime = utime;
         fill(&mut s.joint_position, &a.q);
         fill(&mut s.joint_position_desired, &a.q);
         fill(&mut s.joint_velocity, &a.dq);
@@ -404,12 +444,15 @@ impl PandaLcm {
             Ok(_) => self.stats.status_published += 1,
             Err(_) => self.stats.publish_errors += 1,
         }
+        Some(utime)
     }
 
-    /// Takes the newest command since the last call and judges it at wall time `wall_utime`.
-    /// Counts the verdict; a mode error is also reported (log line and event, at most one a second).
-    pub fn take_command(&mut self, wall_utime: i64) -> CommandVerdict {
-        self.ticks += 1;
+    /// One tick of the fake driver at true wall time `true_wall`, `dq` the arm's velocities of
+    /// the last status: takes the newest command since the last tick and steps the
+    /// [`FakeDriver`]. Returns what arrived (for the success rate) and what the driver does;
+    /// counts both, logs expiries (rate-limited) and the restart. An exception
+    /// ([`DriverTick::Exception`]) still has to be handled with [`PandaLcm::control_exception`].
+    pub fn control_tick(&mut self, true_wall: i64, dq: &[f64; 7]) -> (CommandVerdict, DriverTick) {
         let cmd = {
             let mut ib = lock(&self.inbox);
             self.stats.commands_received = ib.received;
@@ -417,30 +460,93 @@ impl PandaLcm {
             self.stats.decode_errors = ib.decode_errors;
             ib.latest.take()
         };
-        let verdict = judge(cmd.as_ref(), wall_utime, self.cfg.expire);
-        match verdict {
-            CommandVerdict::Apply(_) => self.stats.commands_applied += 1,
-            CommandVerdict::Missing => self.stats.commands_missing += 1,
-            CommandVerdict::Expired { .. } => self.stats.commands_expired += 1,
-            CommandVerdict::ModeMismatch { expected, counts } => {
+        let running = self.driver.is_running();
+        let tick = self.driver.step(cmd.as_ref(), true_wall, dq);
+        let d = self.driver.stats();
+        self.stats.commands_applied = d.fresh;
+        self.stats.commands_held = d.held;
+        self.stats.commands_expired = d.expired;
+        self.stats.damping_ticks = d.damping;
+        self.stats.driver_exits = d.exits;
+        self.stats.driver_restarts = d.restarts;
+        self.stats.commands_lost = d.lost;
+        if running && cmd.is_none() {
+            self.stats.commands_missing += 1;
+        }
+        let verdict = match tick {
+            DriverTick::Torque {
+                tau,
+                source: TorqueSource::Fresh,
+            } => CommandVerdict::Apply(ArmCommand { tau }),
+            DriverTick::Torque {
+                source:
+                    TorqueSource::Damping {
+                        expired:
+                            Some(Expiry {
+                                age_us,
+                                fresh: true,
+                            }),
+                    },
+                ..
+            } => CommandVerdict::Expired { age_us },
+            DriverTick::Exception(DriverException::NotTorqueCommand { expected, counts }) => {
                 self.stats.mode_errors += 1;
-                let due = match self.last_mode_event {
-                    None => true,
-                    Some(t) => self.ticks.saturating_sub(t) >= 1000,
-                };
-                if due {
-                    self.last_mode_event = Some(self.ticks);
-                    let mut r = heapless::String::<120>::new();
-                    let _ = write!(
-                        r,
-                        "moca-sim: command mode error: control_mode_expected {expected}, counts {counts:?} (want 4, [0, 0, 7]); zero torque"
-                    );
-                    eprintln!("{r} ({} so far)", self.stats.mode_errors);
-                    self.publish_event(Event::SEVERITY_FAULT, 2, &r, wall_utime);
-                }
+                CommandVerdict::ModeMismatch { expected, counts }
+            }
+            _ => CommandVerdict::Missing,
+        };
+        if let DriverTick::Torque {
+            source: TorqueSource::Damping { expired: Some(e) },
+            ..
+        } = tick
+        {
+            let n = d.expired;
+            if n <= 3 || n.is_power_of_two() {
+                eprintln!(
+                    "moca-sim: panda driver: Torque command expiration! Engaging gravity compensation and damping controller. (a {} command, {:.1} ms from the driver's clock, expire_sec {}; {n} so far)",
+                    if e.fresh { "fresh" } else { "held" },
+                    e.age_us as f64 / 1e3,
+                    self.cfg.driver.expire.as_secs_f64()
+                );
             }
         }
-        verdict
+        if tick == DriverTick::Restarted {
+            let msg = "moca-sim: panda driver restarted by its supervisor (--restart-after-s): PANDA_STATUS resumes; no command yet (damping until a fresh one)";
+            eprintln!("{msg}");
+            self.publish_event(Event::SEVERITY_INFO, 0, msg, true_wall);
+        }
+        (verdict, tick)
+    }
+
+    /// `ControlLoop`'s catch, for the exception `why` at true wall time `true_wall`: logs one
+    /// line with the reason and the last published and the current `q`, `dq`, runs the arm's
+    /// automatic error recovery (kIdle, still), and the driver exits (its status stream stops);
+    /// prints and publishes (`MOCA_EVENT`, fault) that it exited and why.
+    pub fn control_exception(&mut self, why: DriverException, world: &mut World, true_wall: i64) {
+        let a = world.arm_status();
+        eprintln!(
+            "moca-sim: panda driver: Control loop exception: [{why}] at t = {:.3} s (driver utime {}); last state q = {} dq = {}; current q = {} dq = {}, robot_mode {:?}; running recovery",
+            a.time,
+            self.driver.wall_utime(true_wall),
+            joints(&self.status.joint_position),
+            joints(&self.status.joint_velocity),
+            joints(&a.q),
+            joints(&a.dq),
+            a.robot_mode
+        );
+        world.automatic_error_recovery();
+        self.driver.exception(why, true_wall);
+        let d = self.driver.stats();
+        self.stats.driver_exits = d.exits;
+        let restart = match self.cfg.driver.restart_after {
+            Some(r) => format!("its supervisor restarts it in {} s", r.as_secs_f64()),
+            None => "no restart (no --restart-after-s)".to_string(),
+        };
+        let msg = format!(
+            "moca-sim: panda driver exited (control loop exception: {why}): PANDA_STATUS stops, the arm is idle; {restart}; the CAN drives and the ground truth keep running"
+        );
+        eprintln!("{msg}");
+        self.publish_event(Event::SEVERITY_FAULT, 2, &msg, true_wall);
     }
 
     /// Publishes a `moca.event` (`reason` is cut to 120 bytes).
@@ -511,7 +617,7 @@ impl PandaLcm {
         }
     }
 
-    /// The counters so far (receive counters as of the last [`PandaLcm::take_command`]).
+    /// The counters so far (receive counters as of the last [`PandaLcm::control_tick`]).
     pub fn stats(&self) -> PandaStats {
         let mut s = self.stats;
         let ib = lock(&self.inbox);
@@ -523,63 +629,9 @@ impl PandaLcm {
     }
 }
 
-/// The driver's judgement of one tick's command (pure; see the module documentation).
-pub fn judge(cmd: Option<&PandaCommand>, wall_utime: i64, expire: Duration) -> CommandVerdict {
-    let Some(c) = cmd else {
-        return CommandVerdict::Missing;
-    };
-    let counts = [
-        c.joint_position.len(),
-        c.joint_velocity.len(),
-        c.joint_torque.len(),
-    ];
-    if c.control_mode_expected != PandaStatus::CONTROL_MODE_TORQUE || counts != [0, 0, 7] {
-        return CommandVerdict::ModeMismatch {
-            expected: c.control_mode_expected,
-            counts,
-        };
-    }
-    let age_us = wall_utime.saturating_sub(c.utime);
-    if age_us.unsigned_abs() as u128 > expire.as_micros() {
-        return CommandVerdict::Expired { age_us };
-    }
-    let mut tau = [0.0; 7];
-    tau.copy_from_slice(&c.joint_torque);
-    CommandVerdict::Apply(ArmCommand { tau })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    const E: Duration = Duration::from_millis(100);
-
-    #[test]
-    fn torque_command_in_time_is_applied() {
-        let c = PandaCommand::torque(1_000_000, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
-        match judge(Some(&c), 1_050_000, E) {
-            CommandVerdict::Apply(a) => assert_eq!(a.tau[6], 7.0),
-            v => panic!("{v:?}"),
-        }
-        assert_eq!(judge(None, 0, E), CommandVerdict::Missing);
-    }
-
-    #[test]
-    fn older_or_newer_than_expire_is_dropped() {
-        let c = PandaCommand::torque(1_000_000, &[0.0; 7]);
-        assert_eq!(
-            judge(Some(&c), 1_100_001, E),
-            CommandVerdict::Expired { age_us: 100_001 }
-        );
-        assert_eq!(
-            judge(Some(&c), 899_999, E),
-            CommandVerdict::Expired { age_us: -100_001 }
-        );
-        assert!(matches!(
-            judge(Some(&c), 1_100_000, E),
-            CommandVerdict::Apply(_)
-        ));
-    }
 
     #[test]
     fn answers_are_charged_to_the_bridge_only_when_it_had_its_window() {
@@ -628,30 +680,5 @@ mod tests {
         assert_eq!(a.success_rate(), 9.0 / 12.0);
         assert_eq!(a.raw_success_rate(), 9.0 / 42.0);
         assert_eq!(a.min_fair_window_us, Some(40));
-    }
-
-    #[test]
-    fn wrong_mode_or_counts_is_a_mode_error() {
-        let mut c = PandaCommand::torque(0, &[0.0; 7]);
-        c.control_mode_expected = PandaStatus::CONTROL_MODE_POSITION;
-        assert!(matches!(
-            judge(Some(&c), 0, E),
-            CommandVerdict::ModeMismatch { expected: 1, .. }
-        ));
-        let mut c = PandaCommand::torque(0, &[0.0; 7]);
-        c.joint_torque.pop();
-        assert_eq!(
-            judge(Some(&c), 0, E),
-            CommandVerdict::ModeMismatch {
-                expected: 4,
-                counts: [0, 0, 6]
-            }
-        );
-        let mut c = PandaCommand::torque(0, &[0.0; 7]);
-        let _ = c.joint_position.push(0.0);
-        assert!(matches!(
-            judge(Some(&c), 0, E),
-            CommandVerdict::ModeMismatch { .. }
-        ));
     }
 }

@@ -3,21 +3,42 @@
 //!
 //! One tick (dt, normally 1 ms):
 //! 1. wait: `realtime` sleeps to the next absolute 1 kHz deadline; `lockstep` waits until the
-//!    bridge's command answering the last status has arrived (a command whose `utime` is >= that
-//!    status' `utime`: the bridge stamps its commands with the wall clock after it read the status,
-//!    or copies the status' utime; either passes. Status utimes stay wall-clock based so the
-//!    bridge's staleness checks pass). If none arrives within the lockstep timeout the tick runs
-//!    as a missed one (previous command repeated, success rate down), and the timeout is counted
-//!    and logged, so the sim never hangs;
-//! 2. every LCM message waiting is handled; the newest arm command is judged as
-//!    drake-franka-driver does ([`crate::panda_lcm`]); gripper commands grasp or release;
+//!    bridge's command answering the last status has arrived: a command received after that
+//!    status was published whose `utime` is >= the status' `utime` or >= the true wall clock when
+//!    it was published (the bridge stamps its commands with its wall clock after it read the
+//!    status, or copies the status' utime; either passes, also with a `--clock-offset-ms` of the
+//!    fake driver's clock, which shifts the status' utime but not the bridge's clock). Status
+//!    utimes stay wall-clock based so the bridge's staleness checks pass. If none arrives within
+//!    the lockstep timeout the tick runs as a missed one (the driver applies its held command if
+//!    it has not expired meanwhile, else its damping; success rate down), and the timeout is
+//!    counted and logged, so the sim never hangs. While the fake driver is down (it exited and
+//!    publishes no status, so there is nothing to answer) lockstep ticks at the wall-clock rate,
+//!    so that the drives, their heartbeats and the ground truth keep going;
+//! 2. every LCM message waiting is handled; the newest arm command goes to the fake
+//!    drake-franka-driver ([`crate::panda_driver`]), which applies it, or its held command, or
+//!    its damping, or throws (a wrong command; a reflex of the arm after the step, see 5): then
+//!    the state is logged, the arm recovered (kIdle, still) and the driver exits: no more
+//!    PANDA_STATUS until its supervisor restarts it (`--restart-after-s`); gripper commands
+//!    grasp or release;
 //! 3. fault injections that are due (sim time) are applied to the drives;
 //! 4. the drives take their CAN frames and advance (their velocity loop, lag and acceleration
 //!    limits, and the CiA 402 state machine: a wheel turns only in operation enabled); their
 //!    wheel speeds (times the mounting direction, +1 / -1) drive the world's wheels;
 //! 5. the world steps; its wheel encoders are fed back into the drives ([`feed_encoders`]), so the
-//!    next SYNC's TPDOs and SDO reads of 0x606C / 0x6064 report them; the status (and every N-th
-//!    tick the ground truth) is published.
+//!    next SYNC's TPDOs and SDO reads of 0x606C / 0x6064 report them; a reflex of the arm in the
+//!    step (joint limits, the torque checks, a non-finite torque, the driver's collision
+//!    thresholds) is the driver's exception (its last status stays the one before the reflex, as
+//!    libfranka throws before the next callback); the status (while the driver runs; and every
+//!    N-th tick the ground truth) is published.
+//!
+//! The wall clock is the same in both clock modes: `SystemTime` in microseconds since the Unix
+//! epoch ([`wall_utime`]), shifted by the fake driver's `--clock-offset-ms`; it stamps the
+//! statuses and is what commands expire against, as on the real driver. In lockstep the sim's
+//! time runs at the bridge's pace, not the wall clock's, but a command is judged when the tick
+//! that takes it runs, right after it arrived: a bridge that answers promptly is in time, one
+//! whose answer took longer than `--expire-sec` (by the wall clock) is not, and a held command
+//! is applied on a tick that timed out only if the lockstep wait was shorter than the expiry
+//! (with the default 500 ms timeout and 0.1 s expiry: never, the driver damps).
 //!
 //! The success rate (drake-franka-driver passes on libfranka's): commands received in time over
 //! status messages sent, judged per status when the next tick takes its command
@@ -55,11 +76,12 @@ use crate::can_endpoint::{CanEndpoint, EndpointError, EndpointStats};
 use crate::clock::{wall_utime, ClockStats, RealtimeClock};
 use crate::drive::{Drive, DriveConfig};
 use crate::ground_truth::GroundTruthPublisher;
+use crate::panda_driver::{DriverException, DriverTick};
 use crate::panda_lcm::{
     Answer, AnswerStats, CommandVerdict, PandaConfig, PandaError, PandaLcm, PandaStats,
 };
 use crate::scenario::Scenario;
-use crate::world::{ArmCommand, PerWheel, RobotMode, StepError, World, N_WHEELS};
+use crate::world::{ArmCommand, CommandArrival, PerWheel, RobotMode, StepError, World, N_WHEELS};
 
 /// How the sim keeps time.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -219,7 +241,7 @@ impl BaseConfig {
 pub struct RunConfig {
     /// liblcm provider URL.
     pub lcm_url: String,
-    /// The fake arm's channels and expiry.
+    /// The fake arm's channels and its driver's flags.
     pub panda: PandaConfig,
     /// Ground-truth channel.
     pub truth_channel: String,
@@ -365,7 +387,7 @@ impl fmt::Display for RunReport {
         )?;
         writeln!(
             f,
-            "moca-sim: arm: status {} (publish errors {}), commands received {} applied {} missing {} expired {} mode errors {} decode errors {} superseded {}, reflexes {}",
+            "moca-sim: arm: status {} (publish errors {}), commands received {} applied {} missing {} expired {} mode errors {} decode errors {} superseded {}, reflexes {}; driver: held-command ticks {} damping ticks {} exits {} restarts {} commands lost while down {}",
             p.status_published,
             p.publish_errors,
             p.commands_received,
@@ -375,7 +397,12 @@ impl fmt::Display for RunReport {
             p.mode_errors,
             p.decode_errors,
             p.commands_superseded,
-            self.reflexes
+            self.reflexes,
+            p.commands_held,
+            p.damping_ticks,
+            p.driver_exits,
+            p.driver_restarts,
+            p.commands_lost
         )?;
         let a = &self.answers;
         writeln!(
@@ -395,7 +422,7 @@ impl fmt::Display for RunReport {
         )?;
         writeln!(
             f,
-            "moca-sim: summary ticks={} statuses={} before_first_command={} judged={} in_time={} bridge_missed={} cut_by_sim={} success_rate={:.6} raw_success_rate={:.6} missed_deadlines={} overruns={} skipped={} late_ticks={} stalls={} max_lateness_us={} sim_time_s={:.3} wall_s={:.3}",
+            "moca-sim: summary ticks={} statuses={} before_first_command={} judged={} in_time={} bridge_missed={} cut_by_sim={} success_rate={:.6} raw_success_rate={:.6} missed_deadlines={} overruns={} skipped={} late_ticks={} stalls={} max_lateness_us={} sim_time_s={:.3} wall_s={:.3} expired={} held_ticks={} damping_ticks={} driver_exits={} driver_restarts={}",
             self.ticks,
             p.status_published,
             a.before_first_command,
@@ -412,7 +439,12 @@ impl fmt::Display for RunReport {
             self.stalls,
             c.max_lateness.as_micros(),
             self.sim_time,
-            self.wall.as_secs_f64()
+            self.wall.as_secs_f64(),
+            p.commands_expired,
+            p.commands_held,
+            p.damping_ticks,
+            p.driver_exits,
+            p.driver_restarts
         )?;
         write!(
             f,
@@ -545,14 +577,21 @@ pub struct Runner {
     report: RunReport,
     /// When the last status was published (the bridge's window to answer it starts).
     last_status_at: Instant,
+    /// The last tick published a status, which the next tick's command answers.
+    status_outstanding: bool,
+    /// Lockstep while the driver is down: the next wall-clock deadline.
+    down_deadline: Option<Instant>,
 }
 
 impl Runner {
     /// Opens LCM (and CAN when `cfg.base` is set) around `world` (build it with [`world_for`]).
-    pub fn new(world: World, scenario: &Scenario, cfg: RunConfig) -> Result<Runner, RunError> {
+    pub fn new(mut world: World, scenario: &Scenario, cfg: RunConfig) -> Result<Runner, RunError> {
         if !(cfg.dt.is_finite() && cfg.dt > 0.0) {
             return Err(RunError::BadDt(cfg.dt));
         }
+        // the driver's DoNonRealtimeControlSetup, then its torque control starts
+        world.set_collision_behavior(Some(cfg.panda.driver.collision_thresholds()));
+        world.begin_control();
         let base = match &cfg.base {
             Some(b) => {
                 let mut drives: Vec<Drive> = drive_configs(b, scenario)
@@ -612,6 +651,8 @@ impl Runner {
                 compute_total: Duration::ZERO,
             },
             last_status_at: Instant::now(),
+            status_outstanding: false,
+            down_deadline: None,
         })
     }
 
@@ -683,14 +724,23 @@ impl Runner {
     }
 
     fn run_lockstep(&mut self, stop: &AtomicBool, timeout: Duration) -> Result<(), RunError> {
-        let mut status_utime = self.publish();
+        let mut floor = self.publish();
         while !self.done(stop) {
+            let Some(floor_utime) = floor else {
+                // the driver is down: no status to answer; tick by the wall clock
+                if !self.wait_down_tick(stop)? {
+                    return Ok(());
+                }
+                floor = self.tick()?;
+                continue;
+            };
+            self.down_deadline = None;
             let deadline = Instant::now() + timeout;
             loop {
                 if self
                     .panda
                     .newest_command_utime()
-                    .is_some_and(|u| u >= status_utime)
+                    .is_some_and(|u| u >= floor_utime)
                 {
                     break;
                 }
@@ -714,23 +764,58 @@ impl Runner {
                 let left = (deadline - now).max(Duration::from_millis(1));
                 self.panda.poll(left.min(Duration::from_millis(100)))?;
             }
-            status_utime = self.tick()?;
+            floor = self.tick()?;
         }
         Ok(())
     }
 
-    /// Publishes the status now; returns its utime.
-    fn publish(&mut self) -> i64 {
-        let u = wall_utime();
-        self.panda.publish_status(&self.world, u);
-        self.last_status_at = Instant::now();
-        let g = self.world.ground_truth();
-        self.truth.tick(self.panda.lcm(), &g);
-        u
+    /// Lockstep while the driver is down: waits for the next wall-clock deadline (one dt after
+    /// the last, restarted from now after falling 100 ms behind), handling LCM meanwhile.
+    /// False if `stop` was set.
+    fn wait_down_tick(&mut self, stop: &AtomicBool) -> Result<bool, RunError> {
+        let dt = Duration::from_secs_f64(self.cfg.dt);
+        let now = Instant::now();
+        let next = match self.down_deadline {
+            Some(d) if now.saturating_duration_since(d) < Duration::from_millis(100) => d + dt,
+            _ => now + dt,
+        };
+        self.down_deadline = Some(next);
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(false);
+            }
+            let now = Instant::now();
+            if now >= next {
+                return Ok(true);
+            }
+            let left = next - now;
+            if left >= Duration::from_millis(1) {
+                // liblcm waits in whole milliseconds (rounded down)
+                self.panda.poll(left)?;
+            } else {
+                self.panda.drain()?;
+                std::thread::sleep(left);
+            }
+        }
     }
 
-    /// One tick after the wait; returns the utime of the status it published.
-    fn tick(&mut self) -> Result<i64, RunError> {
+    /// Publishes the status now (if the driver runs) and every N-th tick the ground truth;
+    /// returns the lockstep floor of the status: the lower of its utime and the true wall clock
+    /// (`None`: no status, the driver is down).
+    fn publish(&mut self) -> Option<i64> {
+        let u = wall_utime();
+        let stamped = self.panda.publish_status(&self.world, u);
+        self.status_outstanding = stamped.is_some();
+        if stamped.is_some() {
+            self.last_status_at = Instant::now();
+        }
+        let g = self.world.ground_truth();
+        self.truth.tick(self.panda.lcm(), &g);
+        stamped.map(|s| s.min(u))
+    }
+
+    /// One tick after the wait; returns the lockstep floor of the status it published.
+    fn tick(&mut self) -> Result<Option<i64>, RunError> {
         let t0 = Instant::now();
         let u = self.tick_inner()?;
         let c = t0.elapsed();
@@ -739,14 +824,18 @@ impl Runner {
         Ok(u)
     }
 
-    fn tick_inner(&mut self) -> Result<i64, RunError> {
+    fn tick_inner(&mut self) -> Result<Option<i64>, RunError> {
         let dt = self.cfg.dt;
         self.panda.drain()?;
         let wall = wall_utime();
-        let verdict = self.panda.take_command(wall);
+        let dq = self.world.arm_status().dq;
+        let (verdict, out) = self.panda.control_tick(wall, &dq);
         let window = self.last_status_at.elapsed();
         let min_window = Duration::from_secs_f64(dt * AnswerStats::MIN_WINDOW_FRACTION);
-        let answer = self.report.answers.record(&verdict, window, min_window);
+        // a status is answered only if one was published (not while the driver is down)
+        let answer = self
+            .status_outstanding
+            .then(|| self.report.answers.record(&verdict, window, min_window));
         self.panda.apply_gripper(&mut self.world, wall);
         let now = Duration::from_secs_f64(self.world.time());
         self.apply_faults(now)?;
@@ -755,14 +844,31 @@ impl Runner {
             None => [0.0; N_WHEELS],
         };
         let before = self.world.arm().mode();
-        match verdict {
-            CommandVerdict::Apply(c) => self.world.step(&c, &wheels, dt)?,
-            CommandVerdict::Missing if answer == Answer::CutBySim => {
-                self.world.step_missed_by_sim(&wheels, dt)?
+        match out {
+            DriverTick::Torque { tau, .. } => {
+                // a command that arrived counts as in time for the world's success rate (also
+                // when the driver dropped it as expired), a tick without one as missed
+                let arrival = match (verdict, answer) {
+                    (CommandVerdict::Apply(_) | CommandVerdict::Expired { .. }, _) => {
+                        CommandArrival::InTime
+                    }
+                    (_, Some(Answer::CutBySim)) => CommandArrival::MissedBySim,
+                    _ => CommandArrival::Missed,
+                };
+                self.world
+                    .step_commanded(&ArmCommand { tau }, arrival, &wheels, dt)?
             }
-            CommandVerdict::Missing => self.world.step_missed(&wheels, dt)?,
-            CommandVerdict::Expired { .. } | CommandVerdict::ModeMismatch { .. } => {
-                self.world.step(&ArmCommand::default(), &wheels, dt)?
+            DriverTick::Exception(e) => {
+                self.panda.control_exception(e, &mut self.world, wall);
+                self.world.step_uncontrolled(&wheels, dt)?
+            }
+            DriverTick::Down => self.world.step_uncontrolled(&wheels, dt)?,
+            DriverTick::Restarted => {
+                self.world.step_uncontrolled(&wheels, dt)?;
+                // the new process' torque control starts (its first status at the end of this tick)
+                self.world
+                    .set_collision_behavior(Some(self.cfg.panda.driver.collision_thresholds()));
+                self.world.begin_control();
             }
         }
         if let Some(b) = &mut self.base {
@@ -771,14 +877,20 @@ impl Runner {
         let after = self.world.arm().mode();
         if after == RobotMode::Reflex && before != RobotMode::Reflex {
             self.report.reflexes += 1;
+            let reason = self.world.arm().reflex_reason();
             let msg = format!(
                 "moca-sim: arm reflex at t = {:.3} s: {:?}",
                 self.world.time(),
-                self.world.arm().reflex_reason()
+                reason
             );
             eprintln!("{msg}");
             self.panda
                 .publish_event(protocol::lcm::Event::SEVERITY_FAULT, 0, &msg, wall);
+            if let Some(r) = reason {
+                // libfranka throws on the next update: the driver's control loop ends
+                self.panda
+                    .control_exception(DriverException::Reflex(r), &mut self.world, wall);
+            }
         }
         self.report.ticks += 1;
         Ok(self.publish())

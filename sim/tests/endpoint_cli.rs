@@ -76,6 +76,12 @@ fn bad_arguments_are_refused() {
         vec!["--no-base", "--expire-sec", "-1"],
         vec!["--no-base", "--nodes", "1,2,3,200"],
         vec!["--no-base", "--wheel-direction", "1,-1,2,-1"],
+        vec!["--no-base", "--torque-kd-scale", "-1"],
+        vec!["--no-base", "--torque-kd-scale", "nan"],
+        vec!["--no-base", "--joint-torque-limit", "0"],
+        vec!["--no-base", "--cartesian-force-limit", "-5"],
+        vec!["--no-base", "--restart-after-s", "-1"],
+        vec!["--no-base", "--clock-offset-ms", "1.5"],
     ] {
         let out = sim().args(&args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
@@ -104,6 +110,43 @@ fn duration_ends_the_run_with_a_report() {
         "{err}"
     );
     assert!(err.contains("ground truth 21"), "{err}");
+}
+
+#[test]
+fn the_driver_flags_are_taken_and_reported() {
+    let out = sim()
+        .args([
+            "--no-base",
+            "--lcm",
+            &url(7874),
+            "--duration",
+            "0.05",
+            "--expire-sec",
+            "0.05",
+            "--torque-kd-scale",
+            "0.5",
+            "--latch",
+            "--joint-torque-limit",
+            "80",
+            "--cartesian-force-limit",
+            "60",
+            "--clock-offset-ms",
+            "-250",
+            "--restart-after-s",
+            "2",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains(
+            "panda driver (drake-franka-driver, torque mode): expire_sec 0.05, torque_kd_scale 0.5, latch true, joint_torque_limit 80 Nm, cartesian_force_limit 60; clock offset -250 ms; restarted 2 s after an exit"
+        ),
+        "{err}"
+    );
+    // nobody commands: the driver damps every tick
+    assert!(err.contains("damping ticks 50"), "{err}");
 }
 
 fn stops_cleanly_on(sig: i32, port: u16) {

@@ -1,8 +1,10 @@
 //! The fake Panda over real LCM on this host (udpm, ttl=0, a port per test): a peer in the test
 //! answers PANDA_STATUS with PANDA_COMMAND and checks what the sim does with it, as
-//! drake-franka-driver would: status fields, expired commands dropped (zero torque), mode errors,
-//! the success rate, lockstep stepping exactly once per command, the gripper, the ground truth.
-//! Needs the multicast route (`ip route add 224.0.0.0/4 dev lo`).
+//! drake-franka-driver would: status fields, a command held until it expires, then the driver's
+//! damping; expired commands dropped (damping), a wrong-mode command or a reflex ending the
+//! status stream (the rest of the sim going on), the supervisor's restart, the driver's clock
+//! offset, the success rate, lockstep stepping exactly once per command, the gripper, the
+//! ground truth. Needs the multicast route (`ip route add 224.0.0.0/4 dev lo`).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
@@ -13,6 +15,7 @@ use controller::model::Model;
 use moca_lcm::{Channel, Lcm};
 use protocol::lcm::{Event, GripperCommand, PandaCommand, PandaStatus, SimGroundTruth};
 use sim::clock::wall_utime;
+use sim::panda_driver::DRIVER_KD;
 use sim::runner::{world_for, ClockMode, RunConfig, RunReport, Runner};
 use sim::scenario::{ArmSection, Scenario, DOOR_Q0};
 use sim::world::World;
@@ -69,6 +72,19 @@ impl Peer {
         self.lcm
             .publish_message(&self.cmd, c, &mut self.buf)
             .unwrap();
+    }
+
+    /// Sends `c` with joint torque `joint` replaced by NaN (the encoder refuses NaN: a finite
+    /// marker is encoded and its bytes patched).
+    fn send_nan(&mut self, c: &PandaCommand, joint: usize) {
+        const MARK: f64 = 123_456.789_012_5;
+        let mut c = c.clone();
+        c.joint_torque[joint] = MARK;
+        let n = c.encode(&mut self.buf).unwrap();
+        let m = MARK.to_be_bytes();
+        let at = (0..n - 7).find(|&i| self.buf[i..i + 8] == m).unwrap();
+        self.buf[at..at + 8].copy_from_slice(&f64::NAN.to_be_bytes());
+        self.lcm.publish(&self.cmd, &self.buf[..n]).unwrap();
     }
 
     fn grip(&mut self, action: i8) {
@@ -189,7 +205,12 @@ fn status_is_published_every_tick_like_the_driver() {
         assert_eq!(s.control_mode, PandaStatus::CONTROL_MODE_TORQUE);
         assert_eq!(s.joint_position.len(), 7);
         assert_eq!(s.joint_torque_external.len(), 7);
-        assert_eq!(s.robot_mode, PandaStatus::K_IDLE, "no command yet: idle");
+        // the driver's torque control runs from the start: kMove, its damping (at rest: 0)
+        assert_eq!(s.robot_mode, PandaStatus::K_MOVE, "status {k}");
+        assert!(
+            s.joint_torque_desired.iter().all(|&t| t == 0.0),
+            "status {k}"
+        );
     }
     // utime: wall clock in us since the epoch, close to now, and increasing
     let now = wall_utime();
@@ -198,8 +219,9 @@ fn status_is_published_every_tick_like_the_driver() {
     assert!(st.windows(2).all(|p| p[1].utime > p[0].utime));
     let span = last - st[0].utime;
     assert!(span >= 299_000, "300 ticks of 1 ms took only {span} us");
-    // nobody commands: every tick missed, success rate zero
+    // nobody commands: every tick missed, success rate zero, the driver damps
     assert_eq!(rep.panda.commands_missing, 300);
+    assert_eq!(rep.panda.damping_ticks, 300);
     assert_eq!(st.last().unwrap().control_command_success_rate, 0.0);
     assert_eq!(st[0].joint_position.as_slice(), &DOOR_Q0);
 }
@@ -241,6 +263,7 @@ fn lockstep_advances_exactly_one_tick_per_command() {
     assert_eq!(rep.lockstep_timeouts, 0);
     assert_eq!(rep.panda.commands_applied, n as u64);
     assert_eq!(rep.panda.commands_missing, 0);
+    assert_eq!(rep.panda.commands_held, 0);
     assert_eq!(seen.last().unwrap().control_command_success_rate, 1.0);
     // the torque moved the arm
     let q0 = &seen[0].joint_position;
@@ -248,15 +271,38 @@ fn lockstep_advances_exactly_one_tick_per_command() {
     assert!((q1[0] - q0[0]) > 1e-6, "{q0:?} -> {q1:?}");
 }
 
+/// The driver's damping -kd * dq, dq of the status before.
+fn damping(prev: &PandaStatus) -> Vec<f64> {
+    (0..7)
+        .map(|i| -DRIVER_KD[i] * prev.joint_velocity[i])
+        .collect()
+}
+
+/// Consecutive statuses (no status lost between them).
+fn pairs(st: &[PandaStatus]) -> impl Iterator<Item = (&PandaStatus, &PandaStatus)> {
+    st.windows(2)
+        .filter(|p| p[1].robot_utime - p[0].robot_utime == 1000)
+        .map(|p| (&p[0], &p[1]))
+}
+
+fn events(msgs: &[Msg]) -> Vec<&Event> {
+    msgs.iter()
+        .filter_map(|m| match m {
+            Msg::Event(e) => Some(e),
+            _ => None,
+        })
+        .collect()
+}
+
 #[test]
-fn expired_commands_are_dropped_and_torque_falls_to_zero() {
+fn expired_commands_are_dropped_and_the_driver_damps() {
     let port = 7713;
     let mut peer = Peer::new(port);
     let (w, sc) = door_world();
     let mut cfg = realtime(port, 0.4);
-    cfg.panda.expire = Duration::from_millis(100);
+    cfg.panda.driver.expire = Duration::from_millis(100);
     let sim = Sim::start(w, &sc, cfg);
-    let tau = [1.0; 7];
+    let tau = [1.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1];
     let mut other = Vec::new();
     let mut statuses = Vec::new();
     // the first 150 ticks (sim time): fresh commands; then commands stamped 150 ms in the past
@@ -268,18 +314,38 @@ fn expired_commands_are_dropped_and_torque_falls_to_zero() {
             wall_utime()
         };
         peer.send(&PandaCommand::torque(u, &tau));
-        statuses.push((stale, s));
+        statuses.push(s);
     }
     let rep = sim.join();
     assert!(rep.panda.commands_expired > 150, "{rep}");
     assert!(rep.panda.commands_applied > 50, "{rep}");
     assert!(rep.panda.commands_applied <= 151, "{rep}");
-    // a fresh phase had the torque on; the end of the stale phase has zero torque
+    // a fresh phase had the torque on
     assert!(statuses
         .iter()
-        .any(|(stale, s)| !stale && s.joint_torque_desired.as_slice() == tau));
-    let (_, last) = statuses.last().unwrap();
-    assert_eq!(last.joint_torque_desired.as_slice(), &[0.0; 7], "{rep}");
+        .any(|s| s.robot_utime < 150_000 && s.joint_torque_desired.as_slice() == tau));
+    // in the stale phase every tick is the driver's damping of the velocity it had
+    let mut n = 0;
+    let mut moving = false;
+    for (prev, s) in pairs(&statuses).filter(|(_, s)| s.robot_utime >= 160_000) {
+        assert_eq!(s.joint_torque_desired.as_slice(), damping(prev), "{rep}");
+        moving |= s.joint_torque_desired.iter().any(|&t| t.abs() > 1e-3);
+        n += 1;
+    }
+    assert!(n > 100, "{n} stale pairs; {rep}");
+    assert!(moving, "the arm moved when the damping took over");
+    let (last, at150) = (
+        statuses.last().unwrap(),
+        statuses.iter().find(|s| s.robot_utime >= 150_000).unwrap(),
+    );
+    let norm = |s: &PandaStatus| s.joint_velocity.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!(
+        norm(last) < 0.1 * norm(at150),
+        "damped: {} -> {}",
+        norm(at150),
+        norm(last)
+    );
+    assert_eq!(last.robot_mode, PandaStatus::K_MOVE);
     // expired commands did arrive in time: they do not lower the success rate by themselves
     assert!(
         last.control_command_success_rate > 0.5,
@@ -288,54 +354,221 @@ fn expired_commands_are_dropped_and_torque_falls_to_zero() {
     );
 }
 
+/// One command and then none: the driver applies it tick after tick until it is 100 ms old by
+/// its wall clock, then damps.
 #[test]
-fn a_mode_mismatch_is_an_error_and_the_arm_gets_zero_torque() {
+fn a_command_not_renewed_is_held_until_it_expires_then_the_driver_damps() {
+    let port = 7871;
+    let mut peer = Peer::new(port);
+    let (w, sc) = door_world();
+    let sim = Sim::start(w, &sc, realtime(port, 0.35));
+    let tau = [0.2, 0.2, 0.2, 0.2, 0.02, 0.02, 0.02];
+    let mut other = Vec::new();
+    let mut statuses = Vec::new();
+    let mut sent = None;
+    while let Some(s) = peer.next_status(Duration::from_millis(500), &mut other) {
+        if sent.is_none() && s.robot_utime >= 20_000 {
+            let u = wall_utime();
+            peer.send(&PandaCommand::torque(u, &tau));
+            sent = Some(u);
+        }
+        statuses.push(s);
+    }
+    let rep = sim.join();
+    let u = sent.unwrap();
+    assert_eq!(rep.panda.commands_applied, 1, "{rep}");
+    assert_eq!(rep.panda.commands_expired, 1, "{rep}");
+    assert!(rep.panda.commands_held >= 80, "{rep}");
+    let first = statuses
+        .iter()
+        .position(|s| s.joint_torque_desired.as_slice() == tau)
+        .expect("the command was applied");
+    let (mut held, mut damped) = (0, 0);
+    for (prev, s) in pairs(&statuses[first..]) {
+        let age = s.utime - u;
+        if age <= 99_000 {
+            assert_eq!(
+                s.joint_torque_desired.as_slice(),
+                tau,
+                "age {age} us; {rep}"
+            );
+            held += 1;
+        } else if age >= 101_500 {
+            assert_eq!(
+                s.joint_torque_desired.as_slice(),
+                damping(prev),
+                "age {age} us"
+            );
+            damped += 1;
+        }
+    }
+    assert!(
+        held >= 70 && damped >= 100,
+        "held {held}, damped {damped}; {rep}"
+    );
+    assert!(statuses.iter().all(|s| s.robot_mode == PandaStatus::K_MOVE));
+}
+
+#[test]
+fn a_wrong_mode_command_ends_the_status_stream_and_the_rest_keeps_running() {
     let port = 7714;
     let mut peer = Peer::new(port);
     let (w, sc) = door_world();
     let sim = Sim::start(w, &sc, lockstep(port, 10_000));
     let mut other = Vec::new();
-    let mut last = None;
-    for k in 0..20 {
+    for k in 0..=10 {
         let s = peer
             .next_status(Duration::from_secs(5), &mut other)
-            .unwrap();
-        if k > 1 {
-            assert_eq!(s.joint_torque_desired.as_slice(), &[0.0; 7], "status {k}");
-        }
-        // position mode expected, with 7 torques: wrong mode
-        let mut c = PandaCommand::torque(s.utime, &[2.0; 7]);
-        c.control_mode_expected = PandaStatus::CONTROL_MODE_POSITION;
-        if k % 2 == 1 {
-            // right mode but wrong counts
-            c.control_mode_expected = PandaStatus::CONTROL_MODE_TORQUE;
-            let _ = c.joint_velocity.push(0.0);
+            .unwrap_or_else(|| panic!("no status {k}"));
+        assert_eq!(s.robot_mode, PandaStatus::K_MOVE);
+        let mut c = PandaCommand::torque(s.utime, &[0.1; 7]);
+        if k == 10 {
+            // position mode expected, with 7 torques: DRAKE_THROW_UNLESS
+            c.control_mode_expected = PandaStatus::CONTROL_MODE_POSITION;
         }
         peer.send(&c);
-        last = Some(s);
     }
-    let _ = peer
-        .next_status(Duration::from_secs(5), &mut other)
-        .unwrap();
-    other.extend(peer.pump(Duration::from_millis(100)));
+    // the driver exited: no status any more, the ground truth goes on (lockstep ticks by the
+    // wall clock while there is no status to answer)
+    let msgs = peer.pump(Duration::from_millis(600));
     let rep = sim.stop();
-    assert_eq!(rep.panda.mode_errors, 20, "{rep}");
-    assert_eq!(rep.panda.commands_applied, 0);
-    assert_eq!(
-        last.unwrap().robot_mode,
-        PandaStatus::K_MOVE,
-        "zero torque is applied"
+    let statuses = msgs.iter().filter(|m| matches!(m, Msg::Status(_))).count();
+    let truth = msgs.iter().filter(|m| matches!(m, Msg::Truth(_))).count();
+    assert_eq!(statuses, 0, "{rep}");
+    assert!(
+        truth >= 20,
+        "{truth} ground-truth messages after the exit; {rep}"
     );
-    let ev: Vec<&Event> = other
-        .iter()
-        .filter_map(|m| match m {
-            Msg::Event(e) => Some(e),
-            _ => None,
-        })
-        .collect();
-    assert_eq!(ev.len(), 1, "one event per second of mode errors");
+    assert!(rep.ticks > 11 + 200, "{rep}");
+    assert_eq!(rep.panda.status_published, 11, "{rep}");
+    assert_eq!(rep.panda.mode_errors, 1, "{rep}");
+    assert_eq!(rep.panda.driver_exits, 1, "{rep}");
+    assert_eq!(rep.panda.driver_restarts, 0, "{rep}");
+    assert_eq!(rep.panda.commands_applied, 10, "{rep}");
+    let ev = events(&other.into_iter().chain(msgs).collect::<Vec<_>>())
+        .into_iter()
+        .cloned()
+        .collect::<Vec<_>>();
+    assert_eq!(ev.len(), 1, "{ev:?}");
     assert_eq!(ev[0].severity, Event::SEVERITY_FAULT);
-    assert!(ev[0].reason.contains("mode error"), "{}", ev[0].reason);
+    assert!(
+        ev[0].reason.contains("panda driver exited"),
+        "{}",
+        ev[0].reason
+    );
+}
+
+/// A NaN torque: the world's arm reflexes (libfranka: an exception), the driver exits, and its
+/// supervisor restarts it 200 ms later: statuses again, nothing held (damping), then fresh
+/// commands are applied.
+#[test]
+fn a_reflex_ends_the_stream_and_the_supervisor_restarts_the_driver() {
+    let port = 7872;
+    let mut peer = Peer::new(port);
+    let (w, sc) = door_world();
+    let mut cfg = realtime(port, 1.0);
+    cfg.panda.driver.restart_after = Some(Duration::from_millis(200));
+    let sim = Sim::start(w, &sc, cfg);
+    let tau = [0.1, 0.1, 0.1, 0.1, 0.01, 0.01, 0.01];
+    let mut other = Vec::new();
+    let mut statuses = Vec::new();
+    let mut nan_sent = None;
+    while let Some(s) = peer.next_status(Duration::from_millis(600), &mut other) {
+        let c = PandaCommand::torque(s.utime, &tau);
+        if nan_sent.is_none() && s.robot_utime >= 100_000 {
+            peer.send_nan(&c, 2);
+            nan_sent = Some(s.robot_utime);
+        } else if nan_sent.is_none_or(|t| s.robot_utime > t + 10_000) {
+            // (silent for 10 ms after the NaN, so that no newer command supersedes it)
+            peer.send(&c);
+        }
+        statuses.push(s);
+    }
+    other.extend(peer.pump(Duration::from_millis(50)));
+    let rep = sim.join();
+    assert_eq!(rep.reflexes, 1, "{rep}");
+    assert_eq!(rep.panda.driver_exits, 1, "{rep}");
+    assert_eq!(rep.panda.driver_restarts, 1, "{rep}");
+    // the gap in the stream: from the last status before the reflex to the first after
+    let gap = statuses
+        .windows(2)
+        .map(|p| (p[1].utime - p[0].utime, &p[1]))
+        .max_by_key(|(g, _)| *g)
+        .unwrap();
+    assert!(
+        gap.0 >= 200_000 && gap.0 < 400_000,
+        "gap {} us; {rep}",
+        gap.0
+    );
+    let after = statuses
+        .iter()
+        .position(|s| std::ptr::eq(s, gap.1))
+        .unwrap();
+    // the last status before the exit still shows kMove (libfranka throws before the next
+    // callback), the first after the restart too (its torque control started), with no torque:
+    // the arm was recovered and is still, the new driver has no command
+    assert_eq!(statuses[after - 1].robot_mode, PandaStatus::K_MOVE);
+    let s = &statuses[after];
+    assert_eq!(s.robot_mode, PandaStatus::K_MOVE);
+    assert!(
+        s.joint_velocity.iter().all(|&v| v == 0.0),
+        "{:?}",
+        s.joint_velocity
+    );
+    assert!(s.joint_torque_desired.iter().all(|&t| t == 0.0));
+    // fresh commands are applied again
+    assert!(
+        statuses[after..]
+            .iter()
+            .filter(|s| s.joint_torque_desired.as_slice() == tau)
+            .count()
+            > 300,
+        "{rep}"
+    );
+    let ev = events(&other);
+    let has = |t: &str| ev.iter().any(|e| e.reason.contains(t));
+    assert!(has("arm reflex at"), "{ev:?}");
+    assert!(has("panda driver exited"), "{ev:?}");
+    assert!(has("restarted by its supervisor"), "{ev:?}");
+}
+
+/// The fake driver's clock 400 ms ahead: statuses carry its clock; a bridge copying the status
+/// utime is in time, one stamping its own (true) clock is 400 ms off and every command expires;
+/// lockstep advances in both cases.
+#[test]
+fn a_clock_offset_shifts_status_utime_and_expiry_and_lockstep_still_advances() {
+    let port = 7873;
+    let mut peer = Peer::new(port);
+    let (w, sc) = door_world();
+    let mut cfg = lockstep(port, 2_000);
+    cfg.panda.driver.clock_offset_us = 400_000;
+    let sim = Sim::start(w, &sc, cfg);
+    let tau = [0.1, 0.1, 0.1, 0.1, 0.01, 0.01, 0.01];
+    let mut other = Vec::new();
+    let t0 = Instant::now();
+    for k in 0..40 {
+        let s = peer
+            .next_status(Duration::from_secs(5), &mut other)
+            .unwrap_or_else(|| panic!("no status {k}"));
+        let skew = s.utime - wall_utime();
+        assert!(
+            (skew - 400_000).abs() < 50_000,
+            "status {k}: utime {} us ahead",
+            skew
+        );
+        if (1..=20).contains(&k) {
+            assert_eq!(s.joint_torque_desired.as_slice(), tau, "status {k}");
+        } else if k > 20 {
+            assert_ne!(s.joint_torque_desired.as_slice(), tau, "status {k}");
+        }
+        let u = if k < 20 { s.utime } else { wall_utime() };
+        peer.send(&PandaCommand::torque(u, &tau));
+    }
+    let rep = sim.stop();
+    assert!(t0.elapsed() < Duration::from_secs(10), "lockstep waited");
+    assert_eq!(rep.lockstep_timeouts, 0, "{rep}");
+    assert_eq!(rep.panda.commands_applied, 20, "{rep}");
+    assert!(rep.panda.commands_expired >= 19, "{rep}");
 }
 
 /// Every tenth status goes unanswered: lockstep times out, steps it as missed, and the success
@@ -363,6 +596,13 @@ fn missing_commands_lower_the_success_rate() {
     assert_eq!(rates[10], 0.9, "9 of the first 10 ticks had a command");
     assert_eq!(rep.lockstep_timeouts, rep.panda.commands_missing, "{rep}");
     assert!(rep.panda.commands_missing >= 20, "{rep}");
+    // a tick that waited 150 ms for its command finds the held one older than 100 ms: dropped,
+    // the driver damps (nothing is held over a lockstep timeout longer than the expiry)
+    assert_eq!(rep.panda.commands_held, 0, "{rep}");
+    assert_eq!(
+        rep.panda.commands_expired, rep.panda.commands_missing,
+        "{rep}"
+    );
 }
 
 #[test]

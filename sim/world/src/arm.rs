@@ -92,6 +92,73 @@ pub enum ReflexReason {
     },
     /// A command had a NaN or infinite torque (always a reflex, as libfranka rejects it).
     NonFiniteCommand,
+    /// The external torque estimate of joint `joint` exceeded the collision threshold
+    /// ([`CollisionThresholds::joint_torque`], libfranka's `setCollisionBehavior`).
+    JointCollision {
+        /// Joint index, 0-based.
+        joint: usize,
+        /// The estimate `tau_ext_hat_filtered` (Nm).
+        tau_ext: f64,
+    },
+    /// A component of the external wrench estimate exceeded the Cartesian collision threshold
+    /// ([`CollisionThresholds::cartesian`]).
+    CartesianCollision {
+        /// Component of `O_F_ext_hat_K`: 0-2 force x y z (N), 3-5 torque about x y z (Nm).
+        axis: usize,
+        /// Its value.
+        value: f64,
+    },
+}
+
+/// libfranka's `Robot::setCollisionBehavior` thresholds (the upper ones; drake-franka-driver
+/// sets lower = upper): an external torque or wrench estimate above them is a collision, and
+/// the robot stops in kReflex. The world checks them while the arm is under torque control,
+/// once set ([`crate::World::set_collision_behavior`]; off by default).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CollisionThresholds {
+    /// Limit on `|tau_ext_hat_filtered[i]|` per joint (Nm).
+    pub joint_torque: [f64; N],
+    /// Limit on each component of `|O_F_ext_hat_K|`, the external wrench at the TCP in the
+    /// arm's base frame (forces N, torques Nm).
+    pub cartesian: [f64; 6],
+}
+
+impl CollisionThresholds {
+    /// The same limit on every joint and on every Cartesian component, as the driver's
+    /// `--joint_torque_limit` and `--cartesian_force_limit` set them.
+    pub fn uniform(joint_torque: f64, cartesian: f64) -> Self {
+        Self {
+            joint_torque: [joint_torque; N],
+            cartesian: [cartesian; 6],
+        }
+    }
+
+    /// The first threshold exceeded by the joint estimate `tau_ext` or the wrench `wrench`.
+    pub fn exceeded(&self, tau_ext: &[f64; N], wrench: &[f64; 6]) -> Option<ReflexReason> {
+        for (joint, (&t, &lim)) in tau_ext.iter().zip(&self.joint_torque).enumerate() {
+            if t.abs() > lim {
+                return Some(ReflexReason::JointCollision { joint, tau_ext: t });
+            }
+        }
+        for (axis, (&w, &lim)) in wrench.iter().zip(&self.cartesian).enumerate() {
+            if w.abs() > lim {
+                return Some(ReflexReason::CartesianCollision { axis, value: w });
+            }
+        }
+        None
+    }
+}
+
+/// How the torque of one [`crate::World::step_commanded`] reached the arm, for
+/// `control_command_success_rate`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandArrival {
+    /// A command arrived for this tick: counts as in time.
+    InTime,
+    /// None arrived (the torque is a held one or the driver's own): counts as missed.
+    Missed,
+    /// None arrived because the sim itself ran the tick early: left out of the rate.
+    MissedBySim,
 }
 
 /// What went wrong in one tick, per joint.

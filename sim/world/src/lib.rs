@@ -12,7 +12,16 @@
 //!    else explicit) and its positions with the new velocities; the door gets the
 //!    opposite force as a hinge torque; the wheels and base advance ([`base`]);
 //!    the joint stops are enforced; the model is updated at the new state, so
-//!    that every accessor describes the same instant.
+//!    that every accessor describes the same instant; with collision thresholds set
+//!    ([`World::set_collision_behavior`], libfranka's `setCollisionBehavior`) an
+//!    external torque or wrench estimate above them is a reflex.
+//!
+//! Stepping: [`World::step`] / [`World::step_missed`] (the world repeats the last
+//! command on a missed tick, FCI-style), or, under a driver that answers every tick
+//! itself (the sim's fake drake-franka-driver), [`World::step_commanded`] with the
+//! torque of each tick and [`World::step_uncontrolled`] while no controller runs;
+//! [`World::begin_control`] and [`World::automatic_error_recovery`] start and end
+//! a control session.
 
 pub mod arm;
 pub mod base;
@@ -23,11 +32,11 @@ pub mod rng;
 
 use controller::kinematics::{update, Data};
 use controller::model::Model;
-use nalgebra::{Isometry3, SMatrix, SVector};
+use nalgebra::{Isometry3, SMatrix, SVector, UnitQuaternion, Vector3};
 
 pub use arm::{
-    ArmCommand, ArmParams, ArmStatus, ReflexReason, RobotMode, SuccessRate, TickViolations,
-    ViolationCounts,
+    ArmCommand, ArmParams, ArmStatus, CollisionThresholds, CommandArrival, ReflexReason, RobotMode,
+    SuccessRate, TickViolations, ViolationCounts,
 };
 pub use base::{BasePose, Mecanum, PerWheel, WheelParams, N_WHEELS};
 pub use door::DoorParams;
@@ -170,6 +179,7 @@ pub struct World {
     contact_force: [f64; 3],
     ee_twist: [f64; 6],
     time: f64,
+    collision: Option<CollisionThresholds>,
 }
 
 fn finite(x: f64, field: &'static str) -> Result<(), WorldError> {
@@ -216,6 +226,7 @@ impl World {
             contact_force: [0.0; 3],
             ee_twist: [0.0; 6],
             time: 0.0,
+            collision: None,
         };
         w.refresh_model();
         Ok(w)
@@ -266,7 +277,7 @@ impl World {
         }
         self.arm.success.record(true);
         self.last_cmd = *cmd;
-        self.advance(cmd, true, wheel_cmd, dt);
+        self.advance(Some(cmd), wheel_cmd, dt);
         Ok(())
     }
 
@@ -279,7 +290,8 @@ impl World {
         }
         self.arm.success.record(false);
         let cmd = self.last_cmd;
-        self.advance(&cmd, false, wheel_cmd, dt);
+        let cmd = (self.arm.mode != RobotMode::Idle).then_some(&cmd);
+        self.advance(cmd, wheel_cmd, dt);
         Ok(())
     }
 
@@ -295,17 +307,110 @@ impl World {
             return Err(StepError::InvalidTimeStep(dt));
         }
         let cmd = self.last_cmd;
-        self.advance(&cmd, false, wheel_cmd, dt);
+        let cmd = (self.arm.mode != RobotMode::Idle).then_some(&cmd);
+        self.advance(cmd, wheel_cmd, dt);
         Ok(())
     }
 
-    fn advance(&mut self, cmd: &ArmCommand, fresh: bool, wheel_cmd: &PerWheel<f64>, dt: f64) {
-        let tau = if !fresh && self.arm.mode == RobotMode::Idle {
-            self.arm.tick = TickViolations::default();
-            None
-        } else {
-            self.arm
-                .admit_command(cmd, &self.model.tau_max, self.model.dtau_max, dt)
+    /// One tick under a torque controller that answers every tick (drake-franka-driver's
+    /// callback: the bridge's command, a held one, or its damping): `cmd` is applied whether or
+    /// not the arm was idle (it goes to kMove), and `arrival` says whether a command arrived for
+    /// this tick (for the success rate; the applied command is not repeated on later ticks by
+    /// the world, the caller passes one every tick).
+    pub fn step_commanded(
+        &mut self,
+        cmd: &ArmCommand,
+        arrival: CommandArrival,
+        wheel_cmd: &PerWheel<f64>,
+        dt: f64,
+    ) -> Result<(), StepError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(StepError::InvalidTimeStep(dt));
+        }
+        match arrival {
+            CommandArrival::InTime => self.arm.success.record(true),
+            CommandArrival::Missed => self.arm.success.record(false),
+            CommandArrival::MissedBySim => {}
+        }
+        self.last_cmd = *cmd;
+        self.advance(Some(cmd), wheel_cmd, dt);
+        Ok(())
+    }
+
+    /// One tick without a control session (no driver running, or it just stopped): the arm
+    /// takes no torque and is held still, whatever its mode; the base, the wheels and the door
+    /// go on. The success rate is not touched.
+    pub fn step_uncontrolled(
+        &mut self,
+        wheel_cmd: &PerWheel<f64>,
+        dt: f64,
+    ) -> Result<(), StepError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(StepError::InvalidTimeStep(dt));
+        }
+        self.advance(None, wheel_cmd, dt);
+        Ok(())
+    }
+
+    /// A torque control session starts (libfranka's `Robot::control`): an idle arm goes to
+    /// kMove, as FCI reports it while a controller runs. Other modes are left alone.
+    pub fn begin_control(&mut self) {
+        if self.arm.mode == RobotMode::Idle {
+            self.arm.mode = RobotMode::Move;
+        }
+    }
+
+    /// libfranka's `Robot::automaticErrorRecovery` after the control session ended with an
+    /// exception (a reflex, or the controller threw): from any mode the arm is idle (kIdle) and
+    /// still, its reflex cleared, the torque history and the success-rate window reset (a new
+    /// session starts afresh).
+    pub fn automatic_error_recovery(&mut self) {
+        let a = &mut self.arm;
+        a.mode = RobotMode::Idle;
+        a.reflex = None;
+        a.dq = Vec7::zeros();
+        a.tau_prev = Vec7::zeros();
+        a.tau_j_d = Vec7::zeros();
+        a.success = SuccessRate::default();
+        self.last_cmd = ArmCommand::default();
+    }
+
+    /// Sets libfranka's collision behaviour (`Robot::setCollisionBehavior`, upper thresholds):
+    /// while the arm is under torque, an external torque or wrench estimate above them puts it
+    /// into kReflex ([`ReflexReason::JointCollision`], [`ReflexReason::CartesianCollision`]).
+    /// `None` (the default): no collision detection.
+    pub fn set_collision_behavior(&mut self, thresholds: Option<CollisionThresholds>) {
+        self.collision = thresholds;
+    }
+
+    /// The collision thresholds in force.
+    pub fn collision_behavior(&self) -> Option<&CollisionThresholds> {
+        self.collision.as_ref()
+    }
+
+    /// libfranka's `O_F_ext_hat_K` as the world estimates it: the wrench the robot exerts on
+    /// the environment at the TCP (the negative of the door's force on it; a point contact, so
+    /// no torque), expressed in the arm's base frame (`panda_link0`: the mobile base's yaw, then
+    /// the mount rotation).
+    pub fn external_wrench(&self) -> [f64; 6] {
+        let f = self.contact_force;
+        let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.base.pose().yaw)
+            * self.model.mount.rotation;
+        let fo = r.inverse_transform_vector(&Vector3::new(-f[0], -f[1], -f[2]));
+        [fo[0], fo[1], fo[2], 0.0, 0.0, 0.0]
+    }
+
+    /// Advances one tick: `cmd` is admitted as the arm's torque (checked against the limits),
+    /// `None` holds the arm (no torque, brakes).
+    fn advance(&mut self, cmd: Option<&ArmCommand>, wheel_cmd: &PerWheel<f64>, dt: f64) {
+        let tau = match cmd {
+            None => {
+                self.arm.tick = TickViolations::default();
+                None
+            }
+            Some(cmd) => self
+                .arm
+                .admit_command(cmd, &self.model.tau_max, self.model.dtau_max, dt),
         };
         let n = self.arm.params.substeps.max(1);
         let h = dt / n as f64;
@@ -394,6 +499,15 @@ impl World {
                     .enforce_limits(&self.model.q_min, &self.model.q_max, &self.model.dq_max);
             }
             self.refresh_model();
+            if let (Some(_), Some(c)) = (tau, self.collision) {
+                if self.arm.mode != RobotMode::Reflex {
+                    let mut t = [0.0; arm::N];
+                    t.copy_from_slice(self.arm.tau_ext_filtered.as_slice());
+                    if let Some(r) = c.exceeded(&t, &self.external_wrench()) {
+                        self.arm.enter_reflex(r);
+                    }
+                }
+            }
             self.time += h;
         }
     }
