@@ -63,7 +63,8 @@ fn ten_thousand_ticks_allocate_nothing() {
         ticks_run += 1;
         if out.arm_active {
             active += 1;
-        } else {
+        }
+        if out.quick_stop {
             stopped += 1;
         }
         if out.base_due {
@@ -74,8 +75,10 @@ fn ten_thousand_ticks_allocate_nothing() {
             .expect("step");
     }
     assert_eq!(ticks_run, 10_000);
-    // The stop really stopped the robot for the 100 ticks until the resume.
+    // The stop really stopped the robot for the 100 ticks until the resume, and the arm got a
+    // command on every status throughout (the stop is commanded, never silence).
     assert_eq!(stopped, 100, "active {active}");
+    assert_eq!(active, 10_000);
     assert_eq!(
         ALLOCS.load(Ordering::SeqCst),
         0,

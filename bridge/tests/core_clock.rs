@@ -105,8 +105,9 @@ fn resume_ramps_the_torque_up_from_zero() {
         }
     }
     assert!(peak > 3.0, "mid-motion torque {peak} Nm");
-    // The arm status stops (the watchdog trips, nothing more is sent: the arm falls to zero
-    // torque), comes back, and the operator resumes.
+    // The arm status stops (the watchdog trips; nothing can be sent without a status: the
+    // driver applies the last command until it expires, then damps), comes back (the stop
+    // answers it), and the operator resumes.
     let mut faulted = false;
     for _ in 0..50 {
         let out = r.tick(false, 1000);
@@ -115,16 +116,20 @@ fn resume_ramps_the_torque_up_from_zero() {
     assert!(faulted, "the status watchdog tripped");
     // The arm ran on meanwhile: its clock jumps 50 ms at the next status.
     r.robot_us += 50_000;
-    r.tick(true, 1000);
+    let stop = r.tick(true, 1000);
+    assert!(
+        stop.arm_active,
+        "the stop answers the status that came back"
+    );
     r.input.resume = true;
     let out = r.tick(true, 1000);
     r.input.resume = false;
     assert!(out.events.contains(&CoreEvent::Resumed));
     assert!(out.arm_active);
-    for (i, t) in out.tau.iter().enumerate() {
+    for (i, (t, s)) in out.tau.iter().zip(stop.tau.iter()).enumerate() {
         assert!(
-            t.abs() <= 1.0 + 1e-9,
-            "joint {i}: first torque after resume {t} Nm (limit 1 Nm per tick from zero)"
+            (t - s).abs() <= 1.0 + 1e-9,
+            "joint {i}: first torque after resume {t} Nm, stop torque {s} Nm (limit 1 Nm per tick)"
         );
     }
 }

@@ -1,6 +1,6 @@
-//! `Core::tick` on faults: the stop path (torque ramps to zero within the
-//! torque-rate limit, `arm_active` false, wheel targets zero, quick stop), the
-//! status watchdog, refused inputs, drive faults, and resume.
+//! `Core::tick` on faults: the stop path (a command on every status: joint damping from the
+//! last torque within the torque-rate limit until the arm is still, then the hold; wheel
+//! targets zero, quick stop), the status watchdog, refused inputs, drive faults, and resume.
 #![allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
 mod core_common;
 
@@ -34,7 +34,7 @@ fn fault_of(out: &TickOutput) -> Option<FaultKind> {
 }
 
 #[test]
-fn a_stop_ramps_the_torque_down_and_quick_stops_the_base() {
+fn a_stop_damps_the_arm_to_rest_then_holds_it_and_quick_stops_the_base() {
     let mut r = Rig::new();
     let mut last = r.tick(true);
     for _ in 0..3000 {
@@ -46,8 +46,14 @@ fn a_stop_ramps_the_torque_down_and_quick_stops_the_base() {
         moving > 0.1,
         "the base drives in the locomotion phase: {moving}"
     );
-    let peak = last.tau.iter().map(|t| t.abs()).fold(0.0, f64::max);
-    assert!(peak > 0.0);
+    let speed = |r: &Rig| {
+        r.world
+            .arm_status()
+            .dq
+            .iter()
+            .map(|v| v.abs())
+            .fold(0.0, f64::max)
+    };
     r.input.stop = Some("test");
     let out = r.tick(true);
     r.input.stop = None;
@@ -55,33 +61,66 @@ fn a_stop_ramps_the_torque_down_and_quick_stops_the_base() {
         fault_of(&out),
         Some(FaultKind::StopRequested { by: "test" })
     ));
-    assert!(!out.arm_active && out.quick_stop);
+    // Never silent: the stop is a command on every status (drake-franka-driver would apply
+    // the last torque until it expires otherwise).
+    assert!(out.arm_active && out.quick_stop);
     assert_eq!(out.wheel_targets, [0.0; 4]);
     assert_eq!(out.telemetry.run_state, W::RUN_STOPPED);
     // FAULT_ESTOP is "stop command / emergency stop" (wholebody_status.lcm): a stop command sets it.
     assert_eq!(out.telemetry.fault_flags, W::FAULT_ESTOP);
-    // Torque ramps to zero at most 1000 Nm/s (1 Nm per tick).
-    let mut prev = last.tau;
+    // From the last command into the stop at most 1000 Nm/s (1 Nm per tick); the true arm
+    // speed below 0.05 rad/s on every joint within 1 s, then held.
+    let mut prev = out.tau;
+    let mut still_at = None;
+    let mut held_at = 0;
     let mut out = out;
-    for n in 0..200 {
+    for n in 1..=2000 {
+        out = r.tick(true);
+        assert!(out.arm_active && out.quick_stop, "tick {n}");
+        assert!(fault_of(&out).is_none(), "the fault is announced once");
         for (i, (a, b)) in out.tau.iter().zip(prev.iter()).enumerate() {
             assert!((a - b).abs() <= 1.0 + 1e-9, "tick {n} joint {i}");
         }
         prev = out.tau;
-        if out.tau == [0.0; 7] {
+        if still_at.is_none() && speed(&r) < 0.05 {
+            still_at = Some(n);
+        }
+        if out.arm_held {
+            held_at = n;
             break;
         }
-        out = r.tick(true);
-        assert!(!out.arm_active && out.quick_stop);
-        assert!(fault_of(&out).is_none(), "the fault is announced once");
     }
-    assert_eq!(out.tau, [0.0; 7]);
-    // Resume: commanding again from where the robot is.
+    let still_at = still_at.expect("the arm comes to rest");
+    println!(
+        "stop in-process: every |dq| < 0.05 rad/s after {still_at} ms, held after {held_at} ms"
+    );
+    assert!(still_at <= 1000, "still after {still_at} ms");
+    assert!(out.arm_held, "the stop holds the arm once it is still");
+    assert!(r.world.arm().reflex_reason().is_none());
+    // The hold keeps the hand within 2 mm of where it came to rest, for 10 s.
+    let p0 = r.world.ground_truth().ee_pose.translation.vector;
+    let mut worst = 0.0f64;
+    for _ in 0..10_000 {
+        let o = r.tick(true);
+        assert!(o.arm_active && o.arm_held);
+        let p = r.world.ground_truth().ee_pose.translation.vector;
+        worst = worst.max((p - p0).norm());
+    }
+    println!(
+        "stop in-process: the hold kept the hand within {:.3} mm for 10 s",
+        worst * 1e3
+    );
+    assert!(worst < 2e-3, "the hold drifted {:.2} mm", worst * 1e3);
+    // Resume: commanding again from where the robot is, from the hold's torque (no jump).
+    let held = r.tick(true).tau;
     r.input.resume = true;
     let out = r.tick(true);
     r.input.resume = false;
     assert!(out.events.contains(&CoreEvent::Resumed));
-    assert!(out.arm_active && !out.quick_stop);
+    assert!(out.arm_active && !out.quick_stop && !out.arm_held);
+    for (i, (a, b)) in out.tau.iter().zip(held.iter()).enumerate() {
+        assert!((a - b).abs() <= 1.0 + 1e-9, "resume jumps on joint {i}");
+    }
 }
 
 #[test]
@@ -95,6 +134,7 @@ fn a_missing_status_trips_the_watchdog_within_the_timeout() {
         let out = r.tick(false);
         n += 1;
         if let Some(k) = fault_of(&out) {
+            // No status arrived: nothing to answer this tick (the stop answers the next one).
             assert!(!out.arm_active && out.quick_stop);
             break k;
         }

@@ -93,7 +93,9 @@ fn status_loss_quick_stops_the_base_and_stops_torque_within_the_timeout() {
     for _ in 0..100 {
         lp.step();
     }
-    // No torque command after the status stopped (the driver falls to zero torque).
+    // No torque command after the status stopped: the bridge answers statuses (the real
+    // driver applies the last command until it expires, then damps; the stop answers the
+    // next status that arrives).
     assert_eq!(lp.arm().commands_sent, n_before);
     let e = events(&mut ev);
     assert!(
@@ -158,8 +160,23 @@ fn heartbeat_loss_emcy_and_bus_off_each_stop_the_robot() {
         let limit = if case == "heartbeat" { 80_000 } else { 3_000 };
         assert!(t - t0 <= limit, "{case}: fault after {} us", t - t0);
         assert_eq!(lp.master().unwrap().request(), Request::QuickStop, "{case}");
-        let sent_at_fault = lp.arm().sent.iter().filter(|s| s.at_us > t).count();
-        assert_eq!(sent_at_fault, 0, "{case}: torque sent after the fault");
+        // The arm's controlled stop answers every status after the fault (never silence),
+        // within the torque-rate limit of the command before it.
+        let sent = &lp.arm().sent;
+        let after: Vec<_> = sent.iter().filter(|s| s.at_us > t).collect();
+        assert!(
+            after.len() >= 150,
+            "{case}: {} stop commands after the fault",
+            after.len()
+        );
+        for w in sent.windows(2).filter(|w| w[1].at_us > t) {
+            for j in 0..7 {
+                assert!(
+                    (w[1].tau[j] - w[0].tau[j]).abs() <= 1.0 + 1e-9,
+                    "{case}: joint {j}"
+                );
+            }
+        }
     }
 }
 
@@ -178,7 +195,12 @@ fn moca_stop_then_resume_commands_again() {
     for _ in 0..50 {
         lp.step();
     }
-    assert_eq!(lp.arm().commands_sent, n, "torque sent while stopped");
+    // Stopped, the arm gets the stop on every status (damping, then the hold).
+    assert_eq!(
+        lp.arm().commands_sent,
+        n + 50,
+        "the stop is commanded while stopped"
+    );
     assert_eq!(lp.master().unwrap().request(), Request::QuickStop);
     lp.arm_mut().pending.resume = true;
     for _ in 0..2000 {
@@ -214,7 +236,9 @@ fn a_signal_mid_motion_is_a_controlled_stop() {
     let exit = exit.expect("no exit after the stop");
     assert_eq!(exit.code, 0, "{exit:?}");
     assert!(exit.reason.contains("SIGTERM"));
-    // The torque ramps to zero within the rate limit, then zeros for a few ticks.
+    // The torque ramps within the rate limit into the stop: damping, then the hold once the
+    // arm is still; this fake arm stands still at its pose, so the hold's torque is zero and
+    // the loop exits after the hold answered a few statuses.
     let after: Vec<_> = lp.arm().sent.iter().filter(|s| s.at_us > t0).collect();
     let mut prev = tau0;
     for s in &after {
@@ -228,7 +252,7 @@ fn a_signal_mid_motion_is_a_controlled_stop() {
         prev = s.tau;
     }
     let zeros = after.iter().rev().take_while(|s| s.tau == [0.0; 7]).count();
-    assert!(zeros >= 10, "{zeros} zero commands at the end");
+    assert!(zeros >= 10, "{zeros} hold commands (zero here) at the end");
     // The base: quick stop, then disable voltage (controlword 0x0000) before exit.
     let bus = &lp.base_mut().unwrap().0;
     for node in 1..=4u8 {

@@ -14,8 +14,9 @@ traffic:
 - heartbeat: drive 2's heartbeat stops (moca-sim --inject heartbeat-stop:2@T) -> quick stop of
   every drive within the consumer time + LIMIT_MS, "heartbeat" in the fault;
 - sigterm: SIGTERM to moca mid-motion -> quick stop with target 0 within 10 ms + LIMIT_MS,
-  then disable voltage (controlword 0x0000) on every drive, the arm's last commands are zeros,
-  none after the exit, exit 0.
+  then disable voltage (controlword 0x0000) on every drive, the arm stopped under control (its
+  last statuses before the exit still: every |dq| < 0.05 rad/s; the last commands are the
+  hold, which the driver applies until they expire), none after the exit, exit 0.
 
 In every case each torque command on PANDA_COMMAND (decoded with the lcm-gen class of
 drake.lcmt_panda_command) is finite, within Franka's |tau| limits and within 1000 Nm/s of the
@@ -73,8 +74,8 @@ check = c.check
 
 
 def cmd_times():
-    """[(t, bytes)] of PANDA_COMMAND, t the command's own utime (the bridge's wall clock when it
-    sent it: the candump trace's clock), not when this process got it (it lags in UML)."""
+    """[(t, bytes)] of PANDA_COMMAND, t the command's own utime (the utime of the status it
+    answers: the sim's wall clock, the candump trace's clock), not when this process got it (it lags in UML)."""
     return [(lcmt_panda_command.decode(d).utime * 1e-6, d) for _, d in rec["PANDA_COMMAND"]]
 
 
@@ -224,10 +225,17 @@ if "sigterm" in CASES:
             check(qi is not None and di is not None and qi < di,
                   f"sigterm: node {node}: quick stop then disable voltage")
         after = [torques(d) for t, d in cmd_times() if t > t_term]
-        last = after[-5:]
-        check(len(last) == 5 and all(all(x == 0.0 for x in tau) for tau in last),
-              f"sigterm: the last torque commands are zeros ({len(after)} after SIGTERM; max |tau| of the last"
-              f" five {max((max(map(abs, x)) for x in last), default=None)})")
+        dq_last = []
+        for t, d in rec["PANDA_STATUS"]:
+            if t_term <= t <= t_exit:
+                try:
+                    dq_last.append(max(abs(v) for v in lcmt_panda_status.decode(d).joint_velocity))
+                except ValueError:
+                    pass
+        dq_last = dq_last[-20:]
+        check(len(after) > 5 and dq_last and max(dq_last) < 0.05,
+              f"sigterm: the arm stopped under control before the exit ({len(after)} commands after SIGTERM;"
+              f" max |dq| of the last statuses {max(dq_last, default=None)})")
         n_late = sum(1 for t, _ in cmd_times() if t > t_exit + 0.05)
         check(n_late == 0, f"sigterm: {n_late} torque commands after moca exited (want 0)")
         check("controlled stop" in s.moca.text(), "sigterm: controlled stop logged")

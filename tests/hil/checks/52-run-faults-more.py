@@ -8,7 +8,8 @@ driving) and checks on a candump trace, on the LCM traffic and on the bridge's l
 
 - emcy: an EMCY 0x4210 (temperature) from drive 3's COB-ID (python-can; the drive itself stays
   in operation enabled) -> every drive gets quick stop + target 0 within STOP_LIMIT_MS of the
-  EMCY frame in the trace, no torque command after it, the EMCY and the fault are logged;
+  EMCY frame in the trace, the arm's controlled stop commanded on every status (the arm still
+  within 1 s), the EMCY and the fault are logged;
   MOCA_RESUME while the EMCY is active is refused; after the drive's "error reset" EMCY
   (0x0000) MOCA_RESUME resumes: torque commands again, every drive commanded to 0x000F;
 - drive-fault: moca-sim --inject fault=0x2310:3@T (EMCY 0x2310, the drive's statusword goes to
@@ -28,13 +29,13 @@ driving) and checks on a candump trace, on the LCM traffic and on the bridge's l
   NaN transition -> refused (counted, logged), the mission keeps leading; then a valid ee target
   (the measured pose + 2 cm up) is taken: phase MANUAL, target reached in the telemetry;
 - estop: MOCA_STOP (the stop path of the e-stop over LCM; the GPIO e-stop itself is tested with
-  embedded-hal-mock in Rust) -> quick stop + target 0 within STOP_LIMIT_MS of the publish, no
-  torque command after it, "stop requested by MOCA_STOP" logged, run_state STOPPED with
+  embedded-hal-mock in Rust) -> quick stop + target 0 within STOP_LIMIT_MS of the publish, the
+  arm's controlled stop commanded (still within 1 s), "stop requested by MOCA_STOP" logged, run_state STOPPED with
   FAULT_ESTOP in the telemetry; MOCA_RESUME -> resumed, torque and 0x000F again.
 
 In every case each torque command on PANDA_COMMAND (lcm-gen's drake.lcmt_panda_command) is
 finite, within Franka's |tau| limits and within 1000 Nm/s of the previous one over the arm time
-between the statuses they answered (the first one, and the first after a resume, from zero), and every RPDO1 target velocity is within the wheel speed
+between the statuses they answered (the first one from zero; the first after a resume from the stop's last), and every RPDO1 target velocity is within the wheel speed
 that the bridge's base limits allow (|v| <= 0.5 m/s, |wz| <= 0.8 rad/s -> 8.74 wheel rad/s =
 136.8k counts/s, +10 %). Stop times (quick stop in the trace after the event) are printed as
 "stop-time CASE node N: X ms".
@@ -89,7 +90,7 @@ if any(x not in ALL for x in CASES):
     sys.exit(2)
 tmp = tempfile.mkdtemp(prefix="hil-run-faults-more-")
 hil.lcm_types(tmp)
-from drake import lcmt_panda_command  # noqa: E402
+from drake import lcmt_panda_command, lcmt_panda_status  # noqa: E402
 from moca import ee_target_command, mode_command, resume_command, stop_command, wholebody_status  # noqa: E402
 
 cfg_path = hil.moca_sim_config(tmp, URL, hb_consumer_ms=HB_CONSUMER_MS)
@@ -100,8 +101,8 @@ stop_times = {}
 
 
 def commands(after=0.0, before=float("inf")):
-    """[(t, tau)] of PANDA_COMMAND with t the command's own utime (the bridge's wall clock when
-    it sent it, the clock of the candump trace), not when this process got it (which lags by
+    """[(t, tau)] of PANDA_COMMAND with t the command's own utime (the utime of the status it
+    answers: the sim's wall clock, the clock of the candump trace), not when this process got it (which lags by
     tens of ms in UML)."""
     out = []
     for _, d in rec["PANDA_COMMAND"]:
@@ -180,9 +181,52 @@ def stopped_in_time(case, s, t_ev, limit_ms=STOP_LIMIT_MS, faulted=()):
     return worst
 
 
-def no_torque_after(case, t_ev, until, margin_s=STOP_LIMIT_MS / 1e3):
+def arm_time_since(t_ev):
+    """Arm time (s, robot_utime) of the statuses since wall time t_ev: (first, last) or None."""
+    r = []
+    for _, d in rec["PANDA_STATUS"]:
+        try:
+            m = lcmt_panda_status.decode(d)
+        except ValueError:
+            continue
+        if m.utime * 1e-6 >= t_ev:
+            r.append(m.robot_utime * 1e-6)
+    return (min(r), max(r)) if r else None
+
+
+def stop_commanded(case, t_ev, until=None, margin_s=STOP_LIMIT_MS / 1e3):
+    """The arm's controlled stop: torque commands keep answering the statuses from the event
+    to the resume (never silence: drake-franka-driver would apply the last torque until it
+    expires), and the arm's joint speed in PANDA_STATUS falls below 0.05 rad/s on every joint
+    within 1 s of arm time after the event and stays there (damping, then the hold). `until`
+    None: the stop still runs; wait for 1.5 s of arm time after the event (at most 30 s)."""
+    if until is None:
+        end_t = time.time() + 30
+        while time.time() < end_t:
+            a = arm_time_since(t_ev)
+            if a is not None and a[1] - a[0] >= 1.5:
+                break
+            time.sleep(0.2)
+        until = time.time()
     n = len(commands(t_ev + margin_s, until))
-    check(n == 0, f"{case}: {n} torque commands from {margin_s * 1e3:.0f} ms after the event until the resume (want 0)")
+    check(n > 20, f"{case}: {n} torque commands from {margin_s * 1e3:.0f} ms after the event until the resume (the stop is commanded)")
+    st = []
+    for _, d in rec["PANDA_STATUS"]:
+        try:
+            m = lcmt_panda_status.decode(d)
+        except ValueError:
+            continue
+        if t_ev <= m.utime * 1e-6 < until:
+            st.append((m.robot_utime * 1e-6, max(abs(v) for v in m.joint_velocity)))
+    if not st:
+        check(False, f"{case}: no arm status between the event and the resume")
+        return
+    r0 = st[0][0]
+    late = [v for r, v in st if r >= r0 + 1.0]
+    fast = max(late, default=None)
+    print(f"stop-speed {case}: max |dq| {max(v for _, v in st):.3f} rad/s after the event, "
+          f"{fast if fast is None else round(fast, 4)} rad/s from 1 s of arm time on ({len(late)} statuses)")
+    check(late and fast < 0.05, f"{case}: the arm still (every |dq| < 0.05 rad/s) from 1 s after the event: max {fast}")
 
 
 def wait_new(s, pattern, n_from, timeout):
@@ -204,9 +248,8 @@ def resume_and_check(case, s, want_node_enabled=None):
     ok = wait_new(s, r"\bresumed\b", n_from, 60)
     check(ok, f"{case}: 'resumed' logged after MOCA_RESUME")
     time.sleep(1.5)
-    # The fake arm, like FCI, gets no torque while the bridge is stopped; if it reflexed
-    # meanwhile (moca-sim: "arm reflex"), the bridge faults again at once on robot_mode 4:
-    # a known failure of its own (nothing recovers the arm's reflex), told apart here.
+    # The stop holds the arm, so it should not reflex while stopped; if it did (moca-sim: "arm
+    # reflex"), the bridge faults again at once on robot_mode 4: told apart here.
     reflex = re.search(r"robot_mode .*= 4", s.moca.text()[n_from:]) is not None
     why = " (the arm is in reflex: " + "; ".join(re.findall(r"arm reflex at [^\n]*", s.sim.text())) + ")" if reflex else ""
     rcase = "resume-after-reflex" if reflex else None
@@ -298,7 +341,7 @@ if "emcy" in CASES:
             send_can([emcy_frame(3, 0x0000, 0x00)])
             time.sleep(0.5)
             if not re.search(r"\bresumed\b", later):
-                no_torque_after("emcy", t_ev, t_reset)
+                stop_commanded("emcy", t_ev, t_reset)
             t_resume = resume_and_check("emcy", s)
             limits("emcy", s, [t_resume])
     end(s)
@@ -321,7 +364,7 @@ if "drive-fault" in CASES:
             stopped_in_time("drive-fault", s, t_ev, faulted=(3,))
             check(re.search(r"fault: .*(drive 3|EMCY|emergency)", s.moca.text()) is not None,
                   "drive-fault: the fault is logged")
-            no_torque_after("drive-fault", t_ev, time.time())
+            stop_commanded("drive-fault", t_ev)
             t_resume = resume_and_check("drive-fault", s, want_node_enabled=3)
             fr = s.frames()
             edge = [cw for t, cw, v in hil.rpdo1(fr, 3, t_resume) if cw & 0x80]
@@ -574,7 +617,7 @@ if "estop" in CASES:
         check(st and all(x.fault_flags & wholebody_status.FAULT_ESTOP for t, x in st),
               f"estop: telemetry fault_flags has FAULT_ESTOP (256, 'stop command / emergency stop' in"
               f" wholebody_status.lcm) (seen {seen})", case="estop-flag")
-        no_torque_after("estop", t_ev, time.time())
+        stop_commanded("estop", t_ev)
         t_resume = resume_and_check("estop", s)
         limits("estop", s, [t_resume])
     end(s)

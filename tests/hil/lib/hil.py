@@ -248,8 +248,10 @@ def torque_violations(cmds, breaks=(), dt_ms=None, tau_max=FRANKA_TAU_MAX, rate_
     - rate: a command that differs on a joint by more than rate_max * dt from the previous one,
       dt = dt_ms[k] ms of arm time (default 1: 1 Nm per 1 ms tick, FCI's rate limit; 1e-9 Nm
       slack); the session's first command is compared with zero;
-    - resume: the first command after each time in `breaks` (a stop after which the arm got no
-      torque, so FCI fell to zero) differs from zero by more than one tick's rate_max."""
+    - resume: the first command after each time in `breaks` (a stop, then a resume) differs
+      from the command before it by more than one tick's rate_max. The stop is commanded on
+      every status (damping, then the hold) and drake-franka-driver keeps applying the last
+      command it got, so a resume must start from that command, not from zero."""
     limit, rate, resume = [], [], []
     prev = (0.0,) * 7
     breaks = sorted(breaks)
@@ -258,7 +260,6 @@ def torque_violations(cmds, breaks=(), dt_ms=None, tau_max=FRANKA_TAU_MAX, rate_
         dt = 1.0 if dt_ms is None else max(1.0, dt_ms[k])
         after_break = last_t is not None and any(last_t < b <= t for b in breaks)
         if last_t is None or after_break:
-            prev = (0.0,) * 7
             dt = 1.0
         last_t = t
         if len(tau) != 7 or not all(math.isfinite(x) for x in tau):
@@ -270,8 +271,8 @@ def torque_violations(cmds, breaks=(), dt_ms=None, tau_max=FRANKA_TAU_MAX, rate_
         d = max(abs(a - b) for a, b in zip(tau, prev))
         if d > rate_max * dt * 1e-3 + 1e-9:
             msg = f"#{k} (t {t:.3f}): torque step {d:.4f} Nm > {rate_max * dt * 1e-3:g} Nm in {dt:g} ms of arm time"
-            (resume if after_break else rate).append(msg + (" (first command after the resume, from zero)"
-                                                            if after_break else ""))
+            (resume if after_break else rate).append(msg + (" (first command after the resume, from the stop's"
+                                                            " last command)" if after_break else ""))
         prev = tau
     return limit, rate, resume
 
@@ -294,13 +295,13 @@ def check_torques(checker, rec, case, after, breaks=()):
     """The three torque checks of a case on what `rec` recorded since `after` (see
     torque_check): |tau| within Franka's limits; the rate limit between commands (known-failure
     part "torque-rate"); the first command after each resume in `breaks` near zero (part
-    "resume-ramp")."""
+    "resume-ramp": from the stop's last command)."""
     n, limit, rate, resume, big = torque_check(rec, after, breaks)
     checker.check(not limit, f"{case}: {n} torque commands finite and within Franka's |tau| limits: {limit[:3]}")
     checker.check(not rate, f"{case}: torque steps within 1000 Nm/s of arm time (largest step {big:.2f} Nm,"
                   f" {len(rate)} over): {rate[:3]}", case="torque-rate")
     if breaks:
-        checker.check(not resume, f"{case}: the first torque command after the resume within 1 Nm of zero: {resume[:3]}",
+        checker.check(not resume, f"{case}: the first torque command after the resume within 1 Nm of the stop's last: {resume[:3]}",
                       case="resume-ramp")
 
 
