@@ -190,6 +190,15 @@ fn finite(x: f64, field: &'static str) -> Result<(), WorldError> {
     }
 }
 
+/// A time step must be finite and positive.
+fn check_dt(dt: f64) -> Result<(), StepError> {
+    if dt.is_finite() && dt > 0.0 {
+        Ok(())
+    } else {
+        Err(StepError::InvalidTimeStep(dt))
+    }
+}
+
 impl World {
     /// Builds the world of `params` around the arm `model`.
     pub fn new(model: Model, params: &WorldParams) -> Result<World, WorldError> {
@@ -272,9 +281,7 @@ impl World {
         wheel_cmd: &PerWheel<f64>,
         dt: f64,
     ) -> Result<(), StepError> {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(StepError::InvalidTimeStep(dt));
-        }
+        check_dt(dt)?;
         self.arm.success.record(true);
         self.last_cmd = *cmd;
         self.advance(Some(cmd), wheel_cmd, dt);
@@ -285,14 +292,9 @@ impl World {
     /// applied again (as FCI does) and the success rate drops. While the arm is
     /// idle (no command yet, or just recovered) it stays idle and held.
     pub fn step_missed(&mut self, wheel_cmd: &PerWheel<f64>, dt: f64) -> Result<(), StepError> {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(StepError::InvalidTimeStep(dt));
-        }
+        check_dt(dt)?;
         self.arm.success.record(false);
-        let cmd = self.last_cmd;
-        let cmd = (self.arm.mode != RobotMode::Idle).then_some(&cmd);
-        self.advance(cmd, wheel_cmd, dt);
-        Ok(())
+        self.step_missed_by_sim(wheel_cmd, dt)
     }
 
     /// One tick without a fresh command because the sim itself ran it before the bridge could
@@ -303,9 +305,7 @@ impl World {
         wheel_cmd: &PerWheel<f64>,
         dt: f64,
     ) -> Result<(), StepError> {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(StepError::InvalidTimeStep(dt));
-        }
+        check_dt(dt)?;
         let cmd = self.last_cmd;
         let cmd = (self.arm.mode != RobotMode::Idle).then_some(&cmd);
         self.advance(cmd, wheel_cmd, dt);
@@ -324,9 +324,7 @@ impl World {
         wheel_cmd: &PerWheel<f64>,
         dt: f64,
     ) -> Result<(), StepError> {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(StepError::InvalidTimeStep(dt));
-        }
+        check_dt(dt)?;
         match arrival {
             CommandArrival::InTime => self.arm.success.record(true),
             CommandArrival::Missed => self.arm.success.record(false),
@@ -345,9 +343,7 @@ impl World {
         wheel_cmd: &PerWheel<f64>,
         dt: f64,
     ) -> Result<(), StepError> {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(StepError::InvalidTimeStep(dt));
-        }
+        check_dt(dt)?;
         self.advance(None, wheel_cmd, dt);
         Ok(())
     }
