@@ -26,8 +26,9 @@ use moca_core::command::LiveCommand;
 use moca_core::mission::Gripper;
 use moca_core::tick::ArmState;
 
-/// A status older than this by the wall clock is stale (drake-franka-driver drops commands
-/// older than its expire_sec, 0.1 s by default, so the clocks must agree that well anyway).
+/// A status delayed more than this beyond the fastest delivery seen is stale (the driver PC's
+/// clock offset is taken out by the offset floor; 0.1 s is drake-franka-driver's default
+/// expire_sec: a command answering an older status would be dropped by the driver anyway).
 pub const STATUS_MAX_AGE_US: i64 = 100_000;
 
 /// Most messages handled in one wait before the loop ticks (bounds the time of one wait).
@@ -381,6 +382,32 @@ mod tests {
         let a = accept_status(&status(now - 1, 7), &mut s, now).unwrap();
         assert_eq!(a.q, [0.1; 7]);
         assert_eq!(a.robot_mode, PandaStatus::K_MOVE);
+    }
+
+    #[test]
+    fn a_driver_clock_seconds_off_ours_is_fine_but_a_delayed_status_is_stale() {
+        // The driver PC's clock 10 s behind ours: every status looks 10 s old by our clock.
+        let mut s = Shared::default();
+        let off = 10_000_000;
+        let mut now = 2_000_000_000;
+        for _ in 0..100 {
+            now += 1000;
+            assert!(accept_status(&status(now - off - 300, 7), &mut s, now).is_some());
+        }
+        // And 10 s ahead: the same.
+        let mut s2 = Shared::default();
+        for k in 1..100 {
+            assert!(
+                accept_status(&status(now + off + k * 1000, 7), &mut s2, now + k * 1000).is_some()
+            );
+        }
+        // One status held up 150 ms beyond the usual delivery: stale, counted.
+        now += 150_000;
+        assert!(accept_status(&status(now - off - 150_300, 7), &mut s, now).is_none());
+        assert_eq!(s.counters.status_stale, 1);
+        // The stream goes on: accepted again.
+        now += 1000;
+        assert!(accept_status(&status(now - off - 300, 7), &mut s, now).is_some());
     }
 
     #[test]
