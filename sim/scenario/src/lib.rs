@@ -12,7 +12,9 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use moca_world::{ArmParams, BasePose, DoorParams, GraspParams, Mecanum, WheelParams, WorldParams};
+use moca_world::{
+    ArmParams, BasePose, DoorParams, GraspParams, Mecanum, PushParams, WheelParams, WorldParams,
+};
 
 /// The shipped door scenario of Sec. IV (`sim/scenarios/door.toml`).
 pub const DOOR_TOML: &str = include_str!("../../scenarios/door.toml");
@@ -142,6 +144,10 @@ pub struct Scenario {
     /// The grasp coupling.
     #[serde(default)]
     pub grasp: GraspParams,
+    /// A constant push on the hand (`[push] force = [fx, fy, fz]` N in the world frame,
+    /// `start_s`, `duration_s`); none by default.
+    #[serde(default)]
+    pub push: PushParams,
 }
 
 /// A scenario error: which file, which field, why.
@@ -232,6 +238,7 @@ impl Scenario {
             arm,
             door: DoorParams::default(),
             grasp: GraspParams::default(),
+            push: PushParams::default(),
         }
     }
 
@@ -284,6 +291,7 @@ impl Scenario {
             arm: self.arm.params(),
             door: self.door,
             grasp: self.grasp,
+            push: self.push,
         }
     }
 

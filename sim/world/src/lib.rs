@@ -72,6 +72,46 @@ impl Default for GraspParams {
     }
 }
 
+/// A constant force on the TCP (world frame) over a time window: a person pushing the hand
+/// (issue 11's external-torque test). It enters the arm's dynamics as `J^T f`, like the
+/// handle's force, and so the arm's external-torque estimate; the base is moved by its
+/// wheels only (as the real one, whose drives hold their speed against a push).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
+pub struct PushParams {
+    /// The force (N, world frame), zero: no push.
+    pub force: [f64; 3],
+    /// Sim time it starts (s).
+    pub start_s: f64,
+    /// How long it lasts (s); infinite: until the end.
+    pub duration_s: f64,
+}
+
+impl Default for PushParams {
+    fn default() -> Self {
+        Self {
+            force: [0.0; 3],
+            start_s: 0.0,
+            duration_s: f64::INFINITY,
+        }
+    }
+}
+
+impl PushParams {
+    /// The force at sim time `t` (zero outside the window).
+    pub fn force_at(&self, t: f64) -> [f64; 3] {
+        if t >= self.start_s && t - self.start_s < self.duration_s {
+            self.force
+        } else {
+            [0.0; 3]
+        }
+    }
+}
+
 /// Ground truth, for tests and plots (not what the real robot reports).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GroundTruth {
@@ -175,6 +215,7 @@ pub struct World {
     base: Base,
     door: Door,
     grasp: GraspParams,
+    push: PushParams,
     last_cmd: ArmCommand,
     contact_force: [f64; 3],
     ee_twist: [f64; 6],
@@ -229,6 +270,7 @@ impl World {
             base: Base::new(params.wheels, params.mecanum, pose, params.seed),
             door: Door::new(params.door),
             grasp: params.grasp,
+            push: params.push,
             model,
             data,
             last_cmd: ArmCommand::default(),
@@ -429,6 +471,8 @@ impl World {
                 }
                 None => [0.0; 3],
             };
+            let push = self.push.force_at(self.time);
+            let f = [f[0] + push[0], f[1] + push[1], f[2] + push[2]];
             self.contact_force = f;
             // Linear rows of the world Jacobian, arm columns.
             let jl: SMatrix<f64, 3, 7> = self.data.jacobian.fixed_view::<3, 7>(0, 3).into_owned();

@@ -1,7 +1,7 @@
 //! The world's own parameters: where everything starts and how it behaves. The scenario
 //! file (moca-scenario) maps onto them; the world never sees the file.
 
-use crate::{ArmParams, BasePose, DoorParams, GraspParams, Mecanum, WheelParams};
+use crate::{ArmParams, BasePose, DoorParams, GraspParams, Mecanum, PushParams, WheelParams};
 
 /// Everything [`crate::World::new`] needs besides the arm model.
 #[derive(Debug, Clone, PartialEq)]
@@ -24,6 +24,8 @@ pub struct WorldParams {
     pub door: DoorParams,
     /// The grasp coupling.
     pub grasp: GraspParams,
+    /// A push on the hand (none by default).
+    pub push: PushParams,
 }
 
 impl WorldParams {
@@ -141,6 +143,17 @@ impl WorldParams {
         pos("grasp.tolerance", g.tolerance)?;
         nonneg("grasp.stiffness", g.stiffness)?;
         nonneg("grasp.damping", g.damping)?;
+        let p = &self.push;
+        for (i, &x) in p.force.iter().enumerate() {
+            fin(&format!("push.force[{i}]"), x)?;
+        }
+        nonneg("push.start_s", p.start_s)?;
+        if p.duration_s.is_nan() || p.duration_s < 0.0 {
+            return Err((
+                "push.duration_s".to_string(),
+                format!("{} must be >= 0 (infinite: until the end)", p.duration_s),
+            ));
+        }
         Ok(())
     }
 }
