@@ -124,7 +124,7 @@ fn a_stop_damps_the_arm_to_rest_then_holds_it_and_quick_stops_the_base() {
 }
 
 #[test]
-fn a_missing_status_trips_the_watchdog_within_the_timeout() {
+fn a_missing_status_trips_the_watchdog_within_the_timeout_and_its_return_is_reported() {
     let mut r = Rig::new();
     for _ in 0..100 {
         assert!(r.tick(true).arm_active);
@@ -143,6 +143,48 @@ fn a_missing_status_trips_the_watchdog_within_the_timeout() {
     assert!(matches!(kind, FaultKind::StatusTimeout { .. }), "{kind:?}");
     // demo config: 10 ms timeout.
     assert!((10..=12).contains(&n), "tripped after {n} ticks");
+    // The driver restarted: its statuses return after 2 s. Said once, with the silence; the
+    // stop is answered on every status and stays latched until a resume, which then works.
+    // Meanwhile the restarted driver damps the arm on its own (drake-franka-driver without a
+    // command: gravity compensation and tau = -kd dq).
+    for _ in 0..2000 {
+        let now = r.wall_us;
+        r.input.arm = None;
+        let out = r.core.tick(&r.input, now);
+        assert!(!out.arm_active, "nothing to answer without a status");
+        let dq = r.world.arm_status().dq;
+        let mut tau = [0.0; 7];
+        for i in 0..7 {
+            tau[i] = -controller::stop::DRIVER_KD[i] * dq[i];
+        }
+        r.world
+            .step(&sim::world::ArmCommand { tau }, &[0.0; 4], 1e-3)
+            .unwrap();
+        r.wall_us += 1000;
+    }
+    let out = r.tick(true);
+    let gap = out.events.iter().find_map(|e| match e {
+        CoreEvent::ArmStatusReturned { gap_us } => Some(*gap_us),
+        _ => None,
+    });
+    let gap = gap.expect("the returning stream is reported");
+    assert!((2_000_000..2_200_000).contains(&gap), "gap {gap} us");
+    assert!(
+        out.arm_active && out.quick_stop,
+        "the stop answers the status: active {} quick_stop {}",
+        out.arm_active,
+        out.quick_stop
+    );
+    let out = r.tick(true);
+    assert!(!out
+        .events
+        .iter()
+        .any(|e| matches!(e, CoreEvent::ArmStatusReturned { .. })));
+    assert!(out.quick_stop, "still stopped without a resume");
+    r.input.resume = true;
+    let out = r.tick(true);
+    r.input.resume = false;
+    assert!(out.events.contains(&CoreEvent::Resumed), "{:?}", out.events);
 }
 
 #[test]

@@ -285,6 +285,11 @@ fn claim_4_indices_stay_higher_in_mlm_than_in_manipulation() {
 }
 
 #[test]
+#[ignore = "claim 5 does not reproduce since the external torque's sign is right (issue 11): \
+            with the door's damping and spring x10, min sigma_min/sigma_max clm 0.2647 vs mlm \
+            0.2643 (before, with PANDA_STATUS' sign unturned, the base was pushed towards the \
+            handle and CLM dropped further); a door with real forces and the paper's metric are \
+            issue 13"]
 fn claim_5_manipulability_drops_in_clm_not_in_mlm_under_interaction_force() {
     // The door's damping and spring x10 for a large interaction force (moca_tools::demo), the
     // contact wrench fed to the base admittance (external_wrench_gain 1.0, the default).

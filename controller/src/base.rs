@@ -15,7 +15,7 @@
 //! (mirrored mounting) belong to the drive layer.
 use crate::limits::{limit_base_velocity, BaseLimits};
 use crate::wbc::{damped_pinv_6x7, fm, Matrix6x3, Matrix6x7, Vector7};
-use nalgebra::{Vector3, Vector4};
+use nalgebra::{Vector3, Vector4, Vector6};
 
 /// Admittance parameters (Table III): M_v = diag(40, 40, 8), D_v = diag(128, 128, 25.6).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -132,8 +132,28 @@ impl Odometry {
     }
 }
 
-/// tau_v_ext = gain * J_v^T F_ext with F_ext = (J_r^T)^+ tau_ext (damped:
-/// F_ext = (J_r J_r^T + damping^2 I)^-1 J_r tau_ext). `gain = 0` disables it.
+/// F_ext = gain * (J_r^T)^+ tau_ext: the wrench the environment applies at the TCP, estimated
+/// from the arm's external joint torque (damped: F_ext = (J_r J_r^T + damping^2 I)^-1 J_r
+/// tau_ext). `gain = 0` disables it. The controller distributes its base share like the task
+/// wrench ([`crate::wbc::WbcWorkspace::tau_task_with_external`]).
+pub fn external_wrench(
+    j_r: &Matrix6x7,
+    tau_ext: &Vector7,
+    damping: f64,
+    gain: f64,
+) -> Vector6<f64> {
+    if gain == 0.0 {
+        return Vector6::zeros();
+    }
+    match damped_pinv_6x7(j_r, damping) {
+        // (J_r^T)^+ = (J_r^+)^T.
+        Some(p) => (p.transpose() * tau_ext) * gain,
+        None => Vector6::zeros(),
+    }
+}
+
+/// tau_v_ext = J_v^T F_ext with F_ext from [`external_wrench`]: the whole external wrench on
+/// the base, which is what the weighted distribution gives in CLM (all weights 1).
 pub fn external_base_torque(
     j_v: &Matrix6x3,
     j_r: &Matrix6x7,
@@ -141,14 +161,7 @@ pub fn external_base_torque(
     damping: f64,
     gain: f64,
 ) -> Vector3<f64> {
-    if gain == 0.0 {
-        return Vector3::zeros();
-    }
-    match damped_pinv_6x7(j_r, damping) {
-        // (J_r^T)^+ = (J_r^+)^T.
-        Some(p) => j_v.transpose() * (p.transpose() * tau_ext) * gain,
-        None => Vector3::zeros(),
-    }
+    j_v.transpose() * external_wrench(j_r, tau_ext, damping, gain)
 }
 
 /// Output of one admittance step.

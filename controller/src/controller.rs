@@ -12,7 +12,7 @@
 //! 5. tau = (1 - s)(tau_task + tau_null)_A + s (tau_task + tau_null)_B for the mode blend
 //!    ([`crate::modes`]; s = 1 and A = B when settled), by the block forms (15), (20);
 //! 6. arm: tau_r + C_r dq_r (no gravity: FCI compensates it), limited in torque and
-//!    torque rate; base: tau_v (+ the external wrench through J_v^T) into the
+//!    torque rate; base: tau_v (+ the external wrench's base share, weighted as the task's) into the
 //!    admittance, limited, rotated into the base frame, mecanum wheel speeds.
 //!
 //! `update` never allocates and never panics; its time is bounded (fixed-size
@@ -25,7 +25,7 @@
 //! with the opposite sign must be negated by the caller). The mode command is sent
 //! every tick; see [`ModeBlend::command`] for reversals and latching.
 use crate::base::{
-    external_base_torque, wheel_speeds, AdmittanceConfig, BaseAdmittance, MecanumGeometry,
+    external_wrench, wheel_speeds, AdmittanceConfig, BaseAdmittance, MecanumGeometry,
 };
 use crate::damping::{double_diagonalization, double_diagonalization_warm, DampingError, XI};
 use crate::impedance::{pose_error, stiffness, K_ROT, K_TRA};
@@ -64,7 +64,8 @@ pub struct ControllerConfig {
     pub singularity: SingularityConfig,
     /// Mecanum geometry.
     pub mecanum: MecanumGeometry,
-    /// Gain of the external wrench fed to the base admittance (0 disables). Default 1.
+    /// Gain of the external wrench whose weighted base share drives the base admittance
+    /// (`WbcWorkspace::tau_task_with_external`; 0 disables). Default 1.
     pub external_wrench_gain: f64,
     /// Damping of (J_r^T)^+ in the external wrench estimate. Default 1e-2.
     pub external_wrench_damping: f64,
@@ -568,21 +569,32 @@ impl Controller {
         let s = self.blend.s();
         let (a, b) = (self.blend.from, self.blend.to);
         let pb = *self.config.modes.get(b);
-        let (mut tau_task, mut tau_null) = match (
-            self.ws.tau_task(&pb.s_v_task, &pb.s_r, &f_c),
+        // The environment's wrench at the TCP; its base share follows the weights (eq. 2's
+        // tau_v^ext, see `tau_task_with_external`).
+        let f_ext = external_wrench(
+            &self.ws.jr,
+            &input.tau_ext,
+            self.config.external_wrench_damping,
+            self.config.external_wrench_gain,
+        );
+        let (mut tau_task, mut tau_v_ext, mut tau_null) = match (
+            self.ws
+                .tau_task_with_external(&pb.s_v_task, &pb.s_r, &f_c, &f_ext),
             self.ws.tau_null(&pb.s_v_null, &pb.s_r, &pb.k_n, &t0),
         ) {
-            (Ok(t), Ok(n)) => (t, n),
+            (Ok((t, x)), Ok(n)) => (t, x, n),
             (Err(e), _) | (_, Err(e)) => return self.stop(yaw, dt, Status::Fault(e)),
         };
         if a != b && s < 1.0 {
             let pa = *self.config.modes.get(a);
             match (
-                self.ws.tau_task(&pa.s_v_task, &pa.s_r, &f_c),
+                self.ws
+                    .tau_task_with_external(&pa.s_v_task, &pa.s_r, &f_c, &f_ext),
                 self.ws.tau_null(&pa.s_v_null, &pa.s_r, &pa.k_n, &t0),
             ) {
-                (Ok(t), Ok(n)) => {
+                (Ok((t, x)), Ok(n)) => {
                     tau_task = t * (1.0 - s) + tau_task * s;
+                    tau_v_ext = x * (1.0 - s) + tau_v_ext * s;
                     tau_null = n * (1.0 - s) + tau_null * s;
                 }
                 (Err(e), _) | (_, Err(e)) => return self.stop(yaw, dt, Status::Fault(e)),
@@ -604,13 +616,6 @@ impl Controller {
 
         // Base command.
         let tau_v: Vector3<f64> = tau.fixed_rows::<3>(0).into_owned();
-        let tau_v_ext = external_base_torque(
-            &self.ws.jv,
-            &self.ws.jr,
-            &input.tau_ext,
-            self.config.external_wrench_damping,
-            self.config.external_wrench_gain,
-        );
         let c = self.admittance.step(
             &self.config.admittance,
             &self.config.base_limits,

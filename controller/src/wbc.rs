@@ -521,6 +521,50 @@ impl WbcWorkspace {
         }
     }
 
+    /// tau_task (15) of F_c, and the base's share of the external wrench F_ext distributed by
+    /// the same weights: tau_ext^v = S_v^-1 J_v^T (Lambda_wv^-1 + Lambda_wr^-1)^-1 Lambda^-1
+    /// F_ext (one factorisation for both).
+    ///
+    /// Why weighted: eq. (2)'s tau_v^ext is the external torque on the base. A push on the
+    /// hand reaches it through the arm, and how much of it the base takes is the motion
+    /// distribution the weights choose for every wrench at the TCP (Table I): all of it with
+    /// all weights 1 (CLM: J_v^T F_ext, [`crate::base::external_base_torque`]), a thousandth
+    /// in Manipulation (S_v^t = 1000: the base stays where it is and the arm's impedance takes
+    /// the push). Feeding J_v^T F_ext to the admittance in every mode would drive the base at
+    /// F / D_v (0.16 m/s for 20 N) in Manipulation.
+    pub fn tau_task_with_external(
+        &self,
+        s_v: &Vector3<f64>,
+        s_r: &Vector7,
+        f_c: &Vector6<f64>,
+        f_ext: &Vector6<f64>,
+    ) -> Result<(Vector10, Vector3<f64>), WbcError> {
+        check_weights(s_v, s_r)?;
+        let a = self.weighted(&s_v.map(|x| 1.0 / x), &s_r.map(|x| 1.0 / x));
+        let lu = LU::new(damp6(&a, self.damping));
+        let mut rhs = nalgebra::Matrix6x2::<f64>::zeros();
+        rhs.set_column(0, &(self.lambda_inv * f_c));
+        rhs.set_column(1, &(self.lambda_inv * f_ext));
+        let y = lu.solve(&rhs).ok_or(WbcError::Singular)?;
+        let yc: Vector6<f64> = y.column(0).into_owned();
+        let ye: Vector6<f64> = y.column(1).into_owned();
+        let mut tau = Vector10::zeros();
+        let tv = self.jv.transpose() * yc;
+        let tr = self.jr.transpose() * yc;
+        for k in 0..3 {
+            tau[k] = tv[k] / s_v[k];
+        }
+        for k in 0..7 {
+            tau[3 + k] = tr[k] / s_r[k];
+        }
+        let ext = (self.jv.transpose() * ye).component_div(s_v);
+        if tau.iter().chain(ext.iter()).all(|x| x.is_finite()) {
+            Ok((tau, ext))
+        } else {
+            Err(WbcError::Singular)
+        }
+    }
+
     /// tau_null = P_W K_n tau_0 by the corrected block form (20), without forming P_W:
     /// u = I_S^-1 K_n tau0; tau_null = u - I_S^-1 sqrt(S) J^T G J M^-1 u.
     pub fn tau_null(

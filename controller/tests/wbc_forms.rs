@@ -246,3 +246,53 @@ fn singular_jacobian_is_reported_and_damped() {
     assert!(!ws.singular);
     assert_eq!(ws.damping, 0.0);
 }
+
+#[test]
+fn the_external_wrench_reaches_the_base_as_the_weights_distribute_it() {
+    // The base share of F_ext (tau_task_with_external) is the base rows of the general form (9)
+    // applied to F_ext; the task part is tau_task of F_c unchanged. In CLM it is all of
+    // J_v^T F_ext; in Manipulation about a thousandth of it.
+    let mut rng = Rng::new(33);
+    let mut ws = WbcWorkspace::default();
+    let (mut worst_ext, mut worst_task) = (0.0f64, 0.0f64);
+    let mut ratio_manip = 0.0f64;
+    for i in 0..400 {
+        let j = random_jacobian(&mut rng);
+        let mr = random_spd7(&mut rng);
+        let mv = m_v();
+        let mode = Mode::ALL[i % 4];
+        let p = ModeParams::table2(mode);
+        let f_c = rng.vec6(-50.0, 50.0);
+        let f_ext = rng.vec6(-30.0, 30.0);
+        ws.prepare(&j, &mv, &mr).unwrap();
+        let (tt, ext) = ws
+            .tau_task_with_external(&p.s_v_task, &p.s_r, &f_c, &f_ext)
+            .unwrap();
+        worst_task = worst_task.max(rel_mat(
+            &tt,
+            &ws.tau_task(&p.s_v_task, &p.s_r, &f_c).unwrap(),
+        ));
+        let g = tau_task_general(&j, &mv, &mr, &p.s_v_task, &p.s_r, &f_ext).unwrap();
+        let g_v: Vector3<f64> = g.fixed_rows::<3>(0).into_owned();
+        worst_ext = worst_ext.max((ext - g_v).norm() / g_v.norm().max(1e-9));
+        let (jv, _) = split_jacobian(&j);
+        let full = jv.transpose() * f_ext;
+        match mode {
+            Mode::Clm | Mode::Locomotion => {
+                assert!(
+                    (ext - full).norm() <= 1e-9 * full.norm().max(1.0),
+                    "{mode:?}: {ext} vs {full}"
+                )
+            }
+            Mode::Manipulation => ratio_manip = ratio_manip.max(ext.norm() / full.norm()),
+            Mode::Mlm => {}
+        }
+    }
+    eprintln!("external base share vs (9): {worst_ext:.2e}; task {worst_task:.2e}; Manipulation/CLM at most {ratio_manip:.2e}");
+    assert!(worst_ext < 1e-9, "{worst_ext}");
+    assert!(worst_task < 1e-12, "{worst_task}");
+    assert!(
+        ratio_manip < 1e-2,
+        "Manipulation passes {ratio_manip} of the external wrench to the base"
+    );
+}

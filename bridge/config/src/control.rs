@@ -185,9 +185,14 @@ pub struct AdmittanceSection {
     pub m_v: [f64; 3],
     /// D_v: kg/s, kg/s, kg m^2/s.
     pub d_v: [f64; 3],
-    /// Gain on the external wrench estimated from the arm's external torques, fed to the base
-    /// admittance as tau_v_ext (eq. 2). Default 1.0, as `ControllerConfig`'s: the paper's
-    /// whole-body behaviour (the base yields to a wrench on the hand); 0 decouples the base.
+    /// Gain on the external wrench F_ext estimated from the arm's external torques (the
+    /// environment's wrench on the hand, PANDA_STATUS' sign turned), whose base share drives
+    /// the base admittance as tau_v_ext (eq. 2). The share follows the mode's first-task
+    /// weights, like the task wrench (`WbcWorkspace::tau_task_with_external`): CLM and
+    /// Locomotion (S_v^t = 1) pass all of J_v^T F_ext (the base yields to a push on the hand
+    /// and to the door's reaction), Manipulation and MLM (S_v^t = 1000) about a thousandth
+    /// (the base holds; the arm's impedance takes the push), transitions blend the two.
+    /// Default 1.0, as `ControllerConfig`'s; 0 decouples the base from external forces.
     pub external_wrench_gain: f64,
     /// Damping of the pseudo-inverse that estimates that wrench from tau_ext.
     pub external_wrench_damping: f64,

@@ -492,9 +492,12 @@ impl<E: InputPin, O: OutputPin> Supervisor<E, O> {
         Ok(())
     }
 
-    /// An arm status arrived at `now_us`.
-    pub fn on_status(&mut self, now_us: u64) {
+    /// An arm status arrived at `now_us`. Returns the silence it ends (µs) when that was
+    /// longer than the status timeout: the stream stopped and came back (a driver restart).
+    pub fn on_status(&mut self, now_us: u64) -> Option<u64> {
+        let gap = now_us.saturating_sub(self.last_status_us);
         self.last_status_us = now_us;
+        (gap > self.cfg.status_timeout_us).then_some(gap)
     }
 
     /// A heartbeat from `node_id` arrived (a drive that reports a state other

@@ -56,7 +56,9 @@ pub struct ArmState {
     pub q: [f64; 7],
     /// Joint velocities dq_r, rad/s.
     pub dq: [f64; 7],
-    /// External joint torques (tau_ext_hat_filtered), Nm.
+    /// External joint torques, Nm: the torque the environment applies to the arm, as the
+    /// controller's `tau_ext` is defined. PANDA_STATUS carries the opposite sign (see
+    /// [`ArmState::tau_ext_from_franka`], the one place it is turned).
     pub tau_ext: [f64; 7],
     /// The driver accepts torque commands in this state (libfranka's kIdle or kMove: the
     /// link that reads the driver's status decides; the tick only needs to know whether).
@@ -69,6 +71,21 @@ pub struct ArmState {
     /// clock. The mission, the controller's integrators and the arm torque ramp advance by its
     /// steps, so a stalled or slowed arm (a lockstep sim) is followed, never outrun.
     pub robot_utime: i64,
+}
+
+impl ArmState {
+    /// The environment's torque on the arm from PANDA_STATUS `joint_torque_external`.
+    ///
+    /// That field is libfranka's `tau_ext_hat_filtered` (drake-franka-driver copies it
+    /// unchanged): the error between the measured and the model's expected joint torques, with
+    /// libfranka's convention for the matching wrench `O_F_ext_hat_K`, "forces applied by the
+    /// robot to the environment are positive" (protocols.md). The controller's
+    /// `tau_ext` is the environment's torque on the arm, so F_ext = (J_r^T)^+ tau_ext is the
+    /// push itself and the base admittance yields to it: negated here. Every source of arm
+    /// states (the LCM link, the in-process demo) goes through this function.
+    pub fn tau_ext_from_franka(tau_ext_hat_filtered: &[f64; 7]) -> [f64; 7] {
+        tau_ext_hat_filtered.map(|t| -t)
+    }
 }
 
 /// The base as read this tick.
@@ -170,6 +187,10 @@ pub enum CoreEvent {
     MissionDone,
     /// The mission failed (a completion condition timed out).
     MissionFailed(MissionFailure),
+    /// The arm's status stream came back after a silence longer than the status timeout
+    /// (`gap_us`): drake-franka-driver exits after any reflex or exception and its supervisor
+    /// restarts it. The stop stays latched until an explicit resume.
+    ArmStatusReturned { gap_us: u64 },
 }
 
 /// Everything to write at the end of a tick.
@@ -395,6 +416,25 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         self.limits
     }
 
+    /// The torque that answers a status before the core starts (the drives still booting):
+    /// joint damping tau = -D dq with the stop's damping (by default the driver's own kd),
+    /// within the arm's torque limits. Zeros would leave an arm that is moving, or pushed,
+    /// coasting on FCI's gravity compensation alone.
+    pub fn starting_torque(&self, arm: &ArmState) -> [f64; 7] {
+        let d = &self.joint_stop.gains().damping;
+        let lim = &self.controller.config().arm_limits.tau_max;
+        let mut tau = [0.0; 7];
+        for i in 0..7 {
+            let t = -d[i] * arm.dq[i];
+            tau[i] = if t.is_finite() {
+                t.clamp(-lim[i], lim[i])
+            } else {
+                0.0
+            };
+        }
+        tau
+    }
+
     /// The setpoint of the last tick.
     pub fn setpoint(&self) -> Option<&Setpoint> {
         self.setpoint.as_ref()
@@ -469,7 +509,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         let (dt, base_due) = self.advance_loop_clock(now_us);
 
         // 1. Safety: read what arrived.
-        let fresh = self.read_arm(input, now_us);
+        let fresh = self.read_arm(input, now_us, &mut events);
         let arm_dt = self.advance_arm_clock(fresh);
         let t = self.arm_t_us as f64 * 1e-6;
         // The controller's step (integrators and the torque rate limit): at most one FCI
@@ -526,9 +566,18 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
     /// arrived this tick. Only then do the mission, the controller and the torque ramp
     /// advance, by the arm's own time step (libfranka's callback runs once per robot state,
     /// with the robot's period).
-    fn read_arm(&mut self, input: &TickInput, now_us: u64) -> bool {
+    fn read_arm(
+        &mut self,
+        input: &TickInput,
+        now_us: u64,
+        events: &mut heapless::Vec<CoreEvent, MAX_EVENTS>,
+    ) -> bool {
         if let Some(a) = &input.arm {
-            self.safety.on_status(now_us);
+            if let Some(gap_us) = self.safety.on_status(now_us) {
+                if !matches!(self.safety.state(), crate::safety::State::Idle) {
+                    let _ = events.push(CoreEvent::ArmStatusReturned { gap_us });
+                }
+            }
             if self.check_arm(a, now_us) {
                 self.arm = Some(*a);
                 return true;

@@ -231,6 +231,28 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
         );
         Some((bus, CanopenMaster::new(mc)))
     };
+    // The panic hook's own links (crate::panic_stop): a panic anywhere stops the arm's last
+    // torque at once (the driver damps) and quick-stops the drives, best effort.
+    match super::lcm_link::PanicArm::open(&cfg.lcm.url, &cfg.lcm.channels) {
+        Ok(panic_arm) => {
+            let panic_base = if args.no_base {
+                None
+            } else {
+                SocketCanBus::open_send_only(&cfg.can.interface)
+                    .ok()
+                    .map(|b| (b, cfg.base.node_ids.as_array()))
+            };
+            if panic_base.is_none() && !args.no_base {
+                tracing::warn!("panic stop: no CAN socket of its own: a panic will not quick-stop the drives");
+            }
+            crate::panic_stop::install(
+                panic_arm,
+                panic_base,
+                (cfg.watchdog.driver_expire_ms * 1000.0) as i64,
+            );
+        }
+        Err(e) => tracing::warn!("panic stop: no LCM instance of its own ({e}): a panic leaves the arm to the driver's expiry"),
+    }
     let mut lp = RunLoop::new(
         core,
         arm,

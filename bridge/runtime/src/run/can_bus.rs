@@ -32,6 +32,19 @@ impl SocketCanBus {
             iface: iface.to_string(),
         })
     }
+
+    /// A socket that only sends (it receives nothing: every frame filtered out), for the
+    /// panic hook's quick stop ([`crate::panic_stop`]).
+    pub fn open_send_only(iface: &str) -> Result<SocketCanBus, LinkError> {
+        let bus = Self::open(iface)?;
+        bus.sock
+            .set_filter_drop_all()
+            .map_err(|e| LinkError::Can(format!("{iface}: filter: {e}")))?;
+        bus.sock
+            .set_error_filter_drop_all()
+            .map_err(|e| LinkError::Can(format!("{iface}: error filter: {e}")))?;
+        Ok(bus)
+    }
 }
 
 impl BaseBus for SocketCanBus {

@@ -100,7 +100,9 @@ fn accept_status(bytes: &[u8], s: &mut Shared, now_wall: i64) -> Option<ArmState
     };
     v.joint_position().copy_to(&mut a.q);
     v.joint_velocity().copy_to(&mut a.dq);
-    v.joint_torque_external().copy_to(&mut a.tau_ext);
+    let mut franka_tau_ext = [0.0; 7];
+    v.joint_torque_external().copy_to(&mut franka_tau_ext);
+    a.tau_ext = ArmState::tau_ext_from_franka(&franka_tau_ext);
     s.counters.status_ok += 1;
     Some(a)
 }
@@ -120,6 +122,45 @@ fn push_command(s: &mut Shared, channel: &'static str, c: Result<LiveCommand, Re
 /// A channel name for the refusal log lines, once at start-up (kept for the process's life).
 fn static_name(name: &str) -> &'static str {
     Box::leak(name.to_owned().into_boxed_str())
+}
+
+/// A publish-only arm link for the panic hook ([`crate::panic_stop`]): an LCM instance of its
+/// own on the arm's URL that subscribes to nothing, so it neither competes for the statuses
+/// nor shares state with the loop's link.
+pub struct PanicArm {
+    lcm: Lcm,
+    command: Channel,
+    buf: [u8; PandaCommand::MAX_ENCODED_LEN],
+}
+
+impl PanicArm {
+    /// Open `url` for publishing PANDA_COMMAND.
+    pub fn open(url: &str, ch: &ChannelsSection) -> Result<PanicArm, moca_lcm::Error> {
+        Ok(PanicArm {
+            lcm: Lcm::new(url)?,
+            command: Channel::new(&ch.panda_command)?,
+            buf: [0; PandaCommand::MAX_ENCODED_LEN],
+        })
+    }
+}
+
+impl ArmLink for PanicArm {
+    fn wait(&mut self, _timeout: Duration, _inbox: &mut Inbox) -> Result<bool, LinkError> {
+        Ok(false)
+    }
+    fn send_torque(&mut self, utime: i64, tau: &[f64; 7]) -> Result<(), LinkError> {
+        let cmd = PandaCommand::torque(utime, tau);
+        self.lcm
+            .publish_message(&self.command, &cmd, &mut self.buf)
+            .map(|_| ())
+            .map_err(|e| LinkError::Lcm(format!("publish PANDA_COMMAND: {e}")))
+    }
+    fn send_gripper(&mut self, _utime: i64, _gripper: Gripper) -> Result<(), LinkError> {
+        Ok(())
+    }
+    fn counters(&self) -> LinkCounters {
+        LinkCounters::default()
+    }
 }
 
 /// The arm over LCM.

@@ -678,7 +678,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         out
     }
 
-    /// The torque command in answer to this tick's status (zeros while starting), its latency
+    /// The torque command in answer to this tick's status (joint damping while starting), its latency
     /// since `rx_us`, then the gripper edge.
     fn write_arm(&mut self, out: &TickOutput, got: bool, rx_us: u64, wall: i64) {
         let mut sent = false;
@@ -686,7 +686,10 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         // answers the state it was given: drake-franka-driver drops a command whose utime is
         // more than expire_sec from ITS wall clock, so this holds whatever our clock says.
         let stamp = match (got, self.input.arm) {
-            (true, Some(a)) => a.utime,
+            (true, Some(a)) => {
+                crate::panic_stop::note_status(a.utime);
+                a.utime
+            }
             _ => wall,
         };
         match &mut self.stage {
@@ -696,7 +699,12 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 sent = self.arm.send_torque(stamp, &out.tau).is_ok();
             }
             Stage::Starting if got => {
-                sent = self.arm.send_torque(stamp, &[0.0; 7]).is_ok();
+                // The driver's own damping, not zeros, until the core starts.
+                let tau = match self.input.arm {
+                    Some(a) => self.core.starting_torque(&a),
+                    None => [0.0; 7],
+                };
+                sent = self.arm.send_torque(stamp, &tau).is_ok();
             }
             Stage::Stopping { held_sent, .. } if got => {
                 sent = self.arm.send_torque(stamp, &out.tau).is_ok();
@@ -840,6 +848,19 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                     Event::SEVERITY_INFO,
                     0,
                     format_args!("phase {index} started ({})", mode.name()),
+                );
+                None
+            }
+            CoreEvent::ArmStatusReturned { gap_us } => {
+                self.event(
+                    Event::SEVERITY_WARNING,
+                    0,
+                    format_args!(
+                        "PANDA_STATUS is back after {:.1} s of silence: drake-franka-driver \
+                         exits after a reflex or an exception and was restarted (see its log: \
+                         journalctl -u drake-franka-driver); the arm is held, MOCA_RESUME continues",
+                        *gap_us as f64 / 1e6
+                    ),
                 );
                 None
             }

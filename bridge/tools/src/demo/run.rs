@@ -20,7 +20,7 @@ pub fn arm_state(world: &World, utime: i64, robot_utime: i64) -> ArmState {
     ArmState {
         q: st.q,
         dq: st.dq,
-        tau_ext: st.tau_ext_hat_filtered,
+        tau_ext: ArmState::tau_ext_from_franka(&st.tau_ext_hat_filtered),
         accepts_torque: matches!(st.robot_mode, RobotMode::Idle | RobotMode::Move),
         robot_mode: st.robot_mode.as_i8(),
         utime,
@@ -324,6 +324,9 @@ impl Recorder {
                         self.faults.push(format!("controller: {s:?}"));
                     }
                 }
+                CoreEvent::ArmStatusReturned { gap_us } => self
+                    .faults
+                    .push(format!("arm status back after {gap_us} us")),
                 CoreEvent::Resumed | CoreEvent::ResumeRefused(_) => {}
             }
         }

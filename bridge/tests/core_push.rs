@@ -1,0 +1,119 @@
+//! A push on the hand (issue 11): a constant 20 N at the TCP in the sim's world (the
+//! scenario's `[push]`), the core holding the pose where it started, no mission. The external
+//! torque enters with the sign PANDA_STATUS gives it and the core turns
+//! ([`moca_core::tick::ArmState::tau_ext_from_franka`]): in CLM the base yields in the
+//! direction of the push; in Manipulation it stays within 5 mm (the arm's impedance takes the
+//! push).
+//!
+//! Measured (`cargo test --release -p bridge --test core_push -- --nocapture`): over 4 s of
+//! push, CLM's base moved 13.0 mm along +x and 0.8 mm along -y more than without the push
+//! (the impedance keeps the hand near its target, so the whole body yields by a few cm at
+//! most), Manipulation's base 0.97 / 1.14 mm. With the sign not turned the CLM base ran 430 mm
+//! towards the pusher. The runs are short because holding the start pose in CLM is not an
+//! equilibrium of the nullspace tasks: the base drifts under the hand (99 mm in 5 s without a
+//! push) until joint 2 reaches its limit at 8.3 s (issue 13).
+mod core_common;
+
+use moca_config::Mode;
+use moca_core::safety::NoPin;
+use moca_core::tick::{Core, TickInput};
+use moca_tools::demo::{arm_state, demo_config};
+use sim::scenario::Scenario;
+use sim::world::{ArmCommand, PushParams, World};
+
+const PUSH_AT_S: f64 = 1.0;
+const RUN_S: f64 = 5.0;
+
+/// Runs `mode` with `force` (N, world) on the TCP from PUSH_AT_S; returns the true base
+/// displacement (x, y, m) from the push's start to the end and the largest arm speed.
+fn run(mode: Mode, force: [f64; 3]) -> ([f64; 2], f64) {
+    let cfg = demo_config();
+    let model = cfg.load_model().expect("model");
+    let mut params = Scenario::door().world();
+    params.push = PushParams {
+        force,
+        start_s: PUSH_AT_S,
+        duration_s: f64::INFINITY,
+    };
+    let mut world = World::new(model.clone(), &params).expect("world");
+    let mut core: Core<NoPin, NoPin> = Core::new(
+        &cfg.core_params(),
+        model,
+        cfg.controller_config(mode),
+        None,
+        NoPin,
+        NoPin,
+        [0.0; 3],
+    )
+    .expect("core");
+    core.start(0).expect("start");
+    let mut input = TickInput::new(cfg.base.node_ids.as_array());
+    let mut wheels = [0.0; 4];
+    let mut at_push = None;
+    let mut dq_max = 0.0f64;
+    let n = (RUN_S * 1000.0) as u64;
+    for k in 0..n {
+        let now = k * 1000;
+        input.arm = Some(arm_state(&world, now as i64, now as i64));
+        input.base.wheel_velocities = (now % 10_000 == 0).then(|| world.wheel_velocities());
+        let out = core.tick(&input, now);
+        assert!(
+            out.events.is_empty() || !out.quick_stop,
+            "{mode:?} at {k} ms: {:?}, reflex {:?}, q {:?}",
+            out.events,
+            world.arm().reflex_reason(),
+            world.arm_status().q
+        );
+        if out.base_due {
+            wheels = out.wheel_targets;
+        }
+        world
+            .step(&ArmCommand { tau: out.tau }, &wheels, 1e-3)
+            .expect("step");
+        let g = world.ground_truth();
+        if at_push.is_none() && g.time >= PUSH_AT_S {
+            at_push = Some(g.base_pose);
+        }
+        dq_max = dq_max.max(
+            world
+                .arm_status()
+                .dq
+                .iter()
+                .fold(0.0, |m, v| m.max(v.abs())),
+        );
+    }
+    assert!(world.arm().reflex_reason().is_none(), "{mode:?}: reflex");
+    let p0 = at_push.expect("the push started");
+    let p1 = world.ground_truth().base_pose;
+    ([p1.x - p0.x, p1.y - p0.y], dq_max)
+}
+
+#[test]
+fn in_clm_the_base_yields_to_a_push_and_in_manipulation_it_stays() {
+    for (axis, force) in [(0usize, [20.0f64, 0.0, 0.0]), (1, [0.0, -20.0, 0.0])] {
+        let sign = force[axis].signum();
+        let (none, _) = run(Mode::Clm, [0.0; 3]);
+        let (clm, _) = run(Mode::Clm, force);
+        let (manip, dq) = run(Mode::Manipulation, force);
+        // The push's own effect, against the same run without it.
+        let yield_clm = (clm[axis] - none[axis]) * sign;
+        let manip_norm = manip[0].hypot(manip[1]);
+        println!(
+            "push {force:?} N: CLM base moved {:.1} mm along the push ({:.1} mm without it); \
+             Manipulation base moved {:.2} mm (max arm speed {dq:.3} rad/s)",
+            yield_clm * 1e3,
+            none[axis] * sign * 1e3,
+            manip_norm * 1e3
+        );
+        assert!(
+            yield_clm > 5e-4,
+            "CLM: the base moved {:.1} mm along the push, expected it to yield",
+            yield_clm * 1e3
+        );
+        assert!(
+            manip_norm < 5e-3,
+            "Manipulation: the base moved {:.2} mm under the push",
+            manip_norm * 1e3
+        );
+    }
+}
