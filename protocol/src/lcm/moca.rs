@@ -209,7 +209,7 @@ lcm_message! {
     robot_utime: scalar(i64),
 }
 
-/// `moca.mode_command`: switch the motion mode (`MOCA_MODE`).
+/// `moca.mode_command`: switch the motion mode (`MOCA_MODE_CMD`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ModeCommand {
     /// Sender wall clock, microseconds since the Unix epoch.
@@ -227,7 +227,7 @@ lcm_message! {
     transition_s: scalar(f64),
 }
 
-/// `moca.ee_target_command`: a new end-effector target (`MOCA_EE_TARGET`).
+/// `moca.ee_target_command`: a new end-effector target (`MOCA_TARGET_CMD`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct EeTargetCommand {
     /// Sender wall clock, microseconds since the Unix epoch.
@@ -248,7 +248,7 @@ lcm_message! {
     duration_s: scalar(f64),
 }
 
-/// `moca.gripper_command`: grasp or release (`MOCA_GRIPPER`).
+/// `moca.gripper_command`: grasp or release (`MOCA_GRIPPER_CMD`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct GripperCommand {
     /// Sender wall clock, microseconds since the Unix epoch.
