@@ -256,3 +256,51 @@ fn a_reflex_is_a_fault() {
     assert_eq!(out.telemetry.fault_flags, W::FAULT_ARM_MODE);
     assert!(!out.arm_active);
 }
+
+#[test]
+fn a_stop_mid_locomotion_then_a_resume_completes_the_mission() {
+    // The restart case of HIL 54 in-process: a stop at 4 s (MOCA_STOP here; there the status
+    // loss of a driver restart), 2.5 s held, a resume; the mission must still complete.
+    let mut r = Rig::new();
+    for _ in 0..4000 {
+        r.tick(true);
+    }
+    r.input.stop = Some("test");
+    r.tick(true);
+    r.input.stop = None;
+    for _ in 0..2500 {
+        r.tick(true);
+    }
+    r.input.resume = true;
+    let out = r.tick(true);
+    r.input.resume = false;
+    assert!(out.events.contains(&CoreEvent::Resumed), "{:?}", out.events);
+    let mut done = false;
+    let mut q2_min = f64::INFINITY;
+    for n in 0..80_000 {
+        let out = r.tick(true);
+        match out.gripper {
+            Some(moca_core::mission::Gripper::Closed) => {
+                r.world.grasp().expect("the grasp");
+            }
+            Some(moca_core::mission::Gripper::Open) => {
+                let _ = r.world.release();
+            }
+            None => {}
+        }
+        q2_min = q2_min.min(r.world.arm_status().q[1]);
+        assert!(
+            fault_of(&out).is_none(),
+            "fault after the resume at {n} ms: {:?}",
+            out.events
+        );
+        if out.events.contains(&CoreEvent::MissionDone) {
+            done = true;
+            break;
+        }
+    }
+    let door = r.world.ground_truth().door_angle.to_degrees();
+    println!("resume mid-locomotion: mission complete, door at {door:.1} deg, lowest joint 2 {q2_min:.3} rad");
+    assert!(done, "the mission completes after the resume");
+    assert!(door > 41.0, "the door opened to {door:.1} deg");
+}

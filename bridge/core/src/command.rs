@@ -247,6 +247,25 @@ impl Commander {
         }
     }
 
+    /// After a resume at mission time `t`: a mission that leads (no live command took over,
+    /// not finished or failed) resumes its current phase from the measured pose
+    /// ([`Mission::resume`]); otherwise the measured pose becomes the target and live
+    /// commands lead ([`Commander::hold_here`]).
+    pub fn resume_here(&mut self, t: f64, fb: &MissionFeedback) {
+        if !self.manual {
+            if let Some(m) = self.mission.as_mut() {
+                if m.resume(t, fb) {
+                    self.last = Pose {
+                        p: Vector3::from(fb.ee_position),
+                        q: quat(fb.ee_quaternion_wxyz),
+                    };
+                    return;
+                }
+            }
+        }
+        self.hold_here(fb);
+    }
+
     /// Make the measured pose the target (after a fault, before resuming);
     /// live commands lead from now on.
     pub fn hold_here(&mut self, fb: &MissionFeedback) {

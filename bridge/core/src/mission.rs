@@ -478,6 +478,9 @@ pub struct Mission {
     phase: usize,
     phase_t0: f64,
     start: Pose,
+    /// The target where the current phase first started: `relative` waypoints are offsets
+    /// from it, also when the phase is resumed from elsewhere.
+    origin: Pose,
     target: Pose,
     twist: [f64; 6],
     knots: heapless::Vec<Knot, { MAX_WAYPOINTS + 1 }>,
@@ -560,6 +563,7 @@ impl Mission {
             phase: 0,
             phase_t0: 0.0,
             start: id,
+            origin: id,
             target: id,
             twist: [0.0; 6],
             knots: heapless::Vec::new(),
@@ -605,6 +609,30 @@ impl Mission {
     }
 
     fn enter(&mut self, index: usize, t: f64, fb: &MissionFeedback) {
+        self.origin = self.target;
+        self.enter_from(index, t, fb);
+    }
+
+    /// Resume after a stop (the robot held where it came to rest, maybe far from where the
+    /// mission's target had got to): the current phase starts again from the measured pose,
+    /// towards the same goals (`relative` waypoints from where the phase first started; a door
+    /// arc from the door's angle now), re-timed from `t`, its timeouts restarted. A finished or
+    /// failed mission is not resumed (false).
+    pub fn resume(&mut self, t: f64, fb: &MissionFeedback) -> bool {
+        if !self.started || self.done || self.failed.is_some() || !fb.is_finite() {
+            return false;
+        }
+        self.target = Pose {
+            p: Vector3::from(fb.ee_position),
+            q: quat(fb.ee_quaternion_wxyz),
+        };
+        self.enter_from(self.phase, t, fb);
+        // The mode is already blended in: the motion starts now.
+        self.phase_t0 = t - self.spec.phases[self.phase].transition_s;
+        true
+    }
+
+    fn enter_from(&mut self, index: usize, t: f64, fb: &MissionFeedback) {
         self.phase = index;
         self.phase_t0 = t;
         self.start = self.target;
@@ -645,8 +673,8 @@ impl Mission {
                             (bp + bq * p, w.quaternion.map_or(prev.q, |q| bq * quat(q)))
                         }
                         Frame::Relative => (
-                            self.start.p + p,
-                            w.quaternion.map_or(prev.q, |q| quat(q) * self.start.q),
+                            self.origin.p + p,
+                            w.quaternion.map_or(prev.q, |q| quat(q) * self.origin.q),
                         ),
                     };
                     t_acc += w.duration_s;

@@ -663,10 +663,13 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
                     self.controller.reset_from(self.mode, &self.prev_tau);
                     self.resumed_at = Some(self.arm_t_us as f64 * 1e-6);
                     self.last_wheel_targets = [0.0; N_DRIVES];
-                    // Resume where the robot is, not where the mission was.
+                    // Resume where the robot is, not where the mission was: the mission's
+                    // current phase again from the measured pose, or (no mission, or a live
+                    // command took over) a hold of the measured pose.
                     if self.arm.is_some() {
                         let fb = self.feedback(input);
-                        self.commander.hold_here(&fb);
+                        let t = self.arm_t_us as f64 * 1e-6;
+                        self.commander.resume_here(t, &fb);
                     }
                 }
                 Err(e) => {

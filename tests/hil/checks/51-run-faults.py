@@ -12,7 +12,9 @@ traffic:
 - malformed: garbage, truncated and wrong-fingerprint messages on PANDA_STATUS while running
   are counted and refused (the summary line), the robot keeps running (no fault);
 - heartbeat: drive 2's heartbeat stops (moca-sim --inject heartbeat-stop:2@T) -> quick stop of
-  every drive within the consumer time + LIMIT_MS, "heartbeat" in the fault;
+  every drive within the consumer time + LIMIT_MS, "heartbeat" in the fault; the arm's stop
+  answers every status, the arm is still within 1 s and the hold keeps the TCP within 2 mm for
+  10 s of sim time (MOCA_SIM_TRUTH);
 - sigterm: SIGTERM to moca mid-motion -> quick stop with target 0 within 10 ms + LIMIT_MS,
   then disable voltage (controlword 0x0000) on every drive, the arm stopped under control (its
   last statuses before the exit still: every |dq| < 0.05 rad/s; the last commands are the
@@ -68,7 +70,8 @@ from moca import resume_command  # noqa: E402
 # Threads stall for tens of ms in UML: wider watchdogs (moca run --status-timeout-ms, the
 # heartbeat consumer time), so that the checks test behaviour, not the guest's timing.
 cfg_path = hil.moca_sim_config(tmp, URL, hb_consumer_ms=HB_CONSUMER_MS)
-rec = hil.LcmRecorder(URL, ["PANDA_COMMAND", "PANDA_STATUS"])
+rec = hil.LcmRecorder(URL, ["PANDA_COMMAND", "PANDA_STATUS", "MOCA_SIM_TRUTH"])
+TRUTH_HZ = 20
 c = hil.Checker("checks/51-run-faults.py")
 check = c.check
 
@@ -96,7 +99,7 @@ cfg_status_loss = hil.moca_sim_config(tmp, URL, hb_consumer_ms=3 * HB_CONSUMER_M
 
 def Session(name, sim_args=(), cfg=cfg_path):
     return hil.RunSession(name, tmp, cfg, URL, moca, sim, sim_args=sim_args,
-                          status_timeout_ms=STATUS_TIMEOUT_MS)
+                          status_timeout_ms=STATUS_TIMEOUT_MS, truth_hz=TRUTH_HZ)
 
 
 rpdo1 = hil.rpdo1
@@ -202,6 +205,36 @@ if "heartbeat" in CASES:
                       f"heartbeat: node {node} quick stop {None if dt is None else round(dt, 1)} ms after drive 2's last heartbeat (window {HB_CONSUMER_MS * 0.9:.0f}..{HB_LIMIT_MS:.0f})")
         else:
             check(False, "heartbeat: no heartbeat of drive 2 in the trace")
+        # The arm: the stop answers every status; still within 1 s of arm time; then the hold
+        # keeps the TCP within 2 mm for 10 s of sim time (ground truth).
+        t_ev = t_last + HB_CONSUMER_MS / 1e3 if t_last is not None else time.time()
+        end_t = time.time() + 30
+        st = []
+        while time.time() < end_t:
+            st = []
+            for _, d in rec["PANDA_STATUS"]:
+                try:
+                    m = lcmt_panda_status.decode(d)
+                except ValueError:
+                    continue
+                if m.utime * 1e-6 >= t_ev:
+                    st.append((m.robot_utime * 1e-6, max(abs(v) for v in m.joint_velocity), m.utime * 1e-6))
+            if st and st[-1][0] - st[0][0] >= 1.5:
+                break
+            time.sleep(0.2)
+        n_cmd = sum(1 for t, _ in cmd_times() if t >= t_ev)
+        check(n_cmd > 20, f"heartbeat: {n_cmd} torque commands after the fault (the stop is commanded)")
+        late = [(v, u) for r, v, u in st if st and r >= st[0][0] + 1.0]
+        fast = max((v for v, _ in late), default=None)
+        check(late and fast < 0.05, f"heartbeat: the arm still (every |dq| < 0.05 rad/s) from 1 s after the fault: max {fast}")
+        if late:
+            h = hil.hold_drift(rec, late[0][1], 10.0, TRUTH_HZ)
+            if h is None:
+                check(False, "heartbeat: no ground truth for the hold")
+            else:
+                print(f"stop-hold heartbeat: the TCP within {h[0] * 1e3:.3f} mm of where it came to rest for {h[1]:.1f} s")
+                check(h[0] <= 2e-3 and h[1] >= 9.9,
+                      f"heartbeat: the hold keeps the TCP within 2 mm for 10 s ({h[0] * 1e3:.3f} mm over {h[1]:.1f} s)")
         limits_ok("heartbeat", s.t0)
     print("exit", s.end())
 

@@ -33,6 +33,10 @@ driving) and checks on a candump trace, on the LCM traffic and on the bridge's l
   arm's controlled stop commanded (still within 1 s), "stop requested by MOCA_STOP" logged, run_state STOPPED with
   FAULT_ESTOP in the telemetry; MOCA_RESUME -> resumed, torque and 0x000F again.
 
+drive-fault and estop also check the hold: from where the arm came to rest (1 s of arm time
+after the event) the TCP stays within HOLD_MM = 2 mm for HOLD_S = 10 s of sim time by the sim's
+ground truth (MOCA_SIM_TRUTH; the base is quick-stopped, so that is the arm's hold).
+
 In every case each torque command on PANDA_COMMAND (lcm-gen's drake.lcmt_panda_command) is
 finite, within Franka's |tau| limits and within 1000 Nm/s of the previous one over the arm time
 between the statuses they answered (the first one from zero; the first after a resume from the stop's last), and every RPDO1 target velocity is within the wheel speed
@@ -94,7 +98,9 @@ from drake import lcmt_panda_command, lcmt_panda_status  # noqa: E402
 from moca import ee_target_command, mode_command, resume_command, stop_command, wholebody_status  # noqa: E402
 
 cfg_path = hil.moca_sim_config(tmp, URL, hb_consumer_ms=HB_CONSUMER_MS)
-rec = hil.LcmRecorder(URL, ["PANDA_COMMAND", "PANDA_STATUS", "MOCA_STATUS", "MOCA_EVENT"])
+rec = hil.LcmRecorder(URL, ["PANDA_COMMAND", "PANDA_STATUS", "MOCA_STATUS", "MOCA_EVENT", "MOCA_SIM_TRUTH"])
+TRUTH_HZ = 20
+HOLD_S, HOLD_MM = 10.0, 2.0
 c = hil.Checker("checks/52-run-faults-more.py")
 check = c.check
 stop_times = {}
@@ -141,7 +147,8 @@ def resume():
 def session(name, sim_args=(), settle_s=0.0):
     """A fresh sim + bridge; once phase 0 started, `settle_s` more seconds. Sets s.n_log (the
     log's length then: the case's own lines follow) and s.t_a (time.time() then)."""
-    s = hil.RunSession(name, tmp, cfg_path, URL, moca, sim, sim_args=sim_args, status_timeout_ms=STATUS_TIMEOUT_MS)
+    s = hil.RunSession(name, tmp, cfg_path, URL, moca, sim, sim_args=sim_args, status_timeout_ms=STATUS_TIMEOUT_MS,
+                       truth_hz=TRUTH_HZ)
     ok = s.moca.wait_for(r"phase 0 started", 120)
     check(ok, f"{name}: running, phase 0 started")
     if ok:
@@ -194,7 +201,7 @@ def arm_time_since(t_ev):
     return (min(r), max(r)) if r else None
 
 
-def stop_commanded(case, t_ev, until=None, margin_s=STOP_LIMIT_MS / 1e3):
+def stop_commanded(case, t_ev, until=None, margin_s=STOP_LIMIT_MS / 1e3, hold=False):
     """The arm's controlled stop: torque commands keep answering the statuses from the event
     to the resume (never silence: drake-franka-driver would apply the last torque until it
     expires), and the arm's joint speed in PANDA_STATUS falls below 0.05 rad/s on every joint
@@ -210,7 +217,7 @@ def stop_commanded(case, t_ev, until=None, margin_s=STOP_LIMIT_MS / 1e3):
         until = time.time()
     n = len(commands(t_ev + margin_s, until))
     check(n > 20, f"{case}: {n} torque commands from {margin_s * 1e3:.0f} ms after the event until the resume (the stop is commanded)")
-    st = []
+    st, st_utime = [], []
     for _, d in rec["PANDA_STATUS"]:
         try:
             m = lcmt_panda_status.decode(d)
@@ -218,6 +225,7 @@ def stop_commanded(case, t_ev, until=None, margin_s=STOP_LIMIT_MS / 1e3):
             continue
         if t_ev <= m.utime * 1e-6 < until:
             st.append((m.robot_utime * 1e-6, max(abs(v) for v in m.joint_velocity)))
+            st_utime.append(m.utime * 1e-6)
     if not st:
         check(False, f"{case}: no arm status between the event and the resume")
         return
@@ -227,6 +235,17 @@ def stop_commanded(case, t_ev, until=None, margin_s=STOP_LIMIT_MS / 1e3):
     print(f"stop-speed {case}: max |dq| {max(v for _, v in st):.3f} rad/s after the event, "
           f"{fast if fast is None else round(fast, 4)} rad/s from 1 s of arm time on ({len(late)} statuses)")
     check(late and fast < 0.05, f"{case}: the arm still (every |dq| < 0.05 rad/s) from 1 s after the event: max {fast}")
+    if hold and late:
+        # From where it came to rest (1 s of arm time after the event), HOLD_S of sim time.
+        t_rest = next(u for (r, _), u in zip(st, st_utime) if r >= r0 + 1.0)
+        h = hil.hold_drift(rec, t_rest, HOLD_S, TRUTH_HZ)
+        if h is None:
+            check(False, f"{case}: no ground truth for the hold")
+        else:
+            print(f"stop-hold {case}: the TCP within {h[0] * 1e3:.3f} mm of where it came to rest for {h[1]:.1f} s")
+            check(h[0] * 1e3 <= HOLD_MM and h[1] >= HOLD_S - 0.1,
+                  f"{case}: the hold keeps the TCP within {HOLD_MM} mm for {HOLD_S:.0f} s "
+                  f"({h[0] * 1e3:.3f} mm over {h[1]:.1f} s)")
 
 
 def wait_new(s, pattern, n_from, timeout):
@@ -364,7 +383,7 @@ if "drive-fault" in CASES:
             stopped_in_time("drive-fault", s, t_ev, faulted=(3,))
             check(re.search(r"fault: .*(drive 3|EMCY|emergency)", s.moca.text()) is not None,
                   "drive-fault: the fault is logged")
-            stop_commanded("drive-fault", t_ev)
+            stop_commanded("drive-fault", t_ev, hold=True)
             t_resume = resume_and_check("drive-fault", s, want_node_enabled=3)
             fr = s.frames()
             edge = [cw for t, cw, v in hil.rpdo1(fr, 3, t_resume) if cw & 0x80]
@@ -617,7 +636,7 @@ if "estop" in CASES:
         check(st and all(x.fault_flags & wholebody_status.FAULT_ESTOP for t, x in st),
               f"estop: telemetry fault_flags has FAULT_ESTOP (256, 'stop command / emergency stop' in"
               f" wholebody_status.lcm) (seen {seen})", case="estop-flag")
-        stop_commanded("estop", t_ev)
+        stop_commanded("estop", t_ev, hold=True)
         t_resume = resume_and_check("estop", s)
         limits("estop", s, [t_resume])
     end(s)
