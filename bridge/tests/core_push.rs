@@ -85,6 +85,18 @@ fn run(mode: Mode, force: [f64; 3]) -> ([f64; 2], f64) {
     assert!(world.arm().reflex_reason().is_none(), "{mode:?}: reflex");
     let p0 = at_push.expect("the push started");
     let p1 = world.ground_truth().base_pose;
+    let q = world.arm_status().q;
+    println!(
+        "{mode:?} {force:?}: after {RUN_S} s base at ({:.3}, {:.3}), q {:?}, speed {:.4} rad/s",
+        p1.x,
+        p1.y,
+        q.map(|x| (x * 100.0).round() / 100.0),
+        world
+            .arm_status()
+            .dq
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()))
+    );
     ([p1.x - p0.x, p1.y - p0.y], dq_max)
 }
 
@@ -116,4 +128,74 @@ fn in_clm_the_base_yields_to_a_push_and_in_manipulation_it_stays() {
             manip_norm * 1e3
         );
     }
+}
+
+#[test]
+fn holding_in_clm_the_drift_towards_a_joint_limit_is_stopped_before_the_arms_reflex() {
+    // Holding the start pose in CLM is not an equilibrium of the nullspace tasks (issue 13):
+    // the base drifts under the hand until joint 2 reaches its limit (a reflex at 8.3 s
+    // without the guard). The guard band (`stop.joint_limit_guard_rad`) stops the robot under
+    // control first: the stop's damping and hold, no reflex, joint 2 off its limit.
+    let cfg = demo_config();
+    let model = cfg.load_model().expect("model");
+    let mut world = World::new(model.clone(), &Scenario::door().world()).expect("world");
+    let mut core: Core<NoPin, NoPin> = Core::new(
+        &cfg.core_params(),
+        model.clone(),
+        cfg.controller_config(Mode::Clm),
+        None,
+        NoPin,
+        NoPin,
+        [0.0; 3],
+    )
+    .expect("core");
+    core.start(0).expect("start");
+    let mut input = TickInput::new(cfg.base.node_ids.as_array());
+    let mut wheels = [0.0; 4];
+    let mut fault_at = None;
+    let mut q_closest = f64::INFINITY;
+    for k in 0..15_000u64 {
+        let now = k * 1000;
+        input.arm = Some(arm_state(&world, now as i64, now as i64));
+        input.base.wheel_velocities = (now % 10_000 == 0).then(|| world.wheel_velocities());
+        let out = core.tick(&input, now);
+        for e in &out.events {
+            if let moca_core::tick::CoreEvent::Fault(f) = e {
+                assert!(
+                    matches!(
+                        f.kind,
+                        moca_core::safety::FaultKind::JointLimit { joint: 1, .. }
+                    ),
+                    "{f}"
+                );
+                println!("guard: {f} at {:.3} s", k as f64 / 1000.0);
+                fault_at.get_or_insert(k);
+            }
+        }
+        if out.base_due {
+            wheels = out.wheel_targets;
+        }
+        world
+            .step(&ArmCommand { tau: out.tau }, &wheels, 1e-3)
+            .expect("step");
+        q_closest = q_closest.min(world.arm_status().q[1] - model.q_min[1]);
+    }
+    let at = fault_at.expect("the guard stopped the robot");
+    assert!(
+        world.arm().reflex_reason().is_none(),
+        "reflex: {:?}",
+        world.arm().reflex_reason()
+    );
+    let speed = world
+        .arm_status()
+        .dq
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    println!(
+        "guard: stopped at {:.3} s; joint 2 came to within {:.4} rad of its limit; 15 s: speed {speed:.4} rad/s",
+        at as f64 / 1000.0,
+        q_closest
+    );
+    assert!(q_closest > 0.0, "joint 2 reached its limit");
+    assert!(speed < 0.01, "held: {speed}");
 }

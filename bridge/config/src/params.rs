@@ -172,6 +172,7 @@ impl Config {
             safety: self.safety_params(),
             stop: self.stop.gains(),
             resume_ramp_s: self.stop.resume_ramp_s,
+            joint_limit_guard_rad: self.stop.joint_limit_guard_rad,
         }
     }
 

@@ -23,6 +23,11 @@ pub struct StopSection {
     pub still_time_s: f64,
     /// A resume ramps the Cartesian stiffness from 0 to Table III's K over this time (s).
     pub resume_ramp_s: f64,
+    /// A joint that moves towards its limit within this of it (rad), plus the distance the
+    /// stop needs to brake its speed (dq^2 / 20 rad/s^2), is a stop cause: the controlled stop,
+    /// before the arm's own joint-limit reflex (which ends the driver). 0 turns the guard off.
+    /// The shipped door mission comes within 0.05 rad of joints 4 and 5's limits.
+    pub joint_limit_guard_rad: f64,
 }
 
 impl Default for StopSection {
@@ -34,6 +39,7 @@ impl Default for StopSection {
             still_velocity: g.still_velocity,
             still_time_s: g.still_time,
             resume_ramp_s: 1.0,
+            joint_limit_guard_rad: 0.02,
         }
     }
 }
@@ -48,6 +54,12 @@ impl StopSection {
         e.in_range("stop.still_velocity", self.still_velocity, 1e-4, 0.5);
         e.in_range("stop.still_time_s", self.still_time_s, 0.0, 5.0);
         e.in_range("stop.resume_ramp_s", self.resume_ramp_s, 0.0, 30.0);
+        e.in_range(
+            "stop.joint_limit_guard_rad",
+            self.joint_limit_guard_rad,
+            0.0,
+            0.5,
+        );
     }
 
     /// The stop's gains in the controller's types.

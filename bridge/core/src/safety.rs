@@ -57,6 +57,9 @@ pub enum FaultKind {
     },
     /// A stop was requested (LCM MOCA_STOP, SIGINT/SIGTERM, the operator).
     StopRequested { by: &'static str },
+    /// Joint `joint` (0-based) moved towards its limit into the guard band: stopped under
+    /// control before the arm's own joint-limit reflex.
+    JointLimit { joint: u8, q: f64, limit: f64 },
     /// The controller could not compute a command (refused input, a singular WBC).
     Controller {
         status: controller::controller::Status,
@@ -109,6 +112,7 @@ impl FaultKind {
             // command (or a signal) is told apart from a fault by RUN_STOPPED, not by the flag.
             FaultKind::StopRequested { .. } => W::FAULT_ESTOP,
             FaultKind::Controller { .. } => W::FAULT_CONTROLLER,
+            FaultKind::JointLimit { .. } => W::FAULT_ARM_JOINT_LIMIT,
         }
     }
 }
@@ -173,6 +177,12 @@ impl fmt::Display for FaultKind {
                 write!(f, "{what} = {value} is beyond its limit {limit}: input refused")
             }
             FaultKind::StopRequested { by } => write!(f, "stop requested by {by}"),
+            FaultKind::JointLimit { joint, q, limit } => write!(
+                f,
+                "joint {} at {q:.3} rad moved to within {:.3} rad of its limit {limit:.4}: stopped before the arm's joint-limit reflex; move the target so the arm can leave the limit, then resume",
+                joint + 1,
+                (limit - q).abs()
+            ),
             FaultKind::Controller { status } => write!(
                 f,
                 "the controller could not compute a command ({status:?}): the arm is stopped under control; check the target and the pose, then resume"

@@ -49,6 +49,11 @@ pub const MAX_COMMANDS: usize = 8;
 /// Most events reported by one tick.
 pub const MAX_EVENTS: usize = 8;
 
+/// The deceleration (rad/s^2) the joint-limit guard assumes the controlled stop achieves:
+/// measured 14 rad/s^2 on joint 2 from 0.85 rad/s in the sim with the stop's default damping
+/// (bridge/tests/core_push.rs), taken lower.
+pub const JOINT_STOP_DECEL: f64 = 10.0;
+
 /// The arm's status as read this tick (from `drake.lcmt_panda_status`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ArmState {
@@ -274,6 +279,8 @@ pub struct CoreParams {
     pub stop: StopGains,
     /// A resume ramps the Cartesian stiffness from 0 to K over this time (s; 0: at once).
     pub resume_ramp_s: f64,
+    /// A joint moving towards its limit within this of it is a stop cause (rad; 0: off).
+    pub joint_limit_guard_rad: f64,
 }
 
 fn quat(q: PerWheel<f64>) -> UnitQuaternion<f64> {
@@ -319,6 +326,7 @@ pub struct Core<E: InputPin, O: OutputPin> {
     /// The arm time (s) of the last resume: the Cartesian stiffness ramps from it.
     resumed_at: Option<f64>,
     resume_ramp_s: f64,
+    joint_limit_guard_rad: f64,
 }
 
 impl<E: InputPin, O: OutputPin> Core<E, O> {
@@ -369,6 +377,7 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             joint_stop: JointStop::new(params.stop),
             resumed_at: None,
             resume_ramp_s: params.resume_ramp_s,
+            joint_limit_guard_rad: params.joint_limit_guard_rad,
         })
     }
 
@@ -488,6 +497,37 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
                     now_us,
                 );
                 return false;
+            }
+        }
+        // The guard band: a joint moving towards its limit, this close to it, stops the robot
+        // under control (the nullspace can carry a joint there, e.g. holding a pose in CLM:
+        // issue 13). Moving away from it is allowed, so a resume can leave the band.
+        // The band grows with the speed towards the limit by the distance the stop needs to
+        // brake it (dq^2 / (2 JOINT_STOP_DECEL)).
+        let g = self.joint_limit_guard_rad;
+        if g > 0.0 {
+            for i in 0..7 {
+                let (lo, hi) = (self.model.q_min[i], self.model.q_max[i]);
+                let band = g + a.dq[i] * a.dq[i] / (2.0 * JOINT_STOP_DECEL);
+                let towards = if a.q[i] < lo + band && a.dq[i] < 0.0 {
+                    Some(lo)
+                } else if a.q[i] > hi - band && a.dq[i] > 0.0 {
+                    Some(hi)
+                } else {
+                    None
+                };
+                if let Some(limit) = towards {
+                    self.safety.report(
+                        FaultKind::JointLimit {
+                            joint: i as u8,
+                            q: a.q[i],
+                            limit,
+                        },
+                        now_us,
+                    );
+                    // The status itself is good: the stop answers it.
+                    break;
+                }
             }
         }
         if !a.accepts_torque {

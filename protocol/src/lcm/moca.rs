@@ -136,6 +136,7 @@ impl WholebodyStatus {
     pub const FAULT_ESTOP: i32 = 256;
     /// The controller refused the state.
     pub const FAULT_CONTROLLER: i32 = 512;
+    pub const FAULT_ARM_JOINT_LIMIT: i32 = 1024;
     /// Arm torque limit clipped.
     pub const LIMIT_ARM_TORQUE: i32 = 1;
     /// Arm torque-rate limit clipped.
