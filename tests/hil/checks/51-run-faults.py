@@ -1,5 +1,6 @@
 #!/bin/sh
 ''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
+# hil-timeout: 600
 """Faults with the bridge and the sim as separate processes (moca-sim --clock lockstep on
 vcan0 + LCM, `moca run` on the door mission), each checked on a candump trace and on the LCM
 traffic:
@@ -224,10 +225,11 @@ if "heartbeat" in CASES:
             time.sleep(0.2)
         n_cmd = sum(1 for t, _ in cmd_times() if t >= t_ev)
         check(n_cmd > 20, f"heartbeat: {n_cmd} torque commands after the fault (the stop is commanded)")
-        late = [(v, u) for r, v, u in st if st and r >= st[0][0] + 1.0]
+        late = [(v, r) for r, v, u in st if st and r >= st[0][0] + 1.0]
         fast = max((v for v, _ in late), default=None)
         check(late and fast < 0.05, f"heartbeat: the arm still (every |dq| < 0.05 rad/s) from 1 s after the fault: max {fast}")
         if late:
+            # from where it came to rest, by the arm's clock (robot_utime: the sim's time)
             h = hil.hold_drift(rec, late[0][1], 10.0, TRUTH_HZ)
             if h is None:
                 check(False, "heartbeat: no ground truth for the hold")

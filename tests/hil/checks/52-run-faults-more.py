@@ -1,5 +1,6 @@
 #!/bin/sh
 ''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
+# hil-timeout: 720
 """More faults over the wires (issue 6, HIL item 3), with the bridge and the sim as separate
 processes: moca-sim --clock lockstep on vcan0 + LCM, `moca run` on the door mission (as
 51-run-faults.py; watchdogs widened for user-mode-linux: --status-timeout-ms 1000, heartbeat
@@ -217,7 +218,7 @@ def stop_commanded(case, t_ev, until=None, margin_s=STOP_LIMIT_MS / 1e3, hold=Fa
         until = time.time()
     n = len(commands(t_ev + margin_s, until))
     check(n > 20, f"{case}: {n} torque commands from {margin_s * 1e3:.0f} ms after the event until the resume (the stop is commanded)")
-    st, st_utime = [], []
+    st = []
     for _, d in rec["PANDA_STATUS"]:
         try:
             m = lcmt_panda_status.decode(d)
@@ -225,7 +226,6 @@ def stop_commanded(case, t_ev, until=None, margin_s=STOP_LIMIT_MS / 1e3, hold=Fa
             continue
         if t_ev <= m.utime * 1e-6 < until:
             st.append((m.robot_utime * 1e-6, max(abs(v) for v in m.joint_velocity)))
-            st_utime.append(m.utime * 1e-6)
     if not st:
         check(False, f"{case}: no arm status between the event and the resume")
         return
@@ -237,8 +237,8 @@ def stop_commanded(case, t_ev, until=None, margin_s=STOP_LIMIT_MS / 1e3, hold=Fa
     check(late and fast < 0.05, f"{case}: the arm still (every |dq| < 0.05 rad/s) from 1 s after the event: max {fast}")
     if hold and late:
         # From where it came to rest (1 s of arm time after the event), HOLD_S of sim time.
-        t_rest = next(u for (r, _), u in zip(st, st_utime) if r >= r0 + 1.0)
-        h = hil.hold_drift(rec, t_rest, HOLD_S, TRUTH_HZ)
+        # the arm's clock (robot_utime) is the sim's time, as the ground truth's utime
+        h = hil.hold_drift(rec, r0 + 1.0, HOLD_S, TRUTH_HZ)
         if h is None:
             check(False, f"{case}: no ground truth for the hold")
         else:

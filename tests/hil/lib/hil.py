@@ -206,27 +206,26 @@ def truth_decode(data):
             "door_angle": v[11], "contact_wrench": v[12:18]}
 
 
-def hold_drift(rec, t_from, sim_s=10.0, truth_hz=20, timeout_s=180):
+def hold_drift(rec, sim_t_from, sim_s=10.0, truth_hz=20, timeout_s=180):
     """The hold, by the sim's ground truth: waits until `sim_s` of sim time of MOCA_SIM_TRUTH
-    (`truth_hz` messages per sim second, as the sim was started) stamped at or after wall time
-    `t_from` have arrived in `rec`; returns (largest distance (m) of the TCP from where it was
-    in the first of them, sim seconds covered), or None if none arrived in `timeout_s`. The base
-    is quick-stopped meanwhile, so the TCP's world position is the arm's hold."""
-    need = int(sim_s * truth_hz) + 1
+    (its utime is sim time, as PANDA_STATUS' robot_utime) from sim time `sim_t_from` (s) have
+    arrived in `rec`; returns (largest distance (m) of the TCP from where it was at
+    `sim_t_from`, sim seconds covered), or None if none arrived in `timeout_s`. The base is
+    quick-stopped meanwhile, so the TCP's world position is the arm's hold."""
     end = time.time() + timeout_s
     got = []
     while time.time() < end:
         got = [truth_decode(d) for _, d in rec["MOCA_SIM_TRUTH"]]
-        got = [g for g in got if g["utime"] >= t_from * 1e6]
-        if len(got) >= need:
+        got = [g for g in got if g["utime"] >= sim_t_from * 1e6]
+        if got and (got[-1]["utime"] - got[0]["utime"]) * 1e-6 >= sim_s - 0.5 / truth_hz:
             break
         time.sleep(0.5)
     if not got:
         return None
-    got = got[:need]
+    got = [g for g in got if (g["utime"] - got[0]["utime"]) * 1e-6 <= sim_s + 0.5 / truth_hz]
     p0 = got[0]["ee_position"]
     worst = max(math.dist(g["ee_position"], p0) for g in got)
-    return worst, (len(got) - 1) / truth_hz
+    return worst, (got[-1]["utime"] - got[0]["utime"]) * 1e-6
 
 
 def arm_steps_ms(cmd_times, status_msgs, robot_utime, tick_us=1000):
