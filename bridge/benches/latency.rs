@@ -75,7 +75,8 @@ fn main() {
         [0.0; 3],
     )
     .expect("core");
-    let arm = LcmArm::open(&url, &cfg.lcm.channels).expect("LCM (is the multicast route set?)");
+    let arm = LcmArm::open(&url, &cfg.lcm.channels, cfg.lcm.commands.gate())
+        .expect("LCM (is the multicast route set?)");
     let lp: RunLoop<LcmArm, NoBus, SystemClock, NoPin, NoPin> = RunLoop::new(
         core,
         arm,

@@ -56,7 +56,7 @@ fn ten_thousand_ticks_allocate_nothing() {
             });
         }
         input.stop = (k == 9_500).then_some("test");
-        input.resume = k == 9_600;
+        input.resume = (k == 9_600).then_some(moca_core::safety::ACK_ALL);
         COUNTING.store(true, Ordering::SeqCst);
         let out = core.tick(&input, k * 1000);
         COUNTING.store(false, Ordering::SeqCst);

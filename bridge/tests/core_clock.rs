@@ -121,9 +121,9 @@ fn resume_ramps_the_torque_up_from_zero() {
         stop.arm_active,
         "the stop answers the status that came back"
     );
-    r.input.resume = true;
+    r.input.resume = Some(moca_core::safety::ACK_ALL);
     let out = r.tick(true, 1000);
-    r.input.resume = false;
+    r.input.resume = None;
     assert!(out.events.contains(&CoreEvent::Resumed));
     assert!(out.arm_active);
     for (i, (t, s)) in out.tau.iter().zip(stop.tau.iter()).enumerate() {

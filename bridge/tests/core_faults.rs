@@ -113,9 +113,9 @@ fn a_stop_damps_the_arm_to_rest_then_holds_it_and_quick_stops_the_base() {
     assert!(worst < 2e-3, "the hold drifted {:.2} mm", worst * 1e3);
     // Resume: commanding again from where the robot is, from the hold's torque (no jump).
     let held = r.tick(true).tau;
-    r.input.resume = true;
+    r.input.resume = Some(moca_core::safety::ACK_ALL);
     let out = r.tick(true);
-    r.input.resume = false;
+    r.input.resume = None;
     assert!(out.events.contains(&CoreEvent::Resumed));
     assert!(out.arm_active && !out.quick_stop && !out.arm_held);
     for (i, (a, b)) in out.tau.iter().zip(held.iter()).enumerate() {
@@ -181,9 +181,9 @@ fn a_missing_status_trips_the_watchdog_within_the_timeout_and_its_return_is_repo
         .iter()
         .any(|e| matches!(e, CoreEvent::ArmStatusReturned { .. })));
     assert!(out.quick_stop, "still stopped without a resume");
-    r.input.resume = true;
+    r.input.resume = Some(moca_core::safety::ACK_ALL);
     let out = r.tick(true);
-    r.input.resume = false;
+    r.input.resume = None;
     assert!(out.events.contains(&CoreEvent::Resumed), "{:?}", out.events);
 }
 
@@ -230,7 +230,7 @@ fn bad_inputs_and_drive_faults_are_refused_with_a_reason() {
     assert!(out.quick_stop && out.wheel_targets == [0.0; 4]);
     // DriveNotEnabled is latched: a resume succeeds once the drive is enabled again.
     r.input.drives[2].operation_enabled = true;
-    r.input.resume = true;
+    r.input.resume = Some(moca_core::safety::ACK_ALL);
     let out = r.tick(true);
     assert!(out.events.contains(&CoreEvent::Resumed));
 }
@@ -271,9 +271,9 @@ fn a_stop_mid_locomotion_then_a_resume_completes_the_mission() {
     for _ in 0..2500 {
         r.tick(true);
     }
-    r.input.resume = true;
+    r.input.resume = Some(moca_core::safety::ACK_ALL);
     let out = r.tick(true);
-    r.input.resume = false;
+    r.input.resume = None;
     assert!(out.events.contains(&CoreEvent::Resumed), "{:?}", out.events);
     let mut done = false;
     let mut q2_min = f64::INFINITY;

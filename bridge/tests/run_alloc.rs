@@ -65,7 +65,7 @@ fn twenty_thousand_ticks_allocate_nothing() {
     for i in 0..20_000u32 {
         match i {
             8_000 => lp.arm_mut().pending.stop = true,
-            9_000 => lp.arm_mut().pending.resume = true,
+            9_000 => lp.arm_mut().pending.resume = Some(moca_core::safety::ACK_ALL),
             19_000 => lp.request_stop("SIGTERM"),
             _ => {}
         }

@@ -202,7 +202,7 @@ fn moca_stop_then_resume_commands_again() {
         "the stop is commanded while stopped"
     );
     assert_eq!(lp.master().unwrap().request(), Request::QuickStop);
-    lp.arm_mut().pending.resume = true;
+    lp.arm_mut().pending.resume = Some(moca_core::safety::ACK_ALL);
     for _ in 0..2000 {
         lp.step();
     }

@@ -275,7 +275,7 @@ fn wholebody_status_is_fixed_size() {
     println!("wholebody_status: {} bytes", a.encoded_len());
 }
 
-/// Issue 7 appended the bus members, then `robot_utime`: every earlier member
+/// Issue 7 appended the bus members, then `robot_utime`, issue 12 the refusal counters: every earlier member
 /// keeps the offset it had (the 737-byte message before them, which `moca
 /// plot`, the HIL checks and recorded logs read), and the new ones follow in
 /// order.
@@ -291,7 +291,7 @@ fn wholebody_status_bus_members_are_appended() {
     assert_eq!(old_len, 737);
     assert_eq!(
         WholebodyStatus::MAX_ENCODED_LEN,
-        old_len + 8 + 4 + 4 + 4 + 16 + 4 + 8
+        old_len + 8 + 4 + 4 + 4 + 16 + 4 + 8 + 12
     );
     let s = WholebodyStatus {
         utime: 0x0102_0304_0506_0708,
@@ -308,6 +308,9 @@ fn wholebody_status_bus_members_are_appended() {
             WholebodyStatus::DRIVE_SWITCH_ON_DISABLED,
         ],
         robot_utime: -0x0807_0605_0403_0201,
+        commands_refused: 3,
+        commands_gated: 2,
+        status_refused: 0x0102_0304,
         ..Default::default()
     };
     let b = encode_vec(&s);
@@ -322,7 +325,10 @@ fn wholebody_status_bus_members_are_appended() {
     assert_eq!(&tail[32..36], &0x7FFF_FFFFi32.to_be_bytes());
     assert_eq!(&tail[36..40], &[0xFF, 4, 7, 1]);
     assert_eq!(&tail[40..48], &s.robot_utime.to_be_bytes());
-    assert_eq!(tail.len(), 48);
+    assert_eq!(&tail[48..52], &3i32.to_be_bytes());
+    assert_eq!(&tail[52..56], &2i32.to_be_bytes());
+    assert_eq!(&tail[56..60], &0x0102_0304i32.to_be_bytes());
+    assert_eq!(tail.len(), 60);
     assert_eq!(WholebodyStatus::decode(&b).unwrap(), s);
     // Truncated inside the int8 array: refused, not half-read.
     assert!(matches!(

@@ -61,14 +61,71 @@ impl ChannelsSection {
     }
 }
 
+/// `[lcm.commands]`: the gate every operator command passes (`moca_core::gate`).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CommandsSection {
+    /// A command whose utime is further than this from this PC's clock is refused (ms): a
+    /// replayed log, a delayed message, a sender whose clock is not synchronised.
+    pub window_ms: f64,
+    /// Commands per second each channel may send, sustained; excess is dropped and counted.
+    pub rate_hz: f64,
+    /// ... and at once above that rate.
+    pub burst: u32,
+    /// A live end-effector target must lie in this box around the base (its frame: x
+    /// forward, y left, z up from the floor; m) ...
+    pub workspace_min: [f64; 3],
+    /// ... (the upper corner) ...
+    pub workspace_max: [f64; 3],
+    /// ... and within this step of the current target (m).
+    pub max_step_m: f64,
+}
+
+impl Default for CommandsSection {
+    fn default() -> Self {
+        let g = moca_core::gate::GateConfig::default();
+        let t = moca_core::command::TargetBounds::default();
+        CommandsSection {
+            window_ms: g.window_us as f64 / 1e3,
+            rate_hz: g.rate_hz,
+            burst: g.burst as u32,
+            workspace_min: t.box_min,
+            workspace_max: t.box_max,
+            max_step_m: t.max_step_m,
+        }
+    }
+}
+
+impl CommandsSection {
+    /// The target bounds in the core's types.
+    pub fn targets(&self) -> moca_core::command::TargetBounds {
+        moca_core::command::TargetBounds {
+            box_min: self.workspace_min,
+            box_max: self.workspace_max,
+            max_step_m: self.max_step_m,
+        }
+    }
+
+    /// In the core's types.
+    pub fn gate(&self) -> moca_core::gate::GateConfig {
+        moca_core::gate::GateConfig {
+            window_us: (self.window_ms * 1e3) as i64,
+            rate_hz: self.rate_hz,
+            burst: self.burst as f64,
+        }
+    }
+}
+
 /// `[lcm]`.
-#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LcmSection {
     /// LCM provider URL, e.g. `udpm://239.255.76.67:7667?ttl=0`.
     pub url: String,
     /// `[lcm.channels]`: the channel names.
     pub channels: ChannelsSection,
+    /// `[lcm.commands]`: what an operator command must pass.
+    pub commands: CommandsSection,
 }
 
 impl Default for LcmSection {
@@ -76,6 +133,7 @@ impl Default for LcmSection {
         LcmSection {
             url: "udpm://239.255.76.67:7667?ttl=0".into(),
             channels: ChannelsSection::default(),
+            commands: CommandsSection::default(),
         }
     }
 }
@@ -86,6 +144,34 @@ impl LcmSection {
         if let Err(why) = check_lcm_url(&self.url) {
             e.push("lcm.url", why);
         }
+        e.in_range(
+            "lcm.commands.window_ms",
+            self.commands.window_ms,
+            1.0,
+            60_000.0,
+        );
+        e.in_range("lcm.commands.rate_hz", self.commands.rate_hz, 0.1, 10_000.0);
+        if self.commands.burst == 0 {
+            e.push("lcm.commands.burst", "must be >= 1");
+        }
+        for i in 0..3 {
+            let (lo, hi) = (
+                self.commands.workspace_min[i],
+                self.commands.workspace_max[i],
+            );
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                e.push(
+                    &format!("lcm.commands.workspace_min[{i}]"),
+                    format!("{lo} must be finite and below workspace_max[{i}] = {hi}"),
+                );
+            }
+        }
+        e.in_range(
+            "lcm.commands.max_step_m",
+            self.commands.max_step_m,
+            0.001,
+            3.0,
+        );
         let chans = self.channels.all();
         for (i, (name, ch)) in chans.iter().enumerate() {
             let path = format!("lcm.channels.{name}");

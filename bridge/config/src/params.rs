@@ -173,6 +173,7 @@ impl Config {
             stop: self.stop.gains(),
             resume_ramp_s: self.stop.resume_ramp_s,
             joint_limit_guard_rad: self.stop.joint_limit_guard_rad,
+            targets: self.lcm.commands.targets(),
         }
     }
 

@@ -30,6 +30,86 @@ pub enum LiveCommand {
     Gripper(Gripper),
 }
 
+/// Where a live end-effector target may go (issue 12): inside a box around the base (in the
+/// base's frame: x forward, y left, z up from the floor, m) and within a step of the current
+/// target. A sender on the network cannot send the arm 2 m away or through the floor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetBounds {
+    /// The box's lower corner (base frame, m).
+    pub box_min: [f64; 3],
+    /// The box's upper corner (base frame, m).
+    pub box_max: [f64; 3],
+    /// Longest step from the current target (m).
+    pub max_step_m: f64,
+}
+
+impl Default for TargetBounds {
+    /// The Panda's reach (0.855 m) about its mount 0.2 m ahead of the base centre and 0.45 m
+    /// up, clipped at 5 cm above the floor; steps of 0.5 m.
+    fn default() -> Self {
+        TargetBounds {
+            box_min: [-0.65, -0.9, 0.05],
+            box_max: [1.1, 0.9, 1.35],
+            max_step_m: 0.5,
+        }
+    }
+}
+
+/// Why a live command was refused by the core (its values were valid on their own).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum BoundsError {
+    #[error("target ({x:.3}, {y:.3}, {z:.3}) m in the base's frame is outside the workspace box [{lo:?}, {hi:?}]")]
+    OutsideWorkspace {
+        x: f64,
+        y: f64,
+        z: f64,
+        lo: [f64; 3],
+        hi: [f64; 3],
+    },
+    #[error(
+        "target {step:.3} m from the current one, more than the {max:.3} m a command may move it"
+    )]
+    StepTooLarge { step: f64, max: f64 },
+    #[error(
+        "mode change while a transition is in progress (blend {blend:.2}): wait for it to end"
+    )]
+    InTransition { blend: f64 },
+}
+
+impl TargetBounds {
+    /// Checks a target `p` (world) against the base pose `[x, y, yaw]` and the current target.
+    pub fn check(
+        &self,
+        p: &[f64; 3],
+        base: &[f64; 3],
+        current: &[f64; 3],
+    ) -> Result<(), BoundsError> {
+        let (c, s) = (base[2].cos(), base[2].sin());
+        let (dx, dy) = (p[0] - base[0], p[1] - base[1]);
+        let local = [c * dx + s * dy, -s * dx + c * dy, p[2]];
+        if (0..3).any(|i| !(local[i] >= self.box_min[i] && local[i] <= self.box_max[i])) {
+            return Err(BoundsError::OutsideWorkspace {
+                x: local[0],
+                y: local[1],
+                z: local[2],
+                lo: self.box_min,
+                hi: self.box_max,
+            });
+        }
+        let step = ((p[0] - current[0]).powi(2)
+            + (p[1] - current[1]).powi(2)
+            + (p[2] - current[2]).powi(2))
+        .sqrt();
+        if !(step <= self.max_step_m) {
+            return Err(BoundsError::StepTooLarge {
+                step,
+                max: self.max_step_m,
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Why a live command was refused.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum CommandError {
@@ -235,6 +315,11 @@ impl Commander {
             }
             LiveCommand::Gripper(g) => self.gripper = g,
         }
+    }
+
+    /// The target position the commander last gave (world, m).
+    pub fn current_target(&self) -> [f64; 3] {
+        self.last.p.into()
     }
 
     fn take_over(&mut self) {

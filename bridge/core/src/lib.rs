@@ -12,6 +12,7 @@ pub mod bus_stats;
 pub mod canopen_master;
 pub mod command;
 pub mod drives;
+pub mod gate;
 pub mod mission;
 pub mod params;
 pub mod safety;

@@ -60,6 +60,8 @@ pub enum FaultKind {
     /// Joint `joint` (0-based) moved towards its limit into the guard band: stopped under
     /// control before the arm's own joint-limit reflex.
     JointLimit { joint: u8, q: f64, limit: f64 },
+    /// Two publishers on the arm's status channel: interleaved, inconsistent streams.
+    ArmStatusConflict,
     /// The controller could not compute a command (refused input, a singular WBC).
     Controller {
         status: controller::controller::Status,
@@ -113,6 +115,7 @@ impl FaultKind {
             FaultKind::StopRequested { .. } => W::FAULT_ESTOP,
             FaultKind::Controller { .. } => W::FAULT_CONTROLLER,
             FaultKind::JointLimit { .. } => W::FAULT_ARM_JOINT_LIMIT,
+            FaultKind::ArmStatusConflict => W::FAULT_ARM_CONFLICT,
         }
     }
 }
@@ -177,6 +180,10 @@ impl fmt::Display for FaultKind {
                 write!(f, "{what} = {value} is beyond its limit {limit}: input refused")
             }
             FaultKind::StopRequested { by } => write!(f, "stop requested by {by}"),
+            FaultKind::ArmStatusConflict => write!(
+                f,
+                "two publishers on the arm's status channel (interleaved, inconsistent PANDA_STATUS streams): find the second one (lcm-spy shows the channel's rate) before resuming"
+            ),
             FaultKind::JointLimit { joint, q, limit } => write!(
                 f,
                 "joint {} at {q:.3} rad moved to within {:.3} rad of its limit {limit:.4}: stopped before the arm's joint-limit reflex; move the target so the arm can leave the limit, then resume",
@@ -219,13 +226,26 @@ pub enum ResumeError {
     NotFaulted,
     /// The cause is still there.
     StillFaulty(FaultKind),
+    /// The resume request does not acknowledge the latched fault: `latched` are its
+    /// `WholebodyStatus::FAULT_*` bits, `acknowledged` those the request named.
+    NotAcknowledged { latched: i32, acknowledged: i32 },
 }
+
+/// A resume request that acknowledges every fault (in-process callers: the demo, the tests).
+pub const ACK_ALL: i32 = -1;
 
 impl fmt::Display for ResumeError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             ResumeError::NotFaulted => write!(f, "not in a fault"),
             ResumeError::StillFaulty(k) => write!(f, "cannot resume: {k}"),
+            ResumeError::NotAcknowledged {
+                latched,
+                acknowledged,
+            } => write!(
+                f,
+                "MOCA_RESUME acknowledges faults 0x{acknowledged:x}, but the latched fault is 0x{latched:x}: send acknowledge_faults covering it (wholebody_status FAULT_* bits, as MOCA_STATUS fault_flags shows)"
+            ),
         }
     }
 }

@@ -152,8 +152,11 @@ pub struct TickInput {
     pub commands: heapless::Vec<LiveCommand, MAX_COMMANDS>,
     /// A stop was requested this tick, by whom.
     pub stop: Option<&'static str>,
-    /// A resume was requested this tick.
-    pub resume: bool,
+    /// A resume was requested this tick, acknowledging these `WholebodyStatus::FAULT_*` bits
+    /// ([`crate::safety::ACK_ALL`]: all); it acts only if they cover the latched fault.
+    pub resume: Option<i32>,
+    /// The arm link saw two publishers on the status channel.
+    pub arm_status_conflict: bool,
     /// A measured door angle (rad), if a sensor gives one; else the mission estimates it.
     pub door_angle_rad: Option<f64>,
 }
@@ -169,7 +172,8 @@ impl TickInput {
             bus_off: false,
             commands: heapless::Vec::new(),
             stop: None,
-            resume: false,
+            resume: None,
+            arm_status_conflict: false,
             door_angle_rad: None,
         }
     }
@@ -192,6 +196,8 @@ pub enum CoreEvent {
     MissionDone,
     /// The mission failed (a completion condition timed out).
     MissionFailed(MissionFailure),
+    /// A live command was refused by its bounds (workspace, step, state), with the reason.
+    CommandRefused(crate::command::BoundsError),
     /// The arm's status stream came back after a silence longer than the status timeout
     /// (`gap_us`): drake-franka-driver exits after any reflex or exception and its supervisor
     /// restarts it. The stop stays latched until an explicit resume.
@@ -281,6 +287,8 @@ pub struct CoreParams {
     pub resume_ramp_s: f64,
     /// A joint moving towards its limit within this of it is a stop cause (rad; 0: off).
     pub joint_limit_guard_rad: f64,
+    /// Where a live target may go.
+    pub targets: crate::command::TargetBounds,
 }
 
 fn quat(q: PerWheel<f64>) -> UnitQuaternion<f64> {
@@ -327,6 +335,7 @@ pub struct Core<E: InputPin, O: OutputPin> {
     resumed_at: Option<f64>,
     resume_ramp_s: f64,
     joint_limit_guard_rad: f64,
+    targets: crate::command::TargetBounds,
 }
 
 impl<E: InputPin, O: OutputPin> Core<E, O> {
@@ -378,12 +387,26 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             resumed_at: None,
             resume_ramp_s: params.resume_ramp_s,
             joint_limit_guard_rad: params.joint_limit_guard_rad,
+            targets: params.targets,
         })
     }
 
     /// Arm the watchdogs and start commanding at `now_us` (after the drives are enabled).
     pub fn start(&mut self, now_us: u64) -> Result<(), crate::safety::ResumeError> {
         self.safety.start(now_us)
+    }
+
+    /// Whether a resume acknowledging `ack` (`WholebodyStatus::FAULT_*` bits) covers the
+    /// latched fault (the tick checks it again when the resume arrives there).
+    pub fn check_acknowledge(&self, ack: i32) -> Result<(), crate::safety::ResumeError> {
+        match self.safety.fault() {
+            None => Err(crate::safety::ResumeError::NotFaulted),
+            Some(f) if ack & f.kind.code() == f.kind.code() => Ok(()),
+            Some(f) => Err(crate::safety::ResumeError::NotAcknowledged {
+                latched: f.kind.code(),
+                acknowledged: ack,
+            }),
+        }
     }
 
     /// The model.
@@ -692,8 +715,20 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         if let Some(by) = input.stop {
             self.safety.report(FaultKind::StopRequested { by }, now_us);
         }
-        if input.resume && self.safety.fault().is_some() {
-            match self.safety.resume(now_us) {
+        if input.arm_status_conflict {
+            self.safety.report(FaultKind::ArmStatusConflict, now_us);
+        }
+        if let (Some(ack), Some(f)) = (input.resume, self.safety.fault()) {
+            let latched = f.kind.code();
+            let acked = if ack & latched == latched {
+                self.safety.resume(now_us)
+            } else {
+                Err(crate::safety::ResumeError::NotAcknowledged {
+                    latched,
+                    acknowledged: ack,
+                })
+            };
+            match acked {
                 Ok(()) => {
                     let _ = events.push(CoreEvent::Resumed);
                     // While stopped the arm was held (the stop torque was commanded on every
@@ -843,7 +878,12 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         events: &mut heapless::Vec<CoreEvent, MAX_EVENTS>,
     ) -> Setpoint {
         for c in &input.commands {
-            self.commander.command(*c, t);
+            match self.admit(c) {
+                Ok(()) => self.commander.command(*c, t),
+                Err(why) => {
+                    let _ = events.push(CoreEvent::CommandRefused(why));
+                }
+            }
         }
         let fb = self.feedback(input);
         let sp = self.commander.tick(t, &fb);
@@ -970,6 +1010,27 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         tel.ee_quaternion = [r.w, r.i, r.j, r.k];
         tel.wheel_target = out.wheel_targets;
         tel.wheel_actual = self.wheels.into();
+    }
+
+    /// A live command's bounds: a target inside the workspace box around the base and within
+    /// a step of the current target; a mode change not during a transition.
+    fn admit(&self, c: &LiveCommand) -> Result<(), crate::command::BoundsError> {
+        match c {
+            LiveCommand::Target { position, .. } => self.targets.check(
+                position,
+                &self.base_pose(),
+                &self.commander.current_target(),
+            ),
+            LiveCommand::Mode { .. } => {
+                let b = self.controller.blend();
+                if b.from != b.to && b.s() < 1.0 {
+                    Err(crate::command::BoundsError::InTransition { blend: b.s() })
+                } else {
+                    Ok(())
+                }
+            }
+            LiveCommand::Gripper(_) => Ok(()),
+        }
     }
 
     fn feedback(&self, input: &TickInput) -> MissionFeedback {

@@ -116,7 +116,9 @@ impl ArmLink for FakeArm {
             let _ = inbox.commands.push(c);
         }
         inbox.stop |= p.stop;
-        inbox.resume |= p.resume;
+        if p.resume.is_some() {
+            inbox.resume = p.resume;
+        }
         Ok(inbox.status.is_some())
     }
     fn send_torque(&mut self, utime: i64, tau: &[f64; 7]) -> Result<(), LinkError> {

@@ -85,6 +85,12 @@ pub struct WholebodyStatus {
     /// The arm's clock (PANDA_STATUS `robot_utime`, us) of the arm status this tick's
     /// command answered; 0 before the first.
     pub robot_utime: i64,
+    /// Operator commands refused since the start.
+    pub commands_refused: i32,
+    /// Of them, refused by the gate (utime window, order, rate).
+    pub commands_gated: i32,
+    /// PANDA_STATUS messages refused since the start.
+    pub status_refused: i32,
 }
 
 impl WholebodyStatus {
@@ -137,6 +143,7 @@ impl WholebodyStatus {
     /// The controller refused the state.
     pub const FAULT_CONTROLLER: i32 = 512;
     pub const FAULT_ARM_JOINT_LIMIT: i32 = 1024;
+    pub const FAULT_ARM_CONFLICT: i32 = 2048;
     /// Arm torque limit clipped.
     pub const LIMIT_ARM_TORQUE: i32 = 1;
     /// Arm torque-rate limit clipped.
@@ -208,6 +215,9 @@ lcm_message! {
     heartbeat_age_ms: ints(i32, 4),
     drive_state: ints(i8, 4),
     robot_utime: scalar(i64),
+    commands_refused: scalar(i32),
+    commands_gated: scalar(i32),
+    status_refused: scalar(i32),
 }
 
 /// `moca.mode_command`: switch the motion mode (`MOCA_MODE_CMD`).

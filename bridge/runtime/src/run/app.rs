@@ -216,7 +216,7 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
         stop.store(true, Ordering::Release);
         e
     };
-    let arm = LcmArm::open(&cfg.lcm.url, &cfg.lcm.channels)
+    let arm = LcmArm::open(&cfg.lcm.url, &cfg.lcm.channels, cfg.lcm.commands.gate())
         .map_err(|e| fail(format!("LCM {}: {e}", cfg.lcm.url)))?;
     let base = if args.no_base {
         None
@@ -309,7 +309,13 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
         status_malformed = counters.status_malformed,
         status_non_finite = counters.status_non_finite,
         status_stale = counters.status_stale,
+        status_jump = counters.status_jump,
+        status_reanchored = counters.status_reanchored,
+        status_conflicts = counters.status_conflicts,
         commands_refused = counters.commands_refused,
+        commands_rate_limited = counters.commands_rate_limited,
+        commands_stale = counters.commands_stale,
+        commands_out_of_bounds = st.commands_out_of_bounds,
         can_errors = st.can_errors,
         can_error_frames = st.can_error_frames,
         can_frames_sent = st.can_frames_sent,

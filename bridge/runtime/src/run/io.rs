@@ -21,6 +21,8 @@ pub enum RefusalReason {
     Invalid(CommandError),
     /// More commands in one tick than the loop takes.
     QueueFull,
+    /// Refused by the channel's gate (rate, freshness, order: `moca_core::gate`).
+    Gate(moca_core::gate::GateRefusal),
 }
 
 /// The last refused live command: on which channel, and why.
@@ -35,6 +37,7 @@ impl core::fmt::Display for CommandRefusal {
         match &self.why {
             RefusalReason::Decode(e) => write!(f, "{}: not decodable: {e:?}", self.channel),
             RefusalReason::Invalid(e) => write!(f, "{}: {e}", self.channel),
+            RefusalReason::Gate(e) => write!(f, "{}: {e}", self.channel),
             RefusalReason::QueueFull => {
                 write!(f, "{}: too many commands in one tick", self.channel)
             }
@@ -59,8 +62,21 @@ pub struct LinkCounters {
     pub status_stale: u64,
     /// Accepted statuses replaced by a newer one before the loop read them.
     pub status_skipped: u64,
-    /// Live commands refused (undecodable or out of range).
+    /// Statuses refused: utime ahead of the last accepted by more than the wall time since
+    /// plus [`crate::run::lcm_link::STATUS_JUMP_US`] (a forged or foreign status).
+    pub status_jump: u64,
+    /// Times the link re-anchored on a stream after refusing 100 statuses in a row as older
+    /// than the one it had accepted (that one was foreign, or the driver's clock stepped back).
+    pub status_reanchored: u64,
+    /// Windows of 1000 statuses in which both accepted and refused-by-order statuses were
+    /// many: two publishers on the status channel (a fault).
+    pub status_conflicts: u64,
+    /// Live commands refused (undecodable or out of range; the two below included).
     pub commands_refused: u64,
+    /// Of them: above their channel's rate (dropped before decoding).
+    pub commands_rate_limited: u64,
+    /// Of them: utime outside the window of this PC's clock, or not after the channel's last.
+    pub commands_stale: u64,
     /// The last refused live command.
     pub last_refusal: Option<CommandRefusal>,
     /// Commands that could not be sent (the transport refused).
@@ -75,6 +91,7 @@ impl LinkCounters {
             + self.status_non_finite
             + self.status_joints
             + self.status_stale
+            + self.status_jump
     }
 }
 
@@ -87,8 +104,10 @@ pub struct Inbox {
     pub commands: heapless::Vec<LiveCommand, MAX_COMMANDS>,
     /// A stop request (MOCA_STOP).
     pub stop: bool,
-    /// A resume request (MOCA_RESUME).
-    pub resume: bool,
+    /// A resume request (MOCA_RESUME) and the fault bits it acknowledges (the newest one).
+    pub resume: Option<i32>,
+    /// Two publishers on the status channel were seen (interleaved, inconsistent streams).
+    pub status_conflict: bool,
 }
 
 impl Inbox {

@@ -23,6 +23,7 @@ use protocol::lcm::DecodeError;
 use super::io::{ArmLink, CommandRefusal, Inbox, LinkCounters, LinkError, RefusalReason};
 use moca_config::ChannelsSection;
 use moca_core::command::LiveCommand;
+use moca_core::gate::{ChannelGate, GateConfig, GateRefusal};
 use moca_core::mission::Gripper;
 use moca_core::tick::ArmState;
 
@@ -31,19 +32,49 @@ use moca_core::tick::ArmState;
 /// expire_sec: a command answering an older status would be dropped by the driver anyway).
 pub const STATUS_MAX_AGE_US: i64 = 100_000;
 
+/// A status whose utime is ahead of the last accepted one by more than the wall time since, plus
+/// this (µs), is refused: a forged status from the future cannot lock the driver's stream out.
+pub const STATUS_JUMP_US: i64 = 100_000;
+
+/// After this many statuses in a row refused as older than the accepted one, the link
+/// re-anchors on the stream that keeps coming (the one it had accepted was foreign).
+pub const STATUS_REANCHOR_AFTER: u32 = 100;
+
+/// Statuses per window of the two-publisher check, and how many accepted and how many refused
+/// by order within one make it a conflict.
+const CONFLICT_WINDOW: u32 = 1000;
+const CONFLICT_MIN: u32 = 50;
+
 /// Most messages handled in one wait before the loop ticks (bounds the time of one wait).
 const MAX_MESSAGES_PER_WAIT: usize = 64;
+
+/// The gated operator channels (MOCA_STOP has no gate).
+#[derive(Clone, Copy)]
+enum Gated {
+    Mode = 0,
+    Target = 1,
+    Gripper = 2,
+    Resume = 3,
+}
 
 #[derive(Default)]
 struct Shared {
     inbox: Inbox,
     counters: LinkCounters,
+    gate: GateConfig,
+    gates: [ChannelGate; 4],
     last_utime: i64,
     /// The smallest (our wall clock - the status's utime) seen, µs, rising by
     /// [`OFFSET_FLOOR_RISE_US`] a status: the driver PC's clock offset plus the fastest
     /// delivery. Freshness is judged against it, so two PCs whose clocks disagree (by seconds)
     /// still work, and a status delayed beyond [`STATUS_MAX_AGE_US`] is still stale.
     offset_floor: Option<i64>,
+    /// The last accepted status' utime and our wall clock then (µs).
+    last_accepted: Option<(i64, i64)>,
+    /// Statuses refused in a row as not newer than the last accepted one.
+    order_refusals_in_row: u32,
+    /// The two-publisher window: statuses seen, accepted, refused by order or jump.
+    window: (u32, u32, u32),
 }
 
 /// How fast the offset floor may rise per status (µs): 1 µs a status is 1 ms/s, far more
@@ -79,15 +110,47 @@ fn accept_status(bytes: &[u8], s: &mut Shared, now_wall: i64) -> Option<ArmState
     }
     let utime = v.utime();
     let offset = now_wall.saturating_sub(utime);
+    s.window.0 += 1;
+    if s.window.0 >= CONFLICT_WINDOW {
+        let (_, ok, bad) = s.window;
+        if ok >= CONFLICT_MIN && bad >= CONFLICT_MIN {
+            s.counters.status_conflicts += 1;
+            s.inbox.status_conflict = true;
+        }
+        s.window = (0, 0, 0);
+    }
+    // A jump ahead beyond the wall time since the last accepted status: not the driver's.
+    if let Some((lu, lw)) = s.last_accepted {
+        let elapsed = now_wall.saturating_sub(lw).max(0);
+        if utime.saturating_sub(lu) > elapsed.saturating_add(STATUS_JUMP_US) {
+            s.counters.status_jump += 1;
+            s.window.2 += 1;
+            return None;
+        }
+    }
     let floor = s.offset_floor.map_or(offset, |f| {
         f.saturating_add(OFFSET_FLOOR_RISE_US).min(offset)
     });
-    s.offset_floor = Some(floor);
-    if utime <= s.last_utime || offset.saturating_sub(floor) > STATUS_MAX_AGE_US {
+    if utime <= s.last_utime {
+        s.order_refusals_in_row += 1;
+        s.window.2 += 1;
+        if s.order_refusals_in_row < STATUS_REANCHOR_AFTER {
+            s.counters.status_stale += 1;
+            return None;
+        }
+        // The stream that keeps coming is the driver's: anchor on it again.
+        s.counters.status_reanchored += 1;
+        s.offset_floor = Some(offset);
+    } else if offset.saturating_sub(floor) > STATUS_MAX_AGE_US {
         s.counters.status_stale += 1;
         return None;
+    } else {
+        s.offset_floor = Some(floor);
     }
+    s.order_refusals_in_row = 0;
+    s.window.1 += 1;
     s.last_utime = utime;
+    s.last_accepted = Some((utime, now_wall));
     let mut a = ArmState {
         q: [0.0; 7],
         dq: [0.0; 7],
@@ -105,6 +168,45 @@ fn accept_status(bytes: &[u8], s: &mut Shared, now_wall: i64) -> Option<ArmState
     a.tau_ext = ArmState::tau_ext_from_franka(&franka_tau_ext);
     s.counters.status_ok += 1;
     Some(a)
+}
+
+/// Steps 1 (rate, before decoding), then decode, then 3 and 4 (utime) of the channel's gate
+/// (`moca_core::gate`); a refusal is counted and remembered for the log.
+fn gated<M>(
+    s: &mut Shared,
+    which: Gated,
+    channel: &'static str,
+    data: &[u8],
+    decode: impl FnOnce(&[u8]) -> Result<M, DecodeError>,
+    utime: impl FnOnce(&M) -> i64,
+) -> Option<M> {
+    let now = wall_us();
+    let cfg = s.gate;
+    let g = &mut s.gates[which as usize];
+    let r = g
+        .admit_rate(&cfg, now)
+        .map_err(RefusalReason::Gate)
+        .and_then(|()| decode(data).map_err(RefusalReason::Decode))
+        .and_then(|m| {
+            g.admit_utime(&cfg, utime(&m), now)
+                .map(|()| m)
+                .map_err(RefusalReason::Gate)
+        });
+    match r {
+        Ok(m) => Some(m),
+        Err(why) => {
+            match why {
+                RefusalReason::Gate(GateRefusal::RateLimited) => {
+                    s.counters.commands_rate_limited += 1
+                }
+                RefusalReason::Gate(_) => s.counters.commands_stale += 1,
+                _ => {}
+            }
+            s.counters.commands_refused += 1;
+            s.counters.last_refusal = Some(CommandRefusal { channel, why });
+            None
+        }
+    }
 }
 
 fn push_command(s: &mut Shared, channel: &'static str, c: Result<LiveCommand, RefusalReason>) {
@@ -174,10 +276,18 @@ pub struct LcmArm {
 }
 
 impl LcmArm {
-    /// Open `url` and subscribe to the status and the live command channels.
-    pub fn open(url: &str, ch: &ChannelsSection) -> Result<LcmArm, moca_lcm::Error> {
+    /// Open `url` and subscribe to the status and the live command channels, whose commands
+    /// pass `gate` (`moca_core::gate`).
+    pub fn open(
+        url: &str,
+        ch: &ChannelsSection,
+        gate: GateConfig,
+    ) -> Result<LcmArm, moca_lcm::Error> {
         let mut lcm = Lcm::new(url)?;
-        let shared = Arc::new(Mutex::new(Shared::default()));
+        let shared = Arc::new(Mutex::new(Shared {
+            gate,
+            ..Shared::default()
+        }));
         let sh = shared.clone();
         let sub = lcm.subscribe(&ch.panda_status, move |m| {
             if let Ok(mut s) = sh.lock() {
@@ -193,20 +303,34 @@ impl LcmArm {
         let name = static_name(&ch.moca_mode_cmd);
         lcm.subscribe(&ch.moca_mode_cmd, move |m| {
             if let Ok(mut s) = sh.lock() {
-                let c = ModeCommand::decode(m.data)
-                    .map_err(RefusalReason::Decode)
-                    .and_then(|c| LiveCommand::try_from(&c).map_err(RefusalReason::Invalid));
-                push_command(&mut s, name, c);
+                if let Some(c) = gated(
+                    &mut s,
+                    Gated::Mode,
+                    name,
+                    m.data,
+                    ModeCommand::decode,
+                    |c| c.utime,
+                ) {
+                    let c = LiveCommand::try_from(&c).map_err(RefusalReason::Invalid);
+                    push_command(&mut s, name, c);
+                }
             }
         })?;
         let sh = shared.clone();
         let name = static_name(&ch.moca_target_cmd);
         lcm.subscribe(&ch.moca_target_cmd, move |m| {
             if let Ok(mut s) = sh.lock() {
-                let c = EeTargetCommand::decode(m.data)
-                    .map_err(RefusalReason::Decode)
-                    .and_then(|c| LiveCommand::try_from(&c).map_err(RefusalReason::Invalid));
-                push_command(&mut s, name, c);
+                if let Some(c) = gated(
+                    &mut s,
+                    Gated::Target,
+                    name,
+                    m.data,
+                    EeTargetCommand::decode,
+                    |c| c.utime,
+                ) {
+                    let c = LiveCommand::try_from(&c).map_err(RefusalReason::Invalid);
+                    push_command(&mut s, name, c);
+                }
             }
         })?;
         let sh = shared.clone();
@@ -215,13 +339,19 @@ impl LcmArm {
             // The bridge publishes on this channel too (to the gripper); LCM loops it back.
             // Only commands from others count: the bridge's own are marked by width < 0.
             if let Ok(mut s) = sh.lock() {
-                match GripperCommand::decode(m.data) {
-                    Ok(c) if c.width < 0.0 => {}
-                    Ok(c) => {
-                        let c = LiveCommand::try_from(&c).map_err(RefusalReason::Invalid);
-                        push_command(&mut s, name, c);
-                    }
-                    Err(e) => push_command(&mut s, name, Err(RefusalReason::Decode(e))),
+                if matches!(GripperCommand::decode(m.data), Ok(c) if c.width < 0.0) {
+                    return;
+                }
+                if let Some(c) = gated(
+                    &mut s,
+                    Gated::Gripper,
+                    name,
+                    m.data,
+                    GripperCommand::decode,
+                    |c| c.utime,
+                ) {
+                    let c = LiveCommand::try_from(&c).map_err(RefusalReason::Invalid);
+                    push_command(&mut s, name, c);
                 }
             }
         })?;
@@ -239,9 +369,15 @@ impl LcmArm {
         let name = static_name(&ch.moca_resume);
         lcm.subscribe(&ch.moca_resume, move |m| {
             if let Ok(mut s) = sh.lock() {
-                match ResumeCommand::decode(m.data) {
-                    Ok(_) => s.inbox.resume = true,
-                    Err(e) => push_command(&mut s, name, Err(RefusalReason::Decode(e))),
+                if let Some(c) = gated(
+                    &mut s,
+                    Gated::Resume,
+                    name,
+                    m.data,
+                    ResumeCommand::decode,
+                    |c| c.utime,
+                ) {
+                    s.inbox.resume = Some(c.acknowledge_faults);
                 }
             }
         })?;
@@ -325,7 +461,10 @@ impl ArmLink for LcmArm {
             }
         }
         inbox.stop |= got.stop;
-        inbox.resume |= got.resume;
+        if got.resume.is_some() {
+            inbox.resume = got.resume;
+        }
+        inbox.status_conflict |= got.status_conflict;
         Ok(inbox.status.is_some())
     }
 
@@ -475,5 +614,137 @@ mod tests {
         assert_eq!(s.counters.commands_refused, 2);
         let text = s.counters.last_refusal.unwrap().to_string();
         assert!(text.contains("Fingerprint"), "{text}");
+    }
+
+    #[test]
+    fn a_forged_status_from_the_future_cannot_lock_the_drivers_stream_out() {
+        let mut s = Shared::default();
+        let mut now = 3_000_000_000;
+        for _ in 0..50 {
+            now += 1000;
+            assert!(accept_status(&status(now - 300, 7), &mut s, now).is_some());
+        }
+        // One forged status 10 s ahead: refused as a jump, counted; the stream goes on.
+        assert!(accept_status(&status(now + 10_000_000, 7), &mut s, now).is_none());
+        assert_eq!(s.counters.status_jump, 1);
+        for _ in 0..50 {
+            now += 1000;
+            assert!(accept_status(&status(now - 300, 7), &mut s, now).is_some());
+        }
+        // A driver restart (2 s of silence) is no jump: its utime advanced with the wall clock.
+        now += 2_000_000;
+        assert!(accept_status(&status(now - 300, 7), &mut s, now).is_some());
+        assert_eq!(s.counters.status_jump, 1);
+    }
+
+    #[test]
+    fn a_forged_first_status_is_left_behind_by_the_stream_that_keeps_coming() {
+        let mut s = Shared::default();
+        let mut now = 4_000_000_000;
+        // The forged one arrives before the driver's first: nothing to judge it by.
+        assert!(accept_status(&status(now + 10_000_000, 7), &mut s, now).is_some());
+        let mut refused = 0;
+        for _ in 0..200 {
+            now += 1000;
+            if accept_status(&status(now - 300, 7), &mut s, now).is_none() {
+                refused += 1;
+            }
+        }
+        assert_eq!(
+            refused,
+            STATUS_REANCHOR_AFTER - 1,
+            "0.1 s of statuses refused, then re-anchored"
+        );
+        assert_eq!(s.counters.status_reanchored, 1);
+    }
+
+    #[test]
+    fn two_interleaved_publishers_are_a_conflict() {
+        let mut s = Shared::default();
+        let mut now = 5_000_000_000;
+        for k in 0..2 * CONFLICT_WINDOW as i64 {
+            now += 500;
+            // the driver, and a second stream 50 ms behind it
+            let u = if k % 2 == 0 { now - 300 } else { now - 50_000 };
+            accept_status(&status(u, 7), &mut s, now);
+        }
+        assert!(s.counters.status_conflicts >= 1, "{:?}", s.counters);
+        assert!(s.inbox.status_conflict);
+        // One stream alone is none.
+        let mut s = Shared::default();
+        for _ in 0..2 * CONFLICT_WINDOW {
+            now += 1000;
+            accept_status(&status(now - 300, 7), &mut s, now);
+        }
+        assert_eq!(s.counters.status_conflicts, 0);
+    }
+
+    #[test]
+    fn the_gate_refuses_replayed_and_flooding_commands_before_they_reach_the_loop() {
+        use protocol::lcm::moca::ModeCommand;
+        let mut s = Shared::default();
+        let enc = |utime: i64| {
+            let c = ModeCommand {
+                utime,
+                mode: 2,
+                transition_s: 1.0,
+            };
+            let mut b = vec![0u8; ModeCommand::MAX_ENCODED_LEN];
+            let n = c.encode(&mut b).unwrap();
+            b.truncate(n);
+            b
+        };
+        let now = wall_us();
+        // a fresh one passes
+        let m = gated(
+            &mut s,
+            Gated::Mode,
+            "MOCA_MODE_CMD",
+            &enc(now),
+            ModeCommand::decode,
+            |c| c.utime,
+        );
+        assert!(m.is_some());
+        // the same again (a replay): refused, out of order
+        let m = gated(
+            &mut s,
+            Gated::Mode,
+            "MOCA_MODE_CMD",
+            &enc(now),
+            ModeCommand::decode,
+            |c| c.utime,
+        );
+        assert!(m.is_none());
+        // from a log an hour ago: refused, stale
+        let m = gated(
+            &mut s,
+            Gated::Mode,
+            "MOCA_MODE_CMD",
+            &enc(now - 3_600_000_000),
+            ModeCommand::decode,
+            |c| c.utime,
+        );
+        assert!(m.is_none());
+        assert_eq!(s.counters.commands_stale, 2);
+        let why = s.counters.last_refusal.unwrap().to_string();
+        assert!(why.contains("replayed or delayed"), "{why}");
+        // a flood: the burst passes, the rest is dropped before decoding
+        let mut passed = 0;
+        for k in 1..=1000 {
+            if gated(
+                &mut s,
+                Gated::Target,
+                "MOCA_TARGET_CMD",
+                &enc(wall_us() + k),
+                ModeCommand::decode,
+                |c| c.utime,
+            )
+            .is_some()
+            {
+                passed += 1;
+            }
+        }
+        assert!(passed <= 12, "{passed} of a 1000-message flood passed");
+        assert!(s.counters.commands_rate_limited >= 988);
     }
 }

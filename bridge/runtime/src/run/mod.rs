@@ -258,6 +258,8 @@ pub struct LoopStats {
     pub can_send_failed: u64,
     /// Events dropped because the event queue was full.
     pub events_dropped: u64,
+    /// Live commands the core refused by their bounds (workspace, step, state).
+    pub commands_out_of_bounds: u64,
 }
 
 /// The loop: the core plus the I/O.
@@ -277,7 +279,8 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     started_at_us: u64,
     seen_status: bool,
     stop_request: Option<&'static str>,
-    pending_resume: Option<u64>,
+    /// A resume waiting for the drives to re-enable: since when, and its acknowledged faults.
+    pending_resume: Option<(u64, i32)>,
     tpdo_counts: PerWheel<u32>,
     stats: LoopStats,
     input: TickInput,
@@ -544,8 +547,8 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
     }
 
     /// Take what the wait collected into the tick's input (the status if one came, the live
-    /// commands, MOCA_STOP); returns whether MOCA_RESUME arrived.
-    fn read_arm(&mut self, got: bool) -> bool {
+    /// commands, MOCA_STOP); returns the MOCA_RESUME that arrived (its acknowledged faults).
+    fn read_arm(&mut self, got: bool) -> Option<i32> {
         let inbox = self.inbox.take();
         self.input.arm = None;
         if got {
@@ -555,7 +558,8 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         }
         self.input.commands = inbox.commands;
         self.input.stop = None;
-        self.input.resume = false;
+        self.input.resume = None;
+        self.input.arm_status_conflict = inbox.status_conflict;
         if inbox.stop {
             self.input.stop = Some("MOCA_STOP");
         }
@@ -584,21 +588,31 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
 
     /// Resume: re-enable the drives first, then let the core resume (or give up after
     /// [`RunOptions::resume_timeout_us`]).
-    fn handle_resume(&mut self, resume: bool, now: u64) {
-        if resume {
-            match &mut self.base {
-                Some((_, m)) => {
-                    m.fault_reset();
-                    m.enable();
-                    self.pending_resume = Some(now);
+    fn handle_resume(&mut self, resume: Option<i32>, now: u64) {
+        if let Some(ack) = resume {
+            // A resume that does not acknowledge the latched fault touches nothing (the core
+            // refuses it again and says why).
+            if let Err(e) = self.core.check_acknowledge(ack) {
+                self.event(
+                    Event::SEVERITY_WARNING,
+                    0,
+                    format_args!("resume refused: {e}"),
+                );
+            } else {
+                match &mut self.base {
+                    Some((_, m)) => {
+                        m.fault_reset();
+                        m.enable();
+                        self.pending_resume = Some((now, ack));
+                    }
+                    None => self.input.resume = Some(ack),
                 }
-                None => self.input.resume = true,
             }
         }
-        if let Some(t) = self.pending_resume {
+        if let Some((t, ack)) = self.pending_resume {
             let ready = self.drives_ready();
             if ready {
-                self.input.resume = true;
+                self.input.resume = Some(ack);
                 self.pending_resume = None;
             } else if now.saturating_sub(t) > self.opts.resume_timeout_us {
                 self.pending_resume = None;
@@ -778,6 +792,12 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         // wholebody_status.lcm says: one clock, monotonic for lcm-logger, lcm-spy, moca plot.
         tel.utime = wall;
         self.bus_telemetry(&mut tel, now);
+        // The refusals (issue 12): what the link's checks and the core's bounds turned away.
+        let c = self.arm.counters();
+        let sat = |x: u64| x.min(i32::MAX as u64) as i32;
+        tel.commands_refused = sat(c.commands_refused + self.stats.commands_out_of_bounds);
+        tel.commands_gated = sat(c.commands_stale + c.commands_rate_limited);
+        tel.status_refused = sat(c.status_refused());
         self.publish_shared(&tel, now);
         if let Some(q) = &mut self.telemetry {
             q.push(tel);
@@ -848,6 +868,15 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                     Event::SEVERITY_INFO,
                     0,
                     format_args!("phase {index} started ({})", mode.name()),
+                );
+                None
+            }
+            CoreEvent::CommandRefused(why) => {
+                self.stats.commands_out_of_bounds += 1;
+                self.event(
+                    Event::SEVERITY_WARNING,
+                    0,
+                    format_args!("live command refused: {why}; the target stays"),
                 );
                 None
             }

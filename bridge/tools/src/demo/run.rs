@@ -324,6 +324,9 @@ impl Recorder {
                         self.faults.push(format!("controller: {s:?}"));
                     }
                 }
+                CoreEvent::CommandRefused(why) => {
+                    self.faults.push(format!("command refused: {why}"))
+                }
                 CoreEvent::ArmStatusReturned { gap_us } => self
                     .faults
                     .push(format!("arm status back after {gap_us} us")),
