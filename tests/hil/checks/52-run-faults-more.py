@@ -139,9 +139,12 @@ def now_us():
 
 
 def resume():
+    """MOCA_RESUME as an operator sends it: acknowledging the faults MOCA_STATUS shows latched
+    (fault_flags of the newest status; the bridge refuses a resume that does not cover them)."""
+    st = statuses()
     m = resume_command()
     m.utime = now_us()
-    m.acknowledge_faults = 1
+    m.acknowledge_faults = st[-1][1].fault_flags if st else 0
     rec.publish("MOCA_RESUME", m.encode())
 
 

@@ -549,14 +549,19 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
     /// Take what the wait collected into the tick's input (the status if one came, the live
     /// commands, MOCA_STOP); returns the MOCA_RESUME that arrived (its acknowledged faults).
     fn read_arm(&mut self, got: bool) -> Option<i32> {
-        let inbox = self.inbox.take();
+        let mut inbox = self.inbox.take();
         self.input.arm = None;
         if got {
             self.input.arm = inbox.status;
             self.seen_status = true;
             self.stats.status_ticks += 1;
+            self.input.commands = core::mem::take(&mut inbox.commands);
+        } else {
+            // The core takes live commands on a tick with a status (the controller runs then):
+            // keep them for that tick instead of dropping them.
+            self.input.commands.clear();
+            self.inbox.commands = core::mem::take(&mut inbox.commands);
         }
-        self.input.commands = inbox.commands;
         self.input.stop = None;
         self.input.resume = None;
         self.input.arm_status_conflict = inbox.status_conflict;
@@ -1094,12 +1099,13 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 Event::SEVERITY_WARNING,
                 0,
                 format_args!(
-                    "PANDA_STATUS refused: {} fingerprint, {} malformed, {} non-finite, {} joints, {} stale",
+                    "PANDA_STATUS refused: {} fingerprint, {} malformed, {} non-finite, {} joints, {} stale, {} jumps ahead (forged or foreign)",
                     c.status_fingerprint,
                     c.status_malformed,
                     c.status_non_finite,
                     c.status_joints,
-                    c.status_stale
+                    c.status_stale,
+                    c.status_jump
                 ),
             );
         }
