@@ -2,6 +2,7 @@
 //! latched fault; a live target outside the workspace box around the base or further than the
 //! step bound from the current target is refused with its reason and the target stays; and,
 //! over random command sequences, no refused target ever reaches the controller.
+#![allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
 mod core_common;
 
 use moca_core::command::{BoundsError, LiveCommand, TargetBounds};

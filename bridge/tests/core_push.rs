@@ -12,6 +12,7 @@
 //! towards the pusher. The runs are short because holding the start pose in CLM is not an
 //! equilibrium of the nullspace tasks: the base drifts under the hand (99 mm in 5 s without a
 //! push) until joint 2 reaches its limit at 8.3 s (issue 13).
+#![allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
 mod core_common;
 
 use moca_config::Mode;

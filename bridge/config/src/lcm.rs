@@ -161,7 +161,7 @@ impl LcmSection {
             );
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
                 e.push(
-                    &format!("lcm.commands.workspace_min[{i}]"),
+                    format!("lcm.commands.workspace_min[{i}]"),
                     format!("{lo} must be finite and below workspace_max[{i}] = {hi}"),
                 );
             }

@@ -87,7 +87,8 @@ impl TargetBounds {
         let (c, s) = (base[2].cos(), base[2].sin());
         let (dx, dy) = (p[0] - base[0], p[1] - base[1]);
         let local = [c * dx + s * dy, -s * dx + c * dy, p[2]];
-        if (0..3).any(|i| !(local[i] >= self.box_min[i] && local[i] <= self.box_max[i])) {
+        // NaN fails both comparisons: outside.
+        if (0..3).any(|i| !(self.box_min[i]..=self.box_max[i]).contains(&local[i])) {
             return Err(BoundsError::OutsideWorkspace {
                 x: local[0],
                 y: local[1],
@@ -100,7 +101,7 @@ impl TargetBounds {
             + (p[1] - current[1]).powi(2)
             + (p[2] - current[2]).powi(2))
         .sqrt();
-        if !(step <= self.max_step_m) {
+        if step.is_nan() || step > self.max_step_m {
             return Err(BoundsError::StepTooLarge {
                 step,
                 max: self.max_step_m,

@@ -7,9 +7,9 @@
 //! default hook prints the panic:
 //! - sends the arm a torque-mode command of zero torques stamped `expire_sec` + 1 s BEFORE the
 //!   last status' utime (the driver's clock): drake-franka-driver does `command_ = *command`
-//!   and then drops it as expired in the same control tick (`std::abs(now - command_->utime)
-//!   > expire_usec_`: "Torque command expiration! Engaging gravity compensation and damping
-//!   controller."), so the last torque stops now, not up to 100 ms later, and the driver's own
+//!   and then drops it as expired in the same control tick
+//!   (`std::abs(now - command_->utime) > expire_usec_`: "Torque command expiration! Engaging
+//!   gravity compensation and damping controller."), so the last torque stops now, not up to 100 ms later, and the driver's own
 //!   damping (tau = -kd dq) brings the arm to rest. Should the driver not drop it (an
 //!   `--expire_sec` above the margin), it applies zeros: FCI still compensates gravity. The
 //!   hold cannot be kept without the loop: the driver's damping is the best a dead process can
