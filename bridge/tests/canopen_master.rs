@@ -368,8 +368,27 @@ fn config_sequence_is_the_cia301_remapping_procedure() {
     let n = nodes()[0];
     let steps: Vec<_> = (0..).map_while(|i| config_step(&cfg, n, i)).collect();
     // heartbeat, mode; RPDO1 and TPDO1: 5 + 2 entries; TPDO2: 5 + 1 entry; RPDO timeout;
-    // mode read-back
-    assert_eq!(steps.len(), 2 + 7 + 7 + 6 + 1 + 1);
+    // the silent-master protection (0x1016:01, 0x6007, 0x605A, 0x6085, each written and read
+    // back); mode read-back
+    assert_eq!(steps.len(), 2 + 7 + 7 + 6 + 1 + 8 + 1);
+    let consumer = 127u32 << 16 | 100;
+    assert_eq!(
+        steps[23],
+        ConfigOp::Optional {
+            index: 0x1016,
+            subindex: 1,
+            data: protocol::can::sdo::Expedited::from_u32(consumer),
+            verify: false
+        }
+    );
+    assert!(matches!(
+        steps[26],
+        ConfigOp::Optional {
+            index: 0x6007,
+            verify: true,
+            ..
+        }
+    ));
     assert_eq!(
         steps[22],
         ConfigOp::Write {
@@ -416,7 +435,10 @@ fn unknown_and_malformed_frames_are_counted() {
 
 #[test]
 fn drives_stop_when_the_master_stops_cycling() {
-    let mut b = Bus::product();
+    // The RPDO timer off: the master's heartbeat is what the drives watch here.
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.rpdo_timeout_ms = 0;
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
     b.start();
     b.m.enable();
     b.run_until(2000, enabled);
@@ -425,22 +447,68 @@ fn drives_stop_when_the_master_stops_cycling() {
     assert!(b.drives.iter().all(|d| d.velocity_actual() == 40_000));
     // the bridge's loop hangs: no more SYNC/RPDO (ticks go on, as drives' clocks do)
     let t0 = b.t;
-    for _ in 0..150 {
+    let mut still_at = [None; 4];
+    for _ in 0..300 {
         let mut from_drives = vec![];
         for d in &mut b.drives {
             from_drives.extend(d.tick(b.t, 0.001));
         }
         b.deliver(vec![], from_drives);
         b.t += Duration::from_millis(1);
+        for (k, d) in b.drives.iter().enumerate() {
+            if still_at[k].is_none() && d.velocity_actual() == 0 {
+                still_at[k] = Some(b.t - t0);
+            }
+        }
+    }
+    // 100 ms consumer + 40 000 counts/s on the 300 000 counts/s^2 quick-stop ramp (0x6085)
+    println!("master silent: wheels still after {still_at:?}");
+    // The master's heartbeat stopped with its loop (SIGKILL, a crash): every drive's consumer
+    // (0x1016:01, 100 ms) fires and 0x6007 = quick stop brakes it on the quick-stop ramp (EMCY
+    // 0x8130). The RPDO timer (0x1400:05) is the second line: a master whose heartbeat runs on
+    // while its cycle hangs, the next test.
+    for d in &b.drives {
+        assert!(
+            matches!(d.state(), State::QuickStopActive | State::SwitchOnDisabled),
+            "{:?} after {:?}",
+            d.state(),
+            b.t - t0
+        );
+        assert_eq!(d.velocity_actual(), 0);
+    }
+    for t in still_at {
+        let t = t.expect("stopped");
+        assert!(t <= Duration::from_millis(100 + 134 + 5), "{t:?}");
+    }
+    assert!(matches!(
+        b.m.first_fault(),
+        Some((_, DriveFault::Emcy { error_code: 0x8130 }))
+    ));
+}
+
+#[test]
+fn drives_stop_when_the_master_cycle_hangs_but_its_heartbeat_runs_on() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([40_000; 4]);
+    b.run(1000);
+    // the master still ticks (heartbeat) but sends no SYNC/RPDO
+    let t0 = b.t;
+    for _ in 0..150 {
+        let to_drives: Vec<_> = b.m.tick(b.t).into_iter().collect();
+        let mut from_drives = vec![];
+        for d in &mut b.drives {
+            from_drives.extend(d.tick(b.t, 0.001));
+        }
+        b.deliver(to_drives, from_drives);
+        b.t += Duration::from_millis(1);
     }
     for d in &b.drives {
         assert_eq!(d.state(), State::Fault, "RPDO timeout after {:?}", b.t - t0);
         assert_eq!(d.fault_code(), 0x8250);
     }
-    assert!(matches!(
-        b.m.first_fault(),
-        Some((_, DriveFault::Emcy { error_code: 0x8250 }))
-    ));
 }
 
 #[test]

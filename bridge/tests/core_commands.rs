@@ -160,7 +160,9 @@ proptest! {
             r.tick1();
         }
         let b = TargetBounds::default();
-        let mut last = r.tick1().telemetry.ee_target_position;
+        r.tick1();
+        let target_now = |r: &Rig| r.core.setpoint().map(|s| s.target_position).expect("a setpoint");
+        let mut last = target_now(&r);
         for (dx, dy, dz) in steps {
             let p = [last[0] + dx, last[1] + dy, last[2] + dz];
             r.input.commands.push(target(p)).unwrap();
@@ -170,7 +172,8 @@ proptest! {
             for _ in 0..1100 {
                 r.tick1();
             }
-            let now = r.tick1().telemetry.ee_target_position;
+            r.tick1();
+            let now = target_now(&r);
             let base = r.core.base_pose();
             if refused {
                 prop_assert_eq!(now, last);

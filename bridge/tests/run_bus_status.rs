@@ -46,6 +46,7 @@ fn bus_load_matches_the_schedule_and_the_frames_carried() {
     //    and the drives' heartbeats, at the configured bit rate and base rate.
     let mut bc = BusConfig::product(cfg.can.bitrate, cfg.can.base_rate_hz(), 4);
     bc.heartbeat_ms = cfg.can.heartbeat_producer_ms as u32;
+    bc.master_heartbeat_ms = cfg.watchdog.master_heartbeat_ms as u32;
     let want = bus_load(&bc).unwrap().load;
     let rel = (s.can_bus_load - want).abs() / want;
     println!(

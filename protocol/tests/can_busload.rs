@@ -58,9 +58,16 @@ fn subsets_and_errors() {
         tpdo1: false,
         tpdo2: true,
         heartbeat_ms: 0,
+        master_heartbeat_ms: 0,
     };
     let l = bus_load(&c).unwrap();
     assert_eq!(l.bits_per_cycle, 190.0);
+    // the master's heartbeat every 20 ms at 50 Hz: one 1-byte frame (65 bits worst case) a cycle
+    let m = BusConfig {
+        master_heartbeat_ms: 20,
+        ..c
+    };
+    assert_eq!(bus_load(&m).unwrap().bits_per_cycle, 190.0 + 65.0);
     assert!((l.load - 0.038).abs() < 1e-12);
     assert_eq!(
         bus_load(&BusConfig { bitrate: 0, ..c }),

@@ -28,6 +28,13 @@
 //! - RPDO timeout: with 0x1400:05 (event timer, ms) > 0, a powered drive in NMT operational that
 //!   receives no RPDO1 for longer than that (after the first one) faults with EMCY 0x8250 and
 //!   stops, instead of running on with the last target when the master dies.
+//! - Heartbeat consumer (CiA 301 0x1016:01 = node-id << 16 | time in ms, one entry): once it has
+//!   heard the watched node's heartbeat, a drive in NMT operational that hears none for longer
+//!   than the time raises a heartbeat event: EMCY 0x8130 and the reaction of the abort
+//!   connection option code 0x6007 (0 none, 1 fault, 2 disable voltage, 3 quick stop; CiA 402),
+//!   then watches again from the next heartbeat. This is how a real drive learns that its master
+//!   died (SIGKILL, a crash, a cable) and stops on its own. 0x6085 (quick-stop deceleration)
+//!   limits the quick stop's ramp.
 //! - Faults for tests: [`Drive::inject_fault`] (EMCY, fault reaction, fault), a stopped heartbeat,
 //!   bus silence (nothing received, nothing sent).
 //!
@@ -182,6 +189,14 @@ pub struct Drive {
     target_velocity: i32,
     heartbeat_ms: u16,
     next_heartbeat: Duration,
+    /// 0x1016:01: (watched node-id, consumer time ms); time 0 = off.
+    consumer: (u8, u16),
+    /// When the watched node's heartbeat was last heard (None: not yet, or after an event).
+    consumer_heard: Option<Duration>,
+    /// 0x6007 abort connection option code.
+    abort_connection_option: i16,
+    /// 0x6085 quick-stop deceleration, counts/s^2.
+    quick_stop_decel: u32,
     error_register: u8,
     fault_code: u16,
     rpdo1: Rpdo,
@@ -213,6 +228,10 @@ impl Drive {
             profile_accel: cfg.profile_accel,
             profile_decel: cfg.profile_accel,
             target_velocity: 0,
+            consumer: (0, 0),
+            consumer_heard: None,
+            abort_connection_option: 1,
+            quick_stop_decel: cfg.max_accel as u32,
             heartbeat_ms: cfg.heartbeat_ms,
             next_heartbeat: Duration::ZERO,
             error_register: 0,
@@ -297,6 +316,8 @@ impl Drive {
         self.state = State::SwitchOnDisabled;
         self.controlword = Controlword(0);
         self.quick_stop_option = 2;
+        self.abort_connection_option = 1;
+        self.quick_stop_decel = self.cfg.max_accel as u32;
         self.mode = 0;
         self.profile_accel = self.cfg.profile_accel;
         self.profile_decel = self.cfg.profile_accel;
@@ -440,6 +461,11 @@ impl Drive {
                 self.on_nmt(r.command, &mut out)
             }
             Message::Sync(_) if self.nmt == NmtState::Operational => self.on_sync(&mut out),
+            Message::Heartbeat { node, .. }
+                if self.consumer.1 > 0 && node.get() == self.consumer.0 =>
+            {
+                self.consumer_heard = Some(now);
+            }
             Message::SdoRequest { node, sdo } if node == self.cfg.node && self.sdo_allowed() => {
                 if let Some(resp) = self.on_sdo(sdo) {
                     let _ = out.push(RawFrame::from(Message::SdoResponse { node, sdo: resp }));
@@ -486,6 +512,16 @@ impl Drive {
                 self.state = State::FaultReactionActive;
             }
         }
+        // Heartbeat consumer: the watched node (the master) fell silent.
+        if let (Some(heard), (_, ms)) = (self.consumer_heard, self.consumer) {
+            if ms > 0
+                && self.nmt == NmtState::Operational
+                && now.saturating_sub(heard) > Duration::from_millis(ms as u64)
+            {
+                self.consumer_heard = None;
+                self.on_connection_lost();
+            }
+        }
         if let Some(e) = self.pending_emcy.take() {
             let _ = out.push(RawFrame::from(Message::Emcy {
                 node: self.cfg.node,
@@ -521,6 +557,31 @@ impl Drive {
             out.clear();
         }
         out
+    }
+
+    /// The heartbeat event (0x6007's reaction, CiA 402): EMCY 0x8130 (life guard / heartbeat
+    /// error, communication bit of the error register) and a quick stop, a disable voltage or a
+    /// fault.
+    fn on_connection_lost(&mut self) {
+        self.error_register |= 0x10; // communication error
+        self.pending_emcy = Some(EmcyRepr {
+            error_code: 0x8130,
+            error_register: ErrorRegister(self.error_register),
+            vendor: [0; 5],
+        });
+        let enabled = matches!(
+            self.state,
+            State::OperationEnabled | State::SwitchedOn | State::ReadyToSwitchOn
+        );
+        match self.abort_connection_option {
+            3 if self.state == State::OperationEnabled => self.state = State::QuickStopActive,
+            2 if enabled => self.state = State::SwitchOnDisabled,
+            1 => {
+                self.inject_fault(0x8130);
+                self.state = State::FaultReactionActive;
+            }
+            _ => {}
+        }
     }
 
     fn boot(&mut self, out: &mut Out) {
@@ -680,7 +741,12 @@ impl Drive {
             State::OperationEnabled => {
                 ramp_to_zero(v0, self.cfg.max_accel.min(self.profile_decel as f64) * dt)
             }
-            // quick stop, fault reaction, and every state without power: stop at the physical limit
+            // quick stop: the quick-stop ramp (0x6085), at most the physical limit
+            State::QuickStopActive => ramp_to_zero(
+                v0,
+                self.cfg.max_accel.min(self.quick_stop_decel as f64) * dt,
+            ),
+            // fault reaction, and every state without power: stop at the physical limit
             _ => ramp_to_zero(v0, self.cfg.max_accel * dt),
         };
         self.position += 0.5 * (v0 + new_v) * dt;
@@ -735,9 +801,9 @@ impl Drive {
         })
     }
 
-    /// Read an object. Objects: 0x1000 device type, 0x1001 error register, 0x1017, 0x1018 identity,
-    /// 0x1400, 0x1600, 0x1800, 0x1801, 0x1A00, 0x1A01, 0x6040, 0x6041, 0x605A, 0x6060, 0x6061,
-    /// 0x6064, 0x606C, 0x6083, 0x6084, 0x60FF.
+    /// Read an object. Objects: 0x1000 device type, 0x1001 error register, 0x1016, 0x1017, 0x1018
+    /// identity, 0x1400, 0x1600, 0x1800, 0x1801, 0x1A00, 0x1A01, 0x6007, 0x6040, 0x6041, 0x605A,
+    /// 0x6060, 0x6061, 0x6064, 0x606C, 0x6083, 0x6084, 0x6085, 0x60FF.
     pub fn od_read(&self, index: u16, sub: u8) -> Result<Expedited, AbortCode> {
         let single = |e: Expedited| {
             if sub == 0 {
@@ -750,6 +816,17 @@ impl Drive {
             0x1000 => single(Expedited::from_u32(0x0002_0192)), // CiA 402 drive, servo
             0x1001 => single(Expedited::from_u8(self.error_register)),
             od::PRODUCER_HEARTBEAT_TIME => single(Expedited::from_u16(self.heartbeat_ms)),
+            od::CONSUMER_HEARTBEAT_TIME => match sub {
+                0 => Ok(Expedited::from_u8(1)),
+                1 => Ok(Expedited::from_u32(
+                    ((self.consumer.0 as u32) << 16) | self.consumer.1 as u32,
+                )),
+                _ => Err(AbortCode::NoSubindex),
+            },
+            od::ABORT_CONNECTION_OPTION_CODE => {
+                single(Expedited::from_i16(self.abort_connection_option))
+            }
+            od::QUICK_STOP_DECELERATION => single(Expedited::from_u32(self.quick_stop_decel)),
             0x1018 => match sub {
                 0 => Ok(Expedited::from_u8(1)),
                 1 => Ok(Expedited::from_u32(0)), // vendor-id: none (a virtual drive)
@@ -794,6 +871,38 @@ impl Drive {
             | od::MODES_OF_OPERATION_DISPLAY
             | od::POSITION_ACTUAL_VALUE
             | od::VELOCITY_ACTUAL_VALUE => Err(AbortCode::ReadOnly),
+            od::CONSUMER_HEARTBEAT_TIME if sub == 0 => Err(AbortCode::ReadOnly),
+            od::CONSUMER_HEARTBEAT_TIME => {
+                size(4)?;
+                let v = data.as_u32();
+                let node = ((v >> 16) & 0xFF) as u8;
+                if v & 0xFF00_0000 != 0 || node > 127 {
+                    return Err(AbortCode::InvalidValue);
+                }
+                self.consumer = (node, v as u16);
+                self.consumer_heard = None;
+                Ok(())
+            }
+            od::ABORT_CONNECTION_OPTION_CODE => {
+                size(2)?;
+                let c = data.as_i32() as i16;
+                if (0..=3).contains(&c) {
+                    self.abort_connection_option = c;
+                    Ok(())
+                } else {
+                    Err(AbortCode::InvalidValue)
+                }
+            }
+            od::QUICK_STOP_DECELERATION => {
+                size(4)?;
+                match data.as_u32() {
+                    0 => Err(AbortCode::ValueTooLow),
+                    v => {
+                        self.quick_stop_decel = v;
+                        Ok(())
+                    }
+                }
+            }
             od::PRODUCER_HEARTBEAT_TIME => {
                 size(2)?;
                 self.heartbeat_ms = data.as_u32() as u16;

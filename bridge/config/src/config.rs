@@ -87,6 +87,19 @@ impl Config {
                 ),
             );
         }
+        let (mp, mc) = (
+            self.watchdog.master_heartbeat_ms,
+            self.watchdog.master_consumer_ms,
+        );
+        if mp > 0 && mc < 2 * mp {
+            e.push(
+                "watchdog.master_consumer_ms",
+                format!(
+                    "must be at least twice watchdog.master_heartbeat_ms ({mp} ms), got {mc} ms: \
+                     one late heartbeat would quick-stop the base"
+                ),
+            );
+        }
     }
 }
 

@@ -130,6 +130,8 @@ impl Config {
             DriveMode::ProfileVelocity => protocol::can::od::MODE_PROFILE_VELOCITY,
         };
         m.configure_pdo_mapping = self.can.configure_pdo_mapping;
+        m.master_heartbeat_ms = self.watchdog.master_heartbeat_ms;
+        m.master_consumer_ms = self.watchdog.master_consumer_ms;
         Ok(m)
     }
 }

@@ -20,6 +20,12 @@ pub struct WatchdogSection {
     /// Not sent anywhere; `moca check` compares it with the watchdog
     /// (config/systemd/drake-franka-driver.service runs the driver with it).
     pub driver_expire_ms: f64,
+    /// The master's (moca's) heartbeat period on the drives' bus, ms (0: none, and the drives
+    /// are not told to watch it).
+    pub master_heartbeat_ms: u16,
+    /// Each drive's consumer time for that heartbeat (0x1016:01), ms: if moca dies (SIGKILL, a
+    /// crash, a cable), every drive quick-stops this long after its last heartbeat (0x6007).
+    pub master_consumer_ms: u16,
 }
 
 impl Default for WatchdogSection {
@@ -28,6 +34,8 @@ impl Default for WatchdogSection {
             status_timeout_ms: 10.0,
             heartbeat_consumer_ms: 50,
             driver_expire_ms: 100.0,
+            master_heartbeat_ms: 20,
+            master_consumer_ms: 100,
         }
     }
 }

@@ -7,7 +7,10 @@
 //! Sequence per drive: NMT reset communication (all nodes) -> wait for the boot-up message ->
 //! expedited SDO configuration ([`config_step`]: producer heartbeat 0x1017, mode of operation
 //! 0x6060, the product's PDO mapping with the CiA 301 procedure, the RPDO timeout 0x1400:05,
-//! read-back of 0x6061) -> NMT start
+//! read-back of 0x6061; the drive's protection against a silent master: heartbeat consumer
+//! 0x1016:01 watching the master's heartbeat, abort connection option 0x6007 = quick stop,
+//! quick-stop option 0x605A and deceleration 0x6085, each read back, each skipped with a
+//! warning by a drive that lacks it) -> NMT start; the master's own heartbeat from then on
 //! once every drive is configured -> the CiA 402 path to operation enabled through RPDO1's
 //! controlword when enabling is requested -> velocity targets in operation enabled only.
 //! Heartbeat consumer: a drive whose heartbeat is older than the consumer time is lost. EMCY
@@ -54,6 +57,21 @@ pub struct MasterConfig<const N: usize> {
     /// RPDO timeout written to each drive's 0x1400:05, ms: a drive that hears no RPDO1 for
     /// this long faults and stops (the master or its loop died). 0 leaves it unset.
     pub rpdo_timeout_ms: u16,
+    /// The master's node-id on the bus: its heartbeat is 0x700 + this.
+    pub master_node_id: u8,
+    /// The master's heartbeat period, ms (0: none, and the drives are not told to watch it).
+    pub master_heartbeat_ms: u16,
+    /// Each drive's consumer time for the master's heartbeat (0x1016:01), ms: a drive that
+    /// hears none for this long reacts as 0x6007 says (the master died: SIGKILL, a crash, a
+    /// cable). Longer than a few master periods.
+    pub master_consumer_ms: u16,
+    /// 0x6007 abort connection option code (3: quick stop).
+    pub abort_connection_option: i16,
+    /// 0x605A quick-stop option code (2: stop on the quick-stop ramp, then switch on
+    /// disabled), the same on every drive so that the base stops straight.
+    pub quick_stop_option: i16,
+    /// 0x6085 quick-stop deceleration, the drive's velocity units per second.
+    pub quick_stop_deceleration: u32,
 }
 
 impl<const N: usize> MasterConfig<N> {
@@ -68,6 +86,12 @@ impl<const N: usize> MasterConfig<N> {
             mode_of_operation: od::MODE_CYCLIC_SYNC_VELOCITY,
             configure_pdo_mapping: true,
             rpdo_timeout_ms: 100,
+            master_node_id: 127,
+            master_heartbeat_ms: 20,
+            master_consumer_ms: 100,
+            abort_connection_option: od::ABORT_CONNECTION_QUICK_STOP,
+            quick_stop_option: 2,
+            quick_stop_deceleration: 300_000,
         }
     }
 }
@@ -161,6 +185,12 @@ pub enum MasterEvent {
     },
     /// `fault_reset` cleared the drive's latched faults.
     FaultCleared(NodeId),
+    /// The drive lacks an optional object (it answered "no such object"): skipped.
+    OptionalSkipped {
+        node: NodeId,
+        index: u16,
+        subindex: u8,
+    },
 }
 
 /// What the master knows of one drive.
@@ -251,6 +281,15 @@ pub enum ConfigOp {
         subindex: u8,
         value: u32,
     },
+    /// An object a drive may lack: written, then read back; a drive that answers "no such
+    /// object" (or sub-index) skips it with a warning ([`MasterEvent::OptionalSkipped`]).
+    Optional {
+        index: u16,
+        subindex: u8,
+        data: Expedited,
+        /// false: the write; true: its read-back.
+        verify: bool,
+    },
 }
 
 impl ConfigOp {
@@ -267,6 +306,22 @@ impl ConfigOp {
             },
             ConfigOp::Expect {
                 index, subindex, ..
+            } => SdoRequest::Upload { index, subindex },
+            ConfigOp::Optional {
+                index,
+                subindex,
+                data,
+                verify: false,
+            } => SdoRequest::Download {
+                index,
+                subindex,
+                data,
+            },
+            ConfigOp::Optional {
+                index,
+                subindex,
+                verify: true,
+                ..
             } => SdoRequest::Upload { index, subindex },
         }
     }
@@ -341,6 +396,50 @@ pub fn config_step<const N: usize>(cfg: &MasterConfig<N>, node: NodeId, i: u8) -
             Expedited::from_u16(cfg.rpdo_timeout_ms),
         ));
     }
+    // The drive's protection against a silent master (each written, then read back).
+    if cfg.master_heartbeat_ms > 0 && cfg.master_consumer_ms > 0 {
+        let opt = |index, subindex, data: Expedited| {
+            [false, true].map(|verify| ConfigOp::Optional {
+                index,
+                subindex,
+                data,
+                verify,
+            })
+        };
+        let consumer = ((cfg.master_node_id as u32 & 0x7F) << 16) | cfg.master_consumer_ms as u32;
+        for op in opt(
+            od::CONSUMER_HEARTBEAT_TIME,
+            1,
+            Expedited::from_u32(consumer),
+        )
+        .into_iter()
+        .chain(opt(
+            od::ABORT_CONNECTION_OPTION_CODE,
+            0,
+            Expedited::from_i16(cfg.abort_connection_option),
+        )) {
+            push(Some(op));
+        }
+    }
+    for op in [
+        (
+            od::QUICK_STOP_OPTION_CODE,
+            Expedited::from_i16(cfg.quick_stop_option),
+        ),
+        (
+            od::QUICK_STOP_DECELERATION,
+            Expedited::from_u32(cfg.quick_stop_deceleration),
+        ),
+    ] {
+        for verify in [false, true] {
+            push(Some(ConfigOp::Optional {
+                index: op.0,
+                subindex: 0,
+                data: op.1,
+                verify,
+            }));
+        }
+    }
     push(Some(ConfigOp::Expect {
         index: od::MODES_OF_OPERATION_DISPLAY,
         subindex: 0,
@@ -362,6 +461,8 @@ pub struct CanopenMaster<const N: usize> {
     events_dropped: u32,
     unknown_frames: u64,
     malformed_frames: u64,
+    /// When the master's last heartbeat went out.
+    master_heartbeat_at: Option<Duration>,
 }
 
 impl<const N: usize> CanopenMaster<N> {
@@ -377,6 +478,7 @@ impl<const N: usize> CanopenMaster<N> {
             events_dropped: 0,
             unknown_frames: 0,
             malformed_frames: 0,
+            master_heartbeat_at: None,
         }
     }
 
@@ -638,6 +740,57 @@ impl<const N: usize> CanopenMaster<N> {
         };
         let ok = match (op, resp) {
             (ConfigOp::Write { .. }, SdoResponse::Download { .. }) => Ok(()),
+            (ConfigOp::Optional { verify: false, .. }, SdoResponse::Download { .. }) => Ok(()),
+            (
+                ConfigOp::Optional {
+                    data, verify: true, ..
+                },
+                SdoResponse::Upload { data: got, .. },
+            ) => {
+                // Read back: the drive keeps what it was told (zero-extended comparison of the
+                // written bytes).
+                let mask = match data.len() {
+                    1 => 0xFF,
+                    2 => 0xFFFF,
+                    3 => 0xFF_FFFF,
+                    _ => u32::MAX,
+                };
+                if got.as_u32() & mask == data.as_u32() & mask {
+                    Ok(())
+                } else {
+                    let (index, subindex) = req.index();
+                    Err(DriveFault::SdoAbort {
+                        index,
+                        subindex,
+                        code: AbortCode::InvalidValue,
+                    })
+                }
+            }
+            (
+                ConfigOp::Optional {
+                    index, subindex, ..
+                },
+                SdoResponse::Abort {
+                    code: AbortCode::NoObject | AbortCode::NoSubindex,
+                    ..
+                },
+            ) => {
+                // A drive without this object: skipped (and its read-back with it).
+                let node = d.node;
+                let skip = if matches!(op, ConfigOp::Optional { verify: false, .. }) {
+                    2
+                } else {
+                    1
+                };
+                self.event(MasterEvent::OptionalSkipped {
+                    node,
+                    index,
+                    subindex,
+                });
+                self.drives[i].phase = DrivePhase::Configuring(step + skip);
+                self.send_config(i, now, out);
+                return;
+            }
             (ConfigOp::Expect { value, .. }, SdoResponse::Upload { data, .. }) => {
                 if data.as_u32() == value {
                     Ok(())
@@ -726,6 +879,26 @@ impl<const N: usize> CanopenMaster<N> {
                         self.drives[i].heartbeat_lost = true;
                         self.latch(i, DriveFault::HeartbeatLost);
                     }
+                }
+            }
+        }
+        // The master's heartbeat (its NMT state: operational once it started the drives), which
+        // every drive's consumer watches: a master that dies stops being heard.
+        if self.cfg.master_heartbeat_ms > 0 {
+            let period = Duration::from_millis(self.cfg.master_heartbeat_ms as u64);
+            let due = match self.master_heartbeat_at {
+                None => true,
+                Some(t) => now.saturating_sub(t) >= period,
+            };
+            if due {
+                self.master_heartbeat_at = Some(now);
+                let state = if self.nmt_started {
+                    NmtState::Operational
+                } else {
+                    NmtState::PreOperational
+                };
+                if let Ok(node) = NodeId::new(self.cfg.master_node_id) {
+                    let _ = out.push(RawFrame::from(Message::Heartbeat { node, state }));
                 }
             }
         }

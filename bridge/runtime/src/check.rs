@@ -119,6 +119,7 @@ fn bus_load(cfg: &Config, path: &Path, src: &str, r: &mut CheckReport) {
     let c = &cfg.can;
     let mut bus = BusConfig::product(c.bitrate, c.base_rate_hz(), 4);
     bus.heartbeat_ms = c.heartbeat_producer_ms as u32;
+    bus.master_heartbeat_ms = cfg.watchdog.master_heartbeat_ms as u32;
     match check_bus_load(&bus, c.max_bus_load) {
         Ok(l) => r.notes.push(format!(
             "CAN bus load {:.1} % worst case at {} Hz base cycle, {} bit/s (limit {:.0} %)",

@@ -35,6 +35,8 @@ pub struct BusConfig {
     /// Heartbeat producer time of each drive in ms (1-byte frames, amortised over the cycles);
     /// 0 for none.
     pub heartbeat_ms: u32,
+    /// The master's own heartbeat period in ms (one 1-byte frame); 0 for none.
+    pub master_heartbeat_ms: u32,
 }
 
 impl BusConfig {
@@ -50,6 +52,7 @@ impl BusConfig {
             tpdo1: true,
             tpdo2: true,
             heartbeat_ms: 100,
+            master_heartbeat_ms: 0,
         }
     }
 }
@@ -124,6 +127,10 @@ pub fn bus_load(c: &BusConfig) -> Result<BusLoad, BusLoadError> {
         // heartbeats per cycle = cycle period / heartbeat period
         let per_cycle = 1000.0 / (c.cycle_hz * c.heartbeat_ms as f64);
         bits_per_cycle += drives as f64 * frame_bits_worst_case(1) as f64 * per_cycle;
+    }
+    if c.master_heartbeat_ms > 0 {
+        let per_cycle = 1000.0 / (c.cycle_hz * c.master_heartbeat_ms as f64);
+        bits_per_cycle += frame_bits_worst_case(1) as f64 * per_cycle;
     }
     let bits_available = c.bitrate as f64 / c.cycle_hz;
     Ok(BusLoad {

@@ -253,7 +253,11 @@ pub mod od {
     pub const TPDO2_MAPPING: u16 = 0x1A01;
     pub const CONTROLWORD: u16 = 0x6040;
     pub const STATUSWORD: u16 = 0x6041;
+    pub const ABORT_CONNECTION_OPTION_CODE: u16 = 0x6007;
     pub const QUICK_STOP_OPTION_CODE: u16 = 0x605A;
+    pub const QUICK_STOP_DECELERATION: u16 = 0x6085;
+    /// 0x6007 value: quick stop on a connection loss (heartbeat / life guarding event).
+    pub const ABORT_CONNECTION_QUICK_STOP: i16 = 3;
     pub const MODES_OF_OPERATION: u16 = 0x6060;
     pub const MODES_OF_OPERATION_DISPLAY: u16 = 0x6061;
     pub const POSITION_ACTUAL_VALUE: u16 = 0x6064;

@@ -16,6 +16,9 @@ traffic:
   every drive within the consumer time + LIMIT_MS, "heartbeat" in the fault; the arm's stop
   answers every status, the arm is still within 1 s and the hold keeps the TCP within 2 mm for
   10 s of sim time (MOCA_SIM_TRUTH);
+- sigkill: SIGKILL to moca mid-motion (no stop, no last frame) -> every drive, told at
+  configuration to watch moca's heartbeat (0x1016:01) and to quick-stop without it (0x6007),
+  sends EMCY 0x8130 within the consumer time and stands, out of operation enabled;
 - sigterm: SIGTERM to moca mid-motion -> quick stop with target 0 within 10 ms + LIMIT_MS,
   then disable voltage (controlword 0x0000) on every drive, the arm stopped under control (its
   last statuses before the exit still: every |dq| < 0.05 rad/s; the last commands are the
@@ -32,6 +35,7 @@ HIL_FILTER-like selection: HIL_RUN_FAULTS=status-loss,sigterm (default all). Bin
 import os
 import re
 import signal
+import struct
 import sys
 import tempfile
 import time
@@ -59,7 +63,7 @@ CLOCK_SLACK = float(os.environ.get("HIL_CLOCK_SLACK", "1.5" if hil.IN_UML else "
 # SIGTERM: the signal is polled every tick, the quick stop goes out with the next base cycle (10 ms).
 SIGTERM_LIMIT_MS = 10 + LIMIT_MS
 HB_LIMIT_MS = HB_CONSUMER_MS * (1 + CLOCK_SLACK) + 10 + LIMIT_MS
-CASES = os.environ.get("HIL_RUN_FAULTS", "status-loss,malformed,heartbeat,sigterm").split(",")
+CASES = os.environ.get("HIL_RUN_FAULTS", "status-loss,malformed,heartbeat,sigterm,sigkill").split(",")
 
 moca, sim = hil.need_bins(("moca", "MOCA_BIN"), ("moca-sim", "MOCA_SIM"))
 tmp = tempfile.mkdtemp(prefix="hil-run-faults-")
@@ -275,6 +279,46 @@ if "sigterm" in CASES:
         check(n_late == 0, f"sigterm: {n_late} torque commands after moca exited (want 0)")
         check("controlled stop" in s.moca.text(), "sigterm: controlled stop logged")
         limits_ok("sigterm", s.t0)
+    print("exit", s.end())
+
+if "sigkill" in CASES:
+    # The master dies without a word (SIGKILL: no stop, no NMT, no last frame). The drives were
+    # told at configuration to watch its heartbeat (0x1016:01, consumer time HB_CONSUMER_MS
+    # here, widened for UML) and to quick-stop when it falls silent (0x6007 = 3): each sends
+    # EMCY 0x8130 and its TPDO1 statusword leaves operation enabled, its velocity to zero.
+    # The drives count the consumer time on the sim's clock, which after the kill runs at the
+    # lockstep timeout's pace (20 ms a tick): 200 ms of it (safe before the kill, since in
+    # lockstep sim time only advances with the bridge's answers) is 4 s of wall time here.
+    KILL_CONSUMER_MS = 200
+    cfg_kill = os.path.join(tmp, "moca-sigkill.toml")
+    with open(cfg_kill, "w") as f:
+        f.write(open(cfg_path).read().replace(f"master_consumer_ms = {HB_CONSUMER_MS}",
+                                              f"master_consumer_ms = {KILL_CONSUMER_MS}"))
+    s = Session("sigkill", cfg=cfg_kill)
+    if started(s, 3.0):
+        fr0 = s.frames()
+        moving = any(struct.unpack("<i", d[2:6])[0] != 0 for t, i, d in fr0 if 0x181 <= i <= 0x184 and len(d) >= 6 and t > time.time() - 1.0)
+        check(moving, "sigkill: the wheels turn before the kill")
+        t_kill = time.time()
+        s.moca.signal(signal.SIGKILL)
+        time.sleep(KILL_CONSUMER_MS / 1e3 * (20 if hil.IN_UML else 1) + 3.0)
+        fr = s.frames()
+        hb_master = [t for t, i, d in fr if i == 0x77F and t <= t_kill + 1.0]
+        t_last = max(hb_master) if hb_master else t_kill
+        check(hb_master, f"sigkill: moca's heartbeat (0x77F) was on the bus before the kill ({len(hb_master)} frames)")
+        for node in range(1, 5):
+            emcy = [(t, d) for t, i, d in fr if i == 0x80 + node and t > t_kill and len(d) >= 2
+                    and struct.unpack("<H", d[:2])[0] == 0x8130]
+            dt = (emcy[0][0] - t_last) * 1e3 if emcy else None
+            check(emcy, f"sigkill: node {node} EMCY 0x8130 (master heartbeat lost) "
+                  f"{None if dt is None else round(dt, 1)} ms (wall) after moca's last heartbeat")
+            tp = [(t, struct.unpack("<H", d[:2])[0], struct.unpack("<i", d[2:6])[0]) for t, i, d in fr
+                  if i == 0x180 + node and len(d) >= 6 and t > t_kill]
+            last = tp[-1] if tp else None
+            check(last is not None and last[1] & 0x6F != 0x27 and last[2] == 0,
+                  f"sigkill: node {node} left operation enabled and stands (last TPDO1 statusword "
+                  f"{None if last is None else hex(last[1])}, velocity {None if last is None else last[2]})")
+        print(f"sigkill: moca exit {s.moca.wait(5)} (killed)")
     print("exit", s.end())
 
 rec.close()

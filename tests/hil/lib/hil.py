@@ -111,6 +111,8 @@ def moca_sim_config(tmp, url, iface=IFACE, hb_consumer_ms=None, extra="", name="
             ("sched_fifo_priority = 80", "# sched_fifo_priority = 80")]
     if hb_consumer_ms is not None:
         reps.append(("heartbeat_consumer_ms = 50", f"heartbeat_consumer_ms = {hb_consumer_ms}"))
+        # the drives watch moca's heartbeat as widely (UML stalls tens of ms)
+        reps.append(("master_consumer_ms = 100", f"master_consumer_ms = {hb_consumer_ms}"))
     for old, new in reps:
         if old not in cfg:
             raise RuntimeError(f"config/moca-sim.toml has no '{old}' any more: update tests/hil/lib/hil.py")

@@ -1270,6 +1270,18 @@ fn master_event(ev: &MasterEvent, utime: i64) -> Event {
         MasterEvent::FaultCleared(n) => {
             let _ = write!(Cut(&mut e.reason), "drive {}: fault cleared", n.get());
         }
+        MasterEvent::OptionalSkipped {
+            node,
+            index,
+            subindex,
+        } => {
+            e.severity = Event::SEVERITY_WARNING;
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: has no object 0x{index:04X}:{subindex}: skipped (its protection against a silent master is the drive's default)",
+                node.get()
+            );
+        }
     }
     e
 }
