@@ -66,7 +66,7 @@ for n in NODES:
 # The master's own heartbeat (node-id 127 by default, watchdog.master_heartbeat_ms), which every
 # drive's consumer 0x1016:01 watches.
 msg(0x77F, "Heartbeat_Master", 1, "MASTER")
-sig("NMT_State", 0, 8, False, "", " ".join(f"DRIVE{n}" for n in NODES))
+sig("NMT_State", 0, 8, False, "", ",".join(f"DRIVE{n}" for n in NODES))
 w("")
 
 w('CM_ "MOCA base bus: four CiA 402 velocity drives (node-ids 1-4) and the bridge (CANopen master). '

@@ -32,6 +32,7 @@ time step); the first command of a session and the first after a resume are comp
 
 HIL_FILTER-like selection: HIL_RUN_FAULTS=status-loss,sigterm (default all). Binaries: tests/hil/lib/hil.py find_bin.
 """
+import math
 import os
 import re
 import signal
@@ -234,7 +235,7 @@ if "heartbeat" in CASES:
         check(late and fast < 0.05, f"heartbeat: the arm still (every |dq| < 0.05 rad/s) from 1 s after the fault: max {fast}")
         if late:
             # from where it came to rest, by the arm's clock (robot_utime: the sim's time)
-            h = hil.hold_drift(rec, late[0][1], 10.0, TRUTH_HZ)
+            h = hil.hold_drift(rec, late[0][1], 10.0, TRUTH_HZ, received_after=t_ev)
             if h is None:
                 check(False, "heartbeat: no ground truth for the hold")
             else:
@@ -301,7 +302,8 @@ if "sigkill" in CASES:
         check(moving, "sigkill: the wheels turn before the kill")
         t_kill = time.time()
         s.moca.signal(signal.SIGKILL)
-        time.sleep(KILL_CONSUMER_MS / 1e3 * (20 if hil.IN_UML else 1) + 3.0)
+        # the consumer's 200 ms, ~130 ms of quick-stop ramp, 200 ms standing: ~0.6 s of sim time
+        time.sleep(0.6 * (20 if hil.IN_UML else 1) + 2.0)
         fr = s.frames()
         hb_master = [t for t, i, d in fr if i == 0x77F and t <= t_kill + 1.0]
         t_last = max(hb_master) if hb_master else t_kill
@@ -312,12 +314,12 @@ if "sigkill" in CASES:
             dt = (emcy[0][0] - t_last) * 1e3 if emcy else None
             check(emcy, f"sigkill: node {node} EMCY 0x8130 (master heartbeat lost) "
                   f"{None if dt is None else round(dt, 1)} ms (wall) after moca's last heartbeat")
-            tp = [(t, struct.unpack("<H", d[:2])[0], struct.unpack("<i", d[2:6])[0]) for t, i, d in fr
-                  if i == 0x180 + node and len(d) >= 6 and t > t_kill]
-            last = tp[-1] if tp else None
-            check(last is not None and last[1] & 0x6F != 0x27 and last[2] == 0,
-                  f"sigkill: node {node} left operation enabled and stands (last TPDO1 statusword "
-                  f"{None if last is None else hex(last[1])}, velocity {None if last is None else last[2]})")
+        # No master, no SYNC, no TPDOs: that the base stands is the sim's ground truth.
+        tr = [hil.truth_decode(d) for t, d in rec["MOCA_SIM_TRUTH"] if t >= t_kill]
+        tail = [g for g in tr if g["utime"] >= tr[-1]["utime"] - 200_000] if tr else []
+        moved = max((math.dist(g["base_pose"][:2], tail[-1]["base_pose"][:2]) for g in tail), default=None)
+        check(tail and moved < 1e-4, f"sigkill: the base stands at the end (moved {moved} m over the last 0.2 s of sim time, "
+              f"{len(tr)} truth messages since the kill)")
         print(f"sigkill: moca exit {s.moca.wait(5)} (killed)")
     print("exit", s.end())
 

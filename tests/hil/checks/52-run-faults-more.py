@@ -241,7 +241,7 @@ def stop_commanded(case, t_ev, until=None, margin_s=STOP_LIMIT_MS / 1e3, hold=Fa
     if hold and late:
         # From where it came to rest (1 s of arm time after the event), HOLD_S of sim time.
         # the arm's clock (robot_utime) is the sim's time, as the ground truth's utime
-        h = hil.hold_drift(rec, r0 + 1.0, HOLD_S, TRUTH_HZ)
+        h = hil.hold_drift(rec, r0 + 1.0, HOLD_S, TRUTH_HZ, received_after=t_ev)
         if h is None:
             check(False, f"{case}: no ground truth for the hold")
         else:

@@ -208,16 +208,18 @@ def truth_decode(data):
             "door_angle": v[11], "contact_wrench": v[12:18]}
 
 
-def hold_drift(rec, sim_t_from, sim_s=10.0, truth_hz=20, timeout_s=180):
+def hold_drift(rec, sim_t_from, sim_s=10.0, truth_hz=20, timeout_s=180, received_after=0.0):
     """The hold, by the sim's ground truth: waits until `sim_s` of sim time of MOCA_SIM_TRUTH
     (its utime is sim time, as PANDA_STATUS' robot_utime) from sim time `sim_t_from` (s) have
     arrived in `rec`; returns (largest distance (m) of the TCP from where it was at
     `sim_t_from`, sim seconds covered), or None if none arrived in `timeout_s`. The base is
-    quick-stopped meanwhile, so the TCP's world position is the arm's hold."""
+    quick-stopped meanwhile, so the TCP's world position is the arm's hold. Only messages this
+    process received after wall time `received_after` count (a recorder shared by several
+    sessions holds their truths too, each from sim time 0)."""
     end = time.time() + timeout_s
     got = []
     while time.time() < end:
-        got = [truth_decode(d) for _, d in rec["MOCA_SIM_TRUTH"]]
+        got = [truth_decode(d) for t, d in rec["MOCA_SIM_TRUTH"] if t >= received_after]
         got = [g for g in got if g["utime"] >= sim_t_from * 1e6]
         if got and (got[-1]["utime"] - got[0]["utime"]) * 1e-6 >= sim_s - 0.5 / truth_hz:
             break
