@@ -102,6 +102,10 @@ enum Command {
         /// Logged as a WARN line naming the value. Never on a robot.
         #[arg(long, value_name = "MS")]
         status_timeout_ms: Option<f64>,
+        /// TEST BENCHES ONLY: panic S seconds after the start, to test that the panic hook
+        /// stops the arm and the base. Logged as a WARN line. Never on a robot.
+        #[arg(long, value_name = "S", hide = true)]
+        inject_panic_after_s: Option<f64>,
     },
     #[cfg(feature = "tools")]
     /// Plot a recorded LCM event log (from lcm-logger): the figures of `moca demo`
@@ -365,6 +369,7 @@ fn main() -> ExitCode {
             no_base,
             no_mission,
             status_timeout_ms,
+            inject_panic_after_s,
         } => ExitCode::from(moca_runtime::run::app::run(
             &moca_runtime::run::app::RunArgs {
                 config,
@@ -372,6 +377,7 @@ fn main() -> ExitCode {
                 no_base,
                 no_mission,
                 status_timeout_ms,
+                inject_panic_after_s,
             },
         )),
     }

@@ -21,6 +21,10 @@ all):
 - clock: the door mission with the fake driver's PC clock 10 s ahead and 10 s behind
   (--clock-offset-ms +-10000): the bridge answers each status with its utime, so the driver's
   expiry accepts every command and the mission completes; the sim's success rate is printed.
+- panic: `moca run --inject-panic-after-s 3` (a test bench's option): the panic hook's links
+  send the fake driver a zero command stamped 1.1 s before the last status (it drops it as
+  expired at once and damps: the arm at rest from 1 s after) and every drive a quick stop with
+  target 0 (their last RPDO1).
 - push: a constant 20 N at the TCP along +x from sim time 1 s (the scenario's [push]), the
   bridge holding the pose it started at (a one-phase mission, `hold`) for 5 s of sim time:
   in CLM the true base ends further along +x than in the same run without the push; in
@@ -51,7 +55,7 @@ from moca import resume_command  # noqa: E402
 
 chk = hil.Checker("checks/54-driver.py")
 check = chk.check
-cases = os.environ.get("HIL_DRIVER_CASES", "burst,restart,clock,push").split(",")
+cases = os.environ.get("HIL_DRIVER_CASES", "burst,restart,clock,push,panic").split(",")
 DOOR_SCENARIO = open(os.path.join(hil.REPO, "sim", "scenarios", "door.toml")).read()
 
 
@@ -210,6 +214,53 @@ def case_clock(offset_ms):
     check(m and int(m.group(1)) <= 5, f"{tag}: at most 5 commands expired by the driver's clock ({m.group(1) if m else '?'})")
 
 
+def case_panic():
+    """moca panics mid-locomotion (--inject-panic-after-s, a test bench's option): the panic
+    hook sends the fake driver an already-expired zero command (the driver damps at once instead
+    of applying the last torque until it expires) and every drive a quick stop."""
+    cfg = hil.moca_sim_config(tmp, URL, hb_consumer_ms=2000 if hil.IN_UML else None, name="moca-panic.toml")
+    rec = hil.LcmRecorder(URL, ["PANDA_STATUS", "PANDA_COMMAND"])
+    s = hil.RunSession("panic", tmp, cfg, URL, moca, sim, moca_args=["--inject-panic-after-s", "3"],
+                       status_timeout_ms=STATUS_TIMEOUT_MS)
+    rc = s.moca.wait(120)
+    out = s.moca.text()
+    check(rc not in (None, 0), f"panic: moca ended by the panic (exit {rc})")
+    m = re.search(r"moca: panic: best-effort stop sent: arm expired zero-torque command \(utime (\d+)\)[^,]*, (\d) drives quick-stopped, (\d+) sends failed", out)
+    check(m and m.group(2) == "4" and m.group(3) == "0", "panic: the hook sent the arm's expired command and 4 quick stops"
+          + (f" ({m.group(0)})" if m else ""))
+    # The arm, by the fake driver's statuses: 1 s of arm time after the panic every joint below
+    # 0.05 rad/s (in lockstep, with nobody answering, the sim ticks every 20 ms: 1 s is ~20 s).
+    cmds = [lcmt_panda_command.decode(d) for _, d in rec["PANDA_COMMAND"]]
+    t_cmd = [t for t, _ in rec["PANDA_COMMAND"]]
+    last_t = t_cmd[-1] if t_cmd else time.time()
+    expired = [c for c in cmds if m and c.utime == int(m.group(1))]
+    check(expired and all(x == 0.0 for x in expired[-1].joint_torque), "panic: the expired zero command reached PANDA_COMMAND")
+    end = time.time() + 60
+    st = []
+    while time.time() < end:
+        st = [lcmt_panda_status.decode(d) for t, d in rec["PANDA_STATUS"] if t > last_t]
+        if st and (st[-1].robot_utime - st[0].robot_utime) * 1e-6 >= 1.5:
+            break
+        time.sleep(0.5)
+    late = [x for x in st if st and (x.robot_utime - st[0].robot_utime) * 1e-6 >= 1.0]
+    fast = max((max(abs(v) for v in x.joint_velocity) for x in late), default=None)
+    print(f"panic: after the hook, max |dq| {max((max(abs(v) for v in x.joint_velocity) for x in st), default=None)} rad/s, "
+          f"{fast} rad/s from 1 s of arm time on ({len(late)} statuses)")
+    check(late and fast < 0.05, f"panic: the arm at rest (driver's damping) from 1 s after the panic (max |dq| {fast})")
+    check(all(x.robot_mode != lcmt_panda_status.kReflex for x in st), "panic: no reflex")
+    s.end()
+    rec.close()
+    sim_out = s.sim.text()
+    e = re.search(r"expired=(\d+)", sim_out)
+    check(e and int(e.group(1)) >= 1, f"panic: the fake driver dropped the hook's command as expired ({e.group(1) if e else '?'}) and damped")
+    fr = s.frames()
+    for node in range(1, 5):
+        r = hil.rpdo1(fr, node)
+        last = r[-1] if r else None
+        check(last is not None and hil.is_quick_stop(last[1]) and last[2] == 0,
+              f"panic: node {node}'s last RPDO1 is the quick stop with target 0 ({None if last is None else (hex(last[1]), last[2])})")
+
+
 HOLD_MISSION = """name = "hold"
 initial_gripper = "open"
 
@@ -277,6 +328,8 @@ for c in cases:
         case_clock(-10000)
     elif c == "push":
         case_push()
+    elif c == "panic":
+        case_panic()
     else:
         check(False, f"unknown case {c}")
 chk.finish(f"the real driver's behaviour against the product ({', '.join(cases)})")

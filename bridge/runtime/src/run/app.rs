@@ -35,6 +35,8 @@ pub struct RunArgs {
     /// Override `watchdog.status_timeout_ms` beyond the configuration's [1, 10] ms, for test
     /// benches that stall (user-mode-linux); logged as a warning. Never on a robot.
     pub status_timeout_ms: Option<f64>,
+    /// TEST BENCHES ONLY: panic this many seconds after the start (the panic hook's test).
+    pub inject_panic_after_s: Option<f64>,
 }
 
 /// Largest `--status-timeout-ms`.
@@ -180,6 +182,10 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
     let opts = RunOptions {
         exit_after_mission: args.exit_after_mission,
         start_timeout_us: (cfg.can.boot_timeout_ms as u64 + 20_000) * 1000,
+        inject_panic_after_us: args.inject_panic_after_s.map(|s| {
+            tracing::warn!("--inject-panic-after-s {s}: moca will panic {s} s after the start (a test bench's option, never on a robot)");
+            (s.max(0.0) * 1e6) as u64
+        }),
         ..RunOptions::default()
     };
     let (tel_tx, tel_rx) = channel::<WholebodyStatus>();

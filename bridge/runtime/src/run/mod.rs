@@ -91,6 +91,9 @@ pub struct RunOptions {
     pub stop_timeout_us: u64,
     /// Longest time for the drives to re-enable after a resume request, µs.
     pub resume_timeout_us: u64,
+    /// TEST BENCHES ONLY: panic this long after the start (µs), to test the panic hook
+    /// ([`crate::panic_stop`]) over the wires.
+    pub inject_panic_after_us: Option<u64>,
 }
 
 impl Default for RunOptions {
@@ -103,6 +106,7 @@ impl Default for RunOptions {
             start_timeout_us: 30_000_000,
             stop_timeout_us: 3_000_000,
             resume_timeout_us: 3_000_000,
+            inject_panic_after_us: None,
         }
     }
 }
@@ -510,6 +514,11 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         self.keep_stop_latched();
         if let Some(exit) = self.start_when_ready(now) {
             return Some(exit);
+        }
+        if let Some(after) = self.opts.inject_panic_after_us {
+            if matches!(self.stage, Stage::Running) && now.saturating_sub(self.started_at_us) >= after {
+                panic!("injected panic (--inject-panic-after-s, a test bench's): the panic hook must stop the robot");
+            }
         }
         // 3. The core.
         let out = self.tick(now);
