@@ -34,7 +34,7 @@ driving) and checks on a candump trace, on the LCM traffic and on the bridge's l
   arm's controlled stop commanded (still within 1 s), "stop requested by MOCA_STOP" logged, run_state STOPPED with
   FAULT_ESTOP in the telemetry; MOCA_RESUME -> resumed, torque and 0x000F again.
 
-drive-fault and estop also check the hold: from where the arm came to rest (1 s of arm time
+emcy, drive-fault and estop also check the hold: from where the arm came to rest (1 s of arm time
 after the event) the TCP stays within HOLD_MM = 2 mm for HOLD_S = 10 s of sim time by the sim's
 ground truth (MOCA_SIM_TRUTH; the base is quick-stopped, so that is the arm's hold).
 
@@ -359,11 +359,12 @@ if "emcy" in CASES:
                 rec.publish("MOCA_STOP", m.encode())
                 wait_new(s, r"stop requested by MOCA_STOP", n_log, 20)
                 time.sleep(0.5)
+            if not re.search(r"\bresumed\b", later):
+                # still stopped: the stop commanded, the arm still, then held 10 s
+                stop_commanded("emcy", t_ev, hold=True)
             t_reset = time.time()
             send_can([emcy_frame(3, 0x0000, 0x00)])
             time.sleep(0.5)
-            if not re.search(r"\bresumed\b", later):
-                stop_commanded("emcy", t_ev, t_reset)
             t_resume = resume_and_check("emcy", s)
             limits("emcy", s, [t_resume])
     end(s)
@@ -598,10 +599,12 @@ if "nan-command" in CASES:
         st = statuses(time.time() - 0.5)
         here = st[-1][1]
         goal = [here.ee_position[0], here.ee_position[1], here.ee_position[2] + 0.02]
-        m = ee_target_command()
-        m.utime, m.position, m.quaternion, m.duration_s = now_us(), goal, list(here.ee_quaternion), 0.5
         t_b = time.time()
         for _ in range(3):  # the same goal three times: one UDP datagram can be lost in UML
+            # each a command of its own (a fresh utime): the same bytes again are a replay,
+            # which the bridge's gate refuses (issue 12)
+            m = ee_target_command()
+            m.utime, m.position, m.quaternion, m.duration_s = now_us(), goal, list(here.ee_quaternion), 0.5
             rec.publish("MOCA_TARGET_CMD", m.encode())
             time.sleep(0.2)
         end_t = time.time() + 20
