@@ -75,7 +75,7 @@ fn main() {
         [0.0; 3],
     )
     .expect("core");
-    let arm = LcmArm::open(&url, &cfg.lcm.channels, cfg.lcm.commands.gate())
+    let arm = LcmArm::open(&url, &url, &cfg.lcm.channels, cfg.lcm.commands.gate())
         .expect("LCM (is the multicast route set?)");
     let lp: RunLoop<LcmArm, NoBus, SystemClock, NoPin, NoPin> = RunLoop::new(
         core,

@@ -144,3 +144,23 @@ fn a_missing_gpio_chip_fails_the_check() {
         "{line}"
     );
 }
+
+#[test]
+fn an_operator_interface_reachable_from_the_lan_is_a_warning() {
+    let p = broken(
+        "operator-lan.toml",
+        "[lcm]\noperator_url = \"udpm://239.255.76.67:7668?ttl=1\"\n",
+    );
+    let (_, out, err) = check(&p, &["--no-interfaces"]);
+    let all = format!("{out}{err}");
+    assert!(
+        all.contains("lcm.operator_url") && all.contains("anyone there can command the robot"),
+        "{all}"
+    );
+    // The shipped robot configuration keeps it on this PC.
+    let (_, out, err) = check(&shipped("moca-robot.toml"), &["--no-interfaces"]);
+    assert!(
+        !format!("{out}{err}").contains("anyone there can command"),
+        "{out}{err}"
+    );
+}

@@ -120,8 +120,13 @@ impl CommandsSection {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LcmSection {
-    /// LCM provider URL, e.g. `udpm://239.255.76.67:7667?ttl=0`.
+    /// The arm link's LCM provider URL (PANDA_STATUS in, PANDA_COMMAND out, towards the
+    /// driver), e.g. `udpm://239.255.76.67:7667?ttl=1` on the robot's LAN.
     pub url: String,
+    /// The operator interface's URL (MOCA_* commands in, MOCA_STATUS and MOCA_EVENT out).
+    /// Default: this PC only (`ttl=0`); the same URL as `url` makes one instance carry both
+    /// (a test bench). Reaching it from the LAN is a choice `moca check` reports.
+    pub operator_url: String,
     /// `[lcm.channels]`: the channel names.
     pub channels: ChannelsSection,
     /// `[lcm.commands]`: what an operator command must pass.
@@ -132,6 +137,7 @@ impl Default for LcmSection {
     fn default() -> Self {
         LcmSection {
             url: "udpm://239.255.76.67:7667?ttl=0".into(),
+            operator_url: "udpm://239.255.76.67:7667?ttl=0".into(),
             channels: ChannelsSection::default(),
             commands: CommandsSection::default(),
         }
@@ -143,6 +149,9 @@ impl LcmSection {
     pub(crate) fn validate(&self, e: &mut Errors) {
         if let Err(why) = check_lcm_url(&self.url) {
             e.push("lcm.url", why);
+        }
+        if let Err(why) = check_lcm_url(&self.operator_url) {
+            e.push("lcm.operator_url", why);
         }
         e.in_range(
             "lcm.commands.window_ms",

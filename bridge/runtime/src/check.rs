@@ -104,6 +104,7 @@ pub fn check(path: &Path, opts: CheckOptions) -> CheckReport {
     }
 
     bus_load(&cfg, path, &src, &mut r);
+    operator_interface(&cfg, &mut r);
 
     if opts.interfaces {
         interfaces(&cfg, path, &src, &mut r);
@@ -112,6 +113,28 @@ pub fn check(path: &Path, opts: CheckOptions) -> CheckReport {
             .push("interfaces not checked (--no-interfaces)".into());
     }
     r
+}
+
+/// The operator interface: who can command the robot (README, "Who may move the robot").
+fn operator_interface(cfg: &Config, r: &mut CheckReport) {
+    let ttl = |url: &str| {
+        url.split_once('?')
+            .and_then(|(_, o)| o.split('&').find_map(|kv| kv.strip_prefix("ttl=")))
+            .and_then(|v| v.parse::<u8>().ok())
+            .unwrap_or(0)
+    };
+    if cfg.lcm.operator_url == cfg.lcm.url {
+        r.notes.push(format!(
+            "LCM: the operator interface shares the arm link's URL {} (a test bench's set-up)",
+            cfg.lcm.url
+        ));
+    }
+    if ttl(&cfg.lcm.operator_url) > 0 {
+        r.warnings.push(format!(
+            "lcm.operator_url {}: ttl > 0, the operator interface (MOCA_* commands) is meant to be reached from the LAN; LCM has no authentication: anyone there can command the robot",
+            cfg.lcm.operator_url
+        ));
+    }
 }
 
 fn bus_load(cfg: &Config, path: &Path, src: &str, r: &mut CheckReport) {
@@ -195,6 +218,14 @@ fn interfaces(cfg: &Config, path: &Path, src: &str, r: &mut CheckReport) {
         }
     }
 
+    if let Err(e) = moca_lcm::Lcm::new(&cfg.lcm.operator_url) {
+        r.problems.push(at(
+            path,
+            src,
+            "lcm.operator_url",
+            &format!("liblcm cannot create an instance: {e}"),
+        ));
+    }
     if let Err(e) = moca_lcm::Lcm::new(&cfg.lcm.url) {
         r.problems.push(at(
             path,

@@ -194,7 +194,7 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
     let shared = Arc::new(super::LoopShared::default());
     let stop = Arc::new(AtomicBool::new(false));
     let publisher = spawn_publisher(
-        &cfg.lcm.url,
+        &cfg.lcm.operator_url,
         &cfg.lcm.channels.moca_status,
         tel_rx,
         cfg.logging.telemetry_divider,
@@ -202,7 +202,7 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
     )
     .map_err(|e| format!("telemetry publisher: {e}"))?;
     let svc = service::spawn(
-        &cfg.lcm.url,
+        &cfg.lcm.operator_url,
         &cfg.lcm.channels.moca_event,
         ev_rx,
         shared.clone(),
@@ -222,8 +222,13 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
         stop.store(true, Ordering::Release);
         e
     };
-    let arm = LcmArm::open(&cfg.lcm.url, &cfg.lcm.channels, cfg.lcm.commands.gate())
-        .map_err(|e| fail(format!("LCM {}: {e}", cfg.lcm.url)))?;
+    let arm = LcmArm::open(
+        &cfg.lcm.url,
+        &cfg.lcm.operator_url,
+        &cfg.lcm.channels,
+        cfg.lcm.commands.gate(),
+    )
+    .map_err(|e| fail(format!("LCM {}: {e}", cfg.lcm.url)))?;
     let base = if args.no_base {
         None
     } else {
@@ -274,9 +279,10 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
     .with_signals(signals)
     .with_shared(shared);
     tracing::info!(
-        "moca run: config {}, LCM {}, base {}, mission {}",
+        "moca run: config {}, LCM {} (operator interface {}), base {}, mission {}",
         args.config.display(),
         cfg.lcm.url,
+        cfg.lcm.operator_url,
         if args.no_base {
             "none (--no-base)".to_string()
         } else {

@@ -45,6 +45,9 @@ pub const STATUS_REANCHOR_AFTER: u32 = 100;
 const CONFLICT_WINDOW: u32 = 1000;
 const CONFLICT_MIN: u32 = 50;
 
+/// Most operator messages handled in one wait when the operator interface has a URL of its own.
+const MAX_OPERATOR_PER_WAIT: usize = 16;
+
 /// Most messages handled in one wait before the loop ticks (bounds the time of one wait).
 const MAX_MESSAGES_PER_WAIT: usize = 64;
 
@@ -268,6 +271,9 @@ impl ArmLink for PanicArm {
 /// The arm over LCM.
 pub struct LcmArm {
     lcm: Lcm,
+    /// The operator interface's instance, when it has a URL of its own (else `lcm` carries
+    /// both).
+    op: Option<Lcm>,
     shared: Arc<Mutex<Shared>>,
     command: Channel,
     gripper: Channel,
@@ -276,14 +282,21 @@ pub struct LcmArm {
 }
 
 impl LcmArm {
-    /// Open `url` and subscribe to the status and the live command channels, whose commands
-    /// pass `gate` (`moca_core::gate`).
+    /// Open `url` (the arm link: PANDA_STATUS in, PANDA_COMMAND and the gripper's commands out)
+    /// and `operator_url` (the operator interface: the live command channels in, whose
+    /// commands pass `gate`, `moca_core::gate`); the same URL gives one instance for both.
     pub fn open(
         url: &str,
+        operator_url: &str,
         ch: &ChannelsSection,
         gate: GateConfig,
     ) -> Result<LcmArm, moca_lcm::Error> {
         let mut lcm = Lcm::new(url)?;
+        let mut op = if operator_url == url {
+            None
+        } else {
+            Some(Lcm::new(operator_url)?)
+        };
         let shared = Arc::new(Mutex::new(Shared {
             gate,
             ..Shared::default()
@@ -299,9 +312,10 @@ impl LcmArm {
             }
         })?;
         lcm.set_queue_capacity(&sub, 200)?;
+        let ol = op.as_mut().unwrap_or(&mut lcm);
         let sh = shared.clone();
         let name = static_name(&ch.moca_mode_cmd);
-        lcm.subscribe(&ch.moca_mode_cmd, move |m| {
+        ol.subscribe(&ch.moca_mode_cmd, move |m| {
             if let Ok(mut s) = sh.lock() {
                 if let Some(c) = gated(
                     &mut s,
@@ -318,7 +332,7 @@ impl LcmArm {
         })?;
         let sh = shared.clone();
         let name = static_name(&ch.moca_target_cmd);
-        lcm.subscribe(&ch.moca_target_cmd, move |m| {
+        ol.subscribe(&ch.moca_target_cmd, move |m| {
             if let Ok(mut s) = sh.lock() {
                 if let Some(c) = gated(
                     &mut s,
@@ -335,7 +349,7 @@ impl LcmArm {
         })?;
         let sh = shared.clone();
         let name = static_name(&ch.moca_gripper_cmd);
-        lcm.subscribe(&ch.moca_gripper_cmd, move |m| {
+        ol.subscribe(&ch.moca_gripper_cmd, move |m| {
             // The bridge publishes on this channel too (to the gripper); LCM loops it back.
             // Only commands from others count: the bridge's own are marked by width < 0.
             if let Ok(mut s) = sh.lock() {
@@ -357,7 +371,7 @@ impl LcmArm {
         })?;
         let sh = shared.clone();
         let name = static_name(&ch.moca_stop);
-        lcm.subscribe(&ch.moca_stop, move |m| {
+        ol.subscribe(&ch.moca_stop, move |m| {
             if let Ok(mut s) = sh.lock() {
                 match StopCommand::decode(m.data) {
                     Ok(_) => s.inbox.stop = true,
@@ -367,7 +381,7 @@ impl LcmArm {
         })?;
         let sh = shared.clone();
         let name = static_name(&ch.moca_resume);
-        lcm.subscribe(&ch.moca_resume, move |m| {
+        ol.subscribe(&ch.moca_resume, move |m| {
             if let Ok(mut s) = sh.lock() {
                 if let Some(c) = gated(
                     &mut s,
@@ -385,6 +399,7 @@ impl LcmArm {
             command: Channel::new(&ch.panda_command)?,
             gripper: Channel::new(&ch.moca_gripper_cmd)?,
             lcm,
+            op,
             shared,
             buf: [0; PandaCommand::MAX_ENCODED_LEN],
             gbuf: [0; GripperCommand::MAX_ENCODED_LEN],
@@ -392,8 +407,32 @@ impl LcmArm {
     }
 
     fn readable(&self, timeout: Duration) -> Result<bool, LinkError> {
+        readable_fd(self.lcm.fileno(), timeout)
+    }
+
+    /// The operator interface's messages that are waiting, at most
+    /// [`MAX_OPERATOR_PER_WAIT`] (a flood there costs the loop a bounded time; the kernel
+    /// drops the rest when the socket's buffer is full).
+    fn drain_operator(&mut self) -> Result<(), LinkError> {
+        let Some(op) = self.op.as_mut() else {
+            return Ok(());
+        };
+        for _ in 0..MAX_OPERATOR_PER_WAIT {
+            if !readable_fd(op.fileno(), Duration::ZERO)? {
+                break;
+            }
+            op.handle()
+                .map_err(|e| LinkError::Lcm(format!("lcm_handle (operator): {e}")))?;
+        }
+        Ok(())
+    }
+}
+
+/// Whether `fd` is readable within `timeout` (ppoll: microseconds, not liblcm's milliseconds).
+fn readable_fd(fd: i32, timeout: Duration) -> Result<bool, LinkError> {
+    {
         let mut fds = [libc::pollfd {
-            fd: self.lcm.fileno(),
+            fd,
             events: libc::POLLIN,
             revents: 0,
         }];
@@ -412,7 +451,9 @@ impl LcmArm {
         }
         Ok(r > 0 && fds[0].revents & libc::POLLIN != 0)
     }
+}
 
+impl LcmArm {
     fn handle_one(&mut self) -> Result<(), LinkError> {
         self.lcm
             .handle()
@@ -424,6 +465,7 @@ impl ArmLink for LcmArm {
     fn wait(&mut self, timeout: Duration, inbox: &mut Inbox) -> Result<bool, LinkError> {
         let deadline = Instant::now() + timeout;
         let mut handled = 0;
+        self.drain_operator()?;
         loop {
             // Everything already waiting first (a status may be in since the last tick).
             while handled < MAX_MESSAGES_PER_WAIT && self.readable(Duration::ZERO)? {
@@ -746,5 +788,50 @@ mod tests {
         }
         assert!(passed <= 12, "{passed} of a 1000-message flood passed");
         assert!(s.counters.commands_rate_limited >= 988);
+    }
+
+    #[test]
+    fn the_operator_interface_on_a_url_of_its_own_takes_the_commands_the_arm_link_does_not() {
+        use protocol::lcm::moca::ModeCommand;
+        // Two ports of their own (ttl=0: this machine only; needs the multicast route).
+        let base = 7890 + (std::process::id() % 50) as u16 * 2;
+        let arm_url = format!("udpm://239.255.76.67:{base}?ttl=0");
+        let op_url = format!("udpm://239.255.76.67:{}?ttl=0", base + 1);
+        let ch = ChannelsSection::default();
+        let mut link = LcmArm::open(&arm_url, &op_url, &ch, GateConfig::default()).expect("open");
+        let arm_side = Lcm::new(&arm_url).unwrap();
+        let op_side = Lcm::new(&op_url).unwrap();
+        let mode = |utime| ModeCommand {
+            utime,
+            mode: 2,
+            transition_s: 1.0,
+        };
+        let chan = Channel::new(&ch.moca_mode_cmd).unwrap();
+        let mut buf = [0u8; 64];
+        // On the arm link's URL a mode command is nobody's business: not taken.
+        arm_side
+            .publish_message(&chan, &mode(wall_us()), &mut buf)
+            .unwrap();
+        // On the operator URL it is.
+        op_side
+            .publish_message(&chan, &mode(wall_us() + 1), &mut buf)
+            .unwrap();
+        // And a status on the arm link.
+        let st = Channel::new(&ch.panda_status).unwrap();
+        arm_side.publish(&st, &status(wall_us(), 7)).unwrap();
+        let mut inbox = Inbox::default();
+        let end = Instant::now() + Duration::from_secs(2);
+        while Instant::now() < end && (inbox.status.is_none() || inbox.commands.is_empty()) {
+            link.wait(Duration::from_millis(20), &mut inbox).unwrap();
+        }
+        assert!(inbox.status.is_some(), "the status on the arm link arrived");
+        assert_eq!(
+            inbox.commands.len(),
+            1,
+            "only the operator interface's mode command"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+        link.wait(Duration::from_millis(20), &mut inbox).unwrap();
+        assert_eq!(inbox.commands.len(), 1);
     }
 }

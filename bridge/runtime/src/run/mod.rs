@@ -516,7 +516,9 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             return Some(exit);
         }
         if let Some(after) = self.opts.inject_panic_after_us {
-            if matches!(self.stage, Stage::Running) && now.saturating_sub(self.started_at_us) >= after {
+            if matches!(self.stage, Stage::Running)
+                && now.saturating_sub(self.started_at_us) >= after
+            {
                 panic!("injected panic (--inject-panic-after-s, a test bench's): the panic hook must stop the robot");
             }
         }
