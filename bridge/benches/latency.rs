@@ -7,6 +7,13 @@
 //! - round trip at the arm: status published -> command received (two LCM hops more).
 //!
 //! `cargo bench -p bridge --bench latency [-- TICKS]` (default 60 000 ticks after start-up).
+//!
+//! With `flood` (`-- TICKS flood`), issue 12's measurement in one run: the operator interface
+//! on a port of its own (as `config/moca-robot.toml` has it), then three phases of TICKS each:
+//! quiet; a flood of 20 000 MOCA_MODE_CMD a second on the operator port; the same flood on the
+//! arm link's port (a sender on the arm's LAN). Each flood is bounded (20 000 x the phase's
+//! seconds, loopback only, `ttl=0`). Printed: the round trip's p50 / p99 per phase and the
+//! ratio to the quiet one.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -55,8 +62,14 @@ fn main() {
         .skip(1)
         .find_map(|a| a.parse().ok())
         .unwrap_or(60_000);
-    let port = 7800 + (std::process::id() % 150);
+    let flood = std::env::args().any(|a| a == "flood");
+    let port = 7800 + (std::process::id() % 150) * 2;
     let url = format!("udpm://239.255.76.67:{port}?ttl=0");
+    let op_url = if flood {
+        format!("udpm://239.255.76.67:{}?ttl=0", port + 1)
+    } else {
+        url.clone()
+    };
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/moca-sim.toml");
     let mut cfg = Config::load(&path).expect("config/moca-sim.toml");
     cfg.lcm.url = url.clone();
@@ -75,7 +88,7 @@ fn main() {
         [0.0; 3],
     )
     .expect("core");
-    let arm = LcmArm::open(&url, &url, &cfg.lcm.channels, cfg.lcm.commands.gate())
+    let arm = LcmArm::open(&url, &op_url, &cfg.lcm.channels, cfg.lcm.commands.gate())
         .expect("LCM (is the multicast route set?)");
     let lp: RunLoop<LcmArm, NoBus, SystemClock, NoPin, NoPin> = RunLoop::new(
         core,
@@ -167,7 +180,7 @@ fn main() {
                         if misses_in_a_row == 50 {
                             let r = ResumeCommand {
                                 utime: wall_us(),
-                                acknowledge_faults: 1,
+                                acknowledge_faults: moca_core::safety::ACK_ALL,
                             };
                             let _ = lcm.publish_message(&resume, &r, &mut rbuf);
                             resumes += 1;
@@ -215,17 +228,64 @@ fn main() {
     let warm = lp.stats().clone();
     rtts.lock().unwrap().clear();
     let start = Instant::now();
-    while lp.stats().status_ticks - warm.status_ticks < ticks {
-        if let Some(e) = lp.step() {
-            panic!("loop exited: {e:?}");
-        }
-        if matches!(lp.stats().ticks % 500, 0) {
-            while let Some(e) = erx.pop() {
-                if e.severity == Event::SEVERITY_FAULT && faults.len() < 5 {
-                    faults.push(e.reason.as_str().to_string());
+    // The flood phases: (name, the URL flooded); the first is quiet.
+    let phases: Vec<(&str, Option<String>)> = if flood {
+        vec![
+            ("quiet", None),
+            ("flood on the operator port", Some(op_url.clone())),
+            ("flood on the arm link's port", Some(url.clone())),
+        ]
+    } else {
+        vec![("quiet", None)]
+    };
+    let mut phase_marks = vec![];
+    for (name, target) in &phases {
+        let flooding = Arc::new(AtomicBool::new(target.is_some()));
+        let flooder = target.clone().map(|t| {
+            let (f, ch) = (flooding.clone(), cfg.lcm.channels.moca_mode_cmd.clone());
+            std::thread::spawn(move || {
+                let lcm = Lcm::new(&t).unwrap();
+                let chan = Channel::new(&ch).unwrap();
+                let mut b = [0u8; 64];
+                let t0 = Instant::now();
+                let mut n = 0u64;
+                // 20 000 a second, in bursts of 20 every ms, until told to stop (bounded: the phase)
+                while f.load(Ordering::Relaxed) && n < 20_000 * 600 {
+                    for _ in 0..20 {
+                        let m = protocol::lcm::moca::ModeCommand {
+                            utime: wall_us(),
+                            mode: 2,
+                            transition_s: 1.0,
+                        };
+                        let _ = lcm.publish_message(&chan, &m, &mut b);
+                        n += 1;
+                    }
+                    let due = t0 + Duration::from_micros(n * 50);
+                    let now = Instant::now();
+                    if due > now {
+                        std::thread::sleep(due - now);
+                    }
+                }
+                (n, t0.elapsed())
+            })
+        });
+        let from = lp.stats().status_ticks;
+        let rtt_from = rtts.lock().unwrap().len();
+        while lp.stats().status_ticks - from < ticks {
+            if let Some(e) = lp.step() {
+                panic!("loop exited: {e:?}");
+            }
+            if matches!(lp.stats().ticks % 500, 0) {
+                while let Some(e) = erx.pop() {
+                    if e.severity == Event::SEVERITY_FAULT && faults.len() < 5 {
+                        faults.push(e.reason.as_str().to_string());
+                    }
                 }
             }
         }
+        flooding.store(false, Ordering::Relaxed);
+        let sent = flooder.map(|h| h.join().unwrap());
+        phase_marks.push((name.to_string(), rtt_from, rtts.lock().unwrap().len(), sent));
     }
     let wall = start.elapsed();
     stop.store(true, Ordering::Relaxed);
@@ -253,6 +313,30 @@ fn main() {
     println!(
         "  round trip at the arm (status published -> command received): p50 {p50} us, p99 {p99} us, max {max} us over {n_rtt}; no answer within the tick: {missing}"
     );
+    if flood {
+        let all = rtts.lock().unwrap().clone();
+        let mut quiet = None;
+        for (name, a, b, sent) in &phase_marks {
+            let mut v = all[*a..*b].to_vec();
+            let (p50, p99) = (pct(&mut v, 0.5), pct(&mut v, 0.99));
+            let q = *quiet.get_or_insert(p99.max(1));
+            let rate = sent.map_or(String::new(), |(n, d)| {
+                format!(", {n} messages sent ({:.0}/s)", n as f64 / d.as_secs_f64())
+            });
+            println!(
+                "  {name}: round trip p50 {p50} us, p99 {p99} us over {} ({:.2}x the quiet p99{rate})",
+                v.len(),
+                p99 as f64 / q as f64
+            );
+        }
+        let c = moca_runtime::run::ArmLink::counters(lp.arm());
+        println!(
+            "  operator commands refused {} (of them above the rate {}), status refused {}",
+            c.commands_refused,
+            c.commands_rate_limited,
+            c.status_refused()
+        );
+    }
     for f in &faults {
         println!("  {f}");
     }
