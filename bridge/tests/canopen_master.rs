@@ -555,3 +555,34 @@ fn random_frames_never_panic_the_master() {
     );
     assert!(b.m.unknown_frames() > 0 && b.m.malformed_frames() > 0);
 }
+
+#[test]
+fn a_drive_without_the_master_watch_objects_is_configured_with_a_warning_for_each() {
+    let mut b = Bus::product();
+    let mut c = DriveConfig::new(nodes()[1]);
+    c.without_master_watch = true;
+    b.drives[1] = Drive::new(c);
+    b.start();
+    b.m.enable();
+    b.run_until(3000, enabled);
+    let skipped: Vec<(u8, u16)> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::OptionalSkipped { node, index, .. } => Some((node.get(), *index)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        skipped,
+        [
+            (nodes()[1].get(), 0x1016),
+            (nodes()[1].get(), 0x6007),
+            (nodes()[1].get(), 0x6085)
+        ],
+        "each missing object skipped once (write and read-back together)"
+    );
+    assert!(b.m.first_fault().is_none());
+    // the others watch the master
+    assert_eq!(b.drives[0].od_read(0x6007, 0).unwrap().as_u32(), 3);
+}

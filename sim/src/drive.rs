@@ -87,6 +87,10 @@ pub struct DriveConfig {
     /// run is reproducible. The true wheel velocity and the encoder position are not affected.
     pub velocity_noise: f64,
     pub noise_seed: u64,
+    /// A drive without the objects of a master's watch (0x1016 heartbeat consumer, 0x6007
+    /// abort connection option, 0x6085 quick-stop deceleration): it answers "object does not
+    /// exist" (default false).
+    pub without_master_watch: bool,
 }
 
 impl DriveConfig {
@@ -102,6 +106,7 @@ impl DriveConfig {
             mapping: MappingDefaults::Product,
             velocity_noise: 0.0,
             noise_seed: 0x9E37_79B9_7F4A_7C15,
+            without_master_watch: false,
         }
     }
     /// Counts/s per wheel rad/s.
@@ -816,6 +821,13 @@ impl Drive {
             0x1000 => single(Expedited::from_u32(0x0002_0192)), // CiA 402 drive, servo
             0x1001 => single(Expedited::from_u8(self.error_register)),
             od::PRODUCER_HEARTBEAT_TIME => single(Expedited::from_u16(self.heartbeat_ms)),
+            od::CONSUMER_HEARTBEAT_TIME
+            | od::ABORT_CONNECTION_OPTION_CODE
+            | od::QUICK_STOP_DECELERATION
+                if self.cfg.without_master_watch =>
+            {
+                Err(AbortCode::NoObject)
+            }
             od::CONSUMER_HEARTBEAT_TIME => match sub {
                 0 => Ok(Expedited::from_u8(1)),
                 1 => Ok(Expedited::from_u32(
