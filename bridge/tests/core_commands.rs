@@ -16,29 +16,10 @@ use core_common::Rig;
 
 /// The core without a mission, holding its start pose in Manipulation (live commands lead).
 fn manual_rig() -> Rig {
-    let cfg = moca_tools::demo::demo_config();
-    let model = cfg.load_model().expect("model");
-    let world = sim::world::World::new(model.clone(), &sim::scenario::Scenario::door().world())
-        .expect("world");
-    let mut core = moca_core::tick::Core::new(
-        &cfg.core_params(),
-        model,
-        cfg.controller_config(moca_config::Mode::Manipulation),
-        None,
-        moca_core::safety::NoPin,
-        moca_core::safety::NoPin,
-        [0.0; 3],
+    core_common::manual_rig(
+        moca_config::Mode::Manipulation,
+        &sim::scenario::Scenario::door().world(),
     )
-    .expect("core");
-    core.start(0).expect("start");
-    Rig {
-        core,
-        world,
-        input: moca_core::tick::TickInput::new(cfg.base.node_ids.as_array()),
-        wheels: [0.0; 4],
-        wall_us: 0,
-        robot_us: 0,
-    }
 }
 
 impl Rig {

@@ -15,12 +15,12 @@
 #![allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
 mod core_common;
 
+use core_common::Rig;
 use moca_config::Mode;
-use moca_core::safety::NoPin;
-use moca_core::tick::{Core, TickInput};
-use moca_tools::demo::{arm_state, demo_config};
+use moca_core::tick::TickOutput;
+use moca_tools::demo::arm_state;
 use sim::scenario::Scenario;
-use sim::world::{ArmCommand, PushParams, World};
+use sim::world::{PushParams, World};
 
 const PUSH_AT_S: f64 = 1.0;
 const RUN_S: f64 = 5.0;
@@ -28,77 +28,62 @@ const RUN_S: f64 = 5.0;
 /// Runs `mode` with `force` (N, world) on the TCP from PUSH_AT_S; returns the true base
 /// displacement (x, y, m) from the push's start to the end and the largest arm speed.
 fn run(mode: Mode, force: [f64; 3]) -> ([f64; 2], f64) {
-    let cfg = demo_config();
-    let model = cfg.load_model().expect("model");
     let mut params = Scenario::door().world();
     params.push = PushParams {
         force,
         start_s: PUSH_AT_S,
         duration_s: f64::INFINITY,
     };
-    let mut world = World::new(model.clone(), &params).expect("world");
-    let mut core: Core<NoPin, NoPin> = Core::new(
-        &cfg.core_params(),
-        model,
-        cfg.controller_config(mode),
-        None,
-        NoPin,
-        NoPin,
-        [0.0; 3],
-    )
-    .expect("core");
-    core.start(0).expect("start");
-    let mut input = TickInput::new(cfg.base.node_ids.as_array());
-    let mut wheels = [0.0; 4];
+    let mut r = core_common::manual_rig(mode, &params);
     let mut at_push = None;
     let mut dq_max = 0.0f64;
     let n = (RUN_S * 1000.0) as u64;
     for k in 0..n {
-        let now = k * 1000;
-        input.arm = Some(arm_state(&world, now as i64, now as i64));
-        input.base.wheel_velocities = (now % 10_000 == 0).then(|| world.wheel_velocities());
-        let out = core.tick(&input, now);
+        let out = r.tick_1ms();
         assert!(
             out.events.is_empty() || !out.quick_stop,
             "{mode:?} at {k} ms: {:?}, reflex {:?}, q {:?}",
             out.events,
-            world.arm().reflex_reason(),
-            world.arm_status().q
+            r.world.arm().reflex_reason(),
+            r.world.arm_status().q
         );
-        if out.base_due {
-            wheels = out.wheel_targets;
-        }
-        world
-            .step(&ArmCommand { tau: out.tau }, &wheels, 1e-3)
-            .expect("step");
-        let g = world.ground_truth();
+        let g = r.world.ground_truth();
         if at_push.is_none() && g.time >= PUSH_AT_S {
             at_push = Some(g.base_pose);
         }
-        dq_max = dq_max.max(
-            world
-                .arm_status()
-                .dq
-                .iter()
-                .fold(0.0, |m, v| m.max(v.abs())),
-        );
+        dq_max = dq_max.max(max_speed(&r.world));
     }
-    assert!(world.arm().reflex_reason().is_none(), "{mode:?}: reflex");
+    assert!(r.world.arm().reflex_reason().is_none(), "{mode:?}: reflex");
     let p0 = at_push.expect("the push started");
-    let p1 = world.ground_truth().base_pose;
-    let q = world.arm_status().q;
+    let p1 = r.world.ground_truth().base_pose;
+    let q = r.world.arm_status().q;
     println!(
         "{mode:?} {force:?}: after {RUN_S} s base at ({:.3}, {:.3}), q {:?}, speed {:.4} rad/s",
         p1.x,
         p1.y,
         q.map(|x| (x * 100.0).round() / 100.0),
-        world
-            .arm_status()
-            .dq
-            .iter()
-            .fold(0.0f64, |m, v| m.max(v.abs()))
+        max_speed(&r.world)
     );
     ([p1.x - p0.x, p1.y - p0.y], dq_max)
+}
+
+fn max_speed(w: &World) -> f64 {
+    w.arm_status().dq.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+}
+
+impl Rig {
+    /// One 1 ms tick with a status (both clocks advance), the world stepped under its output.
+    fn tick_1ms(&mut self) -> TickOutput {
+        let now = self.wall_us;
+        self.input.arm = Some(arm_state(&self.world, now as i64, now as i64));
+        self.input.base.wheel_velocities =
+            (now % 10_000 == 0).then(|| self.world.wheel_velocities());
+        let out = self.core.tick(&self.input, now);
+        self.apply(&out, true);
+        self.wall_us += 1000;
+        self.robot_us = self.wall_us;
+        out
+    }
 }
 
 #[test]
@@ -137,29 +122,12 @@ fn holding_in_clm_the_drift_towards_a_joint_limit_is_stopped_before_the_arms_ref
     // the base drifts under the hand until joint 2 reaches its limit (a reflex at 8.3 s
     // without the guard). The guard band (`stop.joint_limit_guard_rad`) stops the robot under
     // control first: the stop's damping and hold, no reflex, joint 2 off its limit.
-    let cfg = demo_config();
-    let model = cfg.load_model().expect("model");
-    let mut world = World::new(model.clone(), &Scenario::door().world()).expect("world");
-    let mut core: Core<NoPin, NoPin> = Core::new(
-        &cfg.core_params(),
-        model.clone(),
-        cfg.controller_config(Mode::Clm),
-        None,
-        NoPin,
-        NoPin,
-        [0.0; 3],
-    )
-    .expect("core");
-    core.start(0).expect("start");
-    let mut input = TickInput::new(cfg.base.node_ids.as_array());
-    let mut wheels = [0.0; 4];
+    let mut r = core_common::manual_rig(Mode::Clm, &Scenario::door().world());
+    let q_min = r.core.model().q_min;
     let mut fault_at = None;
     let mut q_closest = f64::INFINITY;
     for k in 0..15_000u64 {
-        let now = k * 1000;
-        input.arm = Some(arm_state(&world, now as i64, now as i64));
-        input.base.wheel_velocities = (now % 10_000 == 0).then(|| world.wheel_velocities());
-        let out = core.tick(&input, now);
+        let out = r.tick_1ms();
         for e in &out.events {
             if let moca_core::tick::CoreEvent::Fault(f) = e {
                 assert!(
@@ -173,25 +141,16 @@ fn holding_in_clm_the_drift_towards_a_joint_limit_is_stopped_before_the_arms_ref
                 fault_at.get_or_insert(k);
             }
         }
-        if out.base_due {
-            wheels = out.wheel_targets;
-        }
-        world
-            .step(&ArmCommand { tau: out.tau }, &wheels, 1e-3)
-            .expect("step");
-        q_closest = q_closest.min(world.arm_status().q[1] - model.q_min[1]);
+        q_closest = q_closest.min(r.world.arm_status().q[1] - q_min[1]);
     }
     let at = fault_at.expect("the guard stopped the robot");
+    let world = &r.world;
     assert!(
         world.arm().reflex_reason().is_none(),
         "reflex: {:?}",
         world.arm().reflex_reason()
     );
-    let speed = world
-        .arm_status()
-        .dq
-        .iter()
-        .fold(0.0f64, |m, v| m.max(v.abs()));
+    let speed = max_speed(world);
     println!(
         "guard: stopped at {:.3} s; joint 2 came to within {:.4} rad of its limit; 15 s: speed {speed:.4} rad/s",
         at as f64 / 1000.0,

@@ -493,18 +493,19 @@ impl WbcWorkspace {
         a
     }
 
-    /// tau_task by the block form (15): S^-1 J^T (Lambda_wv^-1 + Lambda_wr^-1)^-1 Lambda^-1 F_c.
-    pub fn tau_task(
+    /// Lambda_wv^-1 + Lambda_wr^-1 of (15) for the task weights, damped, factorised.
+    fn task_lu(
         &self,
         s_v: &Vector3<f64>,
         s_r: &Vector7,
-        f_c: &Vector6<f64>,
-    ) -> Result<Vector10, WbcError> {
+    ) -> Result<LU<f64, nalgebra::Const<6>, nalgebra::Const<6>>, WbcError> {
         check_weights(s_v, s_r)?;
         let a = self.weighted(&s_v.map(|x| 1.0 / x), &s_r.map(|x| 1.0 / x));
-        let lu = LU::new(damp6(&a, self.damping));
-        let rhs = self.lambda_inv * f_c;
-        let y = lu.solve(&rhs).ok_or(WbcError::Singular)?;
+        Ok(LU::new(damp6(&a, self.damping)))
+    }
+
+    /// S^-1 J^T y: the weighted torque of (15) from y = (...)^-1 Lambda^-1 F.
+    fn weighted_torque(&self, s_v: &Vector3<f64>, s_r: &Vector7, y: &Vector6<f64>) -> Vector10 {
         let mut tau = Vector10::zeros();
         let tv = self.jv.transpose() * y;
         let tr = self.jr.transpose() * y;
@@ -514,6 +515,21 @@ impl WbcWorkspace {
         for k in 0..7 {
             tau[3 + k] = tr[k] / s_r[k];
         }
+        tau
+    }
+
+    /// tau_task by the block form (15): S^-1 J^T (Lambda_wv^-1 + Lambda_wr^-1)^-1 Lambda^-1 F_c.
+    pub fn tau_task(
+        &self,
+        s_v: &Vector3<f64>,
+        s_r: &Vector7,
+        f_c: &Vector6<f64>,
+    ) -> Result<Vector10, WbcError> {
+        let lu = self.task_lu(s_v, s_r)?;
+        let y = lu
+            .solve(&(self.lambda_inv * f_c))
+            .ok_or(WbcError::Singular)?;
+        let tau = self.weighted_torque(s_v, s_r, &y);
         if tau.iter().all(|x| x.is_finite()) {
             Ok(tau)
         } else {
@@ -539,25 +555,13 @@ impl WbcWorkspace {
         f_c: &Vector6<f64>,
         f_ext: &Vector6<f64>,
     ) -> Result<(Vector10, Vector3<f64>), WbcError> {
-        check_weights(s_v, s_r)?;
-        let a = self.weighted(&s_v.map(|x| 1.0 / x), &s_r.map(|x| 1.0 / x));
-        let lu = LU::new(damp6(&a, self.damping));
+        let lu = self.task_lu(s_v, s_r)?;
         let mut rhs = nalgebra::Matrix6x2::<f64>::zeros();
         rhs.set_column(0, &(self.lambda_inv * f_c));
         rhs.set_column(1, &(self.lambda_inv * f_ext));
         let y = lu.solve(&rhs).ok_or(WbcError::Singular)?;
-        let yc: Vector6<f64> = y.column(0).into_owned();
-        let ye: Vector6<f64> = y.column(1).into_owned();
-        let mut tau = Vector10::zeros();
-        let tv = self.jv.transpose() * yc;
-        let tr = self.jr.transpose() * yc;
-        for k in 0..3 {
-            tau[k] = tv[k] / s_v[k];
-        }
-        for k in 0..7 {
-            tau[3 + k] = tr[k] / s_r[k];
-        }
-        let ext = (self.jv.transpose() * ye).component_div(s_v);
+        let tau = self.weighted_torque(s_v, s_r, &y.column(0).into_owned());
+        let ext = (self.jv.transpose() * y.column(1)).component_div(s_v);
         if tau.iter().chain(ext.iter()).all(|x| x.is_finite()) {
             Ok((tau, ext))
         } else {

@@ -34,7 +34,10 @@
 //!   connection option code 0x6007 (0 none, 1 fault, 2 disable voltage, 3 quick stop; CiA 402),
 //!   then watches again from the next heartbeat. This is how a real drive learns that its master
 //!   died (SIGKILL, a crash, a cable) and stops on its own. 0x6085 (quick-stop deceleration)
-//!   limits the quick stop's ramp.
+//!   limits the quick stop's ramp. Sources: CiA 301 (0x1016: monitoring starts with the first
+//!   heartbeat received; a heartbeat event on a timeout), CiA 402 (0x6007 codes, its default 1,
+//!   so an unconfigured drive faults rather than quick-stops; consumer time 0 = off, the
+//!   default, so a drive nobody configured ignores a silent master, as real ones do).
 //! - Faults for tests: [`Drive::inject_fault`] (EMCY, fault reaction, fault), a stopped heartbeat,
 //!   bus silence (nothing received, nothing sent).
 //!

@@ -718,17 +718,11 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         if input.arm_status_conflict {
             self.safety.report(FaultKind::ArmStatusConflict, now_us);
         }
-        if let (Some(ack), Some(f)) = (input.resume, self.safety.fault()) {
-            let latched = f.kind.code();
-            let acked = if ack & latched == latched {
-                self.safety.resume(now_us)
-            } else {
-                Err(crate::safety::ResumeError::NotAcknowledged {
-                    latched,
-                    acknowledged: ack,
-                })
-            };
-            match acked {
+        if let (Some(ack), Some(_)) = (input.resume, self.safety.fault()) {
+            let resumed = self
+                .check_acknowledge(ack)
+                .and_then(|()| self.safety.resume(now_us));
+            match resumed {
                 Ok(()) => {
                     let _ = events.push(CoreEvent::Resumed);
                     // While stopped the arm was held (the stop torque was commanded on every

@@ -6,7 +6,7 @@ use moca_core::safety::NoPin;
 use moca_core::tick::{Core, TickInput, TickOutput};
 use moca_tools::demo::demo_config;
 use sim::scenario::Scenario;
-use sim::world::{ArmCommand, World};
+use sim::world::{ArmCommand, World, WorldParams};
 
 pub fn door_core() -> (Core<NoPin, NoPin>, World, TickInput) {
     let cfg = demo_config();
@@ -61,5 +61,32 @@ impl Rig {
                 .step(&ArmCommand { tau: out.tau }, &self.wheels, 1e-3)
                 .unwrap();
         }
+    }
+}
+
+/// The demo configuration's core without a mission (it holds its start pose in `mode`; live
+/// commands lead), started at t = 0, on the world of `params`.
+pub fn manual_rig(mode: moca_config::Mode, params: &WorldParams) -> Rig {
+    let cfg = demo_config();
+    let model = cfg.load_model().expect("model");
+    let world = World::new(model.clone(), params).expect("world");
+    let mut core = Core::new(
+        &cfg.core_params(),
+        model,
+        cfg.controller_config(mode),
+        None,
+        NoPin,
+        NoPin,
+        [0.0; 3],
+    )
+    .expect("core");
+    core.start(0).expect("start");
+    Rig {
+        core,
+        world,
+        input: TickInput::new(cfg.base.node_ids.as_array()),
+        wheels: [0.0; 4],
+        wall_us: 0,
+        robot_us: 0,
     }
 }

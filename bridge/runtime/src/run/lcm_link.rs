@@ -212,6 +212,24 @@ fn gated<M>(
     }
 }
 
+/// A live command's message through the channel's gate, then into a [`LiveCommand`] (its own
+/// checks) and the inbox; every refusal counted with its reason.
+fn gated_live<M>(
+    s: &mut Shared,
+    which: Gated,
+    channel: &'static str,
+    data: &[u8],
+    decode: impl FnOnce(&[u8]) -> Result<M, DecodeError>,
+    utime: impl FnOnce(&M) -> i64,
+) where
+    for<'a> LiveCommand: TryFrom<&'a M, Error = moca_core::command::CommandError>,
+{
+    if let Some(m) = gated(s, which, channel, data, decode, utime) {
+        let c = LiveCommand::try_from(&m).map_err(RefusalReason::Invalid);
+        push_command(s, channel, c);
+    }
+}
+
 fn push_command(s: &mut Shared, channel: &'static str, c: Result<LiveCommand, RefusalReason>) {
     let why = match c {
         Ok(c) => match s.inbox.commands.push(c) {
@@ -317,34 +335,28 @@ impl LcmArm {
         let name = static_name(&ch.moca_mode_cmd);
         ol.subscribe(&ch.moca_mode_cmd, move |m| {
             if let Ok(mut s) = sh.lock() {
-                if let Some(c) = gated(
+                gated_live(
                     &mut s,
                     Gated::Mode,
                     name,
                     m.data,
                     ModeCommand::decode,
                     |c| c.utime,
-                ) {
-                    let c = LiveCommand::try_from(&c).map_err(RefusalReason::Invalid);
-                    push_command(&mut s, name, c);
-                }
+                );
             }
         })?;
         let sh = shared.clone();
         let name = static_name(&ch.moca_target_cmd);
         ol.subscribe(&ch.moca_target_cmd, move |m| {
             if let Ok(mut s) = sh.lock() {
-                if let Some(c) = gated(
+                gated_live(
                     &mut s,
                     Gated::Target,
                     name,
                     m.data,
                     EeTargetCommand::decode,
                     |c| c.utime,
-                ) {
-                    let c = LiveCommand::try_from(&c).map_err(RefusalReason::Invalid);
-                    push_command(&mut s, name, c);
-                }
+                );
             }
         })?;
         let sh = shared.clone();
@@ -356,17 +368,14 @@ impl LcmArm {
                 if matches!(GripperCommand::decode(m.data), Ok(c) if c.width < 0.0) {
                     return;
                 }
-                if let Some(c) = gated(
+                gated_live(
                     &mut s,
                     Gated::Gripper,
                     name,
                     m.data,
                     GripperCommand::decode,
                     |c| c.utime,
-                ) {
-                    let c = LiveCommand::try_from(&c).map_err(RefusalReason::Invalid);
-                    push_command(&mut s, name, c);
-                }
+                );
             }
         })?;
         let sh = shared.clone();
@@ -410,6 +419,12 @@ impl LcmArm {
         readable_fd(self.lcm.fileno(), timeout)
     }
 
+    fn handle_one(&mut self) -> Result<(), LinkError> {
+        self.lcm
+            .handle()
+            .map_err(|e| LinkError::Lcm(format!("lcm_handle: {e}")))
+    }
+
     /// The operator interface's messages that are waiting, at most
     /// [`MAX_OPERATOR_PER_WAIT`] (a flood there costs the loop a bounded time; the kernel
     /// drops the rest when the socket's buffer is full).
@@ -430,35 +445,25 @@ impl LcmArm {
 
 /// Whether `fd` is readable within `timeout` (ppoll: microseconds, not liblcm's milliseconds).
 fn readable_fd(fd: i32, timeout: Duration) -> Result<bool, LinkError> {
-    {
-        let mut fds = [libc::pollfd {
-            fd,
-            events: libc::POLLIN,
-            revents: 0,
-        }];
-        let ts = libc::timespec {
-            tv_sec: timeout.as_secs() as libc::time_t,
-            tv_nsec: timeout.subsec_nanos() as libc::c_long,
-        };
-        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
-        let r = unsafe { libc::ppoll(fds.as_mut_ptr(), 1, &ts, core::ptr::null()) };
-        if r < 0 {
-            let e = std::io::Error::last_os_error();
-            if e.kind() == std::io::ErrorKind::Interrupted {
-                return Ok(false);
-            }
-            return Err(LinkError::Lcm(format!("poll on the LCM descriptor: {e}")));
+    let mut fds = [libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    }];
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+    let r = unsafe { libc::ppoll(fds.as_mut_ptr(), 1, &ts, core::ptr::null()) };
+    if r < 0 {
+        let e = std::io::Error::last_os_error();
+        if e.kind() == std::io::ErrorKind::Interrupted {
+            return Ok(false);
         }
-        Ok(r > 0 && fds[0].revents & libc::POLLIN != 0)
+        return Err(LinkError::Lcm(format!("poll on the LCM descriptor: {e}")));
     }
-}
-
-impl LcmArm {
-    fn handle_one(&mut self) -> Result<(), LinkError> {
-        self.lcm
-            .handle()
-            .map_err(|e| LinkError::Lcm(format!("lcm_handle: {e}")))
-    }
+    Ok(r > 0 && fds[0].revents & libc::POLLIN != 0)
 }
 
 impl ArmLink for LcmArm {

@@ -528,9 +528,11 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         let wall = self.clock.wall_us();
         self.write_arm(&out, got, now, wall);
         self.write_base(&out, now);
-        self.publish_telemetry(&out, wall, now);
+        // The link's counters, read once a tick (a copy under its mutex).
+        let counters = self.arm.counters();
+        self.publish_telemetry(&out, wall, now, &counters);
         self.handle_events(&out, now);
-        self.report_counters();
+        self.report_counters(&counters);
         self.finish_when_stopped(now)
     }
 
@@ -802,19 +804,18 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
 
     /// The telemetry sample into its queue (with the bus members) and the status-line figures
     /// into [`LoopShared`].
-    fn publish_telemetry(&mut self, out: &TickOutput, wall: i64, now: u64) {
+    fn publish_telemetry(&mut self, out: &TickOutput, wall: i64, now: u64, c: &LinkCounters) {
         let mut tel = out.telemetry.clone();
         // MOCA_STATUS.utime is the bridge's wall clock (µs since the epoch) on every tick, as
         // wholebody_status.lcm says: one clock, monotonic for lcm-logger, lcm-spy, moca plot.
         tel.utime = wall;
         self.bus_telemetry(&mut tel, now);
         // The refusals (issue 12): what the link's checks and the core's bounds turned away.
-        let c = self.arm.counters();
         let sat = |x: u64| x.min(i32::MAX as u64) as i32;
         tel.commands_refused = sat(c.commands_refused + self.stats.commands_out_of_bounds);
         tel.commands_gated = sat(c.commands_stale + c.commands_rate_limited);
         tel.status_refused = sat(c.status_refused());
-        self.publish_shared(&tel, now);
+        self.publish_shared(&tel, now, c);
         if let Some(q) = &mut self.telemetry {
             q.push(tel);
         }
@@ -1100,8 +1101,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
 
     /// Report the refused statuses, the refused live commands and the CAN frames of unknown
     /// ids (each throttled).
-    fn report_counters(&mut self) {
-        let c = self.arm.counters();
+    fn report_counters(&mut self, c: &LinkCounters) {
         let ticks = self.stats.ticks;
         // Each counter below is reported at once on its first increase, then at most once per
         // second with the totals.
@@ -1174,7 +1174,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         }
     }
 
-    fn publish_shared(&self, tel: &WholebodyStatus, now: u64) {
+    fn publish_shared(&self, tel: &WholebodyStatus, now: u64, c: &LinkCounters) {
         let s = &self.shared;
         s.ticks.store(self.stats.ticks, Ordering::Relaxed);
         s.status_ticks
@@ -1185,7 +1185,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         s.max_latency_us
             .store(self.stats.latency.max_us(), Ordering::Relaxed);
         s.status_refused
-            .store(self.arm.counters().status_refused(), Ordering::Relaxed);
+            .store(c.status_refused(), Ordering::Relaxed);
         s.stage.store(
             match self.stage {
                 Stage::Starting => STAGE_STARTING,
