@@ -6,9 +6,11 @@
 //! push).
 //!
 //! Measured (`cargo test --release -p bridge --test core_push -- --nocapture`): over 4 s of
-//! push, CLM's base moved 13.0 mm along +x and 0.8 mm along -y more than without the push
-//! (the impedance keeps the hand near its target, so the whole body yields by a few cm at
-//! most), Manipulation's base 0.97 / 1.14 mm. With the sign not turned the CLM base ran 430 mm
+//! push, the base under the hand (the base-fixed point where the TCP was when the push began)
+//! moved 13.5 mm along +x and 2.2 mm along -y more than without the push in CLM (the impedance
+//! keeps the hand near its target, so the whole body yields by a few cm at most; sideways, the
+//! base yields mostly by turning), Manipulation's 1.13 / 1.05 mm. With the sign not turned the
+//! CLM base ran 430 mm
 //! towards the pusher. The runs are short because holding the start pose in CLM is not an
 //! equilibrium of the nullspace tasks: the base drifts under the hand (99 mm in 5 s without a
 //! push) until joint 2 reaches its limit at 8.3 s (issue 13).
@@ -25,8 +27,11 @@ use sim::world::{PushParams, World};
 const PUSH_AT_S: f64 = 1.0;
 const RUN_S: f64 = 5.0;
 
-/// Runs `mode` with `force` (N, world) on the TCP from PUSH_AT_S; returns the true base
-/// displacement (x, y, m) from the push's start to the end and the largest arm speed.
+/// Runs `mode` with `force` (N, world) on the TCP from PUSH_AT_S; returns the true
+/// displacement (x, y, m) from the push's start to the end of the point of the base that was
+/// under the hand when the push began (a sideways push at the hand yaws the base: its centre
+/// can even move the other way while the base under the hand yields), and the largest arm
+/// speed.
 fn run(mode: Mode, force: [f64; 3]) -> ([f64; 2], f64) {
     let mut params = Scenario::door().world();
     params.push = PushParams {
@@ -49,22 +54,38 @@ fn run(mode: Mode, force: [f64; 3]) -> ([f64; 2], f64) {
         );
         let g = r.world.ground_truth();
         if at_push.is_none() && g.time >= PUSH_AT_S {
-            at_push = Some(g.base_pose);
+            let b = g.base_pose;
+            let t = g.ee_pose.translation.vector;
+            // The TCP's position in the base frame at the push's start.
+            let (s, c) = b.yaw.sin_cos();
+            let (dx, dy) = (t.x - b.x, t.y - b.y);
+            at_push = Some(([t.x, t.y], [c * dx + s * dy, -s * dx + c * dy]));
         }
         dq_max = dq_max.max(max_speed(&r.world));
     }
     assert!(r.world.arm().reflex_reason().is_none(), "{mode:?}: reflex");
-    let p0 = at_push.expect("the push started");
-    let p1 = r.world.ground_truth().base_pose;
+    let (p0, local) = at_push.expect("the push started");
+    let p1 = base_point(&r.world, local);
     let q = r.world.arm_status().q;
     println!(
-        "{mode:?} {force:?}: after {RUN_S} s base at ({:.3}, {:.3}), q {:?}, speed {:.4} rad/s",
-        p1.x,
-        p1.y,
+        "{mode:?} {force:?}: after {RUN_S} s base under the hand at ({:.3}, {:.3}), yaw {:.4} rad, q {:?}, speed {:.4} rad/s",
+        p1[0],
+        p1[1],
+        r.world.ground_truth().base_pose.yaw,
         q.map(|x| (x * 100.0).round() / 100.0),
         max_speed(&r.world)
     );
-    ([p1.x - p0.x, p1.y - p0.y], dq_max)
+    ([p1[0] - p0[0], p1[1] - p0[1]], dq_max)
+}
+
+/// World (x, y) of the base-fixed point at `local` (base frame, m).
+fn base_point(w: &World, local: [f64; 2]) -> [f64; 2] {
+    let b = w.ground_truth().base_pose;
+    let (s, c) = b.yaw.sin_cos();
+    [
+        b.x + c * local[0] - s * local[1],
+        b.y + s * local[0] + c * local[1],
+    ]
 }
 
 fn max_speed(w: &World) -> f64 {
