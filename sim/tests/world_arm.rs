@@ -295,20 +295,19 @@ fn stable_when_grasping_the_handle_under_impedance() {
         gt.door_angle
     );
     assert!(speed < 1e-2, "still moving: |dq| = {speed}");
-    // Static balance: the door spring torque equals the hinge torque of the handle force.
-    let spring_torque = sc.door.spring * gt.door_angle;
+    // Static balance: the hinge torque of the hand's wrench equals the closer's torque at
+    // that angle, within the hinge's Coulomb friction (the door sticks anywhere in that band).
+    let closing = sc.door.closing_torque(gt.door_angle);
     let hinge_torque = w.door().last_torque();
     assert!(
-        (hinge_torque - spring_torque).abs() < 0.02 * spring_torque + 1e-3,
-        "hinge torque {hinge_torque} vs spring {spring_torque}"
+        (hinge_torque - closing).abs() <= sc.door.friction + 0.02 * closing + 1e-3,
+        "hinge torque {hinge_torque} vs closer {closing} +- friction {}",
+        sc.door.friction
     );
-    // tau_ext_hat_filtered = -J^T F_env (libfranka's sign) once settled.
-    let j = w.data().jacobian.fixed_view::<3, 7>(0, 3).into_owned();
-    let f = Vector3::new(
-        gt.contact_wrench[0],
-        gt.contact_wrench[1],
-        gt.contact_wrench[2],
-    );
+    // tau_ext_hat_filtered = -J^T W_env (libfranka's sign) once settled: the handle's force
+    // and, since the hand holds it, its torque.
+    let j = w.data().jacobian.fixed_view::<6, 7>(0, 3).into_owned();
+    let f = nalgebra::Vector6::from_column_slice(&gt.contact_wrench);
     let expect = -(j.transpose() * f);
     let got = w.arm_status().tau_ext_hat_filtered;
     for i in 0..7 {

@@ -11,11 +11,35 @@
 //! along `n`, at `handle_height` above the floor.
 //!
 //! # Dynamics
-//! `inertia * angle'' = tau - damping * angle' - spring * (angle - spring_rest_angle)`,
-//! integrated with symplectic Euler (explicit spring and external torque, implicit
-//! damping): for the free door this keeps the oscillator's energy (no numerical
-//! damping) and is stable for `omega * dt < 2`. The end stops `min_angle`,
-//! `max_angle` are inelastic (the velocity into the stop is removed).
+//! `inertia * angle'' = tau - damping * angle' - closer(angle) - catch(angle) - friction`,
+//! with
+//! - the closer `closer = closer_preload + spring * (angle - spring_rest_angle)` (a
+//!   preloaded spring closer: it holds a closed door against its frame with
+//!   `closer_preload`),
+//! - the magnetic catch `catch = catch_torque * (1 - angle / catch_angle)` over the first
+//!   `catch_angle` of opening, zero beyond (a closed door breaks away from its catch at
+//!   `catch_torque`; a real magnet's pull falls faster with the gap, linear is the simplest
+//!   shape with the same break-away and range),
+//! - Coulomb hinge friction of magnitude `friction`, opposing the motion, and holding the
+//!   door still (stiction) while the other torques stay below it.
+//!
+//! Integrated with symplectic Euler (explicit spring, catch and external torque, implicit
+//! damping and friction: the friction is the one that stops the door within the step, or
+//! its full magnitude): for the free door without friction this keeps the oscillator's
+//! energy (no numerical damping) and is stable for `omega * dt < 2`. The end stops
+//! `min_angle`, `max_angle` are inelastic (the velocity into the stop is removed).
+//!
+//! # The defaults
+//! A 0.9 m closet leaf of 15 kg (inertia m w^2 / 3 = 4.05 kg m^2). The forces a person
+//! feels at the handle (0.83 m from the hinge) are chosen inside what the accessibility
+//! rules allow for an interior hinged door: at most 5 lbf (22.2 N) to push or pull it open,
+//! the force to release a latch not counted (2010 ADA Standards for Accessible Design,
+//! 404.2.9): the catch breaks away at 12.5 N m (15 N at the handle, issue 13 asks for
+//! 10-20 N) within the first 3 deg; the closer's preload 3 N m (3.6 N) and its spring
+//! 2 N m/rad (at 90 deg 6.1 N m, 7.4 N); hinge friction 1 N m (1.2 N). Opened at 90 deg the
+//! handle needs about 8.6 N of pull, less than the 22.2 N limit.
+
+use nalgebra::{UnitQuaternion, Vector3};
 
 /// Door parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -53,6 +77,14 @@ pub struct DoorParams {
     pub max_angle: f64,
     /// Angle at the start (rad).
     pub initial_angle: f64,
+    /// Closer torque at `spring_rest_angle` (N m, closing): the closer's preload.
+    pub closer_preload: f64,
+    /// Holding torque of the catch at the closed door (N m, closing); 0: no catch.
+    pub catch_torque: f64,
+    /// Opening over which the catch's pull fades to zero (rad).
+    pub catch_angle: f64,
+    /// Coulomb friction torque of the hinge (N m).
+    pub friction: f64,
 }
 
 impl Default for DoorParams {
@@ -74,7 +106,34 @@ impl Default for DoorParams {
             min_angle: 0.0,
             max_angle: 1.9,
             initial_angle: 0.0,
+            closer_preload: 3.0,
+            catch_torque: 12.5,
+            catch_angle: 3.0_f64.to_radians(),
+            friction: 1.0,
         }
+    }
+}
+
+impl DoorParams {
+    /// The same door with neither catch, closer preload nor hinge friction: a plain
+    /// spring-damper (the analytic oscillator of the tests).
+    pub fn plain(self) -> Self {
+        Self {
+            closer_preload: 0.0,
+            catch_torque: 0.0,
+            friction: 0.0,
+            ..self
+        }
+    }
+
+    /// The closing torque of the closer and the catch at `angle` (N m, closing sense).
+    pub fn closing_torque(&self, angle: f64) -> f64 {
+        let catch = if self.catch_angle > 0.0 && angle < self.catch_angle {
+            self.catch_torque * (1.0 - angle.max(0.0) / self.catch_angle)
+        } else {
+            0.0
+        };
+        self.closer_preload + self.spring * (angle - self.spring_rest_angle) + catch
     }
 }
 
@@ -86,6 +145,9 @@ pub struct Door {
     rate: f64,
     /// Grasp point in the door frame (along u, along n, height), when grasped.
     attachment: Option<[f64; 3]>,
+    /// The hand's orientation in the door frame at the grasp (the door frame turned back by
+    /// the leaf's yaw), when grasped: the hand holds the handle, it is not a ball joint.
+    attachment_rotation: Option<UnitQuaternion<f64>>,
     /// Torque about the hinge (in the opening sense) applied during the last step.
     last_torque: f64,
 }
@@ -98,8 +160,13 @@ impl Door {
             angle: params.initial_angle,
             rate: 0.0,
             attachment: None,
+            attachment_rotation: None,
             last_torque: 0.0,
         }
+    }
+
+    fn leaf_yaw(&self) -> f64 {
+        self.params.closed_yaw + self.params.opening_sign * self.angle
     }
 
     fn frame(&self) -> ([f64; 2], [f64; 2]) {
@@ -156,17 +223,37 @@ impl Door {
         self.attachment.is_some()
     }
 
-    /// Fixes the grasp point to the door at world position `p` (it moves with the door).
-    pub fn attach(&mut self, p: &[f64; 3]) {
+    /// Fixes the grasp point to the door at world position `p` and the hand's world
+    /// orientation `r` to the handle (both move with the door).
+    pub fn attach(&mut self, p: &[f64; 3], r: &UnitQuaternion<f64>) {
         let (u, n) = self.frame();
         let h = self.params.hinge;
         let d = [p[0] - h[0], p[1] - h[1]];
         self.attachment = Some([d[0] * u[0] + d[1] * u[1], d[0] * n[0] + d[1] * n[1], p[2]]);
+        self.attachment_rotation =
+            Some(UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -self.leaf_yaw()) * r);
     }
 
     /// Lets go.
     pub fn detach(&mut self) {
         self.attachment = None;
+        self.attachment_rotation = None;
+    }
+
+    /// World orientation and angular velocity (rad/s, world) the held hand is coupled to,
+    /// when grasped: its orientation at the grasp, turned with the leaf.
+    pub fn attachment_rotation(&self) -> Option<(UnitQuaternion<f64>, [f64; 3])> {
+        self.attachment_rotation.map(|r| {
+            (
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.leaf_yaw()) * r,
+                [0.0, 0.0, self.params.opening_sign * self.rate],
+            )
+        })
+    }
+
+    /// Hinge torque (opening sense) of a torque `t` (world, N m) applied to the leaf.
+    pub fn torque_of_moment(&self, t: &[f64; 3]) -> f64 {
+        self.params.opening_sign * t[2]
     }
 
     /// World position and velocity of the grasp point, when grasped.
@@ -193,8 +280,17 @@ impl Door {
     pub fn step(&mut self, tau: f64, dt: f64) {
         let p = &self.params;
         self.last_torque = tau;
-        let spring = -p.spring * (self.angle - p.spring_rest_angle);
-        self.rate = (p.inertia * self.rate + dt * (tau + spring)) / (p.inertia + dt * p.damping);
+        let closing = p.closing_torque(self.angle);
+        let den = p.inertia + dt * p.damping;
+        let free = (p.inertia * self.rate + dt * (tau - closing)) / den;
+        // Implicit Coulomb friction: the friction impulse dt * friction either stops the
+        // door within the step (stiction) or takes its full magnitude against the motion.
+        let stop = dt * p.friction / den;
+        self.rate = if free.abs() <= stop {
+            0.0
+        } else {
+            free - stop * free.signum()
+        };
         self.angle += dt * self.rate;
         if self.angle < p.min_angle {
             self.angle = p.min_angle;

@@ -60,14 +60,24 @@ pub struct GraspParams {
     pub stiffness: f64,
     /// Coupling damping (N s/m).
     pub damping: f64,
+    /// Rotational coupling stiffness between the hand and the handle (N m/rad): the hand
+    /// holds the handle, so the door takes torque as well as force. 0: a ball joint.
+    pub rot_stiffness: f64,
+    /// Rotational coupling damping (N m s/rad).
+    pub rot_damping: f64,
 }
 
 impl Default for GraspParams {
+    /// The grasp of the shipped scenario: a stiff point coupling (2000 N/m) and a softer
+    /// rotational one (20 N m/rad), since a soft hand (MOCA's Pisa/IIT SoftHand) gives most
+    /// about the handle; both estimates, not measured figures.
     fn default() -> Self {
         Self {
             tolerance: 0.03,
             stiffness: 2000.0,
             damping: 50.0,
+            rot_stiffness: 20.0,
+            rot_damping: 0.5,
         }
     }
 }
@@ -133,8 +143,8 @@ pub struct GroundTruth {
     pub handle_position: [f64; 3],
     /// True while the hand holds the handle.
     pub grasped: bool,
-    /// Wrench the door exerts on the TCP (world frame, force then torque; the
-    /// coupling is a point contact, so the torque is zero) during the last step.
+    /// Wrench the door (and a push) exerts on the TCP (world frame, force then torque)
+    /// during the last step.
     pub contact_wrench: [f64; 6],
 }
 
@@ -218,6 +228,7 @@ pub struct World {
     push: PushParams,
     last_cmd: ArmCommand,
     contact_force: [f64; 3],
+    contact_torque: [f64; 3],
     ee_twist: [f64; 6],
     time: f64,
     collision: Option<CollisionThresholds>,
@@ -275,6 +286,7 @@ impl World {
             data,
             last_cmd: ArmCommand::default(),
             contact_force: [0.0; 3],
+            contact_torque: [0.0; 3],
             ee_twist: [0.0; 6],
             time: 0.0,
             collision: None,
@@ -427,15 +439,15 @@ impl World {
     }
 
     /// libfranka's `O_F_ext_hat_K` as the world estimates it: the wrench the robot exerts on
-    /// the environment at the TCP (the negative of the door's force on it; a point contact, so
-    /// no torque), expressed in the arm's base frame (`panda_link0`: the mobile base's yaw, then
-    /// the mount rotation).
+    /// the environment at the TCP (the negative of the door's wrench on it), expressed in the
+    /// arm's base frame (`panda_link0`: the mobile base's yaw, then the mount rotation).
     pub fn external_wrench(&self) -> [f64; 6] {
-        let f = self.contact_force;
+        let (f, t) = (self.contact_force, self.contact_torque);
         let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.base.pose().yaw)
             * self.model.mount.rotation;
         let fo = r.inverse_transform_vector(&Vector3::new(-f[0], -f[1], -f[2]));
-        [fo[0], fo[1], fo[2], 0.0, 0.0, 0.0]
+        let to = r.inverse_transform_vector(&Vector3::new(-t[0], -t[1], -t[2]));
+        [fo[0], fo[1], fo[2], to[0], to[1], to[2]]
     }
 
     /// Advances one tick: `cmd` is admitted as the arm's torque (checked against the limits),
@@ -453,6 +465,7 @@ impl World {
         let n = self.arm.params.substeps.max(1);
         let h = dt / n as f64;
         let (k, d) = (self.grasp.stiffness, self.grasp.damping);
+        let (kr, dr) = (self.grasp.rot_stiffness, self.grasp.rot_damping);
         for _ in 0..n {
             // The base moves by its wheels alone; its motion over this sub-step
             // shakes the arm (see `inertial`).
@@ -471,13 +484,31 @@ impl World {
                 }
                 None => [0.0; 3],
             };
+            // The hand holds the handle: a torsional spring-damper between the hand's
+            // orientation and the one it had at the grasp, turned with the leaf.
+            let t_grasp = match self.door.attachment_rotation() {
+                Some((r_ref, w_ref)) if attach.is_some() => {
+                    let e = (self.data.ee_pose.rotation * r_ref.inverse()).scaled_axis();
+                    let w = [self.ee_twist[3], self.ee_twist[4], self.ee_twist[5]];
+                    let mut t = [0.0; 3];
+                    for a in 0..3 {
+                        t[a] = -kr * e[a] - dr * (w[a] - w_ref[a]);
+                    }
+                    t
+                }
+                _ => [0.0; 3],
+            };
+            let f_door = f;
             let push = self.push.force_at(self.time);
             let f = [f[0] + push[0], f[1] + push[1], f[2] + push[2]];
             self.contact_force = f;
-            // Linear rows of the world Jacobian, arm columns.
+            self.contact_torque = t_grasp;
+            // Linear and angular rows of the world Jacobian, arm columns.
             let jl: SMatrix<f64, 3, 7> = self.data.jacobian.fixed_view::<3, 7>(0, 3).into_owned();
+            let ja: SMatrix<f64, 3, 7> = self.data.jacobian.fixed_view::<3, 7>(3, 3).into_owned();
             let fv = SVector::<f64, 3>::new(f[0], f[1], f[2]);
-            let tau_ext = jl.transpose() * fv;
+            let tv = SVector::<f64, 3>::new(t_grasp[0], t_grasp[1], t_grasp[2]);
+            let tau_ext = jl.transpose() * fv + ja.transpose() * tv;
             let g = self.data.gravity_arm;
             match tau {
                 Some(tau) => {
@@ -495,9 +526,10 @@ impl World {
                     }
                     let implicit = if attach.is_some() {
                         let jtj: Mat7 = jl.transpose() * jl;
+                        let jtj_a: Mat7 = ja.transpose() * ja;
                         ImplicitTerms {
-                            damping: jtj * d,
-                            stiffness: jtj * k,
+                            damping: jtj * d + jtj_a * dr,
+                            stiffness: jtj * k + jtj_a * kr,
                         }
                     } else {
                         ImplicitTerms::default()
@@ -529,7 +561,13 @@ impl World {
             }
             self.arm.filter_tau_ext(&(-tau_ext), h);
             if let Some((pa, _)) = attach {
-                let tau_door = self.door.torque_of(&pa, &[-f[0], -f[1], -f[2]]);
+                // The door takes the reaction of the coupling (not the push).
+                let tau_door = self
+                    .door
+                    .torque_of(&pa, &[-f_door[0], -f_door[1], -f_door[2]])
+                    + self
+                        .door
+                        .torque_of_moment(&[-t_grasp[0], -t_grasp[1], -t_grasp[2]]);
                 self.door.step(tau_door, h);
             } else {
                 self.door.step(0.0, h);
@@ -564,7 +602,8 @@ impl World {
         let distance =
             ((p[0] - h[0]).powi(2) + (p[1] - h[1]).powi(2) + (p[2] - h[2]).powi(2)).sqrt();
         if distance <= self.grasp.tolerance {
-            self.door.attach(&p);
+            let r = self.data.ee_pose.rotation;
+            self.door.attach(&p, &r);
             Ok(distance)
         } else {
             Err(GraspError::TooFar {
@@ -581,6 +620,7 @@ impl World {
         }
         self.door.detach();
         self.contact_force = [0.0; 3];
+        self.contact_torque = [0.0; 3];
         Ok(())
     }
 
@@ -665,7 +705,7 @@ impl World {
 
     /// Ground truth at the current state.
     pub fn ground_truth(&self) -> GroundTruth {
-        let f = self.contact_force;
+        let (f, t) = (self.contact_force, self.contact_torque);
         GroundTruth {
             time: self.time,
             base_pose: self.base.pose(),
@@ -676,7 +716,7 @@ impl World {
             door_rate: self.door.rate(),
             handle_position: self.door.handle_position(),
             grasped: self.door.is_attached(),
-            contact_wrench: [f[0], f[1], f[2], 0.0, 0.0, 0.0],
+            contact_wrench: [f[0], f[1], f[2], t[0], t[1], t[2]],
         }
     }
 }

@@ -132,6 +132,10 @@ impl WorldParams {
                 format!("{} must exceed door.min_angle {}", d.max_angle, d.min_angle),
             ));
         }
+        nonneg("door.closer_preload", d.closer_preload)?;
+        nonneg("door.catch_torque", d.catch_torque)?;
+        nonneg("door.catch_angle", d.catch_angle)?;
+        nonneg("door.friction", d.friction)?;
         fin("door.initial_angle", d.initial_angle)?;
         if d.initial_angle < d.min_angle || d.initial_angle > d.max_angle {
             return Err((
@@ -143,6 +147,8 @@ impl WorldParams {
         pos("grasp.tolerance", g.tolerance)?;
         nonneg("grasp.stiffness", g.stiffness)?;
         nonneg("grasp.damping", g.damping)?;
+        nonneg("grasp.rot_stiffness", g.rot_stiffness)?;
+        nonneg("grasp.rot_damping", g.rot_damping)?;
         let p = &self.push;
         for (i, &x) in p.force.iter().enumerate() {
             fin(&format!("push.force[{i}]"), x)?;
