@@ -230,10 +230,8 @@ fn demo_door(
         Ok(r) => {
             print!("{}", r.summary.text());
             if let Some(c) = &r.comparisons {
-                println!(
-                    "{}",
-                    serde_json::to_string(&c.to_json()).unwrap_or_default()
-                );
+                // The figures in full are in comparisons.json.
+                print!("{}", c.claims_text());
             }
             println!("wrote {} files to {}", r.files.len(), opts.out.display());
             if r.summary.faults.is_empty() {

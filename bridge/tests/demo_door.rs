@@ -64,16 +64,29 @@ fn the_door_opens_to_the_missions_angle() {
     let Motion::DoorArc { angle_deg, .. } = open.motion else {
         panic!("the last phase opens the door")
     };
-    let Until::DoorAngle { tolerance_deg, .. } = open.until else {
-        panic!("the last phase ends on the door angle")
+    let Until::DoorOpened { min_angle_deg, .. } = open.until else {
+        panic!("the last phase ends when the door's motion ends")
     };
-    // The mission's target is reached when the door is within its tolerance.
+    // A door you can walk through (issue 13): at least 80 of the commanded 90 deg, in MLM,
+    // and the phase ended when the door stopped, not before.
+    assert!(min_angle_deg >= 80.0 && angle_deg >= 90.0);
     assert!(
-        r.summary.door_angle_deg >= angle_deg - tolerance_deg,
-        "door at {:.2} deg, mission target {angle_deg} +- {tolerance_deg} deg",
+        r.summary.door_angle_deg >= min_angle_deg,
+        "door at {:.2} deg, commanded {angle_deg}, at least {min_angle_deg} deg",
         r.summary.door_angle_deg
     );
-    assert!(r.summary.door_angle_deg < angle_deg + 5.0);
+    assert!(r.summary.door_angle_deg < angle_deg + 2.0);
+    assert_eq!(r.summary.door_commanded_deg, Some(angle_deg));
+    let last = r.run.samples.last().expect("samples");
+    assert!(
+        r.run
+            .samples
+            .iter()
+            .rev()
+            .take(100)
+            .all(|s| (s.door_angle - last.door_angle).abs() < 1e-3),
+        "the door was still moving when the phase ended"
+    );
 }
 
 #[test]
@@ -110,6 +123,7 @@ fn summary_json_has_the_contract_keys_and_shapes() {
         [
             "base_travel_m",
             "door_angle_deg",
+            "door_commanded_deg",
             "faults",
             "limit_hits",
             "max_tracking_error_m",
@@ -147,6 +161,9 @@ fn comparisons_json_has_the_contract_keys_and_shapes() {
         ("fig6_mean_joint_limit_index", vec!["manipulation", "mlm"]),
         ("fig7_min_manipulability", vec!["clm", "mlm"]),
         ("fig7_min_joint_limit_index", vec!["clm", "mlm"]),
+        ("fig7_drop_manipulability", vec!["clm", "mlm"]),
+        ("fig7_drop_joint_limit_index", vec!["clm", "mlm"]),
+        ("fig7_max_handle_force_n", vec!["clm", "mlm"]),
     ] {
         assert_eq!(keys(&v[k]), modes, "{k}");
         for m in modes {
@@ -284,30 +301,53 @@ fn claim_4_indices_stay_higher_in_mlm_than_in_manipulation() {
     }
 }
 
+/// Claim 5 as the paper reads it (issue 13): each index's drop after the transition into
+/// the opening, CLM against MLM, with the door's catch, closer and friction and its damping
+/// and spring x10 (moca_tools::demo's heavy door; up to 38 N at the handle).
 #[test]
-#[ignore = "claim 5 does not reproduce since the external torque's sign is right (issue 11): \
-            with the door's damping and spring x10, min sigma_min/sigma_max clm 0.2647 vs mlm \
-            0.2643 (before, with PANDA_STATUS' sign unturned, the base was pushed towards the \
-            handle and CLM dropped further); a door with real forces and the paper's metric are \
-            issue 13"]
-fn claim_5_manipulability_drops_in_clm_not_in_mlm_under_interaction_force() {
-    // The door's damping and spring x10 for a large interaction force (moca_tools::demo), the
-    // contact wrench fed to the base admittance (external_wrench_gain 1.0, the default).
-    let (a, b) = (
-        cmp("fig7_min_manipulability", "clm"),
-        cmp("fig7_min_manipulability", "mlm"),
-    );
-    assert!(a < b, "min sigma_min/sigma_max: clm {a} mlm {b}");
+#[ignore = "claim 5 does not reproduce in the sim: with a door that resists (catch 15 N, \
+            preloaded closer, hinge friction; damping and spring x10, 38 N at the handle) and \
+            the external wrench fed to the base in CLM, neither index drops after the \
+            transition in either mode (drops clm 0.0000 / mlm 0.0000 for both): both are at \
+            their minimum where the opening starts and rise as the base backs away"]
+fn claim_5_both_indices_drop_more_in_clm_than_in_mlm_under_interaction_force() {
+    for k in ["fig7_drop_manipulability", "fig7_drop_joint_limit_index"] {
+        let (a, b) = (cmp(k, "clm"), cmp(k, "mlm"));
+        assert!(
+            moca_tools::demo::fig7_drop_holds(a, b),
+            "{k}: clm {a} mlm {b} (handle force up to {} N)",
+            cmp("fig7_max_handle_force_n", "clm")
+        );
+    }
 }
 
+/// `moca demo door` prints the claims as a person reads them, and what it prints is what
+/// the figures say (claims 3 and 4 hold, as asserted above).
 #[test]
-#[ignore = "claim 5's joint-limit half does not reproduce in the sim: with the door's damping and \
-            spring x10, min omega clm -0.0360 vs mlm -0.0362 (both at their minimum where the \
-            opening starts, in either mode)"]
-fn claim_5_joint_limit_index_drops_in_clm_not_in_mlm_under_interaction_force() {
-    let (a, b) = (
-        cmp("fig7_min_joint_limit_index", "clm"),
-        cmp("fig7_min_joint_limit_index", "mlm"),
+fn the_claims_are_printed_for_people_from_the_figures() {
+    let c = report().comparisons.as_ref().unwrap();
+    let claims = c.claims();
+    assert_eq!(
+        claims.iter().map(|c| c.number).collect::<Vec<_>>(),
+        [2, 3, 4, 5]
     );
-    assert!(a < b, "min omega: clm {a} mlm {b}");
+    let text = c.claims_text();
+    for cl in &claims {
+        let head = format!(
+            "claim {} ({}): {}",
+            cl.number,
+            cl.figure,
+            if cl.holds { "HOLDS" } else { "DOES NOT HOLD" }
+        );
+        assert!(text.contains(&head), "{head} in\n{text}");
+        assert!(text.contains(cl.paper));
+    }
+    assert!(claims[1].holds && claims[2].holds, "{text}");
+    assert_eq!(
+        claims[0].holds,
+        (0..7).all(|j| {
+            let r = &c.fig4_joint_range_rad;
+            r["locomotion"][j] < r["clm"][j] && r["locomotion"][j] < r["mlm"][j]
+        })
+    );
 }

@@ -348,3 +348,68 @@ fn shipped_door_mission_runs_like_the_paper() {
         "door {door} vs {target}"
     );
 }
+
+/// `door_opened` (issue 13): the phase ends when the door's motion ends, not when it first
+/// comes near the command; complete if the door is then open at least `min_angle_deg`,
+/// failed (naming the angle) if it stopped short.
+#[test]
+fn door_opened_ends_when_the_door_stops_and_needs_the_minimum_angle() {
+    let src = |min: f64| {
+        format!(
+            r#"
+name = "d"
+[door]
+hinge = [2.0, -0.5]
+handle = [1.95, 0.2, 0.9]
+direction = 1
+[[phase]]
+name = "open"
+mode = "mlm"
+motion = {{ type = "door_arc", angle_deg = 90.0, duration_s = 5.0 }}
+until = {{ type = "door_opened", min_angle_deg = {min}, rate_tolerance_deg_s = 0.5, timeout_s = 2.0 }}
+"#
+        )
+    };
+    let handle = [1.95, 0.2, 0.9];
+    let q0 = [FRAC_1_SQRT_2, 0.0, FRAC_1_SQRT_2, 0.0];
+    // The door follows the command to 85 deg, then keeps turning for 0.5 s, then stops.
+    let door_at = |t: f64| -> f64 {
+        let a = if t <= 5.0 {
+            85.0 * t / 5.0
+        } else {
+            85.0 + 4.0 * (t - 5.0).min(0.5)
+        };
+        a.to_radians()
+    };
+    let run = |min: f64| {
+        let mut m = mission(&src(min));
+        let mut out = m.tick(0.0, &fb(handle, q0));
+        let mut t = 0.0;
+        while !out.done && out.failed.is_none() && t < 20.0 {
+            t += 0.01;
+            let mut f = fb(out.target_position, out.target_quaternion_wxyz);
+            f.door_angle_rad = Some(door_at(t));
+            out = m.tick(t, &f);
+        }
+        (t, out)
+    };
+    let (t, out) = run(80.0);
+    assert!(out.done, "{:?}", out.failed);
+    // Not before the door stopped at 5.5 s (plus the 0.1 s rate window).
+    assert!((5.5..5.8).contains(&t), "ended at {t} s");
+    let (_, out) = run(88.0);
+    match out.failed {
+        Some(MissionFailure::DoorAngleNotReached {
+            angle_deg,
+            target_deg,
+            ..
+        }) => {
+            assert!((angle_deg - 87.0).abs() < 0.01, "{angle_deg}");
+            assert_eq!(target_deg, 88.0);
+        }
+        other => panic!("expected a failure, got {other:?}"),
+    }
+    // A minimum above the command is refused when the mission is read.
+    let e = moca_config::mission::from_toml_str(&src(95.0), Path::new("m.toml")).unwrap_err();
+    assert!(e.to_string().contains("min_angle_deg"), "{e}");
+}

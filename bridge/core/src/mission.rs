@@ -146,6 +146,16 @@ pub enum Until {
     },
     /// Once the door angle is within tolerance of the motion's target angle.
     DoorAngle { tolerance_deg: f64, timeout_s: f64 },
+    /// When the door's motion ends: after the motion, once the door turns slower than
+    /// `rate_tolerance_deg_s` (over 0.1 s), or `timeout_s` after the motion while it still
+    /// moves. Complete if the door is then opened at least `min_angle_deg`, else failed. A
+    /// door 45 deg open is not open (a person, or MOCA, cannot pass): the shipped mission
+    /// commands 90 deg and asks for 80.
+    DoorOpened {
+        min_angle_deg: f64,
+        rate_tolerance_deg_s: f64,
+        timeout_s: f64,
+    },
 }
 
 /// The segment of the paper's task (Sec. IV, Fig. 3: P1 -> P2 -> P3 -> P4) a phase belongs
@@ -344,6 +354,29 @@ impl MissionSpec {
                     e.positive(&format!("{base}.until.tolerance_deg"), tolerance_deg);
                     e.non_negative(&format!("{base}.until.timeout_s"), timeout_s);
                 }
+                Until::DoorOpened {
+                    min_angle_deg,
+                    rate_tolerance_deg_s,
+                    timeout_s,
+                } => {
+                    match p.motion {
+                        Motion::DoorArc { angle_deg, .. } if min_angle_deg > angle_deg => e.push(
+                            format!("{base}.until.min_angle_deg"),
+                            "must not exceed the door_arc's angle_deg",
+                        ),
+                        Motion::DoorArc { .. } => {}
+                        _ => e.push(
+                            format!("{base}.until"),
+                            "door_opened needs a door_arc motion",
+                        ),
+                    }
+                    e.positive(&format!("{base}.until.min_angle_deg"), min_angle_deg);
+                    e.positive(
+                        &format!("{base}.until.rate_tolerance_deg_s"),
+                        rate_tolerance_deg_s,
+                    );
+                    e.non_negative(&format!("{base}.until.timeout_s"), timeout_s);
+                }
             }
         }
         e.0
@@ -489,6 +522,9 @@ pub struct Mission {
     done: bool,
     failed: Option<MissionFailure>,
     door_angle: Option<f64>,
+    /// The door's angle 0.1 s or more ago (t, rad) and its rate over that interval (rad/s).
+    door_sample: Option<(f64, f64)>,
+    door_rate: Option<f64>,
 }
 
 /// Minimum-jerk time scaling s(u), u in [0, 1], and ds/du.
@@ -572,6 +608,8 @@ impl Mission {
             done: false,
             failed: None,
             door_angle: None,
+            door_sample: None,
+            door_rate: None,
         }
     }
 
@@ -846,6 +884,48 @@ impl Mission {
                     false
                 }
             }
+            Until::DoorOpened {
+                min_angle_deg,
+                rate_tolerance_deg_s,
+                timeout_s,
+            } => {
+                if !over {
+                    return false;
+                }
+                let still = matches!(self.door_rate, Some(r) if r.to_degrees().abs() < rate_tolerance_deg_s);
+                if !still && tm - motion_end <= timeout_s {
+                    return false;
+                }
+                let angle = self.door_angle.unwrap_or(0.0).to_degrees();
+                if angle >= min_angle_deg {
+                    true
+                } else {
+                    self.failed = Some(MissionFailure::DoorAngleNotReached {
+                        phase: self.phase,
+                        angle_deg: angle,
+                        target_deg: min_angle_deg,
+                    });
+                    false
+                }
+            }
+        }
+    }
+
+    /// Keeps the door's rate over the last 0.1 s or more (from its angle, measured or
+    /// estimated).
+    fn track_door_rate(&mut self, t: f64) {
+        let Some(a) = self.door_angle else {
+            self.door_sample = None;
+            self.door_rate = None;
+            return;
+        };
+        match self.door_sample {
+            Some((t0, a0)) if t - t0 >= 0.1 => {
+                self.door_rate = Some((a - a0) / (t - t0));
+                self.door_sample = Some((t, a));
+            }
+            Some(_) => {}
+            None => self.door_sample = Some((t, a)),
         }
     }
 
@@ -868,6 +948,7 @@ impl Mission {
             self.door_angle = fb
                 .door_angle_rad
                 .or_else(|| self.estimate_door_angle(&Vector3::from(fb.ee_position)));
+            self.track_door_rate(t);
             let phase = &self.spec.phases[self.phase];
             let tp = t - self.phase_t0;
             let tm = (tp - phase.transition_s).max(0.0);

@@ -5,8 +5,8 @@ moca-sim (drives on vcan0, the fake Panda on LCM) and `moca run --exit-after-mis
 (config/moca-sim.toml on a port of its own), once with the sim's lockstep clock and once in
 realtime. Each run passes when moca exits 0 ("mission complete"), every phase started in
 order (locomotion, reach, grasp, open; from the bridge's log), no fault was logged, no
-arm-torque limit was hit (the bridge's MOCA_STATUS limit flags), the door is open to the
-mission's 45 deg within 4 deg (the mission's 1 deg tolerance plus 3 deg for its estimate) by
+arm-torque limit was hit (the bridge's MOCA_STATUS limit flags), the door is open at least
+77 deg (the mission's 80 deg minimum of its commanded 90, less 3 deg for the bridge's estimate) by
 the sim's ground truth (MOCA_SIM_TRUTH), the bridge's base odometry ends within 2 cm of the
 sim's true base pose, and the candump trace shows SYNC and RPDO1s to all four drives.
 
@@ -29,7 +29,9 @@ import hil  # noqa: E402
 PORT = 7751  # a port of its own
 URL = hil.lcm_url(PORT)
 TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "280"))
-DOOR_TARGET_DEG, DOOR_TOL_DEG = 45.0, 4.0
+# The mission commands 90 deg and asks for 80 (its door_opened end); the ground truth must
+# agree, 3 deg allowed for the bridge's estimate from the hand (it has no door sensor).
+DOOR_COMMANDED_DEG, DOOR_MIN_DEG = 90.0, 77.0
 ODOM_TOL_M = 0.02
 
 moca, sim = hil.need_bins(("moca", "MOCA_BIN"), ("moca-sim", "MOCA_SIM"))
@@ -83,8 +85,8 @@ def run(clock):
     chk.check(statuses, f"{tag} MOCA_STATUS received ({len(statuses)} decoded of {len(rec['MOCA_STATUS'])})")
     if truths:
         deg = math.degrees(truths[-1]["door_angle"])
-        chk.check(abs(deg - DOOR_TARGET_DEG) <= DOOR_TOL_DEG,
-                  f"{tag} door at {deg:.1f} deg by the ground truth (target {DOOR_TARGET_DEG} +/- {DOOR_TOL_DEG})")
+        chk.check(DOOR_MIN_DEG <= deg <= DOOR_COMMANDED_DEG + 2.0,
+                  f"{tag} door at {deg:.1f} deg by the ground truth (commanded {DOOR_COMMANDED_DEG}, at least {DOOR_MIN_DEG})")
     if truths and statuses:
         est, true = statuses[-1].base_pose, truths[-1]["base_pose"]
         err = math.hypot(est[0] - true[0], est[1] - true[1])

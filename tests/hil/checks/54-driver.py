@@ -45,7 +45,9 @@ STATUS_TIMEOUT_MS = 1000 if hil.IN_UML else 10
 RESTART_AT_S = 4.0
 RESTART_AFTER_S = 2.0
 DOOR_TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "300"))
-DOOR_TARGET_DEG, DOOR_TOL_DEG = 45.0, 4.0
+# The mission commands 90 deg and asks for 80 (its door_opened end); the ground truth must
+# agree, 3 deg allowed for the bridge's estimate from the hand (it has no door sensor).
+DOOR_COMMANDED_DEG, DOOR_MIN_DEG = 90.0, 77.0
 
 moca, sim = hil.need_bins(("moca", "MOCA_BIN"), ("moca-sim", "MOCA_SIM"))
 tmp = tempfile.mkdtemp(prefix="hil-driver-")
@@ -139,8 +141,8 @@ def door_checks(tag, s, rc, timed_out, truths, wall):
     check("mission complete" in out, f"{tag}: 'mission complete' in the log")
     if truths:
         deg = math.degrees(truths[-1]["door_angle"])
-        check(abs(deg - DOOR_TARGET_DEG) <= DOOR_TOL_DEG,
-              f"{tag}: door at {deg:.1f} deg by the ground truth (target {DOOR_TARGET_DEG} +/- {DOOR_TOL_DEG})")
+        check(DOOR_MIN_DEG <= deg <= DOOR_COMMANDED_DEG + 2.0,
+              f"{tag}: door at {deg:.1f} deg by the ground truth (commanded {DOOR_COMMANDED_DEG}, at least {DOOR_MIN_DEG})")
     else:
         check(False, f"{tag}: ground truth received")
     m = re.search(r"success_rate=([0-9.]+)", sim_out)

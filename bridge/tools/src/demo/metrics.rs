@@ -17,7 +17,10 @@ use moca_config::{Config, Mode};
 #[derive(Debug, Clone, PartialEq)]
 pub struct Summary {
     pub phases: Vec<PhaseRecord>,
+    /// The door's angle at the end (deg).
     pub door_angle_deg: f64,
+    /// The angle the mission's door arc commands (deg).
+    pub door_commanded_deg: Option<f64>,
     /// Phase name -> max |p_ee - p_target|, m.
     pub max_tracking_error_m: Vec<(String, f64)>,
     /// Phase name -> base path length (sampled every 100 ms), m.
@@ -113,6 +116,7 @@ impl Summary {
         }
         Summary {
             phases: run.phases.clone(),
+            door_commanded_deg: commanded_door_angle_deg(&run.mission),
             door_angle_deg: run.door_angle_deg,
             max_tracking_error_m: max_err,
             base_travel_m: travel,
@@ -135,6 +139,7 @@ impl Summary {
                 "name": p.name, "mode": p.mode.name(), "start_s": p.start_s, "end_s": p.end_s,
             })).collect::<Vec<_>>(),
             "door_angle_deg": self.door_angle_deg,
+            "door_commanded_deg": self.door_commanded_deg,
             "max_tracking_error_m": obj(&self.max_tracking_error_m),
             "base_travel_m": obj(&self.base_travel_m),
             "limit_hits": self.limit_hits,
@@ -161,7 +166,18 @@ impl Summary {
                 self.base_travel_m.get(i).map_or(0.0, |x| x.1),
             );
         }
-        let _ = writeln!(s, "door angle reached: {:.2} deg", self.door_angle_deg);
+        match self.door_commanded_deg {
+            Some(c) => {
+                let _ = writeln!(
+                    s,
+                    "door angle reached: {:.2} deg (commanded {c:.1} deg)",
+                    self.door_angle_deg
+                );
+            }
+            None => {
+                let _ = writeln!(s, "door angle reached: {:.2} deg", self.door_angle_deg);
+            }
+        }
         let _ = writeln!(s, "limit hits: {}", self.limit_hits);
         if self.faults.is_empty() {
             let _ = writeln!(s, "faults: none");
@@ -183,6 +199,13 @@ pub struct Comparisons {
     pub fig6_mean_joint_limit_index: BTreeMap<String, f64>,
     pub fig7_min_manipulability: BTreeMap<String, f64>,
     pub fig7_min_joint_limit_index: BTreeMap<String, f64>,
+    /// Claim 5 as the paper reads it: how far each index falls after the grasp below its
+    /// value at the end of the transition into the opening phase (value there - minimum
+    /// after; > 0 is a drop).
+    pub fig7_drop_manipulability: BTreeMap<String, f64>,
+    pub fig7_drop_joint_limit_index: BTreeMap<String, f64>,
+    /// The largest force at the handle during the opening (N), per mode.
+    pub fig7_max_handle_force_n: BTreeMap<String, f64>,
     /// Faults of each comparison run (run name -> reasons), for honesty.
     pub run_faults: BTreeMap<String, Vec<String>>,
 }
@@ -197,14 +220,155 @@ impl Comparisons {
             "fig6_mean_joint_limit_index": self.fig6_mean_joint_limit_index,
             "fig7_min_manipulability": self.fig7_min_manipulability,
             "fig7_min_joint_limit_index": self.fig7_min_joint_limit_index,
+            "fig7_drop_manipulability": self.fig7_drop_manipulability,
+            "fig7_drop_joint_limit_index": self.fig7_drop_joint_limit_index,
+            "fig7_max_handle_force_n": self.fig7_max_handle_force_n,
             "run_faults": self.run_faults,
         })
     }
 }
 
+/// One of the paper's claims as measured (`Comparisons::claims`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Claim {
+    /// 1..5 (paper-notes.md).
+    pub number: u8,
+    /// "Fig. 4".
+    pub figure: &'static str,
+    /// What the paper states.
+    pub paper: &'static str,
+    /// The measured values, per mode, as a person reads them.
+    pub measured: String,
+    /// Whether the measured values bear the statement out.
+    pub holds: bool,
+}
+
+fn fmt_modes(m: &BTreeMap<String, f64>, scale: f64, unit: &str) -> String {
+    m.iter()
+        .map(|(k, v)| format!("{k} {:.4}{unit}", v * scale))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+impl Comparisons {
+    /// Claims 2-5 of the paper (Figs. 4-7) against the measured figures. A claim whose
+    /// figures are missing (a run did not happen) is not listed.
+    pub fn claims(&self) -> Vec<Claim> {
+        let mut out = Vec::new();
+        let r = &self.fig4_joint_range_rad;
+        if let (Some(l), Some(c), Some(m)) = (r.get("locomotion"), r.get("clm"), r.get("mlm")) {
+            let less: Vec<usize> = (0..7).filter(|&j| l[j] < c[j] && l[j] < m[j]).collect();
+            let fmt = |v: &[f64; 7]| {
+                v.iter()
+                    .map(|x| format!("{x:.3}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
+            out.push(Claim {
+                number: 2,
+                figure: "Fig. 4",
+                paper: "in the locomotion phase every arm joint moves less in Locomotion mode than in CLM and MLM (most visibly joints 2, 3, 4)",
+                measured: format!(
+                    "joint ranges (rad, joints 1-7): locomotion {}; clm {}; mlm {}; less in Locomotion for joints {:?}",
+                    fmt(l),
+                    fmt(c),
+                    fmt(m),
+                    less.iter().map(|j| j + 1).collect::<Vec<_>>()
+                ),
+                holds: less.len() == 7,
+            });
+        }
+        let n = &self.fig5_tracking_noise_m;
+        if let (Some(m), Some(c), Some(l)) = (n.get("manipulation"), n.get("clm"), n.get("mlm")) {
+            out.push(Claim {
+                number: 3,
+                figure: "Fig. 5",
+                paper: "in the manipulation phase the tracking error is least noisy in Manipulation mode (robot: 5 mm CLM, 4 mm MLM)",
+                measured: format!("high-passed tracking error RMS: {}", fmt_modes(n, 1e3, " mm")),
+                holds: m < c && m < l,
+            });
+        }
+        let (mm, mo) = (
+            &self.fig6_mean_manipulability,
+            &self.fig6_mean_joint_limit_index,
+        );
+        if let (Some(a), Some(b), Some(c), Some(d)) = (
+            mm.get("mlm"),
+            mm.get("manipulation"),
+            mo.get("mlm"),
+            mo.get("manipulation"),
+        ) {
+            out.push(Claim {
+                number: 4,
+                figure: "Fig. 6",
+                paper: "during door opening sigma_min/sigma_max and omega stay higher in MLM than in Manipulation mode",
+                measured: format!(
+                    "mean sigma_min/sigma_max: {}; mean omega: {}",
+                    fmt_modes(mm, 1.0, ""),
+                    fmt_modes(mo, 1.0, "")
+                ),
+                holds: a > b && c > d,
+            });
+        }
+        let (dm, dw) = (
+            &self.fig7_drop_manipulability,
+            &self.fig7_drop_joint_limit_index,
+        );
+        if let (Some(a), Some(b), Some(c), Some(d)) =
+            (dm.get("clm"), dm.get("mlm"), dw.get("clm"), dw.get("mlm"))
+        {
+            out.push(Claim {
+                number: 5,
+                figure: "Fig. 7",
+                paper: "under large interaction forces after the grasp both indices drop markedly in CLM, not in MLM",
+                measured: format!(
+                    "drop after the transition of sigma_min/sigma_max: {}; of omega: {}; max handle force: {}",
+                    fmt_modes(dm, 1.0, ""),
+                    fmt_modes(dw, 1.0, ""),
+                    fmt_modes(&self.fig7_max_handle_force_n, 1.0, " N")
+                ),
+                holds: fig7_drop_holds(*a, *b) && fig7_drop_holds(*c, *d),
+            });
+        }
+        out
+    }
+
+    /// The claims as a person reads them: claim, figure, paper, measured, holds or not.
+    pub fn claims_text(&self) -> String {
+        let mut s = String::new();
+        for c in self.claims() {
+            let _ = writeln!(
+                s,
+                "claim {} ({}): {}\n  paper:    {}\n  measured: {}",
+                c.number,
+                c.figure,
+                if c.holds { "HOLDS" } else { "DOES NOT HOLD" },
+                c.paper,
+                c.measured
+            );
+        }
+        s
+    }
+}
+
+/// Claim 5's reading of "drops markedly in CLM, not in MLM": CLM's drop is at least twice
+/// MLM's and a clear one (0.01 in either index's units; both indices span about 0.1-0.6).
+pub fn fig7_drop_holds(clm: f64, mlm: f64) -> bool {
+    clm > 0.01 && clm >= 2.0 * mlm.max(0.0)
+}
+
 /// Index of the first phase with `mode` in the nominal run.
 fn phase_of(nominal: &Run, mode: Mode) -> Option<usize> {
     nominal.phases.iter().position(|p| p.mode == mode)
+}
+
+/// The angle the mission's last door arc commands (deg), if it has one.
+fn commanded_door_angle_deg(mission: &str) -> Option<f64> {
+    let m = moca_config::mission::from_toml_str(mission, std::path::Path::new("m.toml")).ok()?;
+    m.spec().phases.iter().rev().find_map(|p| match p.motion {
+        moca_core::mission::Motion::DoorArc { angle_deg, .. } => Some(angle_deg),
+        _ => None,
+    })
 }
 
 /// Seconds of transition of phase `i` of a mission text.
@@ -344,12 +508,22 @@ pub fn compare(
             if let Some(r) = heavy_run(&runs, nominal, m) {
                 let t0 = r.phases.get(i).map_or(0.0, |p| p.start_s) + transition_s(&r.mission, i);
                 let (mut mm, mut mo) = (f64::INFINITY, f64::INFINITY);
+                let mut at_t0 = None;
+                let mut f_max = 0.0f64;
                 for s in r.phase_samples(i).filter(|s| s.t >= t0) {
+                    at_t0.get_or_insert((s.manipulability, s.joint_limit_index));
                     mm = mm.min(s.manipulability);
                     mo = mo.min(s.joint_limit_index);
+                    f_max = f_max.max(s.contact_force);
                 }
                 c.fig7_min_manipulability.insert(m.name().into(), mm);
                 c.fig7_min_joint_limit_index.insert(m.name().into(), mo);
+                if let Some((m0, o0)) = at_t0 {
+                    c.fig7_drop_manipulability.insert(m.name().into(), m0 - mm);
+                    c.fig7_drop_joint_limit_index
+                        .insert(m.name().into(), o0 - mo);
+                }
+                c.fig7_max_handle_force_n.insert(m.name().into(), f_max);
             }
         }
     }

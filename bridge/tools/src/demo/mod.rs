@@ -41,7 +41,9 @@
 mod metrics;
 mod run;
 
-pub use metrics::{high_pass_rms, joint_ranges, path_length, Comparisons, Summary};
+pub use metrics::{
+    fig7_drop_holds, high_pass_rms, joint_ranges, path_length, Claim, Comparisons, Summary,
+};
 pub use run::{arm_state, run_mission, MissionVariant, PhaseRecord, Run, RunOptions, Sample};
 
 use std::path::{Path, PathBuf};
