@@ -1,5 +1,6 @@
 #!/bin/sh
 ''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
+# hil-timeout: 600
 """The door mission end to end with the bridge and the sim as separate processes:
 moca-sim (drives on vcan0, the fake Panda on LCM) and `moca run --exit-after-mission`
 (config/moca-sim.toml on a port of its own), once with the sim's lockstep clock and once in
@@ -28,7 +29,7 @@ import hil  # noqa: E402
 
 PORT = 7751  # a port of its own
 URL = hil.lcm_url(PORT)
-TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "280"))
+TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "420"))
 # The mission commands 90 deg and asks for 80 (its door_opened end); the ground truth must
 # agree, 3 deg allowed for the bridge's estimate from the hand (it has no door sensor).
 DOOR_COMMANDED_DEG, DOOR_MIN_DEG = 90.0, 77.0

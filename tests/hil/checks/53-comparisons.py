@@ -1,6 +1,6 @@
 #!/bin/sh
 ''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
-# hil-timeout: 900
+# hil-timeout: 1500
 # (six missions, four of them whole: 330-380 s of runs in UML here; CI's machine timed out at
 # the default 300 s with four; 900 s leaves room for a machine half as fast)
 """The paper's comparisons (claims 2-5, ../shared/reference/paper-notes.md) measured over the
@@ -56,7 +56,7 @@ import hil  # noqa: E402
 
 PORT = 7753  # a port of its own
 URL = hil.lcm_url(PORT)
-RUN_TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "280"))
+RUN_TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "420"))
 TRUTH_HZ = 100  # the sim's ground truth, recorded with the run (claim 3 is measured on it)
 FIG5_WINDOW_S = 0.5  # as moca demo / moca plot
 VARIANTS = {

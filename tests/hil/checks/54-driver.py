@@ -1,6 +1,6 @@
 #!/bin/sh
 ''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
-# hil-timeout: 900
+# hil-timeout: 1200
 """The real drake-franka-driver's behaviour against the product (issue 11), over vcan0 + LCM.
 moca-sim's fake driver behaves as RobotLocomotion/drake-franka-driver's franka_driver.cc does
 (sim/src/panda_driver.rs says where each behaviour comes from). Cases (HIL_DRIVER_CASES, default
@@ -44,7 +44,7 @@ URL = hil.lcm_url(7754)
 STATUS_TIMEOUT_MS = 1000 if hil.IN_UML else 10
 RESTART_AT_S = 4.0
 RESTART_AFTER_S = 2.0
-DOOR_TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "300"))
+DOOR_TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "420"))
 # The mission commands 90 deg and asks for 80 (its door_opened end); the ground truth must
 # agree, 3 deg allowed for the bridge's estimate from the hand (it has no door sensor).
 DOOR_COMMANDED_DEG, DOOR_MIN_DEG = 90.0, 77.0

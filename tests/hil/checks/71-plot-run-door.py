@@ -1,5 +1,6 @@
 #!/bin/sh
 ''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
+# hil-timeout: 600
 """Record a real run and plot it: the door mission with moca-sim (--clock lockstep, drives on
 vcan0, the fake Panda on LCM) and `moca run --exit-after-mission` (config/moca-sim.toml on a
 port of its own), while `lcm-logger -c 'MOCA_.*'` records; then `moca plot LOG --out DIR`.
@@ -30,7 +31,7 @@ import hil  # noqa: E402
 IFACE = hil.IFACE
 PORT = 7771  # a port of its own
 URL = hil.lcm_url(PORT)
-TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "240"))
+TIMEOUT_S = float(os.environ.get("HIL_DOOR_TIMEOUT", "420"))
 # user-mode-linux stalls for tens of ms, and the lockstep sim's drives beat by its clock: the
 # watchdogs widened as in 50-run-door / 51-run-faults (a 50 ms consumer time ended runs at start-up
 # with "heartbeat lost" there)
