@@ -814,6 +814,14 @@ fn plot_comparisons(
                 c.fig7_min_manipulability.insert(m.name().into(), min(&a));
                 c.fig7_min_joint_limit_index
                     .insert(m.name().into(), min(&b));
+                // Claim 5 as the paper reads it: the drop below the value where the
+                // transition into the opening has ended (the first sample outside a blend).
+                if let Some(i0) = seg.iter().position(|s| s.mode_from == s.mode_to) {
+                    c.fig7_drop_manipulability
+                        .insert(m.name().into(), a[i0] - min(&a[i0..]));
+                    c.fig7_drop_joint_limit_index
+                        .insert(m.name().into(), b[i0] - min(&b[i0..]));
+                }
             }
             f.push([a, b].map(|v| Series {
                 name: label(m.name(), k),

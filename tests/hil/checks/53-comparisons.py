@@ -159,6 +159,8 @@ m6 = {m: get("fig6_mean_manipulability", m) for m in ("mlm", "manipulation")}
 o6 = {m: get("fig6_mean_joint_limit_index", m) for m in ("mlm", "manipulation")}
 m7 = {m: c.get("fig7_min_manipulability", {}).get(m) for m in ("mlm", "clm")}
 o7 = {m: c.get("fig7_min_joint_limit_index", {}).get(m) for m in ("mlm", "clm")}
+dm7 = {m: c.get("fig7_drop_manipulability", {}).get(m) for m in ("mlm", "clm")}
+do7 = {m: c.get("fig7_drop_joint_limit_index", {}).get(m) for m in ("mlm", "clm")}
 if fails:
     for f in fails:
         print("FAIL:", f)
@@ -306,6 +308,13 @@ ok5 = None not in (m7["mlm"], m7["clm"], o7["mlm"], o7["clm"]) and m7["mlm"] > m
 print(f"| 5 (Fig. 7) | min sigma_min/sigma_max, min omega, door opening | - | "
       f"{fmt(m7['clm'])}, {fmt(o7['clm'])} | {fmt(m7['mlm'])}, {fmt(o7['mlm'])} | "
       f"{'yes' if ok5 else 'no'} (not asserted) |")
+# Claim 5 as the paper reads it (moca_tools::demo::fig7_drop_holds: CLM's drop > 0.01 and at
+# least twice MLM's, for both indices): the drop after the transition into the opening.
+ok5d = None not in (dm7["mlm"], dm7["clm"], do7["mlm"], do7["clm"]) and all(
+    clm > 0.01 and clm >= 2.0 * max(mlm, 0.0) for clm, mlm in ((dm7["clm"], dm7["mlm"]), (do7["clm"], do7["mlm"])))
+print(f"| 5 (Fig. 7) | drop of sigma_min/sigma_max, of omega after the transition | - | "
+      f"{fmt(dm7['clm'])}, {fmt(do7['clm'])} | {fmt(dm7['mlm'])}, {fmt(do7['mlm'])} | "
+      f"{'yes' if ok5d else 'no'} (not asserted: does not reproduce in the sim) |")
 print()
 chk = hil.Checker("checks/53-comparisons.py")
 chk.check(ok2, "claim 2: the arm joints move least in Locomotion mode (joints 2, 4 and the sum)", case="claim2")
