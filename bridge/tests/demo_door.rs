@@ -302,23 +302,39 @@ fn claim_4_indices_stay_higher_in_mlm_than_in_manipulation() {
 }
 
 /// Claim 5 as the paper reads it (issue 13): each index's drop after the transition into
-/// the opening, CLM against MLM, with the door's catch, closer and friction and its damping
-/// and spring x10 (moca_tools::demo's heavy door; up to 38 N at the handle).
+/// the opening, CLM against MLM, with large interaction forces after the grasp (the door stuck
+/// in its catch: 30 N to break it away; its damping and spring x10, up to 39 N at the handle)
+/// in the paper's configuration (the hand's wrench not fed to the base:
+/// `moca_tools::demo::FIG7_EXTERNAL_WRENCH_GAIN`). The manipulability half: while the door
+/// holds the hand, CLM's base backs away by itself (measured: 145 mm in 2 s against MLM's
+/// 37 mm) and sigma_min/sigma_max drops by 0.020; MLM's does not drop.
 #[test]
-#[ignore = "claim 5 does not reproduce in the sim: with a door that resists (catch 15 N, \
-            preloaded closer, hinge friction; damping and spring x10, 38 N at the handle) and \
-            the external wrench fed to the base in CLM, neither index drops after the \
-            transition in either mode (drops clm 0.0000 / mlm 0.0000 for both): both are at \
-            their minimum where the opening starts and rise as the base backs away"]
-fn claim_5_both_indices_drop_more_in_clm_than_in_mlm_under_interaction_force() {
-    for k in ["fig7_drop_manipulability", "fig7_drop_joint_limit_index"] {
-        let (a, b) = (cmp(k, "clm"), cmp(k, "mlm"));
-        assert!(
-            moca_tools::demo::fig7_drop_holds(a, b),
-            "{k}: clm {a} mlm {b} (handle force up to {} N)",
-            cmp("fig7_max_handle_force_n", "clm")
-        );
-    }
+fn claim_5_manipulability_drops_in_clm_not_in_mlm_under_interaction_force() {
+    let (a, b) = (
+        cmp("fig7_drop_manipulability", "clm"),
+        cmp("fig7_drop_manipulability", "mlm"),
+    );
+    assert!(
+        moca_tools::demo::fig7_drop_holds(a, b),
+        "drop of sigma_min/sigma_max: clm {a} mlm {b} (handle force up to {} N)",
+        cmp("fig7_max_handle_force_n", "clm")
+    );
+}
+
+#[test]
+#[ignore = "claim 5's joint-limit half does not reproduce in the sim: omega drops by 0.0000 in \
+            either mode. At the grasp the arm is folded (q4 -2.7, q5 2.5 rad: the hand pointing \
+            +x at the handle needs a flipped wrist, the IK's best margin is 0.37 rad), so CLM's \
+            base backing away stretches it towards mid-range and omega rises (-0.031 to -0.024)"]
+fn claim_5_joint_limit_index_drops_in_clm_not_in_mlm_under_interaction_force() {
+    let (a, b) = (
+        cmp("fig7_drop_joint_limit_index", "clm"),
+        cmp("fig7_drop_joint_limit_index", "mlm"),
+    );
+    assert!(
+        moca_tools::demo::fig7_drop_holds(a, b),
+        "drop of omega: clm {a} mlm {b}"
+    );
 }
 
 /// `moca demo door` prints the claims as a person reads them, and what it prints is what

@@ -279,6 +279,7 @@ pub fn to_demo_run(samples: &[Logged]) -> Run {
             contact_force: f64::NAN,
             blend: s.blend,
             limit_flags: s.limit_flags,
+            controlled: s.run_state == WholebodyStatus::RUN_RUNNING && s.fault_flags == 0,
         });
     }
     let faults = samples
@@ -816,11 +817,23 @@ fn plot_comparisons(
                     .insert(m.name().into(), min(&b));
                 // Claim 5 as the paper reads it: the drop below the value where the
                 // transition into the opening has ended (the first sample outside a blend).
-                if let Some(i0) = seg.iter().position(|s| s.mode_from == s.mode_to) {
+                // Only statuses of a running, fault-free core: a stopped one reports zeros.
+                let ran = |s: &WholebodyStatus| {
+                    s.run_state == WholebodyStatus::RUN_RUNNING && s.fault_flags == 0
+                };
+                if let Some(i0) = seg.iter().position(|s| s.mode_from == s.mode_to && ran(s)) {
+                    let after = |v: &[f64]| {
+                        seg[i0..]
+                            .iter()
+                            .zip(&v[i0..])
+                            .filter(|(s, _)| ran(s))
+                            .map(|(_, x)| *x)
+                            .fold(f64::INFINITY, f64::min)
+                    };
                     c.fig7_drop_manipulability
-                        .insert(m.name().into(), a[i0] - min(&a[i0..]));
+                        .insert(m.name().into(), a[i0] - after(&a));
                     c.fig7_drop_joint_limit_index
-                        .insert(m.name().into(), b[i0] - min(&b[i0..]));
+                        .insert(m.name().into(), b[i0] - after(&b));
                 }
             }
             f.push([a, b].map(|v| Series {

@@ -322,9 +322,11 @@ impl Comparisons {
                 figure: "Fig. 7",
                 paper: "under large interaction forces after the grasp both indices drop markedly in CLM, not in MLM",
                 measured: format!(
-                    "drop after the transition of sigma_min/sigma_max: {}; of omega: {}; max handle force: {}",
+                    "drop after the transition of sigma_min/sigma_max: {} ({}); of omega: {} ({}); max handle force: {}",
                     fmt_modes(dm, 1.0, ""),
+                    if fig7_drop_holds(*a, *b) { "holds" } else { "does not hold" },
                     fmt_modes(dw, 1.0, ""),
+                    if fig7_drop_holds(*c, *d) { "holds" } else { "does not hold" },
                     fmt_modes(&self.fig7_max_handle_force_n, 1.0, " N")
                 ),
                 holds: fig7_drop_holds(*a, *b) && fig7_drop_holds(*c, *d),
@@ -428,14 +430,20 @@ pub fn compare(
     }
     if let Some(i) = open {
         variant(i, Mode::Manipulation, &mut runs)?;
-        // Fig. 7: large interaction forces: the same door with FIG7_DOOR_LOAD x its
-        // hinge damping and closing spring, opened in MLM and in CLM.
+        // Fig. 7: large interaction forces after the grasp: the same door stuck in its
+        // catch (FIG7_CATCH x its holding torque) and with FIG7_DOOR_LOAD x its hinge
+        // damping and closing spring, opened in MLM and in CLM, in the paper's
+        // configuration: the hand's wrench not fed to the base admittance (see
+        // FIG7_EXTERNAL_WRENCH_GAIN).
         let mut heavy = scenario.clone();
         heavy.door.damping *= FIG7_DOOR_LOAD;
         heavy.door.spring *= FIG7_DOOR_LOAD;
+        heavy.door.catch_torque *= FIG7_CATCH;
+        let mut paper_cfg = cfg.clone();
+        paper_cfg.base_admittance.external_wrench_gain = FIG7_EXTERNAL_WRENCH_GAIN;
         for m in [Mode::Mlm, Mode::Clm] {
             let r = run_mission(
-                cfg,
+                &paper_cfg,
                 model,
                 &heavy,
                 &MissionVariant::phase_in(mission, i, m),
@@ -510,7 +518,8 @@ pub fn compare(
                 let (mut mm, mut mo) = (f64::INFINITY, f64::INFINITY);
                 let mut at_t0 = None;
                 let mut f_max = 0.0f64;
-                for s in r.phase_samples(i).filter(|s| s.t >= t0) {
+                // Only ticks the controller ran: a stopped core reports zeros.
+                for s in r.phase_samples(i).filter(|s| s.t >= t0 && s.controlled) {
                     at_t0.get_or_insert((s.manipulability, s.joint_limit_index));
                     mm = mm.min(s.manipulability);
                     mo = mo.min(s.joint_limit_index);
@@ -535,6 +544,18 @@ pub type Points = Vec<(f64, f64)>;
 
 /// Factor on the door's hinge damping and closing spring for Fig. 7's runs.
 pub const FIG7_DOOR_LOAD: f64 = 10.0;
+/// Factor on the door catch's holding torque for Fig. 7's runs: 2 x 12.5 N m, a door that
+/// sticks (30 N at the handle to break it away, against the 15 N of the shipped one).
+pub const FIG7_CATCH: f64 = 2.0;
+/// The external-wrench gain of Fig. 7's runs: 0, the paper's configuration. Its eq. (2)'s
+/// tau_v^ext are "the external torques for the base"; and its Sec. IV explains Fig. 7 by "large
+/// interaction forces applied to the door handle ... resulting in unexpected movement of the
+/// base in the CLM control mode", which happens only when the hand's wrench is not fed back
+/// to the base: fed back (our default, 1.0, so that the base yields to a push on the hand,
+/// issue 11), its base share cancels the task's while the door holds the hand, and the base
+/// does not move (measured, `moca demo door` with this constant at 1.0: no drop in either
+/// mode, 0.0000 against 0.0199 in CLM at 0.0).
+pub const FIG7_EXTERNAL_WRENCH_GAIN: f64 = 0.0;
 const HEAVY: &str = "heavy_door";
 
 /// Fig. 7's run (heavy door) whose door-opening phase ran in `mode`.

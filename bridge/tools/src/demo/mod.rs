@@ -34,15 +34,21 @@
 //!   for the door-opening phase run in `mode` (mlm, manipulation), the mean over
 //!   the phase of sigma_min/sigma_max (eq. 33's Manip) and of omega(q_r) (34).
 //! - `fig7_min_manipulability[mode]`, `fig7_min_joint_limit_index[mode]`: for
-//!   the door-opening phase (the handle grasped, the door's spring, damping and
-//!   inertia loading the hand) run in `mode` (mlm, clm), the minimum over the
-//!   phase of the same two indices.
+//!   the door-opening phase run in `mode` (mlm, clm) with large interaction forces (the
+//!   door stuck in its catch, FIG7_CATCH x its holding torque, and FIG7_DOOR_LOAD x its
+//!   damping and spring), in the paper's configuration (FIG7_EXTERNAL_WRENCH_GAIN: the hand's
+//!   wrench not fed to the base), the minimum over the phase after its transition of the
+//!   same two indices; `fig7_drop_manipulability[mode]`, `fig7_drop_joint_limit_index[mode]`:
+//!   claim 5 as the paper reads it, the value where the transition ends minus that minimum
+//!   (ticks the controller ran only); `fig7_max_handle_force_n[mode]`: the largest force at
+//!   the handle over the same window.
 
 mod metrics;
 mod run;
 
 pub use metrics::{
     fig7_drop_holds, high_pass_rms, joint_ranges, path_length, Claim, Comparisons, Summary,
+    FIG7_CATCH, FIG7_DOOR_LOAD, FIG7_EXTERNAL_WRENCH_GAIN,
 };
 pub use run::{arm_state, run_mission, MissionVariant, PhaseRecord, Run, RunOptions, Sample};
 

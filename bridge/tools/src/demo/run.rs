@@ -148,6 +148,9 @@ pub struct Sample {
     pub blend: f64,
     /// Limit flags of the tick (`wholebody_status.LIMIT_*`).
     pub limit_flags: i32,
+    /// The controller ran this tick (running, no fault): the indices are its own, not the
+    /// zeros a stopped core reports.
+    pub controlled: bool,
 }
 
 /// A finished run.
@@ -396,6 +399,8 @@ impl Recorder {
             contact_force: (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt(),
             blend: tel.blend,
             limit_flags: tel.limit_flags,
+            controlled: tel.run_state == protocol::lcm::moca::WholebodyStatus::RUN_RUNNING
+                && tel.fault_flags == 0,
         });
     }
 
