@@ -27,7 +27,9 @@
 use crate::base::{
     external_wrench, wheel_speeds, AdmittanceConfig, BaseAdmittance, MecanumGeometry,
 };
-use crate::damping::{double_diagonalization, double_diagonalization_warm, DampingError, XI};
+use crate::damping::{
+    double_diagonalization, double_diagonalization_warm, DampingError, GeometricMeanDamping, XI,
+};
 use crate::impedance::{pose_error, stiffness, K_ROT, K_TRA};
 use crate::kinematics::{arm_translational_jacobian, update as model_update, Data};
 use crate::limits::{limit_arm_torque, ArmLimits, BaseLimits, LimitFlags};
@@ -369,6 +371,9 @@ pub struct Controller {
     k: Matrix6<f64>,
     d: Matrix6<f64>,
     damping_v: Option<Matrix6<f64>>,
+    /// The geometric-mean damping design when all xi_i are equal (Table III); else None
+    /// and the double diagonalization runs.
+    damping_gm: Option<GeometricMeanDamping>,
     ws: WbcWorkspace,
     blend: ModeBlend,
     admittance: BaseAdmittance,
@@ -392,6 +397,7 @@ impl Controller {
             k,
             d,
             damping_v: None,
+            damping_gm: GeometricMeanDamping::new(&k, &config.xi),
             ws: WbcWorkspace::new(config.singularity),
             blend,
             admittance: BaseAdmittance::new(),
@@ -543,20 +549,30 @@ impl Controller {
 
         // Impedance.
         let mut damping_fallback = false;
-        // Warm-started from last tick's eigenvectors (same result, 1-2 Jacobi sweeps).
-        match double_diagonalization_warm(
-            &self.ws.lambda,
-            &self.k,
-            &self.config.xi,
-            self.damping_v.as_ref(),
-        ) {
-            Ok(design) => {
-                self.d = design.d;
-                self.damping_v = Some(design.v);
+        // Warm-started from last tick's eigenvectors. Common xi: one SPD square root
+        // (geometric-mean form, same D); else, or if that fails, the double diagonalization.
+        let fast = self
+            .damping_gm
+            .as_ref()
+            .and_then(|g| g.design(&self.ws.lambda, self.damping_v.as_ref()).ok());
+        if let Some(design) = fast {
+            self.d = design.d;
+            self.damping_v = Some(design.v);
+        } else {
+            let v_prev = if self.damping_gm.is_some() {
+                None // the fast path's eigenvectors are of another matrix
+            } else {
+                self.damping_v.as_ref()
+            };
+            match double_diagonalization_warm(&self.ws.lambda, &self.k, &self.config.xi, v_prev) {
+                Ok(design) => {
+                    self.d = design.d;
+                    self.damping_v = Some(design.v);
+                }
+                Err(DampingError::InertiaNotPositiveDefinite)
+                | Err(DampingError::StiffnessNotPositiveDefinite)
+                | Err(DampingError::BadDampingRatio) => damping_fallback = true,
             }
-            Err(DampingError::InertiaNotPositiveDefinite)
-            | Err(DampingError::StiffnessNotPositiveDefinite)
-            | Err(DampingError::BadDampingRatio) => damping_fallback = true,
         }
         let e = pose_error(&data.ee_pose, &input.target);
         let f_c =

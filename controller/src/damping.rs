@@ -13,6 +13,61 @@ pub const XI: f64 = 0.7;
 /// symmetric matrices converge in 5-8 sweeps).
 pub const MAX_JACOBI_SWEEPS: usize = 30;
 
+/// (sum of the squared strictly-upper entries, sum of the squared diagonal entries).
+#[inline]
+fn off_and_diag<const N: usize>(a: &SMatrix<f64, N, N>) -> (f64, f64) {
+    let mut off = 0.0;
+    let mut diag = 0.0;
+    for p in 0..N {
+        diag += a[(p, p)] * a[(p, p)];
+        for q in (p + 1)..N {
+            off += a[(p, q)] * a[(p, q)];
+        }
+    }
+    (off, diag)
+}
+
+/// One cyclic Jacobi sweep (Golub & Van Loan, Alg. 8.5.3): A <- J^T A J, V <- V J.
+#[inline]
+fn jacobi_sweep<const N: usize>(a: &mut SMatrix<f64, N, N>, v: &mut SMatrix<f64, N, N>) {
+    for p in 0..N.saturating_sub(1) {
+        for q in (p + 1)..N {
+            let apq = a[(p, q)];
+            if apq == 0.0 {
+                continue;
+            }
+            let theta = (a[(q, q)] - a[(p, p)]) / (2.0 * apq);
+            let t = if theta.abs() > 1e150 {
+                0.5 / theta
+            } else {
+                let r = crate::wbc::fm::sqrt(theta * theta + 1.0);
+                if theta >= 0.0 {
+                    1.0 / (theta + r)
+                } else {
+                    -1.0 / (-theta + r)
+                }
+            };
+            let c = 1.0 / crate::wbc::fm::sqrt(t * t + 1.0);
+            let s = t * c;
+            for k in 0..N {
+                let (akp, akq) = (a[(k, p)], a[(k, q)]);
+                a[(k, p)] = c * akp - s * akq;
+                a[(k, q)] = s * akp + c * akq;
+            }
+            for k in 0..N {
+                let (apk, aqk) = (a[(p, k)], a[(q, k)]);
+                a[(p, k)] = c * apk - s * aqk;
+                a[(q, k)] = s * apk + c * aqk;
+            }
+            for k in 0..N {
+                let (vkp, vkq) = (v[(k, p)], v[(k, q)]);
+                v[(k, p)] = c * vkp - s * vkq;
+                v[(k, q)] = s * vkp + c * vkq;
+            }
+        }
+    }
+}
+
 /// Eigen-decomposition A = V diag(w) V^T of a symmetric NxN matrix by the cyclic Jacobi
 /// method (Golub & Van Loan, Alg. 8.5.3), optionally warm-started from a previous
 /// eigenvector matrix `v0` (Jacobi then runs on V0^T A V0, nearly diagonal when A changed
@@ -33,53 +88,11 @@ pub fn symmetric_eigen<const N: usize>(
         _ => (*a, SMatrix::<f64, N, N>::identity()),
     };
     for _ in 0..MAX_JACOBI_SWEEPS {
-        let mut off = 0.0;
-        let mut diag = 0.0;
-        for p in 0..N {
-            diag += a[(p, p)] * a[(p, p)];
-            for q in (p + 1)..N {
-                off += a[(p, q)] * a[(p, q)];
-            }
-        }
+        let (off, diag) = off_and_diag(&a);
         if off <= 1e-32 * diag || off == 0.0 {
             return Some((a.diagonal(), v));
         }
-        for p in 0..N.saturating_sub(1) {
-            for q in (p + 1)..N {
-                let apq = a[(p, q)];
-                if apq == 0.0 {
-                    continue;
-                }
-                let theta = (a[(q, q)] - a[(p, p)]) / (2.0 * apq);
-                let t = if theta.abs() > 1e150 {
-                    0.5 / theta
-                } else {
-                    let r = crate::wbc::fm::sqrt(theta * theta + 1.0);
-                    if theta >= 0.0 {
-                        1.0 / (theta + r)
-                    } else {
-                        -1.0 / (-theta + r)
-                    }
-                };
-                let c = 1.0 / crate::wbc::fm::sqrt(t * t + 1.0);
-                let s = t * c;
-                for k in 0..N {
-                    let (akp, akq) = (a[(k, p)], a[(k, q)]);
-                    a[(k, p)] = c * akp - s * akq;
-                    a[(k, q)] = s * akp + c * akq;
-                }
-                for k in 0..N {
-                    let (apk, aqk) = (a[(p, k)], a[(q, k)]);
-                    a[(p, k)] = c * apk - s * aqk;
-                    a[(q, k)] = s * apk + c * aqk;
-                }
-                for k in 0..N {
-                    let (vkp, vkq) = (v[(k, p)], v[(k, q)]);
-                    v[(k, p)] = c * vkp - s * vkq;
-                    v[(k, q)] = s * vkp + c * vkq;
-                }
-            }
-        }
+        jacobi_sweep(&mut a, &mut v);
     }
     None
 }
@@ -160,4 +173,187 @@ pub fn double_diagonalization_warm(
         d: (d + d.transpose()) * 0.5,
         v: vecs,
     })
+}
+
+/// Relative accuracy to which [`GeometricMeanDamping`] stops its Jacobi sweeps: the
+/// neglected second-order term of the square root, bounded by |E|^2 / (8 s_min^3), is kept
+/// below this times s_max (E: the off-diagonal rest, s: the square roots of the diagonal).
+const SQRT_REL_TOL: f64 = 1e-15;
+
+/// Modified Gram-Schmidt on the columns of `v` (the warm start drifts from orthogonal by
+/// round-off over many ticks; a non-orthogonal V would bias V^T M V). `None` if a column
+/// collapses or is not finite.
+fn orthonormalize6(v: &Matrix6<f64>) -> Option<Matrix6<f64>> {
+    let mut v = *v;
+    for j in 0..6 {
+        for i in 0..j {
+            let mut d = 0.0;
+            for k in 0..6 {
+                d += v[(k, i)] * v[(k, j)];
+            }
+            for k in 0..6 {
+                v[(k, j)] -= d * v[(k, i)];
+            }
+        }
+        let mut n2 = 0.0;
+        for k in 0..6 {
+            n2 += v[(k, j)] * v[(k, j)];
+        }
+        if !(n2 > 0.25 && n2.is_finite()) {
+            return None;
+        }
+        let inv = 1.0 / crate::wbc::fm::sqrt(n2);
+        for k in 0..6 {
+            v[(k, j)] *= inv;
+        }
+    }
+    Some(v)
+}
+
+/// Principal square root S = V diag(sqrt w) V^T of a symmetric positive definite 6x6 M by
+/// Jacobi on V0^T M V0 (V0: a warm start, e.g. last tick's V), stopped early with a
+/// first-order correction: in the basis V, with A = diag(w) + E, S = diag(s) + F with
+/// F_ij = E_ij / (s_i + s_j) (the Newton step of S^2 = A), exact to second order in E.
+/// Returns (S, V); `None` if M is not SPD or not finite or the sweeps did not converge.
+pub fn spd_sqrt6(
+    m: &Matrix6<f64>,
+    v0: Option<&Matrix6<f64>>,
+) -> Option<(Matrix6<f64>, Matrix6<f64>)> {
+    if !m.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    let (mut a, mut v) = match v0.and_then(orthonormalize6) {
+        Some(v0) => (v0.transpose() * m * v0, v0),
+        None => (*m, Matrix6::identity()),
+    };
+    let mut converged = false;
+    for _ in 0..MAX_JACOBI_SWEEPS {
+        let (off, diag) = off_and_diag(&a);
+        let (mut w_min, mut w_max) = (f64::INFINITY, 0.0f64);
+        for i in 0..6 {
+            w_min = w_min.min(a[(i, i)]);
+            w_max = w_max.max(a[(i, i)]);
+        }
+        if off == 0.0 || off <= 1e-32 * diag {
+            converged = true;
+            break;
+        }
+        if w_min > 0.0 {
+            // |E|_F^2 = 2 off; |G| <= |E|^2 / (8 s_min^3) <= tol s_max.
+            let (s_min, s_max) = (crate::wbc::fm::sqrt(w_min), crate::wbc::fm::sqrt(w_max));
+            if 2.0 * off <= 8.0 * SQRT_REL_TOL * s_max * s_min * s_min * s_min {
+                converged = true;
+                break;
+            }
+        }
+        jacobi_sweep(&mut a, &mut v);
+    }
+    if !converged {
+        return None;
+    }
+    let mut s = Vector6::zeros();
+    for i in 0..6 {
+        let w = a[(i, i)];
+        if w.is_nan() || w <= 0.0 {
+            return None;
+        }
+        s[i] = crate::wbc::fm::sqrt(w);
+    }
+    let mut sa = Matrix6::zeros();
+    for i in 0..6 {
+        sa[(i, i)] = s[i];
+        for j in (i + 1)..6 {
+            let f = 0.5 * (a[(i, j)] + a[(j, i)]) / (s[i] + s[j]);
+            sa[(i, j)] = f;
+            sa[(j, i)] = f;
+        }
+    }
+    let r = v * sa * v.transpose();
+    let r = (r + r.transpose()) * 0.5;
+    if r.iter().all(|x| x.is_finite()) {
+        Some((r, v))
+    } else {
+        None
+    }
+}
+
+/// The damping design in the matrix geometric mean form, for a damping ratio common to
+/// all modes: D = 2 xi K^{1/2} (K^{-1/2} Lambda K^{-1/2})^{1/2} K^{1/2} (Table III),
+/// which equals the double diagonalization's Q diag(2 xi sqrt(k0)) Q^T (with
+/// Lambda = Q Q^T, K = Q K0 Q^T: K^{-1/2} Lambda K^{-1/2} = (K^{-1/2} Q)(K^{-1/2} Q)^T and
+/// D = Lambda (Lambda^-1 K)^{1/2} 2 xi = 2 xi Lambda # K). K is fixed per controller, so
+/// K^{+-1/2} are computed once here; a tick needs one SPD 6x6 square root, warm-started.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GeometricMeanDamping {
+    /// K^{1/2}.
+    k_half: Matrix6<f64>,
+    /// K^{-1/2}.
+    k_inv_half: Matrix6<f64>,
+    /// diag(K)^{1/2} when K is diagonal (then the products are scalings).
+    k_half_diag: Option<Vector6<f64>>,
+    /// 2 xi.
+    two_xi: f64,
+}
+
+/// Result of [`GeometricMeanDamping::design`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GeometricMeanDesign {
+    /// D = 2 xi Lambda # K.
+    pub d: Matrix6<f64>,
+    /// Eigenvectors of K^{-1/2} Lambda K^{-1/2}, for the next warm start.
+    pub v: Matrix6<f64>,
+}
+
+impl GeometricMeanDamping {
+    /// `None` when the xi_i differ (use [`double_diagonalization`]), a xi is negative or
+    /// not finite, or K is not symmetric positive definite.
+    pub fn new(k: &Matrix6<f64>, xi: &Vector6<f64>) -> Option<Self> {
+        let x0 = xi[0];
+        if !(x0.is_finite() && x0 >= 0.0) || xi.iter().any(|x| *x != x0) {
+            return None;
+        }
+        let k = (k + k.transpose()) * 0.5;
+        let (w, v) = symmetric_eigen6(&k)?;
+        if !w.iter().all(|x| x.is_finite() && *x > 0.0) {
+            return None;
+        }
+        let sq = w.map(crate::wbc::fm::sqrt);
+        let k_half = v * Matrix6::from_diagonal(&sq) * v.transpose();
+        let k_inv_half = v * Matrix6::from_diagonal(&sq.map(|x| 1.0 / x)) * v.transpose();
+        let is_diag = (0..6).all(|i| (0..6).all(|j| i == j || k[(i, j)] == 0.0));
+        let k_half_diag = is_diag.then(|| k.diagonal().map(crate::wbc::fm::sqrt));
+        Some(Self {
+            k_half: (k_half + k_half.transpose()) * 0.5,
+            k_inv_half: (k_inv_half + k_inv_half.transpose()) * 0.5,
+            k_half_diag,
+            two_xi: 2.0 * x0,
+        })
+    }
+
+    /// D for `lambda`, warm-started from `v_prev` (a previous [`GeometricMeanDesign::v`]).
+    /// Bounded time (at most [`MAX_JACOBI_SWEEPS`] sweeps), no allocation.
+    pub fn design(
+        &self,
+        lambda: &Matrix6<f64>,
+        v_prev: Option<&Matrix6<f64>>,
+    ) -> Result<GeometricMeanDesign, DampingError> {
+        let sym = (lambda + lambda.transpose()) * 0.5;
+        let m = match &self.k_half_diag {
+            Some(h) => Matrix6::from_fn(|i, j| sym[(i, j)] / (h[i] * h[j])),
+            None => {
+                let m = self.k_inv_half * sym * self.k_inv_half;
+                (m + m.transpose()) * 0.5
+            }
+        };
+        // M is SPD iff Lambda is; a failure is Lambda's (or non-convergence).
+        let (s, v) = spd_sqrt6(&m, v_prev).ok_or(DampingError::InertiaNotPositiveDefinite)?;
+        let d = match &self.k_half_diag {
+            Some(h) => Matrix6::from_fn(|i, j| self.two_xi * (h[i] * h[j]) * s[(i, j)]),
+            None => {
+                let d = self.k_half * s * self.k_half * self.two_xi;
+                (d + d.transpose()) * 0.5
+            }
+        };
+        Ok(GeometricMeanDesign { d, v })
+    }
 }
