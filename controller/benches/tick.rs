@@ -7,12 +7,16 @@
 //! Run: `cargo bench -p controller --bench tick` (add `-- --quick` for a short run,
 //! or `-- percentiles` to print only part 1).
 use controller::controller::{Controller, ControllerConfig, ControllerInput};
-use controller::damping::{double_diagonalization, double_diagonalization_warm};
+use controller::damping::{
+    double_diagonalization, double_diagonalization_warm, GeometricMeanDamping,
+};
 use controller::impedance::default_stiffness;
 use controller::kinematics::{arm_translational_jacobian, update as model_update, Data};
 use controller::model::Model;
 use controller::modes::{Mode, ModeParams};
-use controller::nullspace::{base_manipulability_gradient, manipulability};
+use controller::nullspace::{
+    base_manipulability_gradient, base_manipulability_gradient_analytic, manipulability,
+};
 use controller::wbc::{
     tau_task_block, tau_task_general, weighted_projector_block, weighted_projector_general,
     Vector10, Vector7, WbcWorkspace,
@@ -188,6 +192,19 @@ fn percentiles() {
         v = d.v;
         black_box(d);
     });
+    let gm = GeometricMeanDamping::new(&k, &xi).unwrap();
+    sample("damping, geometric mean (cold)", n, || {
+        black_box(gm.design(black_box(&lam), None).unwrap());
+    });
+    let mut v = gm.design(&lam, None).unwrap().v;
+    let mut i = 0u32;
+    sample("damping, geometric mean, warm", n, || {
+        i = i.wrapping_add(1);
+        let l = lam * (1.0 + 1e-4 * ((i % 64) as f64));
+        let d = gm.design(black_box(&l), Some(&v)).unwrap();
+        v = d.v;
+        black_box(d);
+    });
     let jt = fx.data.jacobian_arm.fixed_rows::<3>(0).into_owned();
     sample("manipulability (closed form)", n, || {
         black_box(manipulability(black_box(&jt)));
@@ -207,6 +224,15 @@ fn percentiles() {
             1e-4,
             1e-3,
             |q| arm_translational_jacobian(model, q),
+        ));
+    });
+    let ja = fx.data.jacobian_arm;
+    sample("base manip. gradient (33), analytic", n, || {
+        black_box(base_manipulability_gradient_analytic(
+            black_box(&ja),
+            &jr,
+            &r,
+            1e-3,
         ));
     });
     for m in Mode::ALL {

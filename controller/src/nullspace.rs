@@ -1,9 +1,11 @@
 //! The secondary-task command tau_0 (Sec. IV, eqs. 32-34).
 //!
 //! tau_0 = [g_m * dManip/dq_v ; g_w * d omega/dq_r] - d_n (*) dq, where
-//! - the base part is the manipulability gradient over the base's x, y, yaw by central
-//!   differences (33), each base displacement mapped to the arm joints that keep the
-//!   end-effector fixed by (32);
+//! - the base part is the manipulability gradient over the base's x, y, yaw (33), each
+//!   base displacement mapped to the arm joints that keep the end-effector fixed by (32):
+//!   analytic ([`base_manipulability_gradient_analytic`], through dJ/dq and the
+//!   eigenvectors of J J^T), by central differences where that declines
+//!   ([`base_manipulability_gradient`], also the tests' reference);
 //! - the arm part is the analytic gradient of the joint-limit index omega (34);
 //! - d_n (*) dq is an optional joint damping in the nullspace (not in the paper; common
 //!   practice against nullspace drift). It is added to tau_0 before the gain K_n, so the
@@ -141,6 +143,123 @@ where
         g[k] = (mp - mm) / (2.0 * step);
     }
     g
+}
+
+/// Unit eigenvector of the symmetric 3x3 `a` for its simple eigenvalue `lam`: the
+/// largest cross product of two rows of A - lam I.
+fn symmetric3_eigenvector(a: &nalgebra::Matrix3<f64>, lam: f64) -> Option<Vector3<f64>> {
+    let b = a - nalgebra::Matrix3::identity() * lam;
+    let (r0, r1, r2) = (
+        b.row(0).transpose(),
+        b.row(1).transpose(),
+        b.row(2).transpose(),
+    );
+    let c = [r0.cross(&r1), r0.cross(&r2), r1.cross(&r2)];
+    let mut best = c[0];
+    for x in &c[1..] {
+        if x.norm_squared() > best.norm_squared() {
+            best = *x;
+        }
+    }
+    let n2 = best.norm_squared();
+    if n2 > 0.0 && n2.is_finite() {
+        Some(best / crate::wbc::fm::sqrt(n2))
+    } else {
+        None
+    }
+}
+
+/// Relative eigenvalue gap of J J^T below which [`manipulability_gradient`] declines
+/// (Manip is not differentiable where sigma_min or sigma_max is repeated, and the
+/// eigenvector's error grows like eps / gap).
+pub const MANIP_GRADIENT_MIN_GAP: f64 = 1e-6;
+
+/// dManip/dq_r, analytic (gradient of Manip = sigma_min/sigma_max, Sec. IV after eq. 33).
+///
+/// `j_arm` is the arm's 6x7 Jacobian at the TCP for revolute joints (any one frame): rows
+/// 0-2 the columns J_i = w_i x (p - p_i), rows 3-5 the axes w_i. For a serial chain
+/// dJ_i/dq_j = w_j x J_i (j < i) and w_i x J_j (j >= i); with A = J J^T and u its unit
+/// eigenvector for a simple eigenvalue lambda, d lambda/dq_j = 2 u^T (dJ/dq_j) J^T u, and
+/// dManip = Manip/2 (d lambda_min/lambda_min - d lambda_max/lambda_max). `None` where Manip
+/// is not differentiable or not safely so: sigma_min ~ 0, or a relative eigenvalue gap
+/// below [`MANIP_GRADIENT_MIN_GAP`] (then use differences, [`base_manipulability_gradient`]).
+pub fn manipulability_gradient(j_arm: &Matrix6x7) -> Option<Vector7> {
+    let jt: Matrix3x7 = j_arm.fixed_rows::<3>(0).into_owned();
+    let a = jt * jt.transpose();
+    let (lo, hi) = symmetric3_eigen_extremes(&a);
+    let mid = a.trace() - lo - hi;
+    if !(hi > 0.0 && hi.is_finite() && lo > 1e-12 * hi) {
+        return None;
+    }
+    if (mid - lo) < MANIP_GRADIENT_MIN_GAP * hi || (hi - mid) < MANIP_GRADIENT_MIN_GAP * hi {
+        return None;
+    }
+    let manip = crate::wbc::fm::sqrt(lo / hi);
+    // d lambda / dq_j / 2 for the unit eigenvector u of lambda.
+    let dlam = |u: &Vector3<f64>| -> Vector7 {
+        let c = jt.transpose() * u;
+        let mut out = Vector7::zeros();
+        // P_j = sum_{i>j} c_i J_i (suffix sums), R_j = sum_{i<=j} c_i w_i (prefix sums).
+        let mut p = Vector3::zeros();
+        let mut pj = [Vector3::zeros(); 7];
+        for j in (0..7).rev() {
+            pj[j] = p;
+            p += jt.column(j) * c[j];
+        }
+        let mut r = Vector3::zeros();
+        for j in 0..7 {
+            let w: Vector3<f64> = j_arm.fixed_view::<3, 1>(3, j).into_owned();
+            r += w * c[j];
+            let jj: Vector3<f64> = jt.column(j).into_owned();
+            out[j] = u.dot(&w.cross(&pj[j])) + u.dot(&r.cross(&jj));
+        }
+        out
+    };
+    let u_lo = symmetric3_eigenvector(&a, lo)?;
+    let u_hi = symmetric3_eigenvector(&a, hi)?;
+    // d lambda = 2 dlam(u); dManip = Manip/2 (d lo / lo - d hi / hi).
+    let g = (dlam(&u_lo) / lo - dlam(&u_hi) / hi) * manip;
+    if g.iter().all(|x| x.is_finite()) {
+        Some(g)
+    } else {
+        None
+    }
+}
+
+/// Base part of tau_0, analytic (33) with (32): dManip/dQ_M,k = grad_q Manip . Delta q_r,k
+/// for the unit base displacement k (x, y, yaw), Delta q_r,k = -J_r^+ T_k; computed as
+/// -T_k^T (J_r J_r^T + mu^2 I)^-1 J_r grad (one 6x6 solve). The same as
+/// [`base_manipulability_gradient`] up to that one's difference error; `j_arm` as in
+/// [`manipulability_gradient`], the rest as in [`base_manipulability_gradient`]. `None`
+/// where [`manipulability_gradient`] declines; zero if J_r J_r^T + mu^2 I is singular.
+pub fn base_manipulability_gradient_analytic(
+    j_arm: &Matrix6x7,
+    j_r: &Matrix6x7,
+    r_mr: &Vector3<f64>,
+    pinv_damping: f64,
+) -> Option<Vector3<f64>> {
+    let grad = manipulability_gradient(j_arm)?;
+    let mut g = Vector3::zeros();
+    let a = j_r * j_r.transpose() + nalgebra::Matrix6::identity() * (pinv_damping * pinv_damping);
+    let Some(chol) = nalgebra::Cholesky::new(a) else {
+        return Some(g);
+    };
+    let z = chol.solve(&(j_r * grad));
+    let s = skew(r_mr);
+    for k in 0..3 {
+        let mut dqm = Vector6::zeros();
+        if k < 2 {
+            dqm[k] = 1.0;
+        } else {
+            dqm[5] = 1.0;
+        }
+        let mut t = Vector6::zeros();
+        let lin = dqm.fixed_rows::<3>(0) - s * dqm.fixed_rows::<3>(3);
+        t.fixed_rows_mut::<3>(0).copy_from(&lin);
+        t.fixed_rows_mut::<3>(3).copy_from(&dqm.fixed_rows::<3>(3));
+        g[k] = -t.dot(&z);
+    }
+    Some(g)
 }
 
 /// Gains of tau_0.
