@@ -68,6 +68,66 @@ fn jacobi_sweep<const N: usize>(a: &mut SMatrix<f64, N, N>, v: &mut SMatrix<f64,
     }
 }
 
+/// One cyclic Jacobi sweep on a symmetric 6x6 A, using the symmetry (Golub & Van Loan,
+/// Alg. 8.5.2's update: a_pp -= t a_pq, a_qq += t a_pq, a_pq = 0, one pass over the other
+/// rows): about half the work of [`jacobi_sweep`]'s two full passes.
+#[inline]
+fn jacobi_sweep_sym6(a: &mut Matrix6<f64>, v: &mut Matrix6<f64>) {
+    for p in 0..5 {
+        for q in (p + 1)..6 {
+            let apq = a[(p, q)];
+            if apq == 0.0 {
+                continue;
+            }
+            let dqp = a[(q, q)] - a[(p, p)];
+            let (t, c) = if apq.abs() < 1e-4 * dqp.abs() {
+                // Small rotation (the rule after a warm start): t = tan(atan(2x)/2) =
+                // x - x^3 + 2x^5 - ..., x = a_pq / (a_qq - a_pp), |x| < 1e-4 (the next term,
+                // 5x^7, is below 1e-16 x); c = 1/sqrt(1+t^2) = 1 - t^2/2 + 3t^4/8 - ...
+                // (next term 5t^6/16 < 1e-24). No square root, one division.
+                let x = apq / dqp;
+                let x2 = x * x;
+                let t = x * (1.0 - x2 * (1.0 - 2.0 * x2));
+                let t2 = t * t;
+                (t, 1.0 - t2 * (0.5 - 0.375 * t2))
+            } else {
+                let theta = dqp / (2.0 * apq);
+                let t = if theta.abs() > 1e150 {
+                    0.5 / theta
+                } else {
+                    let r = crate::wbc::fm::sqrt(theta * theta + 1.0);
+                    if theta >= 0.0 {
+                        1.0 / (theta + r)
+                    } else {
+                        -1.0 / (-theta + r)
+                    }
+                };
+                (t, 1.0 / crate::wbc::fm::sqrt(t * t + 1.0))
+            };
+            let s = t * c;
+            a[(p, p)] -= t * apq;
+            a[(q, q)] += t * apq;
+            a[(p, q)] = 0.0;
+            a[(q, p)] = 0.0;
+            for k in 0..6 {
+                if k != p && k != q {
+                    let (akp, akq) = (a[(k, p)], a[(k, q)]);
+                    let (np, nq) = (c * akp - s * akq, s * akp + c * akq);
+                    a[(k, p)] = np;
+                    a[(p, k)] = np;
+                    a[(k, q)] = nq;
+                    a[(q, k)] = nq;
+                }
+            }
+            for k in 0..6 {
+                let (vkp, vkq) = (v[(k, p)], v[(k, q)]);
+                v[(k, p)] = c * vkp - s * vkq;
+                v[(k, q)] = s * vkp + c * vkq;
+            }
+        }
+    }
+}
+
 /// Eigen-decomposition A = V diag(w) V^T of a symmetric NxN matrix by the cyclic Jacobi
 /// method (Golub & Van Loan, Alg. 8.5.3), optionally warm-started from a previous
 /// eigenvector matrix `v0` (Jacobi then runs on V0^T A V0, nearly diagonal when A changed
@@ -223,8 +283,11 @@ pub fn spd_sqrt6(
         return None;
     }
     let (mut a, mut v) = match v0.and_then(orthonormalize6) {
-        Some(v0) => (v0.transpose() * m * v0, v0),
-        None => (*m, Matrix6::identity()),
+        Some(v0) => {
+            let a = v0.transpose() * m * v0;
+            ((a + a.transpose()) * 0.5, v0)
+        }
+        None => ((m + m.transpose()) * 0.5, Matrix6::identity()),
     };
     let mut converged = false;
     for _ in 0..MAX_JACOBI_SWEEPS {
@@ -246,7 +309,7 @@ pub fn spd_sqrt6(
                 break;
             }
         }
-        jacobi_sweep(&mut a, &mut v);
+        jacobi_sweep_sym6(&mut a, &mut v);
     }
     if !converged {
         return None;
