@@ -38,6 +38,10 @@ pub struct BaseMotion {
 /// Joint torques of the inertial forces that the base's `motion` exerts on the
 /// arm's links, at the configuration and velocities of `data` (arm part `dq`).
 pub fn base_inertial_torque(model: &Model, data: &Data, motion: &BaseMotion, dq: &Vec7) -> Vec7 {
+    let mut tau = Vec7::zeros();
+    if motion.accel == [0.0; 2] && motion.yaw_rate == 0.0 && motion.yaw_accel == 0.0 {
+        return tau; // a base at rest (or moving uniformly straight) exerts nothing
+    }
     let r0: Matrix3<f64> = data
         .arm_base_pose
         .rotation
@@ -52,23 +56,25 @@ pub fn base_inertial_torque(model: &Model, data: &Data, motion: &BaseMotion, dq:
     for (j, ax) in axes.iter_mut().enumerate() {
         *ax = data.link_rot[j] * model.joint_axes[j].into_inner();
     }
-    let mut tau = Vec7::zeros();
+    let mut jc = [Vector3::zeros(); N];
     for i in 0..N {
         let b = &model.inertias[i];
         if b.mass == 0.0 {
             continue;
         }
         let c = data.link_pos[i] + data.link_rot[i] * b.com;
+        // Columns of the centre-of-mass Jacobian J_i (used twice: v_i and J_i^T F_i).
         let mut v = Vector3::zeros();
         for j in 0..=i {
-            v += axes[j].cross(&(c - data.link_pos[j])) * dq[j];
+            jc[j] = axes[j].cross(&(c - data.link_pos[j]));
+            v += jc[j] * dq[j];
         }
         let r = d0 + c;
         let wz = z * w;
         let acc = a + (z * alpha).cross(&r) + wz.cross(&wz.cross(&r)) + wz.cross(&v) * 2.0;
         let f = acc * -b.mass;
         for j in 0..=i {
-            tau[j] += axes[j].cross(&(c - data.link_pos[j])).dot(&f);
+            tau[j] += jc[j].dot(&f);
         }
     }
     tau
