@@ -14,7 +14,7 @@
 //! with lx the half wheelbase (x) and ly the half track (y). Motor-side sign conventions
 //! (mirrored mounting) belong to the drive layer.
 use crate::limits::{limit_base_velocity, BaseLimits};
-use crate::wbc::{damped_pinv_6x7, fm, Matrix6x3, Matrix6x7, Vector7};
+use crate::wbc::{fm, Matrix6x3, Matrix6x7, Vector7};
 use nalgebra::{Vector3, Vector4, Vector6};
 
 /// Admittance parameters (Table III): M_v = diag(40, 40, 8), D_v = diag(128, 128, 25.6).
@@ -142,12 +142,13 @@ pub fn external_wrench(
     damping: f64,
     gain: f64,
 ) -> Vector6<f64> {
-    if gain == 0.0 {
+    if gain == 0.0 || tau_ext.iter().all(|x| *x == 0.0) {
         return Vector6::zeros();
     }
-    match damped_pinv_6x7(j_r, damping) {
-        // (J_r^T)^+ = (J_r^+)^T.
-        Some(p) => (p.transpose() * tau_ext) * gain,
+    // (J_r^T)^+ tau = (J_r J_r^T + d^2 I)^-1 J_r tau: one solve, no explicit inverse.
+    let a = j_r * j_r.transpose() + nalgebra::Matrix6::identity() * (damping * damping);
+    match nalgebra::Cholesky::new(a) {
+        Some(c) => c.solve(&(j_r * tau_ext)) * gain,
         None => Vector6::zeros(),
     }
 }
