@@ -233,6 +233,7 @@ fn percentiles() {
             &jr,
             &r,
             1e-3,
+            0.0,
         ));
     });
     for m in Mode::ALL {

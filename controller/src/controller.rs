@@ -38,6 +38,7 @@ use crate::modes::{Mode, ModeBlend, ModeParamError, ModeTable, DEFAULT_STEEPNESS
 use crate::nullspace::{
     base_manipulability_gradient, base_manipulability_gradient_analytic, joint_limit_index,
     joint_limit_index_gradient, manipulability, tau0 as make_tau0, NullspaceConfig,
+    ANALYTIC_GRADIENT_MIN_GAP,
 };
 use crate::wbc::{SingularityConfig, Vector10, Vector7, WbcError, WbcWorkspace};
 use nalgebra::{Isometry3, Matrix6, Vector3, Vector4, Vector6};
@@ -509,12 +510,13 @@ impl Controller {
         let n = &self.config.nullspace;
         let r = data.ee_pose.translation.vector - data.base_pose.translation.vector;
         let grad_base = if n.manipulability_gain != 0.0 {
-            // Analytic; central differences where Manip is not safely differentiable.
+            // Analytic; (33)'s central differences where Manip bends sharply.
             base_manipulability_gradient_analytic(
                 &data.jacobian_arm,
                 &self.ws.jr,
                 &r,
                 n.pinv_damping,
+                ANALYTIC_GRADIENT_MIN_GAP,
             )
             .unwrap_or_else(|| {
                 base_manipulability_gradient(&q_r, &self.ws.jr, &r, n.step, n.pinv_damping, |q| {

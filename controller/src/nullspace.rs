@@ -169,10 +169,21 @@ fn symmetric3_eigenvector(a: &nalgebra::Matrix3<f64>, lam: f64) -> Option<Vector
     }
 }
 
-/// Relative eigenvalue gap of J J^T below which [`manipulability_gradient`] declines
+/// Smallest relative eigenvalue gap of J J^T at which [`manipulability_gradient`] answers
 /// (Manip is not differentiable where sigma_min or sigma_max is repeated, and the
 /// eigenvector's error grows like eps / gap).
 pub const MANIP_GRADIENT_MIN_GAP: f64 = 1e-6;
+
+/// The gap (relative to lambda_max, between all three eigenvalues of J J^T, and
+/// lambda_min / lambda_max itself) from which the controller uses the analytic gradient.
+/// Below it Manip bends sharply (a kink where two singular values cross or sigma_min
+/// reaches 0): its exact gradient swings within a few ticks, where (33)'s central
+/// difference with its step (the paper's definition) smooths it, and the door mission's
+/// torque-rate limiter then clips (`bridge/tests/demo_door.rs`, with the analytic value
+/// down to the minimum gap). From here on the two differ by ~1e-7 (median), more only
+/// where J_r is near-singular and (32) turns the base step into a long arm step
+/// (`tests/wbc_manip_gradient.rs` prints both).
+pub const ANALYTIC_GRADIENT_MIN_GAP: f64 = 1e-2;
 
 /// dManip/dq_r, analytic (gradient of Manip = sigma_min/sigma_max, Sec. IV after eq. 33).
 ///
@@ -181,17 +192,19 @@ pub const MANIP_GRADIENT_MIN_GAP: f64 = 1e-6;
 /// dJ_i/dq_j = w_j x J_i (j < i) and w_i x J_j (j >= i); with A = J J^T and u its unit
 /// eigenvector for a simple eigenvalue lambda, d lambda/dq_j = 2 u^T (dJ/dq_j) J^T u, and
 /// dManip = Manip/2 (d lambda_min/lambda_min - d lambda_max/lambda_max). `None` where Manip
-/// is not differentiable or not safely so: sigma_min ~ 0, or a relative eigenvalue gap
-/// below [`MANIP_GRADIENT_MIN_GAP`] (then use differences, [`base_manipulability_gradient`]).
-pub fn manipulability_gradient(j_arm: &Matrix6x7) -> Option<Vector7> {
+/// is not differentiable or not safely so: sigma_min^2 or a relative eigenvalue gap below
+/// `min_gap` (at least [`MANIP_GRADIENT_MIN_GAP`]; then use differences,
+/// [`base_manipulability_gradient`]).
+pub fn manipulability_gradient(j_arm: &Matrix6x7, min_gap: f64) -> Option<Vector7> {
+    let min_gap = min_gap.max(MANIP_GRADIENT_MIN_GAP);
     let jt: Matrix3x7 = j_arm.fixed_rows::<3>(0).into_owned();
     let a = jt * jt.transpose();
     let (lo, hi) = symmetric3_eigen_extremes(&a);
     let mid = a.trace() - lo - hi;
-    if !(hi > 0.0 && hi.is_finite() && lo > 1e-12 * hi) {
+    if !(hi > 0.0 && hi.is_finite() && lo > 1e-12 * hi && lo >= min_gap * hi) {
         return None;
     }
-    if (mid - lo) < MANIP_GRADIENT_MIN_GAP * hi || (hi - mid) < MANIP_GRADIENT_MIN_GAP * hi {
+    if (mid - lo) < min_gap * hi || (hi - mid) < min_gap * hi {
         return None;
     }
     let manip = crate::wbc::fm::sqrt(lo / hi);
@@ -230,15 +243,17 @@ pub fn manipulability_gradient(j_arm: &Matrix6x7) -> Option<Vector7> {
 /// for the unit base displacement k (x, y, yaw), Delta q_r,k = -J_r^+ T_k; computed as
 /// -T_k^T (J_r J_r^T + mu^2 I)^-1 J_r grad (one 6x6 solve). The same as
 /// [`base_manipulability_gradient`] up to that one's difference error; `j_arm` as in
-/// [`manipulability_gradient`], the rest as in [`base_manipulability_gradient`]. `None`
-/// where [`manipulability_gradient`] declines; zero if J_r J_r^T + mu^2 I is singular.
+/// [`manipulability_gradient`] (with `min_gap`), the rest as in
+/// [`base_manipulability_gradient`]. `None` where [`manipulability_gradient`] declines;
+/// zero if J_r J_r^T + mu^2 I is singular.
 pub fn base_manipulability_gradient_analytic(
     j_arm: &Matrix6x7,
     j_r: &Matrix6x7,
     r_mr: &Vector3<f64>,
     pinv_damping: f64,
+    min_gap: f64,
 ) -> Option<Vector3<f64>> {
-    let grad = manipulability_gradient(j_arm)?;
+    let grad = manipulability_gradient(j_arm, min_gap)?;
     let mut g = Vector3::zeros();
     let a = j_r * j_r.transpose() + nalgebra::Matrix6::identity() * (pinv_damping * pinv_damping);
     let Some(chol) = nalgebra::Cholesky::new(a) else {

@@ -71,7 +71,7 @@ fn manipulability_gradient_matches_central_differences() {
         let q = random_q(&mut rng, &model);
         model_update(&model, &mut data, &q, &Vector10::zeros());
         let qr = arm_part(&q);
-        let Some(g) = manipulability_gradient(&data.jacobian_arm) else {
+        let Some(g) = manipulability_gradient(&data.jacobian_arm, 0.0) else {
             declined += 1;
             continue;
         };
@@ -106,10 +106,11 @@ fn base_gradient_matches_the_difference_version() {
         let jr = world_arm_jacobian(&data);
         let r = data.ee_pose.translation.vector - data.base_pose.translation.vector;
         let mu = if i % 2 == 0 { 1e-3 } else { 0.0 };
-        let Some(ga) = base_manipulability_gradient_analytic(&data.jacobian_arm, &jr, &r, mu)
+        let Some(ga) = base_manipulability_gradient_analytic(&data.jacobian_arm, &jr, &r, mu, 0.0)
         else {
             continue;
         };
+        let wide = manipulability_gradient(&data.jacobian_arm, ANALYTIC_GRADIENT_MIN_GAP).is_some();
         let fd = |step: f64| {
             base_manipulability_gradient(&arm_part(&q), &jr, &r, step, mu, |x| {
                 arm_translational_jacobian(&model, x)
@@ -122,21 +123,25 @@ fn base_gradient_matches_the_difference_version() {
             worst_ratio = worst_ratio.max(r);
         }
         let e4 = (ga - g4).amax();
-        worst_4 = worst_4.max(e4);
+        if wide && mu > 0.0 {
+            worst_4 = worst_4.max(e4);
+        }
         errs_4.push(e4);
     }
     errs_4.sort_by(f64::total_cmp);
     eprintln!(
         "base gradient (33) vs central differences (step 1e-5): worst |error| {worst_e:.1e}, \
-         worst error / allowance {worst_ratio:.2}; vs the former step 1e-4: median {:.1e}, \
-         worst {worst_4:.1e}",
+         worst error / allowance {worst_ratio:.2}; vs (33) at the controller's step 1e-4: \
+         median {:.1e}, worst where the controller uses the analytic value (gaps >= \
+         {ANALYTIC_GRADIENT_MIN_GAP:e}) {worst_4:.1e}",
         errs_4[errs_4.len() / 2]
     );
     assert!(worst_ratio < 1.0, "{worst_ratio}");
 }
 
-/// The tick's tau_0 base part is g_m times the analytic gradient at the tick's state
-/// (bit for bit: the base joint damping is 0, and the tick's q has dq = 0).
+/// The tick's tau_0 base part is g_m times the analytic gradient at the tick's state where
+/// the eigenvalue gaps allow it, else (33)'s differences (bit for bit: the base joint
+/// damping is 0).
 #[test]
 fn tick_uses_the_gradient() {
     let model = Model::moca_default();
@@ -163,9 +168,18 @@ fn tick_uses_the_gradient() {
             &jr,
             &r,
             cfg.nullspace.pinv_damping,
+            ANALYTIC_GRADIENT_MIN_GAP,
         )
-        .unwrap()
-            * cfg.nullspace.manipulability_gain;
+        .unwrap_or_else(|| {
+            base_manipulability_gradient(
+                &arm_part(&q),
+                &jr,
+                &r,
+                cfg.nullspace.step,
+                cfg.nullspace.pinv_damping,
+                |x| arm_translational_jacobian(&model, x),
+            )
+        }) * cfg.nullspace.manipulability_gain;
         let got = Vector3::new(
             out.telemetry.tau0[0],
             out.telemetry.tau0[1],
@@ -185,17 +199,25 @@ fn degenerate_jacobians_are_declined() {
         j[(i, i)] = 0.5;
         j[(3 + i, i)] = 1.0;
     }
-    assert!(manipulability_gradient(&j).is_none());
+    assert!(manipulability_gradient(&j, 0.0).is_none());
     // sigma_min = sigma_mid.
     j[(0, 0)] = 0.9;
-    assert!(manipulability_gradient(&j).is_none());
+    assert!(manipulability_gradient(&j, 0.0).is_none());
     // Rank 2: Manip = 0.
     let mut r2 = j;
     r2[(2, 2)] = 0.0;
-    assert!(manipulability_gradient(&r2).is_none());
-    assert!(manipulability_gradient(&Matrix6x7::zeros()).is_none());
-    assert!(manipulability_gradient(&Matrix6x7::repeat(f64::NAN)).is_none());
-    assert!(manipulability_gradient(&Matrix6x7::repeat(f64::INFINITY)).is_none());
+    assert!(manipulability_gradient(&r2, 0.0).is_none());
+    assert!(manipulability_gradient(&Matrix6x7::zeros(), 0.0).is_none());
+    assert!(manipulability_gradient(&Matrix6x7::repeat(f64::NAN), 0.0).is_none());
+    assert!(manipulability_gradient(&Matrix6x7::repeat(f64::INFINITY), 0.0).is_none());
     let r = Vector3::new(0.5, 0.1, 0.8);
-    assert!(base_manipulability_gradient_analytic(&j, &j, &r, 1e-3).is_none());
+    assert!(base_manipulability_gradient_analytic(&j, &j, &r, 1e-3, 0.0).is_none());
+    // Gaps of 1e-3: answered at the minimum gap, declined at the controller's.
+    let mut g = Matrix6x7::zeros();
+    for i in 0..3 {
+        g[(i, i)] = (1.0 + 1e-3 * i as f64).sqrt();
+        g[(3 + i, i)] = 1.0;
+    }
+    assert!(manipulability_gradient(&g, 0.0).is_some());
+    assert!(manipulability_gradient(&g, ANALYTIC_GRADIENT_MIN_GAP).is_none());
 }
