@@ -186,8 +186,9 @@ fn external_wrench_is_the_robots_force_on_the_handle_in_the_arm_base_frame() {
     let w = pull(None, 300);
     let f = w.ground_truth().contact_wrench;
     let o = w.external_wrench();
-    // the base stands at yaw 0 and the default mount has no rotation: the frames agree
-    for a in 0..3 {
+    // the base stands at yaw 0 and the default mount has no rotation: the frames agree; the
+    // hand holds the handle, so the wrench has a torque too (the robot's on the handle)
+    for a in 0..6 {
         assert!(
             (o[a] + f[a]).abs() < 1e-12,
             "axis {a}: {} vs {}",
@@ -195,7 +196,7 @@ fn external_wrench_is_the_robots_force_on_the_handle_in_the_arm_base_frame() {
             f[a]
         );
     }
-    assert_eq!(&o[3..], &[0.0; 3]);
+    assert!(o[3..].iter().any(|t| t.abs() > 1e-3), "torque {:?}", &o[3..]);
     let n = (o[0].powi(2) + o[1].powi(2) + o[2].powi(2)).sqrt();
     assert!(n > 5.0, "the pull should load the handle: {n} N");
     assert_eq!(
