@@ -38,6 +38,7 @@ fn run(mode: Mode, force: [f64; 3]) -> ([f64; 2], f64) {
         force,
         start_s: PUSH_AT_S,
         duration_s: f64::INFINITY,
+        ..PushParams::default()
     };
     let mut r = core_common::manual_rig(mode, &params);
     let mut at_push = None;

@@ -144,8 +144,8 @@ pub struct Scenario {
     /// The grasp coupling.
     #[serde(default)]
     pub grasp: GraspParams,
-    /// A constant push on the hand (`[push] force = [fx, fy, fz]` N in the world frame,
-    /// `start_s`, `duration_s`); none by default.
+    /// A constant push on the hand (`[push] force = [fx, fy, fz]` N and `torque = [tx, ty,
+    /// tz]` Nm in the world frame, `start_s`, `duration_s`); none by default.
     #[serde(default)]
     pub push: PushParams,
 }

@@ -85,6 +85,10 @@ impl Default for GraspParams {
 pub struct PushParams {
     /// The force (N, world frame), zero: no push.
     pub force: [f64; 3],
+    /// A torque (Nm, world frame) with it, applied through the angular rows of the TCP's
+    /// Jacobian (a hand turned by a person; the step-response test's known torque). Zero
+    /// by default.
+    pub torque: [f64; 3],
     /// Sim time it starts (s).
     pub start_s: f64,
     /// How long it lasts (s); infinite: until the end.
@@ -95,6 +99,7 @@ impl Default for PushParams {
     fn default() -> Self {
         Self {
             force: [0.0; 3],
+            torque: [0.0; 3],
             start_s: 0.0,
             duration_s: f64::INFINITY,
         }
@@ -104,11 +109,24 @@ impl Default for PushParams {
 impl PushParams {
     /// The force at sim time `t` (zero outside the window).
     pub fn force_at(&self, t: f64) -> [f64; 3] {
-        if t >= self.start_s && t - self.start_s < self.duration_s {
+        if self.active(t) {
             self.force
         } else {
             [0.0; 3]
         }
+    }
+
+    /// The torque at sim time `t` (zero outside the window).
+    pub fn torque_at(&self, t: f64) -> [f64; 3] {
+        if self.active(t) {
+            self.torque
+        } else {
+            [0.0; 3]
+        }
+    }
+
+    fn active(&self, t: f64) -> bool {
+        t >= self.start_s && t - self.start_s < self.duration_s
     }
 }
 
@@ -477,7 +495,9 @@ impl World {
             // Linear rows of the world Jacobian, arm columns.
             let jl: SMatrix<f64, 3, 7> = self.data.jacobian.fixed_view::<3, 7>(0, 3).into_owned();
             let fv = SVector::<f64, 3>::new(f[0], f[1], f[2]);
-            let tau_ext = jl.transpose() * fv;
+            let push_torque = SVector::<f64, 3>::from(self.push.torque_at(self.time));
+            let tau_ext = jl.transpose() * fv
+                + self.data.jacobian.fixed_view::<3, 7>(3, 3).transpose() * push_torque;
             let g = self.data.gravity_arm;
             match tau {
                 Some(tau) => {

@@ -147,6 +147,9 @@ impl WorldParams {
         for (i, &x) in p.force.iter().enumerate() {
             fin(&format!("push.force[{i}]"), x)?;
         }
+        for (i, &x) in p.torque.iter().enumerate() {
+            fin(&format!("push.torque[{i}]"), x)?;
+        }
         nonneg("push.start_s", p.start_s)?;
         if p.duration_s.is_nan() || p.duration_s < 0.0 {
             return Err((
