@@ -24,16 +24,41 @@
 //!
 //! # Singularities and damping
 //!
-//! J M^-1 J^T (= Lambda^-1) loses rank when J does. The workspace measures it by the
-//! ratio r = min(L_ii^2) / max(L_ii^2) of the Cholesky pivots of Lambda^-1 (a cheap
-//! proxy of the inverse condition number). When r < `SingularityConfig::threshold`
-//! the configuration is reported `singular` and every 6x6 matrix that is inverted
-//! (Lambda^-1, and the weighted J M^-1 S^-1 J^T of (15) and J M^-1 I_S^-1 sqrt(S) J^T of
-//! (20)) gets relative Tikhonov damping X + mu^2 (tr X / 6) I with
-//! mu^2 = `max_damping` (1 - r / threshold)^2, which is zero at the threshold and grows
-//! smoothly (C1) as the rank is lost. The damped result stays finite; the constraints
-//! J_bar^T tau_task = F_c and J_bar^T tau_null = 0 then hold only approximately,
-//! which is inherent: F_c cannot be realised in a lost direction.
+//! Three 6x6 matrices are inverted: Lambda^-1 = J M^-1 J^T (for Lambda, the damping
+//! design and J_bar), the weighted Lambda_wv^-1 + Lambda_wr^-1 = J M^-1 S^-1 J^T of (15)
+//! (per task call, `task_lu`) and J M^-1 I_S^-1 sqrt(S) J^T of (20) (per `tau_null`). Each
+//! loses rank when the part of J its weights let through does: near an arm singularity in
+//! Manipulation or MLM (S_v^t = 1000) the matrix of (15) is essentially the arm's
+//! J_r M_r^-1 J_r^T, singular, while Lambda^-1 keeps the base's J_v M_v^-1 J_v^T and stays
+//! regular. So each matrix A is measured itself, when it is inverted, by the Cholesky pivot
+//! ratio r of its unit-normalised A_n = D^-1/2 A D^-1/2, D = diag(A): for Lambda^-1 the
+//! pivots L_ii^2 / A_ii of the Cholesky that is computed anyway (those of A_n), for the
+//! weighted matrices a Cholesky of A_n ([`normalized_pivot_ratio`]; when S_r is not a
+//! multiple of I they are not symmetric, and the smallest LU pivot of A_n stands in).
+//!
+//! Why this normalisation: the rows of A are in m/s and rad/s, and a pivot ratio of A itself
+//! changes with the units (a metre is not a radian: the old unnormalised ratio of Lambda^-1
+//! compared translational pivots with rotational ones). D^-1/2 A D^-1/2 is
+//! invariant to any scaling of the rows (A -> S A S, S diagonal), needs no characteristic
+//! length, and its pivots bound its eigenvalues: A_n has a unit diagonal, so its pivots are
+//! <= 1 (the first is 1) and each is >= lambda_min(A_n), and their product is det(A_n) <=
+//! lambda_min 6^5; hence lambda_min(A_n) <= r <= 6^5 lambda_min(A_n): r vanishes exactly when
+//! the rank is lost, within a constant factor of the inverse condition number of A_n.
+//!
+//! When r < `SingularityConfig::threshold` (default 1e-4) the matrix is damped, relative to
+//! its own diagonal: A + mu^2 diag(A) (Tikhonov on A_n), with mu^2 = `max_damping`
+//! (1 - r / threshold)^2: zero with zero slope at the threshold (C1), largest at r = 0.
+//! With `max_damping` = threshold / 2 (default 5e-5) the damped floor r + mu^2 grows
+//! monotonically with r, so a matrix closer to singular is never better conditioned after
+//! damping than one at the threshold. Regular matrices are inverted bit for bit as before
+//! (no damping is added). The workspace reports the worst figures of the matrices inverted
+//! since `prepare` (`pivot_ratio`, `damping`, `singular`) and each kind's own
+//! (`lambda_pivot_ratio`, `task_pivot_ratio`, `null_pivot_ratio`). Of 20 000 random Panda
+//! configurations (Table II's four modes) 82 (0.4 %) have a matrix below 1e-4; in
+//! Manipulation at the elbow singularity the matrix of (15) falls to 2.7e-5 (5e-6 undamped)
+//! while Lambda^-1 stays near 4e-3 (`bridge/tests/wbc_singularity.rs`). The damped result stays finite; the constraints
+//! J_bar^T tau_task = F_c and J_bar^T tau_null = 0 then hold only approximately, which is
+//! inherent: F_c cannot be realised in a lost direction.
 use nalgebra::{Cholesky, Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6, LU};
 
 /// 10-vector over the whole-body coordinates (x, y, yaw, q1..q7).
@@ -337,17 +362,19 @@ pub fn damped_pinv_6x7(j: &Matrix6x7, damping: f64) -> Option<SMatrix<f64, 7, 6>
 /// Singularity handling of [`WbcWorkspace`] (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SingularityConfig {
-    /// Pivot ratio min(L_ii^2)/max(L_ii^2) of chol(Lambda^-1) below which J counts as singular.
+    /// Unit-normalised pivot ratio ([`normalized_pivot_ratio`]) of a matrix to invert
+    /// below which it is damped and the configuration counts as singular.
     pub threshold: f64,
-    /// Relative Tikhonov damping mu^2 reached when the pivot ratio is zero.
+    /// Relative Tikhonov damping mu^2 (of the matrix's own diagonal) reached when the
+    /// pivot ratio is zero.
     pub max_damping: f64,
 }
 
 impl Default for SingularityConfig {
     fn default() -> Self {
         Self {
-            threshold: 1e-6,
-            max_damping: 1e-3,
+            threshold: 1e-4,
+            max_damping: 5e-5,
         }
     }
 }
@@ -373,12 +400,20 @@ pub struct WbcWorkspace {
     pub lambda_inv: Matrix6<f64>,
     /// Lambda (damped when singular).
     pub lambda: Matrix6<f64>,
-    /// Cholesky pivot ratio of Lambda^-1 (1 = perfectly conditioned, 0 = rank lost).
+    /// The worst (smallest) unit-normalised pivot ratio ([`normalized_pivot_ratio`]) of
+    /// the matrices inverted since [`WbcWorkspace::prepare`]: Lambda^-1 and every weighted
+    /// matrix of (15) and (20) of the calls since (1 = perfectly conditioned, 0 = rank lost).
     pub pivot_ratio: f64,
-    /// Relative damping mu^2 applied to every 6x6 inversion this tick (0 when regular).
+    /// The largest relative damping mu^2 applied to one of those inversions (0 when regular).
     pub damping: f64,
-    /// J counted as singular this tick.
+    /// One of those matrices was below the threshold (and damped).
     pub singular: bool,
+    /// The pivot ratio of Lambda^-1 = J M^-1 J^T (this tick's `prepare`).
+    pub lambda_pivot_ratio: f64,
+    /// The smallest pivot ratio of the weighted matrices of (15) (`task_lu`) since `prepare`.
+    pub task_pivot_ratio: f64,
+    /// The smallest pivot ratio of the weighted matrices of (20) (`tau_null`) since `prepare`.
+    pub null_pivot_ratio: f64,
     /// Singularity handling.
     pub config: SingularityConfig,
 }
@@ -389,12 +424,76 @@ impl Default for WbcWorkspace {
     }
 }
 
+/// Relative Tikhonov damping A + mu^2 diag(A) = D^1/2 (A_n + mu^2 I) D^1/2 with
+/// A_n = D^-1/2 A D^-1/2: the damping of the unit-normalised matrix, so it is the same
+/// whatever the units of the rows (m or rad). `mu2 = 0` returns A unchanged (bit for bit).
 fn damp6(a: &Matrix6<f64>, mu2: f64) -> Matrix6<f64> {
+    let mut b = *a;
     if mu2 > 0.0 {
-        let t = a.trace() / 6.0;
-        a + Matrix6::identity() * (mu2 * t.abs())
+        // A row that has lost all of its support (a zero diagonal) is damped by a
+        // thousandth of the mean diagonal instead, so that the damped matrix is invertible.
+        let floor = a.trace().abs() / 6.0 * 1e-3;
+        for i in 0..6 {
+            b[(i, i)] += mu2 * a[(i, i)].abs().max(floor);
+        }
+    }
+    b
+}
+
+/// Pivot ratio min(p_i) / max(p_i) of the Cholesky pivots p_i = L_ii^2 / A_ii of `l`
+/// (the lower factor of A), i.e. the Cholesky pivots of the unit-normalised
+/// D^-1/2 A D^-1/2, D = diag(A). 0 if a diagonal is not positive.
+fn scaled_pivots(l: &Matrix6<f64>, a: &Matrix6<f64>) -> f64 {
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for i in 0..6 {
+        let d = a[(i, i)];
+        if !(d > 0.0 && d.is_finite()) {
+            return 0.0;
+        }
+        let p = l[(i, i)] * l[(i, i)] / d;
+        lo = lo.min(p);
+        hi = hi.max(p);
+    }
+    if hi > 0.0 && lo.is_finite() {
+        lo / hi
     } else {
-        *a
+        0.0
+    }
+}
+
+/// The singularity measure of a 6x6 matrix A that is inverted, on its unit-normalised
+/// A_n = D^-1/2 A D^-1/2, D = diag(A): when A_n is symmetric (to 1e-9; Table II's weights,
+/// S_r = I, give symmetric matrices) the Cholesky pivot ratio of A_n (0 if not positive
+/// definite), which bounds its smallest eigenvalue (module documentation); otherwise (S_r
+/// not a multiple of I) the smallest pivot min(1, |U_ii|) of an LU (partial pivoting) of
+/// A_n, against its unit diagonal. 0 if a diagonal of A is not positive or not finite.
+pub fn normalized_pivot_ratio(a: &Matrix6<f64>) -> f64 {
+    let mut s = Vector6::zeros();
+    for i in 0..6 {
+        let d = a[(i, i)];
+        if !(d > 0.0 && d.is_finite()) {
+            return 0.0;
+        }
+        s[i] = 1.0 / fm::sqrt(d);
+    }
+    let an = Matrix6::from_fn(|i, j| a[(i, j)] * s[i] * s[j]);
+    let asym = (an - an.transpose()).amax();
+    if asym <= 1e-9 {
+        let sym = (an + an.transpose()) * 0.5;
+        return match Cholesky::new(sym) {
+            Some(c) => scaled_pivots(&c.l_dirty().clone_owned(), &sym),
+            None => 0.0,
+        };
+    }
+    let u = LU::new(an).u();
+    let mut lo = 1.0f64;
+    for i in 0..6 {
+        lo = lo.min(u[(i, i)].abs());
+    }
+    if lo.is_finite() {
+        lo
+    } else {
+        0.0
     }
 }
 
@@ -412,6 +511,9 @@ impl WbcWorkspace {
             pivot_ratio: 1.0,
             damping: 0.0,
             singular: false,
+            lambda_pivot_ratio: 1.0,
+            task_pivot_ratio: 1.0,
+            null_pivot_ratio: 1.0,
             config,
         }
     }
@@ -442,42 +544,50 @@ impl WbcWorkspace {
         if !self.lambda_inv.iter().all(|x| x.is_finite()) {
             return Err(WbcError::Singular);
         }
-        // Pivot ratio from a Cholesky of Lambda^-1 (rank loss shows as a vanishing pivot).
+        // Unit-normalised pivot ratio from the Cholesky of Lambda^-1 (rank loss shows as a
+        // vanishing pivot); the pivots of D^-1/2 A D^-1/2 are L_ii^2 / A_ii.
         let chol = Cholesky::new(self.lambda_inv);
         let ratio = match &chol {
-            Some(c) => {
-                let l = c.l_dirty();
-                let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
-                for i in 0..6 {
-                    let d = l[(i, i)] * l[(i, i)];
-                    lo = lo.min(d);
-                    hi = hi.max(d);
-                }
-                if hi > 0.0 {
-                    lo / hi
-                } else {
-                    0.0
-                }
-            }
+            Some(c) => scaled_pivots(&c.l_dirty().clone_owned(), &self.lambda_inv),
             None => 0.0,
         };
-        self.pivot_ratio = ratio;
-        let th = self.config.threshold;
-        if ratio < th {
-            let u = 1.0 - ratio / th;
-            self.damping = self.config.max_damping * u * u;
-            self.singular = true;
-        } else {
-            self.damping = 0.0;
-            self.singular = false;
-        }
+        self.pivot_ratio = 1.0;
+        self.damping = 0.0;
+        self.singular = false;
+        self.lambda_pivot_ratio = ratio;
+        self.task_pivot_ratio = 1.0;
+        self.null_pivot_ratio = 1.0;
+        let mu2 = self.note(ratio);
         self.lambda = match chol {
-            Some(c) if self.damping == 0.0 => c.inverse(),
-            _ => Cholesky::new(damp6(&self.lambda_inv, self.damping))
+            Some(c) if mu2 == 0.0 => c.inverse(),
+            _ => Cholesky::new(damp6(&self.lambda_inv, mu2))
                 .ok_or(WbcError::Singular)?
                 .inverse(),
         };
         Ok(())
+    }
+
+    /// The damping mu^2 for a matrix of pivot ratio `ratio` (C1: zero with zero slope at the
+    /// threshold), folded into the tick's worst figures.
+    fn note(&mut self, ratio: f64) -> f64 {
+        let th = self.config.threshold;
+        let mu2 = if ratio < th {
+            let u = 1.0 - ratio / th;
+            self.config.max_damping * u * u
+        } else {
+            0.0
+        };
+        self.pivot_ratio = self.pivot_ratio.min(ratio);
+        self.damping = self.damping.max(mu2);
+        self.singular |= ratio < th;
+        mu2
+    }
+
+    /// Measures `a`, notes it, returns it damped as its ratio asks.
+    fn measured(&mut self, a: &Matrix6<f64>) -> (Matrix6<f64>, f64) {
+        let ratio = normalized_pivot_ratio(a);
+        let mu2 = self.note(ratio);
+        (damp6(a, mu2), ratio)
     }
 
     /// J M^-1 D_v J_v^T + J_r M_r^-1 D_r J_r^T for diagonal weights (d_v, d_r).
@@ -493,15 +603,18 @@ impl WbcWorkspace {
         a
     }
 
-    /// Lambda_wv^-1 + Lambda_wr^-1 of (15) for the task weights, damped, factorised.
+    /// Lambda_wv^-1 + Lambda_wr^-1 of (15) for the task weights, measured, damped as its
+    /// own pivot ratio asks, factorised.
     fn task_lu(
-        &self,
+        &mut self,
         s_v: &Vector3<f64>,
         s_r: &Vector7,
     ) -> Result<LU<f64, nalgebra::Const<6>, nalgebra::Const<6>>, WbcError> {
         check_weights(s_v, s_r)?;
         let a = self.weighted(&s_v.map(|x| 1.0 / x), &s_r.map(|x| 1.0 / x));
-        Ok(LU::new(damp6(&a, self.damping)))
+        let (a, ratio) = self.measured(&a);
+        self.task_pivot_ratio = self.task_pivot_ratio.min(ratio);
+        Ok(LU::new(a))
     }
 
     /// S^-1 J^T y: the weighted torque of (15) from y = (...)^-1 Lambda^-1 F.
@@ -520,7 +633,7 @@ impl WbcWorkspace {
 
     /// tau_task by the block form (15): S^-1 J^T (Lambda_wv^-1 + Lambda_wr^-1)^-1 Lambda^-1 F_c.
     pub fn tau_task(
-        &self,
+        &mut self,
         s_v: &Vector3<f64>,
         s_r: &Vector7,
         f_c: &Vector6<f64>,
@@ -549,7 +662,7 @@ impl WbcWorkspace {
     /// the push). Feeding J_v^T F_ext to the admittance in every mode would drive the base at
     /// F / D_v (0.16 m/s for 20 N) in Manipulation.
     pub fn tau_task_with_external(
-        &self,
+        &mut self,
         s_v: &Vector3<f64>,
         s_r: &Vector7,
         f_c: &Vector6<f64>,
@@ -572,7 +685,7 @@ impl WbcWorkspace {
     /// tau_null = P_W K_n tau_0 by the corrected block form (20), without forming P_W:
     /// u = I_S^-1 K_n tau0; tau_null = u - I_S^-1 sqrt(S) J^T G J M^-1 u.
     pub fn tau_null(
-        &self,
+        &mut self,
         s_v: &Vector3<f64>,
         s_r: &Vector7,
         k_n: &Vector10,
@@ -582,7 +695,9 @@ impl WbcWorkspace {
         let cv = s_v.map(|x| fm::sqrt(x) / (1.0 + x));
         let cr = s_r.map(|x| fm::sqrt(x) / (1.0 + x));
         let b = self.weighted(&cv, &cr);
-        let lu = LU::new(damp6(&b, self.damping));
+        let (b, ratio) = self.measured(&b);
+        self.null_pivot_ratio = self.null_pivot_ratio.min(ratio);
+        let lu = LU::new(b);
         let mut u = k_n.component_mul(tau0);
         for k in 0..3 {
             u[k] /= 1.0 + s_v[k];
@@ -611,7 +726,7 @@ impl WbcWorkspace {
     }
 
     /// The full P_W of the block form (20) for telemetry / inspection (not on the tick path).
-    pub fn projector(&self, s_v: &Vector3<f64>, s_r: &Vector7) -> Result<Matrix10, WbcError> {
+    pub fn projector(&mut self, s_v: &Vector3<f64>, s_r: &Vector7) -> Result<Matrix10, WbcError> {
         let mut p = Matrix10::zeros();
         let ones = Vector10::repeat(1.0);
         for c in 0..10 {

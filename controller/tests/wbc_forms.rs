@@ -18,6 +18,7 @@ fn general_and_block_forms_agree() {
     let mut rng = Rng::new(10);
     let mut ws = WbcWorkspace::default();
     let (mut wt, mut wp, mut wtw, mut wpw) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let mut damped = 0;
     for i in 0..1000 {
         let j = random_jacobian(&mut rng);
         let mr = random_spd7(&mut rng);
@@ -40,18 +41,32 @@ fn general_and_block_forms_agree() {
         let pb = weighted_projector_block(&j, &mv, &mr, &sv_n, &sr).unwrap();
         wp = wp.max(rel_mat(&pb, &pg));
         ws.prepare(&j, &mv, &mr).unwrap();
-        wtw = wtw.max(rel_mat(&ws.tau_task(&sv_t, &sr, &f).unwrap(), &tg));
+        let tw = ws.tau_task(&sv_t, &sr, &f).unwrap();
         let k_n = rng.vec10(1.0, 300.0);
         let tau0 = rng.vec10(-1.0, 1.0);
         let tn_ref = tau_null(&pg, &k_n, &tau0);
-        wpw = wpw.max(rel_mat(
-            &ws.tau_null(&sv_n, &sr, &k_n, &tau0).unwrap(),
-            &tn_ref,
-        ));
+        let nw = ws.tau_null(&sv_n, &sr, &k_n, &tau0).unwrap();
+        if ws.singular {
+            // Random weights six decades apart can make the weighted matrix of (15) or (20)
+            // itself near-singular: the workspace damps it then (module documentation of
+            // `wbc`) and differs from the exact forms. Table II's weights never are.
+            assert!(
+                i % 2 == 1,
+                "Table II weights damped: pivot ratio {}",
+                ws.pivot_ratio
+            );
+            damped += 1;
+            continue;
+        }
+        wtw = wtw.max(rel_mat(&tw, &tg));
+        wpw = wpw.max(rel_mat(&nw, &tn_ref));
     }
     eprintln!(
-        "tau_task block {wt:.2e}, P_W block {wp:.2e}, workspace task {wtw:.2e}, null {wpw:.2e}"
+        "tau_task block {wt:.2e}, P_W block {wp:.2e}, workspace task {wtw:.2e}, null {wpw:.2e}; \
+         {damped} of 500 random weight sets damped"
     );
+    // Measured: 154 of 500.
+    assert!(damped <= 250, "{damped} of 500 damped");
     assert!(wt < 1e-9, "tau_task (15) vs (9): {wt}");
     assert!(wp < 1e-9, "P_W (20) vs (12): {wp}");
     assert!(wtw < 1e-9, "workspace tau_task vs (9): {wtw}");

@@ -156,9 +156,11 @@ impl Default for NullspaceSection {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WbcSection {
-    /// Pivot ratio of chol(Lambda^-1) below which J counts as singular (damped inverse then).
+    /// Unit-normalised Cholesky pivot ratio of a matrix the WBC inverts (Lambda^-1 and the
+    /// weighted matrices of (15) and (20)) below which it is damped and the configuration
+    /// counts as singular (`controller::wbc::normalized_pivot_ratio`).
     pub singularity_threshold: f64,
-    /// Relative Tikhonov damping reached at a pivot ratio of zero.
+    /// Relative Tikhonov damping (of the matrix's diagonal) reached at a pivot ratio of zero.
     pub singularity_max_damping: f64,
     /// Steepness of the transition sigmoid (Sec. IV).
     pub sigmoid_steepness: f64,
@@ -169,8 +171,8 @@ pub struct WbcSection {
 impl Default for WbcSection {
     fn default() -> Self {
         WbcSection {
-            singularity_threshold: 1e-6,
-            singularity_max_damping: 1e-3,
+            singularity_threshold: 1e-4,
+            singularity_max_damping: 5e-5,
             sigmoid_steepness: 10.0,
             coriolis_compensation: true,
         }
