@@ -95,6 +95,10 @@ impl Default for GraspParams {
 pub struct PushParams {
     /// The force (N, world frame), zero: no push.
     pub force: [f64; 3],
+    /// A torque (Nm, world frame) with it, applied through the angular rows of the TCP's
+    /// Jacobian (a hand turned by a person; the step-response test's known torque). Zero
+    /// by default.
+    pub torque: [f64; 3],
     /// Sim time it starts (s).
     pub start_s: f64,
     /// How long it lasts (s); infinite: until the end.
@@ -105,6 +109,7 @@ impl Default for PushParams {
     fn default() -> Self {
         Self {
             force: [0.0; 3],
+            torque: [0.0; 3],
             start_s: 0.0,
             duration_s: f64::INFINITY,
         }
@@ -114,11 +119,24 @@ impl Default for PushParams {
 impl PushParams {
     /// The force at sim time `t` (zero outside the window).
     pub fn force_at(&self, t: f64) -> [f64; 3] {
-        if t >= self.start_s && t - self.start_s < self.duration_s {
+        if self.active(t) {
             self.force
         } else {
             [0.0; 3]
         }
+    }
+
+    /// The torque at sim time `t` (zero outside the window).
+    pub fn torque_at(&self, t: f64) -> [f64; 3] {
+        if self.active(t) {
+            self.torque
+        } else {
+            [0.0; 3]
+        }
+    }
+
+    fn active(&self, t: f64) -> bool {
+        t >= self.start_s && t - self.start_s < self.duration_s
     }
 }
 
@@ -502,12 +520,17 @@ impl World {
             let push = self.push.force_at(self.time);
             let f = [f[0] + push[0], f[1] + push[1], f[2] + push[2]];
             self.contact_force = f;
-            self.contact_torque = t_grasp;
             // Linear and angular rows of the world Jacobian, arm columns.
             let jl: SMatrix<f64, 3, 7> = self.data.jacobian.fixed_view::<3, 7>(0, 3).into_owned();
             let ja: SMatrix<f64, 3, 7> = self.data.jacobian.fixed_view::<3, 7>(3, 3).into_owned();
             let fv = SVector::<f64, 3>::new(f[0], f[1], f[2]);
-            let tv = SVector::<f64, 3>::new(t_grasp[0], t_grasp[1], t_grasp[2]);
+            let push_t = self.push.torque_at(self.time);
+            let tv = SVector::<f64, 3>::new(
+                t_grasp[0] + push_t[0],
+                t_grasp[1] + push_t[1],
+                t_grasp[2] + push_t[2],
+            );
+            self.contact_torque = [tv[0], tv[1], tv[2]];
             let tau_ext = jl.transpose() * fv + ja.transpose() * tv;
             let g = self.data.gravity_arm;
             match tau {
