@@ -196,7 +196,11 @@ fn external_wrench_is_the_robots_force_on_the_handle_in_the_arm_base_frame() {
             f[a]
         );
     }
-    assert!(o[3..].iter().any(|t| t.abs() > 1e-3), "torque {:?}", &o[3..]);
+    assert!(
+        o[3..].iter().any(|t| t.abs() > 1e-3),
+        "torque {:?}",
+        &o[3..]
+    );
     let n = (o[0].powi(2) + o[1].powi(2) + o[2].powi(2)).sqrt();
     assert!(n > 5.0, "the pull should load the handle: {n} N");
     assert_eq!(
