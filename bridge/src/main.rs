@@ -226,13 +226,20 @@ fn demo_door(
             }
         }
     }
+    let wall = std::time::Instant::now();
     match moca_tools::demo::run_door(&opts) {
         Ok(r) => {
+            let wall_s = wall.elapsed().as_secs_f64();
             print!("{}", r.summary.text());
             if let Some(c) = &r.comparisons {
                 // The figures in full are in comparisons.json.
                 print!("{}", c.claims_text());
             }
+            println!(
+                "wall time {wall_s:.2} s for {:.1} s simulated, all runs and files included ({:.0}x real time)",
+                r.simulated_s,
+                r.simulated_s / wall_s.max(1e-9)
+            );
             println!("wrote {} files to {}", r.files.len(), opts.out.display());
             if r.summary.faults.is_empty() {
                 ExitCode::SUCCESS
