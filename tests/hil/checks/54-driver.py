@@ -212,8 +212,15 @@ def case_clock(offset_ms):
     truths = [hil.truth_decode(d) for _, d in rec["MOCA_SIM_TRUTH"]]
     out, sim_out = door_checks(tag, s, rc, timed_out, truths, wall)
     m = re.search(r"expired=(\d+)", sim_out)
-    print(f"{tag}: commands the driver dropped as expired: {m.group(1) if m else '?'}")
-    check(m and int(m.group(1)) <= 5, f"{tag}: at most 5 commands expired by the driver's clock ({m.group(1) if m else '?'})")
+    # A command can expire only if it came late: in lockstep, after the sim stopped waiting for
+    # it (a lockstep timeout, on host stalls of this VM: up to 0.2 s measured). A bridge that
+    # stamped its commands with its own clock instead of the status's would have every one of
+    # the ~40 000 expire. So: at most 5 plus the sim's lockstep timeouts.
+    lt = re.search(r"lockstep timeouts (\d+)", sim_out)
+    late = int(lt.group(1)) if lt else 0
+    print(f"{tag}: commands the driver dropped as expired: {m.group(1) if m else '?'} (lockstep timeouts {late})")
+    check(m and int(m.group(1)) <= 5 + late,
+          f"{tag}: at most 5 + {late} (the lockstep timeouts) commands expired by the driver's clock ({m.group(1) if m else '?'})")
 
 
 def case_panic():
