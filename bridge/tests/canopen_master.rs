@@ -586,3 +586,82 @@ fn a_drive_without_the_master_watch_objects_is_configured_with_a_warning_for_eac
     // the others watch the master
     assert_eq!(b.drives[0].od_read(0x6007, 0).unwrap().as_u32(), 3);
 }
+
+/// Issue 15: a drive that reboots mid-run (a brown-out: the sim's `Drive::reboot`, every object
+/// back at its power-on default, then the boot-up message) is detected by its boot-up message,
+/// latched (the base stops), configured again at once with the full SDO configuration, started
+/// alone, and re-enabled by `fault_reset` (the resume); before, it latched a fault no reset
+/// cleared.
+#[test]
+fn a_drive_that_reboots_mid_run_is_configured_again_and_re_enabled_on_reset() {
+    let mut b = Bus::product();
+    b.run(5);
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([1000, 1000, 1000, 1000]);
+    b.run(100);
+    let sdo_before = b.frames;
+    let writes = |b: &Bus| b.count(|e| matches!(e, MasterEvent::Configured(_)));
+    let configured_before = writes(&b);
+    assert_eq!(configured_before, 4);
+    // Drive 3 loses power and comes back: its heartbeat producer, PDO mapping, consumer,
+    // 0x6007, mode of operation are all back at their defaults.
+    b.drives[2].reboot();
+    assert_eq!(b.drives[2].mode_of_operation(), 0);
+    let t = b.run_until(100, |b| {
+        b.events
+            .iter()
+            .any(|(_, e)| *e == MasterEvent::Rebooted(NodeId::new(3).unwrap()))
+    });
+    println!("reboot detected after {t:?}");
+    assert_eq!(
+        b.m.drives()[2].fault,
+        Some(DriveFault::Rebooted),
+        "{:?}",
+        b.m.drives()[2]
+    );
+    // Every drive is stopped while one is faulted: no target goes out.
+    b.run(50);
+    assert!(b.m.drives().iter().all(|d| d.target_sent == 0));
+    // Configured again (one more Configured event, from node 3) and started alone.
+    b.run_until(2000, |b| {
+        b.m.drives()[2].phase == DrivePhase::Operational
+            && b.drives[2].nmt_state() == protocol::can::nmt::NmtState::Operational
+    });
+    assert_eq!(writes(&b), configured_before + 1);
+    assert!(b.frames > sdo_before);
+    // The configuration is the master's again, not the power-on defaults.
+    assert_eq!(
+        b.drives[2].mode_of_operation(),
+        b.m.config().mode_of_operation
+    );
+    assert!(b.drives[2].heartbeat_ms() > 0);
+    // Still latched until the reset; then back to operation enabled and following.
+    b.run(100);
+    assert_eq!(b.m.drives()[2].fault, Some(DriveFault::Rebooted));
+    assert!(!b.m.all_operation_enabled());
+    assert!(b.m.fault_reset());
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.run(50);
+    assert!(b.m.drives().iter().all(|d| d.target_sent == 1000));
+    assert_eq!(b.drives[2].target_velocity(), 1000);
+}
+
+/// A fault reset before the rebooted drive is configured again does not clear it.
+#[test]
+fn a_rebooted_drive_is_not_cleared_before_it_is_configured_again() {
+    let mut b = Bus::product();
+    b.run(5);
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    // Its SDO answers are lost: the configuration cannot finish.
+    b.drop_id = Some(0x582);
+    b.drives[1].reboot();
+    b.run_until(100, |b| b.m.drives()[1].fault == Some(DriveFault::Rebooted));
+    assert!(matches!(b.m.drives()[1].phase, DrivePhase::Configuring(_)));
+    assert!(!b.m.fault_reset());
+    assert_eq!(b.m.drives()[1].fault, Some(DriveFault::Rebooted));
+}

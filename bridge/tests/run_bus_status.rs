@@ -6,6 +6,7 @@
 mod run_common;
 
 use moca_core::bus_stats::{BUCKET_US, WINDOW_BUCKETS};
+use moca_core::can_errors::{class, crtl, ErrorFrame};
 use moca_runtime::run::{BusRx, Clock, RunOptions};
 use moca_runtime::telemetry::TelemetryConsumer;
 use protocol::can::busload::{bus_load, frame_bits_worst_case, BusConfig};
@@ -119,9 +120,12 @@ fn error_and_malformed_frames_are_counted() {
     until_running(&mut lp, &mut tel);
     let s0 = steps(&mut lp, &mut tel, 10);
     assert_eq!((s0.can_error_frames, s0.can_rx_malformed), (0, 0));
-    // A controller error frame (CAN_ERR_CRTL), twice.
+    // A controller error frame at warning level (CAN_ERR_CRTL, RX warning), twice.
     for k in 1..=2 {
-        lp.base_mut().unwrap().0.inject_error = Some(0x0000_0004);
+        lp.base_mut().unwrap().0.inject_error = Some(ErrorFrame {
+            class: class::CRTL,
+            data: [0, crtl::RX_WARNING, 0, 0, 0, 0, 0, 0],
+        });
         let s = steps(&mut lp, &mut tel, 1);
         assert_eq!(s.can_error_frames, k);
     }

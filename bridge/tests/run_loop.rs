@@ -137,7 +137,12 @@ fn heartbeat_loss_emcy_and_bus_off_each_stop_the_robot() {
             match case {
                 "heartbeat" => bus.drive(3).set_heartbeat_stopped(true),
                 "emcy" => bus.drive(2).inject_fault(0x2310),
-                _ => bus.inject_error = Some(moca_runtime::run::io::CAN_ERR_BUSOFF),
+                _ => {
+                    bus.inject_error = Some(moca_core::can_errors::ErrorFrame {
+                        class: moca_runtime::run::io::CAN_ERR_BUSOFF,
+                        data: [0; 8],
+                    })
+                }
             }
         }
         let mut t_fault = None;

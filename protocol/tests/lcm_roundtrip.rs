@@ -275,7 +275,7 @@ fn wholebody_status_is_fixed_size() {
     println!("wholebody_status: {} bytes", a.encoded_len());
 }
 
-/// Issue 7 appended the bus members, then `robot_utime`, issue 12 the refusal counters: every earlier member
+/// Issue 7 appended the bus members, then `robot_utime`, issue 12 the refusal counters, issue 15 the CAN state: every earlier member
 /// keeps the offset it had (the 737-byte message before them, which `moca
 /// plot`, the HIL checks and recorded logs read), and the new ones follow in
 /// order.
@@ -291,7 +291,7 @@ fn wholebody_status_bus_members_are_appended() {
     assert_eq!(old_len, 737);
     assert_eq!(
         WholebodyStatus::MAX_ENCODED_LEN,
-        old_len + 8 + 4 + 4 + 4 + 16 + 4 + 8 + 12
+        old_len + 8 + 4 + 4 + 4 + 16 + 4 + 8 + 12 + 1 + 4
     );
     let s = WholebodyStatus {
         utime: 0x0102_0304_0506_0708,
@@ -311,6 +311,8 @@ fn wholebody_status_bus_members_are_appended() {
         commands_refused: 3,
         commands_gated: 2,
         status_refused: 0x0102_0304,
+        can_bus_state: WholebodyStatus::CAN_STATE_PASSIVE,
+        can_bus_warnings: 0x0A0B_0C0D,
         ..Default::default()
     };
     let b = encode_vec(&s);
@@ -328,7 +330,10 @@ fn wholebody_status_bus_members_are_appended() {
     assert_eq!(&tail[48..52], &3i32.to_be_bytes());
     assert_eq!(&tail[52..56], &2i32.to_be_bytes());
     assert_eq!(&tail[56..60], &0x0102_0304i32.to_be_bytes());
-    assert_eq!(tail.len(), 60);
+    // Issue 15: the CAN controller's state and the error frames counted without a stop.
+    assert_eq!(tail[60], 2);
+    assert_eq!(&tail[61..65], &0x0A0B_0C0Di32.to_be_bytes());
+    assert_eq!(tail.len(), 65);
     assert_eq!(WholebodyStatus::decode(&b).unwrap(), s);
     // Truncated inside the int8 array: refused, not half-read.
     assert!(matches!(

@@ -61,9 +61,15 @@ pub struct EndpointStats {
     pub tx: u64,
     /// Error frames, extended or remote frames: not for the drives.
     pub rx_ignored: u64,
-    /// Frames the kernel queue refused (ENOBUFS / would block).
+    /// Frames the kernel queue refused (ENOBUFS / would block), or not sent while the interface
+    /// was down.
     pub tx_dropped: u64,
+    /// Reads and sends that found the interface down (ENETDOWN).
+    pub link_down: u64,
 }
+
+/// ENETDOWN (Linux): the interface is down (`ip link set ... down`).
+const ENETDOWN: i32 = 100;
 
 /// The drives on one SocketCAN interface.
 pub struct CanEndpoint {
@@ -152,6 +158,13 @@ impl CanEndpoint {
                 }
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                // The interface went down (a test takes vcan0 down mid-run, as a master PC's
+                // adapter can go down): the drives are on their own bus and run on, unheard and
+                // hearing nothing, as real ones do; their master watch (0x1016) reacts.
+                Err(e) if e.raw_os_error() == Some(ENETDOWN) => {
+                    self.stats.link_down += 1;
+                    break;
+                }
                 Err(e) => {
                     return Err(EndpointError::Io {
                         what: "read",
@@ -179,6 +192,11 @@ impl CanEndpoint {
             }
             Err(e) if e.kind() == io::ErrorKind::WouldBlock || e.raw_os_error() == Some(105) => {
                 self.stats.tx_dropped += 1; // ENOBUFS: the queue is full, as on a saturated bus
+                Ok(())
+            }
+            Err(e) if e.raw_os_error() == Some(ENETDOWN) => {
+                self.stats.tx_dropped += 1;
+                self.stats.link_down += 1;
                 Ok(())
             }
             Err(e) => Err(EndpointError::Io {

@@ -221,6 +221,8 @@ pub struct Drive {
     silent: bool,
     pending_emcy: Option<EmcyRepr>,
     now: Duration,
+    /// The encoder count at the last reboot: 0x6064 counts from there.
+    position_offset: i32,
 }
 
 impl Drive {
@@ -273,6 +275,7 @@ impl Drive {
             silent: false,
             pending_emcy: None,
             now: Duration::ZERO,
+            position_offset: 0,
         };
         d.reset_communication();
         d
@@ -383,9 +386,14 @@ impl Drive {
                 .clamp(i32::MIN as f64, i32::MAX as f64) as i32,
         }
     }
-    /// 0x6064: the encoder count. With external feedback the fed count; otherwise the floor of
-    /// the drive's own integrated position (wrapping in i32).
+    /// 0x6064: the encoder count since power-on ([`Drive::reboot`] starts it from 0). With
+    /// external feedback the fed count; otherwise the floor of the drive's own integrated
+    /// position (wrapping in i32).
     pub fn position_actual(&self) -> i32 {
+        self.position_actual_raw()
+            .wrapping_sub(self.position_offset)
+    }
+    fn position_actual_raw(&self) -> i32 {
         match self.feedback {
             Some((_, p)) => p,
             None => (self.position.floor() as i64) as i32,
@@ -441,6 +449,23 @@ impl Drive {
     /// Bus silence: the drive neither receives nor sends (a cut cable or a dead transceiver).
     pub fn set_bus_silent(&mut self, silent: bool) {
         self.silent = silent;
+    }
+    /// A reboot, as after a brown-out (the logic supply dipped and came back): every object to
+    /// its power-on default (CiA 301: the communication and application objects are reset at
+    /// power-on; what the master wrote is gone unless it was stored with 0x1010, which this
+    /// master does not do), the power stage off (switch on disabled: the wheel brakes), the
+    /// encoder count from 0 (an incremental encoder counts from power-on), then on the next
+    /// tick the boot-up message (heartbeat 0x700 + id, state 0x00) and pre-operational.
+    pub fn reboot(&mut self) {
+        self.reset_application();
+        self.reset_communication();
+        self.consumer = (0, 0);
+        self.consumer_heard = None;
+        self.pending_emcy = None;
+        self.nmt = NmtState::BootUp;
+        self.booted = false;
+        self.position_offset = self.position_actual_raw();
+        self.rpdo1.last_rx = None;
     }
 
     // ---- the two entry points ----

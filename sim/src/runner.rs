@@ -111,6 +111,8 @@ pub enum FaultKind {
     BusSilence,
     /// Bus silence ends.
     BusSilenceEnd,
+    /// The drive reboots (a brown-out: power lost and back): boot-up message, defaults.
+    Reboot,
 }
 
 impl fmt::Display for FaultKind {
@@ -121,6 +123,7 @@ impl fmt::Display for FaultKind {
             FaultKind::HeartbeatResume => write!(f, "heartbeat resume"),
             FaultKind::BusSilence => write!(f, "bus silence"),
             FaultKind::BusSilenceEnd => write!(f, "end of bus silence"),
+            FaultKind::Reboot => write!(f, "reboot (brown-out)"),
         }
     }
 }
@@ -129,7 +132,7 @@ impl fmt::Display for FaultKind {
 ///
 /// Text form (the `--inject` flag): `KIND:NODE@SECONDS`, NODE a node-id or `all`, KIND one of
 /// `fault` (optionally `fault=0x2310`, default 0x2310 over-current), `heartbeat-stop`,
-/// `heartbeat-resume`, `silence`, `silence-end`. Example: `fault=0x7300:2@1.5`.
+/// `heartbeat-resume`, `silence`, `silence-end`, `reboot`. Example: `fault=0x7300:2@1.5`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FaultSpec {
     /// What.
@@ -142,7 +145,7 @@ pub struct FaultSpec {
 
 /// Why a fault specification does not parse.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("fault injection '{text}': {reason} (form: KIND:NODE@SECONDS, KIND fault[=CODE] | heartbeat-stop | heartbeat-resume | silence | silence-end, NODE 1-127 or all)")]
+#[error("fault injection '{text}': {reason} (form: KIND:NODE@SECONDS, KIND fault[=CODE] | heartbeat-stop | heartbeat-resume | silence | silence-end | reboot, NODE 1-127 or all)")]
 pub struct FaultSpecError {
     /// The text given.
     pub text: String,
@@ -202,6 +205,7 @@ impl FromStr for FaultSpec {
             ("heartbeat-resume", None) => FaultKind::HeartbeatResume,
             ("silence", None) => FaultKind::BusSilence,
             ("silence-end", None) => FaultKind::BusSilenceEnd,
+            ("reboot", None) => FaultKind::Reboot,
             (k, Some(_)) if k != "fault" => return Err(err(format!("'{k}' takes no =CODE"))),
             (k, _) => return Err(err(format!("unknown kind '{k}'"))),
         };
@@ -917,6 +921,7 @@ impl Runner {
                     FaultKind::HeartbeatResume => d.set_heartbeat_stopped(false),
                     FaultKind::BusSilence => d.set_bus_silent(true),
                     FaultKind::BusSilenceEnd => d.set_bus_silent(false),
+                    FaultKind::Reboot => d.reboot(),
                 }
             }
             eprintln!(

@@ -776,3 +776,49 @@ fn external_encoder_feedback_reaches_tpdos_and_sdo() {
     assert!((v - 5_000).abs() < 1_000, "own noisy velocity again: {v}");
     assert!(b.read(0x6064, 0).unwrap().as_i32() > own_p);
 }
+
+/// Issue 15: a power-cycle (a brown-out) on command: the running drive forgets what the master
+/// wrote (CiA 301: objects to their power-on defaults), its power stage is off (switch on
+/// disabled), its encoder counts from 0, and on the next tick it sends the boot-up message
+/// (0x700 + id, state 0x00) and is pre-operational, deaf to SYNC and RPDOs until started.
+#[test]
+fn reboot_forgets_the_configuration_and_sends_boot_up() {
+    let mut b = Bench::default();
+    b.write(0x1017, 0, Expedited::from_u16(20)).unwrap();
+    b.write(0x1016, 1, Expedited::from_u32((0x7F << 16) | 100))
+        .unwrap();
+    b.enable_via_rpdo(2000);
+    b.tick(200);
+    assert!(b.d.position_actual() > 100, "{}", b.d.position_actual());
+    let n_log = b.log.len();
+    b.d.reboot();
+    b.tick(1);
+    let boot: Vec<_> = b.log[n_log..]
+        .iter()
+        .filter_map(|(_, f)| match f.classify() {
+            Ok(Message::Heartbeat { state, .. }) => Some((f.id, f.data().to_vec(), state)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(boot, vec![(0x700 + N as u16, vec![0x00], NmtState::BootUp)]);
+    assert_eq!(b.d.nmt_state(), NmtState::PreOperational);
+    assert_eq!(b.d.state(), State::SwitchOnDisabled);
+    // From 0 at the reboot; the wheel brakes for a tick since.
+    assert!(
+        b.d.position_actual().abs() < 20,
+        "{}",
+        b.d.position_actual()
+    );
+    assert_eq!(b.read(0x1017, 0).unwrap().as_u32(), 0);
+    assert_eq!(b.read(0x1016, 1).unwrap().as_u32(), 0);
+    assert_eq!(b.read(0x6060, 0).unwrap().as_i32(), 0);
+    // Pre-operational: an RPDO is not acted on.
+    b.rpdo(0x0F, 2000);
+    b.tick(1);
+    assert_eq!(b.d.state(), State::SwitchOnDisabled);
+    // The encoder counts on from 0 when the wheel turns again.
+    b.enable_via_rpdo(2000);
+    b.tick(100);
+    let p = b.d.position_actual();
+    assert!(p > 0 && p < 1000, "{p}");
+}

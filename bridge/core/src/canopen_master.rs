@@ -132,6 +132,9 @@ pub enum DriveFault {
     HeartbeatLost,
     /// A boot-up message or a heartbeat in another NMT state while running.
     UnexpectedNmtState(NmtState),
+    /// A boot-up message after the drive was configured: it rebooted (a brown-out, a reset),
+    /// lost its configuration and is configured again; `fault_reset` clears it once it is.
+    Rebooted,
     /// An EMCY with a non-zero error code.
     Emcy { error_code: u16 },
     /// The drive reports CiA 402 fault.
@@ -153,8 +156,9 @@ impl DriveFault {
                 "the drive does not accept the velocity mode of operation"
             }
             DriveFault::HeartbeatLost => "heartbeat lost: the drive or its CAN link is down",
-            DriveFault::UnexpectedNmtState(_) => {
-                "the drive rebooted or changed NMT state on its own"
+            DriveFault::UnexpectedNmtState(_) => "the drive changed NMT state on its own",
+            DriveFault::Rebooted => {
+                "the drive rebooted (boot-up message mid-run: a brown-out or a reset; check its supply): configured again, MOCA_RESUME re-enables it"
             }
             DriveFault::Emcy { .. } => "the drive sent an emergency message",
             DriveFault::DriveFault => "the drive is in CiA 402 fault",
@@ -185,6 +189,8 @@ pub enum MasterEvent {
     },
     /// `fault_reset` cleared the drive's latched faults.
     FaultCleared(NodeId),
+    /// A configured drive sent a boot-up message (it rebooted): the configuration starts again.
+    Rebooted(NodeId),
     /// The drive lacks an optional object (it answered "no such object"): skipped.
     OptionalSkipped {
         node: NodeId,
@@ -582,11 +588,18 @@ impl<const N: usize> CanopenMaster<N> {
         let mut all = true;
         for i in 0..N {
             let d = &self.drives[i];
+            // A rebooted drive has recovered once it is configured and started again.
             let recovered = !d.heartbeat_lost
                 && !d.emcy_active
                 && d.state != Some(State::Fault)
                 && d.state != Some(State::FaultReactionActive)
-                && !matches!(d.phase, DrivePhase::Failed);
+                && !matches!(
+                    d.phase,
+                    DrivePhase::Failed
+                        | DrivePhase::WaitBoot
+                        | DrivePhase::Configuring(_)
+                        | DrivePhase::Configured
+                );
             if d.fault.is_some() && recovered {
                 self.drives[i].fault = None;
                 let node = self.drives[i].node;
@@ -694,7 +707,23 @@ impl<const N: usize> CanopenMaster<N> {
             (
                 DrivePhase::Configuring(_) | DrivePhase::Configured | DrivePhase::Operational,
                 NmtState::BootUp,
-            ) => self.latch(i, DriveFault::UnexpectedNmtState(NmtState::BootUp)),
+            ) => {
+                // It rebooted (a brown-out, a reset): its objects are back at their power-on
+                // defaults, so the master's configuration is gone. Latched (the base stops: a
+                // mecanum base must not run on three wheels), and the whole configuration runs
+                // again at once; once the drive is configured it is started (NMT start to it
+                // alone), and `fault_reset` (MOCA_RESUME) walks it to operation enabled.
+                self.event(MasterEvent::Rebooted(node));
+                self.latch(i, DriveFault::Rebooted);
+                let d = &mut self.drives[i];
+                d.state = None;
+                d.statusword = None;
+                d.emcy_active = false;
+                d.sdo_pending = None;
+                d.phase = DrivePhase::Configuring(0);
+                d.phase_since = now;
+                self.send_config(i, now, out);
+            }
             (DrivePhase::Operational, s) if s != NmtState::Operational => {
                 self.latch(i, DriveFault::UnexpectedNmtState(s))
             }
@@ -899,6 +928,18 @@ impl<const N: usize> CanopenMaster<N> {
                 };
                 if let Ok(node) = NodeId::new(self.cfg.master_node_id) {
                     let _ = out.push(RawFrame::from(Message::Heartbeat { node, state }));
+                }
+            }
+        }
+        // A drive configured again after a reboot, while the others run: start it alone.
+        if self.nmt_started {
+            for i in 0..N {
+                if self.drives[i].phase == DrivePhase::Configured {
+                    self.drives[i].phase = DrivePhase::Operational;
+                    let _ = out.push(RawFrame::from(Message::Nmt(NmtRepr {
+                        command: NmtCommand::Start,
+                        target: NmtTarget::Node(self.drives[i].node),
+                    })));
                 }
             }
         }

@@ -9,6 +9,7 @@
 //! no I/O: the runtime (moca-runtime) and the demo (moca-tools) wrap it.
 //! Everything the tick needs is allocated when it is built; `tick` never allocates.
 pub mod bus_stats;
+pub mod can_errors;
 pub mod canopen_master;
 pub mod command;
 pub mod drives;

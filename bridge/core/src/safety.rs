@@ -37,10 +37,11 @@ pub enum FaultKind {
     },
     /// A drive left "operation enabled" (CiA 402 statusword).
     DriveNotEnabled { node_id: u8, statusword: u16 },
-    /// An error frame arrived on the CAN bus.
-    CanErrorFrame { class: u32 },
-    /// The CAN controller went bus-off.
-    BusOff,
+    /// A configured drive sent a boot-up message: it rebooted (a brown-out, a reset).
+    DriveRebooted { node_id: u8 },
+    /// The base's CAN bus: bus-off, a controller or transceiver fault, the interface down or
+    /// gone ([`crate::can_errors`]; error frames at warning or passive level are no fault).
+    CanBus(crate::can_errors::CanFault),
     /// The emergency-stop input is active.
     EmergencyStop,
     /// The emergency-stop input could not be read (treated as pressed).
@@ -101,8 +102,10 @@ impl FaultKind {
             FaultKind::StatusTimeout { .. } => W::FAULT_ARM_STALE,
             FaultKind::HeartbeatLost { .. } => W::FAULT_DRIVE_HEARTBEAT,
             FaultKind::Emcy { .. } => W::FAULT_DRIVE_EMCY,
-            FaultKind::DriveNotEnabled { .. } => W::FAULT_DRIVE_STATE,
-            FaultKind::CanErrorFrame { .. } | FaultKind::BusOff => W::FAULT_CAN_BUS,
+            FaultKind::DriveNotEnabled { .. } | FaultKind::DriveRebooted { .. } => {
+                W::FAULT_DRIVE_STATE
+            }
+            FaultKind::CanBus(_) => W::FAULT_CAN_BUS,
             FaultKind::EmergencyStop
             | FaultKind::EmergencyStopUnreadable
             | FaultKind::EnableOutputFailed => W::FAULT_ESTOP,
@@ -154,14 +157,11 @@ impl fmt::Display for FaultKind {
                 f,
                 "drive {node_id} left operation enabled (statusword 0x{statusword:04X}): check its fault, then resume (fault reset)"
             ),
-            FaultKind::CanErrorFrame { class } => write!(
+            FaultKind::DriveRebooted { node_id } => write!(
                 f,
-                "CAN error frame (error class 0x{class:08X}): check the bus termination and wiring"
+                "drive {node_id} rebooted (boot-up message mid-run: a brown-out or a reset; check its supply and connector): it is configured again, MOCA_RESUME re-enables it"
             ),
-            FaultKind::BusOff => write!(
-                f,
-                "CAN bus-off: the controller stopped sending; check termination, bit rate and wiring"
-            ),
+            FaultKind::CanBus(k) => write!(f, "{k}"),
             FaultKind::EmergencyStop => {
                 write!(f, "emergency stop pressed: release it, then resume")
             }
@@ -704,7 +704,7 @@ mod tests {
         assert!(new);
         assert!(fault.to_string().contains("0x2310"), "{fault}");
         // Stays stopped; later faults are counted, not latched over the first.
-        s.report(FaultKind::BusOff, 2500);
+        s.report(FaultKind::CanBus(crate::can_errors::CanFault::BusOff), 2500);
         for t in (3000..20_000).step_by(1000) {
             s.on_status(t);
             for id in 1..=4 {
@@ -747,8 +747,10 @@ mod tests {
                 node_id: 4,
                 statusword: 0x0218,
             },
-            FaultKind::CanErrorFrame { class: 0x40 },
-            FaultKind::BusOff,
+            FaultKind::CanBus(crate::can_errors::CanFault::BusOff),
+            FaultKind::CanBus(crate::can_errors::CanFault::InterfaceDown {
+                iface: crate::can_errors::IfaceName::new("can0"),
+            }),
             FaultKind::NonFiniteInput {
                 what: "joint_position",
             },

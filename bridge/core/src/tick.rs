@@ -120,6 +120,8 @@ pub struct DriveHealth {
     pub statusword: u16,
     /// An EMCY (error code, error register) arrived this tick.
     pub emcy: Option<(u16, u8)>,
+    /// The drive sent a boot-up message this tick after it had been configured: it rebooted.
+    pub rebooted: bool,
 }
 
 impl DriveHealth {
@@ -131,6 +133,7 @@ impl DriveHealth {
             operation_enabled: true,
             statusword: 0x0637,
             emcy: None,
+            rebooted: false,
         }
     }
 }
@@ -144,10 +147,9 @@ pub struct TickInput {
     pub base: BaseState,
     /// The drives.
     pub drives: [DriveHealth; N_DRIVES],
-    /// A CAN error frame (class bits) arrived.
-    pub can_error_frame: Option<u32>,
-    /// The CAN controller is bus-off.
-    pub bus_off: bool,
+    /// A CAN bus fault this tick (bus-off, a controller problem, the interface down or gone:
+    /// [`crate::can_errors`]); error frames that only count are not here.
+    pub can_fault: Option<crate::can_errors::CanFault>,
     /// Live commands, already checked ([`LiveCommand::try_from`]).
     pub commands: heapless::Vec<LiveCommand, MAX_COMMANDS>,
     /// A stop was requested this tick, by whom.
@@ -168,8 +170,7 @@ impl TickInput {
             arm: None,
             base: BaseState::default(),
             drives: node_ids.map(DriveHealth::healthy),
-            can_error_frame: None,
-            bus_off: false,
+            can_fault: None,
             commands: heapless::Vec::new(),
             stop: None,
             resume: None,
@@ -675,6 +676,11 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
             if d.heartbeat {
                 self.safety.on_heartbeat(d.node_id, now_us);
             }
+            // Before "left operation enabled": a reboot is why it left, and the cause to name.
+            if d.rebooted {
+                self.safety
+                    .report(FaultKind::DriveRebooted { node_id: d.node_id }, now_us);
+            }
             if let Some((error_code, error_register)) = d.emcy {
                 self.safety.report(
                     FaultKind::Emcy {
@@ -695,12 +701,8 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
                 );
             }
         }
-        if let Some(class) = input.can_error_frame {
-            self.safety
-                .report(FaultKind::CanErrorFrame { class }, now_us);
-        }
-        if input.bus_off {
-            self.safety.report(FaultKind::BusOff, now_us);
+        if let Some(k) = input.can_fault {
+            self.safety.report(FaultKind::CanBus(k), now_us);
         }
     }
 

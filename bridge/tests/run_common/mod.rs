@@ -10,6 +10,7 @@ use std::rc::Rc;
 use std::time::Duration;
 
 use moca_config::{Config, Mode};
+use moca_core::can_errors::ErrorFrame;
 use moca_core::canopen_master::CanopenMaster;
 use moca_core::mission::Gripper;
 use moca_core::safety::NoPin;
@@ -160,20 +161,29 @@ pub struct FakeBus {
     /// Frames the loop sent (a candump of the master's side).
     pub trace: Vec<Traced>,
     pub record: bool,
-    /// Error frames to deliver on the next read.
-    pub inject_error: Option<u32>,
+    /// An error frame to deliver on the next read (class bits, data).
+    pub inject_error: Option<ErrorFrame>,
+    /// The interface is down (`Some(false)`) or gone (`Some(true)`): the first read after it
+    /// went down fails as SocketCAN's does (the socket's pending ENETDOWN), every send fails,
+    /// and nothing passes between the loop and the drives.
+    pub link_down: Option<bool>,
+    down_read_reported: bool,
     /// Frames the loop received (the drives' side), while `record`.
     pub rx_trace: Vec<Traced>,
 }
 
 impl FakeBus {
     pub fn new(clock: FakeClock, nodes: [u8; 4]) -> FakeBus {
+        Self::with_units(clock, nodes, 4096, 24.0)
+    }
+    /// Drives with this encoder resolution (counts per motor turn) and gear ratio.
+    pub fn with_units(clock: FakeClock, nodes: [u8; 4], counts_per_rev: u32, gear: f64) -> FakeBus {
         let drives = nodes
             .iter()
             .map(|&n| {
                 let mut c = DriveConfig::new(NodeId::new(n).unwrap());
-                c.counts_per_rev = 4096;
-                c.gear_ratio = 24.0;
+                c.counts_per_rev = counts_per_rev;
+                c.gear_ratio = gear;
                 Drive::new(c)
             })
             .collect();
@@ -185,6 +195,8 @@ impl FakeBus {
             trace: Vec::with_capacity(400_000),
             record: true,
             inject_error: None,
+            link_down: None,
+            down_read_reported: false,
             rx_trace: Vec::with_capacity(400_000),
         }
     }
@@ -221,6 +233,17 @@ impl BaseBus for FakeBus {
             if let Some(c) = self.inject_error.take() {
                 return Ok(Some(BusRx::Error(c)));
             }
+            if let Some(gone) = self.link_down {
+                // The drives run on, unheard.
+                self.advance();
+                self.rx.clear();
+                if !self.down_read_reported {
+                    self.down_read_reported = true;
+                    return Err(LinkError::CanLinkDown { gone });
+                }
+                return Ok(None);
+            }
+            self.down_read_reported = false;
             self.advance();
             let rx = self.rx.pop_front();
             if let (true, Some(BusRx::Frame(f))) = (self.record, rx) {
@@ -234,6 +257,9 @@ impl BaseBus for FakeBus {
     }
     fn send(&mut self, frame: &RawFrame) -> Result<(), LinkError> {
         fake(|| {
+            if let Some(gone) = self.link_down {
+                return Err(LinkError::CanLinkDown { gone });
+            }
             let now = self.clock.now_us();
             if self.record {
                 self.trace.push(Traced {
@@ -268,7 +294,20 @@ pub fn make_loop(
     TelemetryConsumer<Event>,
     TelemetryConsumer<WholebodyStatus>,
 ) {
-    let cfg = sim_config();
+    make_loop_with(&sim_config(), mission, opts)
+}
+
+/// A loop over the fakes for configuration `cfg` (its node-ids, base rate and drive units; the
+/// fake drives get its encoder resolution and gear ratio).
+pub fn make_loop_with(
+    cfg: &Config,
+    mission: bool,
+    opts: RunOptions,
+) -> (
+    TestLoop,
+    TelemetryConsumer<Event>,
+    TelemetryConsumer<WholebodyStatus>,
+) {
     let model = cfg.load_model().unwrap();
     let mut cc = cfg.controller_config(moca_config::Mode::default());
     cc.initial_mode = Mode::Locomotion;
@@ -281,7 +320,12 @@ pub fn make_loop(
     let clock = FakeClock::default();
     let arm = FakeArm::new(clock.clone());
     let nodes = cfg.base.node_ids.as_array();
-    let bus = FakeBus::new(clock.clone(), nodes);
+    let bus = FakeBus::with_units(
+        clock.clone(),
+        nodes,
+        cfg.base.encoder_counts_per_rev,
+        cfg.base.gear_ratio,
+    );
     let master = CanopenMaster::new(cfg.master_config().unwrap());
     let (etx, erx) = channel::<Event>();
     let (ttx, trx) = channel::<WholebodyStatus>();
@@ -295,6 +339,7 @@ pub fn make_loop(
         opts,
     )
     .with_can_bitrate(cfg.can.bitrate)
+    .with_can_interface(&cfg.can.interface)
     .with_events(etx)
     .with_telemetry(ttx);
     (lp, erx, trx)

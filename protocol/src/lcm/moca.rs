@@ -91,6 +91,12 @@ pub struct WholebodyStatus {
     pub commands_gated: i32,
     /// PANDA_STATUS messages refused since the start.
     pub status_refused: i32,
+    // Appended in issue 15.
+    /// The base's CAN controller state (`CAN_STATE_*`).
+    pub can_bus_state: i8,
+    /// Error frames since the start counted without a stop (warning / passive level, protocol
+    /// errors, lost arbitration, no acknowledge, restarts).
+    pub can_bus_warnings: i32,
 }
 
 impl WholebodyStatus {
@@ -176,6 +182,16 @@ impl WholebodyStatus {
     pub const DRIVE_FAULT_REACTION_ACTIVE: i8 = 6;
     /// CiA 402 "fault".
     pub const DRIVE_FAULT: i8 = 7;
+    /// CAN error active: normal.
+    pub const CAN_STATE_ACTIVE: i8 = 0;
+    /// An error counter past the warning level (96).
+    pub const CAN_STATE_WARNING: i8 = 1;
+    /// Error passive (an error counter past 127).
+    pub const CAN_STATE_PASSIVE: i8 = 2;
+    /// Bus-off.
+    pub const CAN_STATE_BUS_OFF: i8 = 3;
+    /// The interface is down or gone.
+    pub const CAN_STATE_DOWN: i8 = 4;
 }
 
 lcm_message! {
@@ -218,6 +234,8 @@ lcm_message! {
     commands_refused: scalar(i32),
     commands_gated: scalar(i32),
     status_refused: scalar(i32),
+    can_bus_state: scalar(i8),
+    can_bus_warnings: scalar(i32),
 }
 
 /// `moca.mode_command`: switch the motion mode (`MOCA_MODE_CMD`).

@@ -274,6 +274,7 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
         opts,
     )
     .with_can_bitrate(cfg.can.bitrate)
+    .with_can_interface(&cfg.can.interface)
     .with_telemetry(tel_tx)
     .with_events(ev_tx)
     .with_signals(signals)

@@ -1,10 +1,13 @@
 //! [`BaseBus`] over SocketCAN (the socketcan crate): a raw socket, non-blocking, with every
-//! error class enabled (`CAN_RAW_ERR_FILTER`), so bus-off and controller errors arrive as
-//! error frames the loop turns into faults.
+//! error class enabled (`CAN_RAW_ERR_FILTER`), so the controller's error states arrive as error
+//! frames the loop classifies ([`moca_core::can_errors`]); a down or removed interface is
+//! [`LinkError::CanLinkDown`].
 
 use protocol::can::frame::{raw_from_frame, raw_to_frame};
 use protocol::can::message::RawFrame;
-use socketcan::{CanFrame, CanSocket, Socket, SocketOptions};
+use socketcan::{CanFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions};
+
+use moca_core::can_errors::ErrorFrame;
 
 use super::io::{BaseBus, BusRx, LinkError};
 
@@ -50,7 +53,16 @@ impl SocketCanBus {
 impl BaseBus for SocketCanBus {
     fn recv(&mut self) -> Result<Option<BusRx>, LinkError> {
         match self.sock.read_frame() {
-            Ok(CanFrame::Error(e)) => Ok(Some(BusRx::Error(e.error_bits()))),
+            Ok(CanFrame::Error(e)) => {
+                let mut data = [0u8; 8];
+                let d = e.data();
+                let n = d.len().min(8);
+                data[..n].copy_from_slice(&d[..n]);
+                Ok(Some(BusRx::Error(ErrorFrame {
+                    class: e.error_bits(),
+                    data,
+                })))
+            }
             Ok(f @ CanFrame::Data(_)) => Ok(Some(match raw_from_frame(&f) {
                 Ok(raw) => BusRx::Frame(raw),
                 Err(_) => BusRx::Ignored,
@@ -58,15 +70,19 @@ impl BaseBus for SocketCanBus {
             Ok(CanFrame::Remote(_)) => Ok(Some(BusRx::Ignored)),
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(None),
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => Ok(None),
-            Err(e) => Err(LinkError::Can(format!("{}: read: {e}", self.iface))),
+            Err(e) => Err(LinkError::from_can_io(&e, || {
+                format!("{}: read: {e}", self.iface)
+            })),
         }
     }
 
     fn send(&mut self, frame: &RawFrame) -> Result<(), LinkError> {
         let f: CanFrame = raw_to_frame(frame)
             .map_err(|e| LinkError::Can(format!("frame 0x{:03X}: {e:?}", frame.id)))?;
-        self.sock
-            .write_frame(&f)
-            .map_err(|e| LinkError::Can(format!("{}: send 0x{:03X}: {e}", self.iface, frame.id)))
+        self.sock.write_frame(&f).map_err(|e| {
+            LinkError::from_can_io(&e, || {
+                format!("{}: send 0x{:03X}: {e}", self.iface, frame.id)
+            })
+        })
     }
 }

@@ -124,6 +124,35 @@ pub enum LinkError {
     Lcm(String),
     #[error("CAN: {0}")]
     Can(String),
+    /// The CAN interface is down (ENETDOWN) or gone (ENODEV, ENXIO): told apart from other
+    /// errors so that the loop names the interface at once (no allocation: it is on the
+    /// control path).
+    #[error("CAN: the interface is {}", if *.gone { "gone" } else { "down" })]
+    CanLinkDown { gone: bool },
+}
+
+impl LinkError {
+    /// A CAN I/O error: [`LinkError::CanLinkDown`] for a down or missing interface, else `other`
+    /// (built only then).
+    pub fn from_can_io(e: &std::io::Error, other: impl FnOnce() -> String) -> LinkError {
+        match e.raw_os_error() {
+            Some(libc_errno::ENETDOWN) => LinkError::CanLinkDown { gone: false },
+            Some(libc_errno::ENODEV) | Some(libc_errno::ENXIO) => {
+                LinkError::CanLinkDown { gone: true }
+            }
+            _ => LinkError::Can(other()),
+        }
+    }
+}
+
+/// The errno values the CAN link tells apart (Linux, asm-generic/errno*.h).
+pub mod libc_errno {
+    /// No such device or address (a send on a socket whose interface was removed).
+    pub const ENXIO: i32 = 6;
+    /// No such device (the interface was unregistered).
+    pub const ENODEV: i32 = 19;
+    /// Network is down (`ip link set ... down`).
+    pub const ENETDOWN: i32 = 100;
 }
 
 /// The arm's link (LCM to drake-franka-driver, or a fake).
@@ -145,14 +174,15 @@ pub trait ArmLink {
 pub enum BusRx {
     /// A standard data frame.
     Frame(RawFrame),
-    /// An error frame with these class bits (`CAN_ERR_*`, linux/can/error.h).
-    Error(u32),
+    /// An error frame: its class bits (`CAN_ERR_*`, linux/can/error.h) and data
+    /// ([`moca_core::can_errors`] classifies it).
+    Error(moca_core::can_errors::ErrorFrame),
     /// A frame the product does not use (extended id, remote frame, CAN FD).
     Ignored,
 }
 
 /// `CAN_ERR_BUSOFF` (linux/can/error.h): the controller went bus-off.
-pub const CAN_ERR_BUSOFF: u32 = 0x0000_0040;
+pub const CAN_ERR_BUSOFF: u32 = moca_core::can_errors::class::BUSOFF;
 
 /// The base's CAN bus (SocketCAN, or a fake).
 pub trait BaseBus {

@@ -42,6 +42,7 @@ use crate::signals::StopSignals;
 use crate::telemetry::TelemetryProducer;
 pub use io::{ArmLink, BaseBus, BusRx, Clock, Inbox, LinkCounters, LinkError, SystemClock};
 use moca_core::bus_stats::{drive_state_code, heartbeat_age_ms, BusLoadMeter};
+use moca_core::can_errors::{BusLevel, BusMonitor, CanFault, IfaceName};
 use moca_core::canopen_master::{CanopenMaster, MasterEvent, MasterOut, Request};
 use moca_core::drives::{PerWheel, N_DRIVES};
 use moca_core::safety::FaultKind;
@@ -301,6 +302,17 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     tpdo2_counts: PerWheel<u32>,
     /// Each drive's last position actual value (0x6064, counts): the odometry's reference.
     last_positions: PerWheel<Option<i32>>,
+    /// The CAN controller's error state and the error frames, classified (issue 15).
+    bus_monitor: BusMonitor,
+    /// `bus_monitor.warnings` already reported.
+    warnings_reported: u64,
+    /// The CAN interface's name (for the fault that says it is down).
+    can_iface: IfaceName,
+    /// The interface is down (`Some(false)`) or gone (`Some(true)`): the last read or send said
+    /// so and no send has succeeded since.
+    can_link_down: Option<bool>,
+    /// The loop has logged the interface down (to log its return once).
+    can_down_logged: bool,
 }
 
 /// A growing counter's report is due on its first increase, then at most once per 1000 ticks
@@ -362,7 +374,19 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             bits_metered: 0,
             tpdo2_counts: [0; N_DRIVES],
             last_positions: [None; N_DRIVES],
+            bus_monitor: BusMonitor::default(),
+            warnings_reported: 0,
+            can_iface: IfaceName::new("can"),
+            can_link_down: None,
+            can_down_logged: false,
         }
+    }
+
+    /// The base's CAN interface is `name` (`can.interface`): the fault of a down or missing
+    /// interface names it.
+    pub fn with_can_interface(mut self, name: &str) -> Self {
+        self.can_iface = IfaceName::new(name);
+        self
     }
 
     /// Send telemetry samples into this queue.
@@ -439,7 +463,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         if let Some((bus, m)) = &mut self.base {
             let out = m.start(to_duration(now));
             m.enable();
-            send_all(bus, out, &mut self.stats);
+            send_all(bus, out, &mut self.stats, &mut self.can_link_down);
         }
         self.event(
             Event::SEVERITY_INFO,
@@ -615,6 +639,17 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                     Event::SEVERITY_WARNING,
                     0,
                     format_args!("resume refused: {e}"),
+                );
+            } else if let Some(gone) = self.can_link_down {
+                let iface = self.can_iface;
+                self.event(
+                    Event::SEVERITY_WARNING,
+                    WholebodyStatus::FAULT_CAN_BUS,
+                    format_args!(
+                        "resume refused: CAN interface {} is {}",
+                        iface,
+                        if gone { "gone" } else { "still down" }
+                    ),
                 );
             } else {
                 match &mut self.base {
@@ -798,7 +833,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         if out.base_due {
             m.set_target_velocities(self.units.to_drive(&out.wheel_targets));
             let frames = m.cycle(to_duration(now));
-            send_all(bus, frames, &mut self.stats);
+            send_all(bus, frames, &mut self.stats, &mut self.can_link_down);
         }
     }
 
@@ -974,8 +1009,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
     /// wheel velocities, the odometry, the master's events (healthy drives without a base).
     fn read_base(&mut self, now: u64) {
         let mut health = self.node_ids.map(DriveHealth::healthy);
-        self.input.can_error_frame = None;
-        self.input.bus_off = false;
+        self.input.can_fault = None;
         self.input.base.wheel_velocities = None;
         self.input.base.wheel_angle_deltas = None;
         if self.base.is_some() {
@@ -1008,19 +1042,24 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                         }
                     }
                     let out = m.on_frame(f.id, f.data(), to_duration(now));
-                    send_all(bus, out, &mut self.stats);
+                    send_all(bus, out, &mut self.stats, &mut self.can_link_down);
                 }
-                Ok(Some(BusRx::Error(class))) => {
+                Ok(Some(BusRx::Error(f))) => {
+                    // Classified (issue 15): warning and passive levels, protocol errors and
+                    // the like are counted, never a stop; bus-off and controller faults are.
                     self.stats.can_errors += 1;
                     self.stats.can_error_frames += 1;
-                    if class & io::CAN_ERR_BUSOFF != 0 {
-                        self.input.bus_off = true;
-                    } else {
-                        self.input.can_error_frame = Some(class);
+                    if let Some(k) = self.bus_monitor.on_error_frame(&f) {
+                        self.input.can_fault = Some(k);
                     }
                 }
                 Ok(Some(BusRx::Ignored)) => self.stats.can_ignored += 1,
                 Ok(None) => break,
+                Err(LinkError::CanLinkDown { gone }) => {
+                    self.stats.can_errors += 1;
+                    self.can_link_down = Some(gone);
+                    break;
+                }
                 Err(_) => {
                     self.stats.can_errors += 1;
                     break;
@@ -1028,7 +1067,28 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             }
         }
         let out = m.tick(to_duration(now));
-        send_all(bus, out, &mut self.stats);
+        send_all(bus, out, &mut self.stats, &mut self.can_link_down);
+        // A down or missing interface is a fault that names it, at once (within a tick of the
+        // first failed read or send), not the drives' heartbeats lost a consumer time later.
+        if let Some(gone) = self.can_link_down {
+            let iface = self.can_iface;
+            self.input.can_fault = Some(if gone {
+                CanFault::InterfaceGone { iface }
+            } else {
+                CanFault::InterfaceDown { iface }
+            });
+            self.can_down_logged = true;
+        } else if self.can_down_logged {
+            self.can_down_logged = false;
+            let iface = self.can_iface;
+            self.event(
+                Event::SEVERITY_INFO,
+                0,
+                format_args!(
+                    "CAN interface {iface} is up again: frames are sent; MOCA_RESUME resumes"
+                ),
+            );
+        }
         beat
     }
 
@@ -1046,6 +1106,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 operation_enabled: d.operation_enabled(),
                 statusword: d.statusword.unwrap_or(0),
                 emcy: None,
+                rebooted: false,
             };
             counts[i] = d.velocity_actual;
             if d.tpdo1_count != self.tpdo_counts[i] {
@@ -1087,6 +1148,14 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             return;
         };
         while let Some(ev) = m.pop_event() {
+            if let MasterEvent::Rebooted(node) = &ev {
+                if let Some(i) = self.node_ids.iter().position(|&n| n == node.get()) {
+                    health[i].rebooted = true;
+                    // Its encoder counts from power-on again: the next TPDO2 is the odometry's
+                    // new reference, not a jump.
+                    self.last_positions[i] = None;
+                }
+            }
             if let MasterEvent::Emcy { node, emcy } = &ev {
                 if emcy.error_code != 0 {
                     if let Some(i) = self.node_ids.iter().position(|&n| n == node.get()) {
@@ -1139,6 +1208,19 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 );
             }
         }
+        // Error frames that only count (issue 15): the level and the total, throttled.
+        let warnings = self.bus_monitor.warnings;
+        if let Some(new) = throttled(ticks, warnings, &mut self.warnings_reported) {
+            let b = self.bus_monitor;
+            self.event(
+                Event::SEVERITY_WARNING,
+                0,
+                format_args!(
+                    "CAN: {warnings} error frames counted ({new} since the last report), the controller {:?} (TX errors {}, RX errors {}): no stop, CAN retransmits; many of them mean EMI, a loose connector or a missing terminator",
+                    b.level, b.tx_errors, b.rx_errors
+                ),
+            );
+        }
         // Frames with ids none of our drives uses (another node, a flood): ignored, never
         // forwarded.
         let unknown = self.base.as_ref().map_or(0, |(_, m)| m.unknown_frames());
@@ -1165,6 +1247,17 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         self.bus_load.bits(now, new_bits);
         tel.can_bus_load = self.bus_load.load(now);
         tel.can_error_frames = self.stats.can_error_frames.min(i32::MAX as u64) as i32;
+        tel.can_bus_warnings = self.bus_monitor.warnings.min(i32::MAX as u64) as i32;
+        tel.can_bus_state = if self.can_link_down.is_some() {
+            WholebodyStatus::CAN_STATE_DOWN
+        } else {
+            match self.bus_monitor.level {
+                BusLevel::Active => WholebodyStatus::CAN_STATE_ACTIVE,
+                BusLevel::Warning => WholebodyStatus::CAN_STATE_WARNING,
+                BusLevel::Passive => WholebodyStatus::CAN_STATE_PASSIVE,
+                BusLevel::BusOff => WholebodyStatus::CAN_STATE_BUS_OFF,
+            }
+        };
         tel.can_rx_malformed = m.malformed_frames().min(i32::MAX as u64) as i32;
         tel.can_rx_unknown =
             (m.unknown_frames() + self.stats.can_ignored).min(i32::MAX as u64) as i32;
@@ -1281,6 +1374,15 @@ fn master_event(ev: &MasterEvent, utime: i64) -> Event {
         MasterEvent::FaultCleared(n) => {
             let _ = write!(Cut(&mut e.reason), "drive {}: fault cleared", n.get());
         }
+        MasterEvent::Rebooted(n) => {
+            e.severity = Event::SEVERITY_WARNING;
+            e.code = WholebodyStatus::FAULT_DRIVE_STATE;
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: boot-up message mid-run: it rebooted (brown-out?); configuring it again",
+                n.get()
+            );
+        }
         MasterEvent::OptionalSkipped {
             node,
             index,
@@ -1297,13 +1399,26 @@ fn master_event(ev: &MasterEvent, utime: i64) -> Event {
     e
 }
 
-fn send_all<B: BaseBus>(bus: &mut B, frames: MasterOut, stats: &mut LoopStats) {
+/// Send `frames`; a send refused because the interface is down or gone marks `link_down`, a
+/// send that succeeds clears it (the interface is up again).
+fn send_all<B: BaseBus>(
+    bus: &mut B,
+    frames: MasterOut,
+    stats: &mut LoopStats,
+    link_down: &mut Option<bool>,
+) {
     for f in &frames {
-        if bus.send(f).is_err() {
-            stats.can_send_failed += 1;
-        } else {
-            stats.can_frames_sent += 1;
-            stats.can_bits += frame_bits(f.data().len());
+        match bus.send(f) {
+            Ok(()) => {
+                stats.can_frames_sent += 1;
+                stats.can_bits += frame_bits(f.data().len());
+                *link_down = None;
+            }
+            Err(LinkError::CanLinkDown { gone }) => {
+                stats.can_send_failed += 1;
+                *link_down = Some(gone);
+            }
+            Err(_) => stats.can_send_failed += 1,
         }
     }
 }

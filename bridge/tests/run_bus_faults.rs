@@ -1,0 +1,246 @@
+//! Issue 15: the base's bus faults classified, on `moca run`'s loop against the fakes of
+//! `run_common` (the sim's virtual drives on an in-memory bus, simulated time). Error frames at
+//! warning or error-passive level are counted and reported, never a stop; bus-off is a fault; the
+//! interface going down is a fault that names it at once (not the drives' heartbeats lost a
+//! consumer time later), a resume is refused while it is down, and once it is up a resume runs
+//! the robot again.
+//!
+//! (vcan cannot make a controller's error frames: HIL 56 sends error-flagged frames with cansend
+//! and takes vcan0 down and up; this file checks the same logic without sockets.)
+
+mod run_common;
+
+use moca_core::can_errors::{class, crtl, ErrorFrame};
+use moca_core::canopen_master::Request;
+use moca_runtime::run::{Clock, RunOptions, Stage};
+use moca_runtime::telemetry::TelemetryConsumer;
+use protocol::lcm::moca::{Event, WholebodyStatus as W};
+use run_common::*;
+
+/// Step `n` ticks; every telemetry sample.
+fn steps(lp: &mut TestLoop, tel: &mut TelemetryConsumer<W>, n: usize) -> Vec<W> {
+    let mut v = Vec::new();
+    for _ in 0..n {
+        assert!(lp.step().is_none(), "{:?}", lp.stage());
+        while let Some(s) = tel.pop() {
+            v.push(s);
+        }
+    }
+    v
+}
+
+fn crtl_frame(detail: u8) -> ErrorFrame {
+    ErrorFrame {
+        class: class::CRTL | class::CNT,
+        data: [0, detail, 0, 0, 0, 0, 100, 0],
+    }
+}
+
+#[test]
+fn an_error_frame_burst_at_warning_and_passive_level_is_counted_not_a_stop() {
+    let (mut lp, mut ev, mut tel) = make_loop(false, RunOptions::default());
+    until_running(&mut lp, &mut tel);
+    steps(&mut lp, &mut tel, 50);
+    // An EMI burst: the controller passes the warning level, then error passive, with protocol
+    // errors in between; then it recovers to error active. One error frame per tick for 60 ms.
+    let burst = [
+        crtl_frame(crtl::TX_WARNING),
+        ErrorFrame {
+            class: class::PROT | class::BUSERROR,
+            data: [0, 0, 0x08, 0x0A, 0, 0, 0, 0],
+        },
+        crtl_frame(crtl::TX_PASSIVE),
+        ErrorFrame {
+            class: class::ACK,
+            data: [0; 8],
+        },
+    ];
+    let mut states = Vec::new();
+    for k in 0..60 {
+        lp.base_mut().unwrap().0.inject_error = Some(burst[k % burst.len()]);
+        for s in steps(&mut lp, &mut tel, 1) {
+            states.push(s.can_bus_state);
+        }
+    }
+    assert!(states.contains(&W::CAN_STATE_WARNING), "{states:?}");
+    assert!(states.contains(&W::CAN_STATE_PASSIVE), "{states:?}");
+    lp.base_mut().unwrap().0.inject_error = Some(crtl_frame(crtl::ACTIVE));
+    let after = steps(&mut lp, &mut tel, 500);
+    let last = after.last().unwrap();
+    assert_eq!(last.can_error_frames, 61);
+    assert_eq!(last.can_bus_warnings, 61);
+    assert_eq!(last.can_bus_state, W::CAN_STATE_ACTIVE);
+    // No stop: running, no fault bit, the drives still asked to follow.
+    assert_eq!(last.run_state, W::RUN_RUNNING);
+    assert_eq!(last.fault_flags, 0);
+    assert_eq!(*lp.stage(), Stage::Running);
+    assert_eq!(lp.master().unwrap().request(), Request::Enabled);
+    assert!(lp.master().unwrap().all_operation_enabled());
+    // Reported in the log, as a warning, not a fault.
+    let e = events(&mut ev);
+    assert!(e.iter().all(|(s, _)| *s != Event::SEVERITY_FAULT), "{e:?}");
+    let w = e
+        .iter()
+        .find(|(_, r)| r.contains("error frames counted"))
+        .unwrap_or_else(|| panic!("{e:?}"));
+    assert!(w.1.contains("no stop"), "{w:?}");
+}
+
+#[test]
+fn bus_off_and_an_overflow_are_faults() {
+    for (frame, want) in [
+        (
+            ErrorFrame {
+                class: class::BUSOFF,
+                data: [0; 8],
+            },
+            "bus-off",
+        ),
+        (crtl_frame(crtl::RX_OVERFLOW), "lost frames"),
+    ] {
+        let (mut lp, mut ev, mut tel) = make_loop(false, RunOptions::default());
+        until_running(&mut lp, &mut tel);
+        steps(&mut lp, &mut tel, 20);
+        lp.base_mut().unwrap().0.inject_error = Some(frame);
+        let s = steps(&mut lp, &mut tel, 20);
+        let last = s.last().unwrap();
+        assert_eq!(
+            last.fault_flags & W::FAULT_CAN_BUS,
+            W::FAULT_CAN_BUS,
+            "{want}"
+        );
+        assert_eq!(last.can_bus_warnings, 0, "{want}");
+        assert_eq!(lp.master().unwrap().request(), Request::QuickStop, "{want}");
+        let e = events(&mut ev);
+        assert!(
+            e.iter()
+                .any(|(s, r)| *s == Event::SEVERITY_FAULT && r.contains(want)),
+            "{want}: {e:?}"
+        );
+    }
+}
+
+#[test]
+fn the_interface_down_is_a_fault_naming_it_at_once_and_a_resume_after_up_runs_again() {
+    let cfg = sim_config();
+    let iface = cfg.can.interface.clone();
+    let (mut lp, mut ev, mut tel) = make_loop(false, RunOptions::default());
+    until_running(&mut lp, &mut tel);
+    steps(&mut lp, &mut tel, 100);
+    events(&mut ev);
+    let t_down = lp.clock().now_us();
+    lp.base_mut().unwrap().0.link_down = Some(false);
+    let mut t_fault = None;
+    let mut reason = String::new();
+    let mut states = Vec::new();
+    for _ in 0..500 {
+        for s in steps(&mut lp, &mut tel, 1) {
+            states.push(s.can_bus_state);
+        }
+        for (sev, r) in events(&mut ev) {
+            if sev == Event::SEVERITY_FAULT && t_fault.is_none() {
+                t_fault = Some(lp.clock().now_us());
+                reason = r;
+            }
+        }
+    }
+    let t = t_fault.expect("no fault with the interface down");
+    let after_ms = (t - t_down) as f64 / 1e3;
+    println!("interface down: fault after {after_ms:.1} ms: {reason}");
+    assert!(after_ms <= 50.0, "{after_ms} ms");
+    // The cause named, not a heartbeat.
+    assert!(
+        reason.contains(&format!("CAN interface {iface} is down")),
+        "{reason}"
+    );
+    assert!(!reason.contains("heartbeat"), "{reason}");
+    assert_eq!(*states.last().unwrap(), W::CAN_STATE_DOWN);
+    // A resume while it is down is refused and says why.
+    lp.arm_mut().pending.resume = Some(moca_core::safety::ACK_ALL);
+    steps(&mut lp, &mut tel, 5);
+    let e = events(&mut ev);
+    assert!(
+        e.iter().any(|(_, r)| r.contains(&format!(
+            "resume refused: CAN interface {iface} is still down"
+        ))),
+        "{e:?}"
+    );
+    // Up again: logged; a resume re-enables the drives (they quick-stopped on their own when
+    // the master's heartbeat stopped) and the robot runs.
+    lp.base_mut().unwrap().0.link_down = None;
+    steps(&mut lp, &mut tel, 50);
+    let e = events(&mut ev);
+    assert!(
+        e.iter()
+            .any(|(_, r)| r.contains(&format!("CAN interface {iface} is up again"))),
+        "{e:?}"
+    );
+    lp.arm_mut().pending.resume = Some(moca_core::safety::ACK_ALL);
+    let s = steps(&mut lp, &mut tel, 2000);
+    let e = events(&mut ev);
+    assert!(e.iter().any(|(_, r)| r == "resumed"), "{e:?}");
+    let last = s.last().unwrap();
+    assert_eq!(last.run_state, W::RUN_RUNNING);
+    assert_eq!(last.can_bus_state, W::CAN_STATE_ACTIVE);
+    assert!(lp.master().unwrap().all_operation_enabled());
+}
+
+/// Issue 15, item 2: a drive that reboots mid-run (a brown-out: `Drive::reboot`, every object
+/// at its power-on default, its encoder from 0, then the boot-up message) is the fault named
+/// (not "left operation enabled"), the master configures it again at once, the odometry takes
+/// its new encoder count as a new reference (no jump), and MOCA_RESUME runs the base again.
+#[test]
+fn a_drive_reboot_mid_run_is_reported_reconfigured_and_re_enabled_on_resume() {
+    let (mut lp, mut ev, mut tel) = make_loop(true, RunOptions::default());
+    until_running(&mut lp, &mut tel);
+    // Into the locomotion: the wheels turn, the encoders count.
+    let before = steps(&mut lp, &mut tel, 1500);
+    assert!(
+        before
+            .last()
+            .unwrap()
+            .wheel_actual
+            .iter()
+            .any(|w| w.abs() > 0.1),
+        "the wheels turn"
+    );
+    events(&mut ev);
+    lp.base_mut().unwrap().0.drive(3).reboot();
+    let mut s = steps(&mut lp, &mut tel, 300);
+    let e = events(&mut ev);
+    let fault = e
+        .iter()
+        .find(|(sev, _)| *sev == Event::SEVERITY_FAULT)
+        .unwrap_or_else(|| panic!("{e:?}"));
+    assert!(fault.1.contains("drive 3 rebooted"), "{fault:?}");
+    assert!(
+        e.iter()
+            .any(|(_, r)| r.contains("drive 3: boot-up message mid-run")),
+        "{e:?}"
+    );
+    assert!(
+        e.iter().any(|(_, r)| r == "drive 3: configured"),
+        "configured again: {e:?}"
+    );
+    assert_eq!(
+        s.last().unwrap().fault_flags & W::FAULT_DRIVE_STATE,
+        W::FAULT_DRIVE_STATE
+    );
+    lp.arm_mut().pending.resume = Some(moca_core::safety::ACK_ALL);
+    s.extend(steps(&mut lp, &mut tel, 1500));
+    let e = events(&mut ev);
+    assert!(e.iter().any(|(_, r)| r == "resumed"), "{e:?}");
+    assert!(lp.master().unwrap().all_operation_enabled());
+    assert_eq!(s.last().unwrap().run_state, W::RUN_RUNNING);
+    // The odometry never jumped: from one sample to the next the base moved less than 2 mm
+    // (the rebooted drive's count restarted from 0: taken as a delta, the whole count so far).
+    let all: Vec<&W> = before.iter().chain(s.iter()).collect();
+    let jump = all
+        .windows(2)
+        .map(|w| {
+            (w[1].base_pose[0] - w[0].base_pose[0]).hypot(w[1].base_pose[1] - w[0].base_pose[1])
+        })
+        .fold(0.0, f64::max);
+    println!("drive reboot: largest odometry step {:.3} mm", jump * 1e3);
+    assert!(jump < 2e-3, "{jump} m");
+}
