@@ -26,7 +26,7 @@ fn check(path: &std::path::Path, extra: &[&str]) -> (bool, String, String) {
 
 #[test]
 fn shipped_configs_are_valid() {
-    for name in ["moca-robot.toml", "moca-sim.toml"] {
+    for name in ["moca-robot.toml", "moca-sim.toml", "summit-xl-steel.toml"] {
         let (ok, out, err) = check(&shipped(name), &["--no-interfaces"]);
         assert!(ok, "{name}: {err}");
         assert!(
