@@ -71,6 +71,29 @@ fn bus_load_matches_the_schedule_and_the_frames_carried() {
 
     // Healthy drives: all enabled, heartbeats younger than the producer time, nothing counted.
     assert_eq!(s.drive_state, [W::DRIVE_OPERATION_ENABLED; 4]);
+    // Issue 15: each drive's statusword as the drive sent it, its bits 4 (voltage enabled) and
+    // 9 (remote) set on an enabled drive; the state decoded from the same word.
+    let nodes = cfg.base.node_ids.as_array();
+    for (i, &n) in nodes.iter().enumerate() {
+        let sw = s.drive_statusword[i];
+        let own = lp.base_mut().unwrap().0.drive(n).statusword() as i16;
+        assert_eq!(
+            sw & !0x0400,
+            own & !0x0400,
+            "drive {n}: 0x{sw:04X} vs 0x{own:04X}"
+        );
+        assert_eq!(
+            sw & 0x006F,
+            0x0027,
+            "drive {n}: operation enabled 0x{sw:04X}"
+        );
+        assert_ne!(
+            sw & W::STATUSWORD_VOLTAGE_ENABLED,
+            0,
+            "drive {n}: 0x{sw:04X}"
+        );
+        assert_ne!(sw & W::STATUSWORD_REMOTE, 0, "drive {n}: 0x{sw:04X}");
+    }
     for a in s.heartbeat_age_ms {
         assert!(
             (0..=cfg.can.heartbeat_producer_ms as i32).contains(&a),

@@ -291,7 +291,7 @@ fn wholebody_status_bus_members_are_appended() {
     assert_eq!(old_len, 737);
     assert_eq!(
         WholebodyStatus::MAX_ENCODED_LEN,
-        old_len + 8 + 4 + 4 + 4 + 16 + 4 + 8 + 12 + 1 + 4
+        old_len + 8 + 4 + 4 + 4 + 16 + 4 + 8 + 12 + 1 + 4 + 8
     );
     let s = WholebodyStatus {
         utime: 0x0102_0304_0506_0708,
@@ -313,6 +313,7 @@ fn wholebody_status_bus_members_are_appended() {
         status_refused: 0x0102_0304,
         can_bus_state: WholebodyStatus::CAN_STATE_PASSIVE,
         can_bus_warnings: 0x0A0B_0C0D,
+        drive_statusword: [0x0637, 0x0250, -0x7FC9, 0],
         ..Default::default()
     };
     let b = encode_vec(&s);
@@ -333,7 +334,10 @@ fn wholebody_status_bus_members_are_appended() {
     // Issue 15: the CAN controller's state and the error frames counted without a stop.
     assert_eq!(tail[60], 2);
     assert_eq!(&tail[61..65], &0x0A0B_0C0Di32.to_be_bytes());
-    assert_eq!(tail.len(), 65);
+    assert_eq!(&tail[65..67], &0x0637i16.to_be_bytes());
+    assert_eq!(&tail[67..69], &0x0250i16.to_be_bytes());
+    assert_eq!(&tail[69..71], &(-0x7FC9i16).to_be_bytes());
+    assert_eq!(tail.len(), 73);
     assert_eq!(WholebodyStatus::decode(&b).unwrap(), s);
     // Truncated inside the int8 array: refused, not half-read.
     assert!(matches!(

@@ -121,6 +121,7 @@ pub fn no_bus(tel: &mut WholebodyStatus) {
     tel.can_rx_unknown = 0;
     tel.heartbeat_age_ms = [-1; 4];
     tel.drive_state = [WholebodyStatus::DRIVE_UNKNOWN; 4];
+    tel.drive_statusword = [0; 4];
 }
 
 #[cfg(test)]

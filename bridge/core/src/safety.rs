@@ -159,7 +159,7 @@ impl fmt::Display for FaultKind {
             ),
             FaultKind::DriveRebooted { node_id } => write!(
                 f,
-                "drive {node_id} rebooted (boot-up message mid-run: a brown-out or a reset; check its supply and connector): it is configured again, MOCA_RESUME re-enables it"
+                "drive {node_id} rebooted (boot-up mid-run: check its supply): configured again, MOCA_RESUME re-enables it"
             ),
             FaultKind::CanBus(k) => write!(f, "{k}"),
             FaultKind::EmergencyStop => {

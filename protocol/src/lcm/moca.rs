@@ -97,6 +97,10 @@ pub struct WholebodyStatus {
     /// Error frames since the start counted without a stop (warning / passive level, protocol
     /// errors, lost arbitration, no acknowledge, restarts).
     pub can_bus_warnings: i32,
+    /// Each drive's last statusword (0x6041), FL, FR, RL, RR; 0 before the first. Bit 4
+    /// ([`WholebodyStatus::STATUSWORD_VOLTAGE_ENABLED`]), bit 9
+    /// ([`WholebodyStatus::STATUSWORD_REMOTE`]).
+    pub drive_statusword: [i16; 4],
 }
 
 impl WholebodyStatus {
@@ -192,6 +196,10 @@ impl WholebodyStatus {
     pub const CAN_STATE_BUS_OFF: i8 = 3;
     /// The interface is down or gone.
     pub const CAN_STATE_DOWN: i8 = 4;
+    /// Statusword bit 4: voltage enabled (the power stage has its supply).
+    pub const STATUSWORD_VOLTAGE_ENABLED: i16 = 0x0010;
+    /// Statusword bit 9: remote (the drive takes its controlword from the bus).
+    pub const STATUSWORD_REMOTE: i16 = 0x0200;
 }
 
 lcm_message! {
@@ -236,6 +244,7 @@ lcm_message! {
     status_refused: scalar(i32),
     can_bus_state: scalar(i8),
     can_bus_warnings: scalar(i32),
+    drive_statusword: ints(i16, 4),
 }
 
 /// `moca.mode_command`: switch the motion mode (`MOCA_MODE_CMD`).

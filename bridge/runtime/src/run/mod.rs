@@ -1264,6 +1264,8 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         for (i, d) in m.drives().iter().enumerate().take(N_DRIVES) {
             tel.heartbeat_age_ms[i] = heartbeat_age_ms(self.heartbeat_at_us[i], now);
             tel.drive_state[i] = drive_state_code(d.state);
+            // The raw statusword (bits 4 voltage enabled and 9 remote among them), as i16.
+            tel.drive_statusword[i] = d.statusword.unwrap_or(0) as i16;
         }
     }
 
