@@ -244,3 +244,27 @@ fn a_drive_reboot_mid_run_is_reported_reconfigured_and_re_enabled_on_resume() {
     println!("drive reboot: largest odometry step {:.3} mm", jump * 1e3);
     assert!(jump < 2e-3, "{jump} m");
 }
+
+/// The interface removed (a USB adapter unplugged: ENODEV / ENXIO) is a fault that says it is
+/// gone and names it.
+#[test]
+fn the_interface_gone_is_a_fault_naming_it() {
+    let iface = sim_config().can.interface;
+    let (mut lp, mut ev, mut tel) = make_loop(false, RunOptions::default());
+    until_running(&mut lp, &mut tel);
+    steps(&mut lp, &mut tel, 20);
+    events(&mut ev);
+    lp.base_mut().unwrap().0.link_down = Some(true);
+    let s = steps(&mut lp, &mut tel, 5);
+    let e = events(&mut ev);
+    assert!(
+        e.iter().any(|(sev, r)| *sev == Event::SEVERITY_FAULT
+            && r.contains(&format!("CAN interface {iface} is gone"))),
+        "{e:?}"
+    );
+    assert_eq!(s.last().unwrap().can_bus_state, W::CAN_STATE_DOWN);
+    assert_eq!(
+        s.last().unwrap().fault_flags & W::FAULT_CAN_BUS,
+        W::FAULT_CAN_BUS
+    );
+}

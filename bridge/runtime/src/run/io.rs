@@ -231,3 +231,36 @@ impl Clock for SystemClock {
             .map_or(0, |d| d.as_micros() as i64)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{libc_errno, LinkError};
+
+    #[test]
+    fn a_down_or_missing_interface_is_told_apart_from_other_can_errors() {
+        let e = |n| std::io::Error::from_raw_os_error(n);
+        let other = || "other".to_string();
+        assert_eq!(
+            LinkError::from_can_io(&e(libc_errno::ENETDOWN), other),
+            LinkError::CanLinkDown { gone: false }
+        );
+        for n in [libc_errno::ENODEV, libc_errno::ENXIO] {
+            assert_eq!(
+                LinkError::from_can_io(&e(n), other),
+                LinkError::CanLinkDown { gone: true }
+            );
+        }
+        // EIO (5), ENOBUFS (105): not the interface's state.
+        for n in [5, 105] {
+            assert_eq!(
+                LinkError::from_can_io(&e(n), other),
+                LinkError::Can("other".into())
+            );
+        }
+        // The mapping agrees with the platform's errno values.
+        assert_eq!(
+            e(libc_errno::ENETDOWN).kind(),
+            std::io::ErrorKind::NetworkDown
+        );
+    }
+}
