@@ -6,6 +6,7 @@
 mod run_common;
 
 use moca_core::bus_stats::{BUCKET_US, WINDOW_BUCKETS};
+use moca_core::can_errors::{class, crtl, ErrorFrame};
 use moca_runtime::run::{BusRx, Clock, RunOptions};
 use moca_runtime::telemetry::TelemetryConsumer;
 use protocol::can::busload::{bus_load, frame_bits_worst_case, BusConfig};
@@ -70,6 +71,29 @@ fn bus_load_matches_the_schedule_and_the_frames_carried() {
 
     // Healthy drives: all enabled, heartbeats younger than the producer time, nothing counted.
     assert_eq!(s.drive_state, [W::DRIVE_OPERATION_ENABLED; 4]);
+    // Issue 15: each drive's statusword as the drive sent it, its bits 4 (voltage enabled) and
+    // 9 (remote) set on an enabled drive; the state decoded from the same word.
+    let nodes = cfg.base.node_ids.as_array();
+    for (i, &n) in nodes.iter().enumerate() {
+        let sw = s.drive_statusword[i];
+        let own = lp.base_mut().unwrap().0.drive(n).statusword() as i16;
+        assert_eq!(
+            sw & !0x0400,
+            own & !0x0400,
+            "drive {n}: 0x{sw:04X} vs 0x{own:04X}"
+        );
+        assert_eq!(
+            sw & 0x006F,
+            0x0027,
+            "drive {n}: operation enabled 0x{sw:04X}"
+        );
+        assert_ne!(
+            sw & W::STATUSWORD_VOLTAGE_ENABLED,
+            0,
+            "drive {n}: 0x{sw:04X}"
+        );
+        assert_ne!(sw & W::STATUSWORD_REMOTE, 0, "drive {n}: 0x{sw:04X}");
+    }
     for a in s.heartbeat_age_ms {
         assert!(
             (0..=cfg.can.heartbeat_producer_ms as i32).contains(&a),
@@ -119,9 +143,12 @@ fn error_and_malformed_frames_are_counted() {
     until_running(&mut lp, &mut tel);
     let s0 = steps(&mut lp, &mut tel, 10);
     assert_eq!((s0.can_error_frames, s0.can_rx_malformed), (0, 0));
-    // A controller error frame (CAN_ERR_CRTL), twice.
+    // A controller error frame at warning level (CAN_ERR_CRTL, RX warning), twice.
     for k in 1..=2 {
-        lp.base_mut().unwrap().0.inject_error = Some(0x0000_0004);
+        lp.base_mut().unwrap().0.inject_error = Some(ErrorFrame {
+            class: class::CRTL,
+            data: [0, crtl::RX_WARNING, 0, 0, 0, 0, 0, 0],
+        });
         let s = steps(&mut lp, &mut tel, 1);
         assert_eq!(s.can_error_frames, k);
     }

@@ -91,6 +91,16 @@ pub struct WholebodyStatus {
     pub commands_gated: i32,
     /// PANDA_STATUS messages refused since the start.
     pub status_refused: i32,
+    // Appended in issue 15.
+    /// The base's CAN controller state (`CAN_STATE_*`).
+    pub can_bus_state: i8,
+    /// Error frames since the start counted without a stop (warning / passive level, protocol
+    /// errors, lost arbitration, no acknowledge, restarts).
+    pub can_bus_warnings: i32,
+    /// Each drive's last statusword (0x6041), FL, FR, RL, RR; 0 before the first. Bit 4
+    /// ([`WholebodyStatus::STATUSWORD_VOLTAGE_ENABLED`]), bit 9
+    /// ([`WholebodyStatus::STATUSWORD_REMOTE`]).
+    pub drive_statusword: [i16; 4],
 }
 
 impl WholebodyStatus {
@@ -176,6 +186,20 @@ impl WholebodyStatus {
     pub const DRIVE_FAULT_REACTION_ACTIVE: i8 = 6;
     /// CiA 402 "fault".
     pub const DRIVE_FAULT: i8 = 7;
+    /// CAN error active: normal.
+    pub const CAN_STATE_ACTIVE: i8 = 0;
+    /// An error counter past the warning level (96).
+    pub const CAN_STATE_WARNING: i8 = 1;
+    /// Error passive (an error counter past 127).
+    pub const CAN_STATE_PASSIVE: i8 = 2;
+    /// Bus-off.
+    pub const CAN_STATE_BUS_OFF: i8 = 3;
+    /// The interface is down or gone.
+    pub const CAN_STATE_DOWN: i8 = 4;
+    /// Statusword bit 4: voltage enabled (the power stage has its supply).
+    pub const STATUSWORD_VOLTAGE_ENABLED: i16 = 0x0010;
+    /// Statusword bit 9: remote (the drive takes its controlword from the bus).
+    pub const STATUSWORD_REMOTE: i16 = 0x0200;
 }
 
 lcm_message! {
@@ -218,6 +242,9 @@ lcm_message! {
     commands_refused: scalar(i32),
     commands_gated: scalar(i32),
     status_refused: scalar(i32),
+    can_bus_state: scalar(i8),
+    can_bus_warnings: scalar(i32),
+    drive_statusword: ints(i16, 4),
 }
 
 /// `moca.mode_command`: switch the motion mode (`MOCA_MODE_CMD`).
