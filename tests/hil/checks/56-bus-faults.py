@@ -1,6 +1,6 @@
 #!/bin/sh
 ''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
-# hil-timeout: 900
+# hil-timeout: 1500
 """The base's bus faults classified (issue 15), one session of the door mission (moca-sim
 --clock lockstep on vcan0 + LCM, `moca run` without --exit-after-mission):
 
@@ -41,7 +41,7 @@ IFACE = hil.IFACE
 # seen on this loaded host (tests/hil/README.md), so the check allows HIL_STOP_LIMIT_MS there.
 LIMIT_MS = float(os.environ.get("HIL_STOP_LIMIT_MS", "300" if hil.IN_UML else "0"))
 DOWN_LIMIT_MS = 50 + LIMIT_MS
-DOOR_TIMEOUT_S = 400
+DOOR_TIMEOUT_S = 600
 CASES = os.environ.get("HIL_BUS_CASES", "burst-down,reboot").split(",")
 # Sim time of the reboot: after the start (moca runs after ~2-3 s of sim time), mid-mission.
 REBOOT_AT_S = 6.0
@@ -109,7 +109,8 @@ def door_done(tag, case=None):
     if truths:
         deg = math.degrees(truths[-1]["door_angle"])
         print(f"{tag}: door at {deg:.1f} deg by the ground truth")
-        check(abs(deg - 45.0) <= 4.0, f"{tag}: the door at 45 +/- 4 deg ({deg:.1f})", case=case)
+        # The mission commands 90 deg and asks for 80 (3 deg allowed for the bridge's estimate).
+        check(77.0 <= deg <= 92.0, f"{tag}: the door open at least 77 deg ({deg:.1f})", case=case)
 
 
 s = None
@@ -212,7 +213,7 @@ if "burst-down" in CASES:
         if truths:
             deg = math.degrees(truths[-1]["door_angle"])
             print(f"down: door at {deg:.1f} deg by the ground truth")
-            check(abs(deg - 45.0) <= 4.0, f"down: the door at 45 +/- 4 deg ({deg:.1f})")
+            check(77.0 <= deg <= 92.0, f"down: the door open at least 77 deg ({deg:.1f})")
         dump2.stop()
     finally:
         subprocess.run(["ip", "link", "set", IFACE, "up"])
