@@ -413,3 +413,54 @@ until = {{ type = "door_opened", min_angle_deg = {min}, rate_tolerance_deg_s = 0
     let e = moca_config::mission::from_toml_str(&src(95.0), Path::new("m.toml")).unwrap_err();
     assert!(e.to_string().contains("min_angle_deg"), "{e}");
 }
+
+/// A resume re-times the segment it resumes by the part of it left (issue 15's reboot case,
+/// issue 13's drift): stopped 90 % of the way, the rest takes a fifth of the segment's time,
+/// not all of it again; resumed where the segment began, it takes its full time.
+#[test]
+fn a_resume_re_times_the_segment_by_what_is_left_of_it() {
+    let src = r#"
+name = "go"
+[[phase]]
+name = "go"
+mode = "locomotion"
+motion = { type = "waypoints", frame = "relative", waypoints = [ { position = [1.0, 0.0, 0.0], duration_s = 4.0 } ] }
+[[phase]]
+name = "hold"
+mode = "manipulation"
+motion = { type = "hold" }
+until = { type = "duration", seconds = 10.0 }
+"#;
+    let p0 = [0.5, 0.0, 0.9];
+    // Ends the first phase at the returned time (s), resumed at `at_s` from `x` (m along).
+    let run = |stop_s: f64, resume_x: f64| -> f64 {
+        let mut m = mission(src);
+        let mut t = 0.0;
+        let mut out = m.tick(t, &fb(p0, DOWN));
+        while t < stop_s {
+            t += 0.01;
+            out = m.tick(t, &fb(out.target_position, out.target_quaternion_wxyz));
+        }
+        let at = [p0[0] + resume_x, p0[1], p0[2]];
+        assert!(m.resume(t, &fb(at, DOWN)));
+        let t_resume = t;
+        while out.phase_index == 0 && t < 20.0 {
+            t += 0.01;
+            out = m.tick(t, &fb(out.target_position, out.target_quaternion_wxyz));
+        }
+        assert_eq!(out.phase_index, 1);
+        t - t_resume
+    };
+    // 0.95 m of 1.0 done: the fraction left is below the 0.2 floor, so 0.8 s.
+    let late = run(3.0, 0.95);
+    assert!(
+        (late - 0.2 * 4.0).abs() < 0.02,
+        "resumed near the end: {late} s"
+    );
+    // Half done: half the time.
+    let half = run(2.0, 0.5);
+    assert!((half - 2.0).abs() < 0.02, "resumed half way: {half} s");
+    // Back at the start: the whole segment.
+    let full = run(0.5, 0.0);
+    assert!((full - 4.0).abs() < 0.02, "resumed at the start: {full} s");
+}

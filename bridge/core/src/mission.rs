@@ -525,6 +525,41 @@ pub struct Mission {
     /// The door's angle 0.1 s or more ago (t, rad) and its rate over that interval (rad/s).
     door_sample: Option<(f64, f64)>,
     door_rate: Option<f64>,
+    /// Set while a resume re-enters the phase.
+    resuming: bool,
+}
+
+/// The shortest a resumed first segment gets, as a fraction of its duration (a resume right
+/// at a waypoint still eases in and out over a fifth of the segment's time).
+pub const RESUME_MIN_FRACTION: f64 = 0.2;
+
+/// After a resume the first segment of a waypoint motion starts where the robot stopped:
+/// its duration shrinks with the part of it left (the larger of the distance's and the
+/// rotation's fraction, at least [`RESUME_MIN_FRACTION`], at most the full duration), the
+/// later segments keep theirs. Without it a resume near a segment's end re-ran its whole
+/// duration, and in Locomotion or CLM the nullspace carries the base forward under a still
+/// hand meanwhile (issue 13: holding there is no equilibrium), leaving the reach cramped
+/// (HIL 56's reboot case: the joint-limit guard in the reach, joint 4 at -3.047 rad).
+fn retime_first_segment(knots: &mut heapless::Vec<Knot, { MAX_WAYPOINTS + 1 }>, origin: &Pose) {
+    if knots.len() < 2 {
+        return;
+    }
+    let (k0, k1) = (knots[0], knots[1]);
+    let nominal_d = (k1.p - origin.p).norm();
+    let nominal_a = origin.q.angle_to(&k1.q);
+    let left_d = (k1.p - k0.p).norm();
+    let left_a = k0.q.angle_to(&k1.q);
+    let frac = |left: f64, nominal: f64| if nominal > 1e-6 { left / nominal } else { 0.0 };
+    let f = frac(left_d, nominal_d)
+        .max(frac(left_a, nominal_a))
+        .clamp(RESUME_MIN_FRACTION, 1.0);
+    if !f.is_finite() {
+        return;
+    }
+    let cut = (1.0 - f) * (k1.t - k0.t);
+    for k in knots.iter_mut().skip(1) {
+        k.t -= cut;
+    }
 }
 
 /// Minimum-jerk time scaling s(u), u in [0, 1], and ds/du.
@@ -610,6 +645,7 @@ impl Mission {
             door_angle: None,
             door_sample: None,
             door_rate: None,
+            resuming: false,
         }
     }
 
@@ -664,7 +700,9 @@ impl Mission {
             p: Vector3::from(fb.ee_position),
             q: quat(fb.ee_quaternion_wxyz),
         };
+        self.resuming = true;
         self.enter_from(self.phase, t, fb);
+        self.resuming = false;
         // The mode is already blended in: the motion starts now.
         self.phase_t0 = t - self.spec.phases[self.phase].transition_s;
         true
@@ -723,6 +761,9 @@ impl Mission {
                         t: t_acc,
                     });
                     prev = Pose { p, q };
+                }
+                if self.resuming {
+                    retime_first_segment(&mut self.knots, &self.origin);
                 }
                 if *interpolation == Interpolation::Quintic {
                     let n = self.knots.len();
@@ -832,7 +873,11 @@ impl Mission {
     /// Sets `failed` on a timeout.
     fn complete(&mut self, tp: f64, tm: f64, fb: &MissionFeedback) -> bool {
         let phase = &self.spec.phases[self.phase];
-        let motion_end = phase.motion.duration();
+        // A waypoint motion ends at its last knot (earlier than written after a resume).
+        let motion_end = match (&phase.motion, self.knots.last()) {
+            (Motion::Waypoints { .. }, Some(k)) => k.t,
+            _ => phase.motion.duration(),
+        };
         let over = tm >= motion_end;
         match phase.until {
             Until::MotionEnd => over,
