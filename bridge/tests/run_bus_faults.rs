@@ -13,21 +13,8 @@ mod run_common;
 use moca_core::can_errors::{class, crtl, ErrorFrame};
 use moca_core::canopen_master::Request;
 use moca_runtime::run::{Clock, RunOptions, Stage};
-use moca_runtime::telemetry::TelemetryConsumer;
 use protocol::lcm::moca::{Event, WholebodyStatus as W};
 use run_common::*;
-
-/// Step `n` ticks; every telemetry sample.
-fn steps(lp: &mut TestLoop, tel: &mut TelemetryConsumer<W>, n: usize) -> Vec<W> {
-    let mut v = Vec::new();
-    for _ in 0..n {
-        assert!(lp.step().is_none(), "{:?}", lp.stage());
-        while let Some(s) = tel.pop() {
-            v.push(s);
-        }
-    }
-    v
-}
 
 fn crtl_frame(detail: u8) -> ErrorFrame {
     ErrorFrame {

@@ -9,24 +9,12 @@ mod run_common;
 
 use moca_config::Config;
 use moca_runtime::run::RunOptions;
-use moca_runtime::telemetry::TelemetryConsumer;
 use protocol::lcm::moca::WholebodyStatus as W;
 use run_common::*;
 
 fn steel() -> Config {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/summit-xl-steel.toml");
     Config::load(&p).unwrap()
-}
-
-fn steps(lp: &mut TestLoop, tel: &mut TelemetryConsumer<W>, n: usize) -> Vec<W> {
-    let mut v = Vec::new();
-    for _ in 0..n {
-        assert!(lp.step().is_none(), "{:?}", lp.stage());
-        while let Some(s) = tel.pop() {
-            v.push(s);
-        }
-    }
-    v
 }
 
 #[test]

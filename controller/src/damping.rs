@@ -36,18 +36,7 @@ fn jacobi_sweep<const N: usize>(a: &mut SMatrix<f64, N, N>, v: &mut SMatrix<f64,
             if apq == 0.0 {
                 continue;
             }
-            let theta = (a[(q, q)] - a[(p, p)]) / (2.0 * apq);
-            let t = if theta.abs() > 1e150 {
-                0.5 / theta
-            } else {
-                let r = crate::wbc::fm::sqrt(theta * theta + 1.0);
-                if theta >= 0.0 {
-                    1.0 / (theta + r)
-                } else {
-                    -1.0 / (-theta + r)
-                }
-            };
-            let c = 1.0 / crate::wbc::fm::sqrt(t * t + 1.0);
+            let (t, c) = jacobi_rotation((a[(q, q)] - a[(p, p)]) / (2.0 * apq));
             let s = t * c;
             for k in 0..N {
                 let (akp, akq) = (a[(k, p)], a[(k, q)]);
@@ -91,18 +80,7 @@ fn jacobi_sweep_sym6(a: &mut Matrix6<f64>, v: &mut Matrix6<f64>) {
                 let t2 = t * t;
                 (t, 1.0 - t2 * (0.5 - 0.375 * t2))
             } else {
-                let theta = dqp / (2.0 * apq);
-                let t = if theta.abs() > 1e150 {
-                    0.5 / theta
-                } else {
-                    let r = crate::wbc::fm::sqrt(theta * theta + 1.0);
-                    if theta >= 0.0 {
-                        1.0 / (theta + r)
-                    } else {
-                        -1.0 / (-theta + r)
-                    }
-                };
-                (t, 1.0 / crate::wbc::fm::sqrt(t * t + 1.0))
+                jacobi_rotation(dqp / (2.0 * apq))
             };
             let s = t * c;
             a[(p, p)] -= t * apq;
@@ -126,6 +104,24 @@ fn jacobi_sweep_sym6(a: &mut Matrix6<f64>, v: &mut Matrix6<f64>) {
             }
         }
     }
+}
+
+/// The Jacobi rotation (t = tan, c = cos) that zeroes a_pq, from theta = (a_qq - a_pp) /
+/// (2 a_pq): the smaller root t = sign(theta) / (|theta| + sqrt(theta^2 + 1)) (Golub & Van
+/// Loan, Alg. 8.5.1), 1 / (2 theta) where theta^2 would overflow.
+#[inline]
+fn jacobi_rotation(theta: f64) -> (f64, f64) {
+    let t = if theta.abs() > 1e150 {
+        0.5 / theta
+    } else {
+        let r = crate::wbc::fm::sqrt(theta * theta + 1.0);
+        if theta >= 0.0 {
+            1.0 / (theta + r)
+        } else {
+            -1.0 / (-theta + r)
+        }
+    };
+    (t, 1.0 / crate::wbc::fm::sqrt(t * t + 1.0))
 }
 
 /// Eigen-decomposition A = V diag(w) V^T of a symmetric NxN matrix by the cyclic Jacobi

@@ -374,3 +374,19 @@ pub fn events(rx: &mut TelemetryConsumer<Event>) -> Vec<(i8, String)> {
     }
     v
 }
+
+/// Step `n` ticks of `lp`; every telemetry sample on the way (each tick must keep running).
+pub fn steps(
+    lp: &mut TestLoop,
+    tel: &mut TelemetryConsumer<WholebodyStatus>,
+    n: usize,
+) -> Vec<WholebodyStatus> {
+    let mut v = Vec::new();
+    for _ in 0..n {
+        assert!(lp.step().is_none(), "{:?}", lp.stage());
+        while let Some(s) = tel.pop() {
+            v.push(s);
+        }
+    }
+    v
+}
