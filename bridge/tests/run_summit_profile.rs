@@ -76,3 +76,146 @@ fn the_door_mission_drives_the_vendors_nodes_in_its_units_at_its_rate() {
         );
     }
 }
+
+/// Exact length in bits of a classic base-format data frame on the wire: SOF to CRC with the
+/// stuff bits this frame's content actually needs (a sixth bit after five equal ones, the stuff
+/// bit counting towards the next run; ISO 11898-1 10.5), then CRC delimiter, ACK slot and
+/// delimiter, EOF and the 3-bit intermission (13 bits, never stuffed). Written here because no
+/// crate models the bit level of a frame; the CRC is CRC-15/CAN (polynomial 0x4599) over SOF to
+/// the end of the data.
+fn frame_bits_exact(id: u16, data: &[u8]) -> u32 {
+    let mut bits: Vec<bool> = vec![false]; // SOF (dominant)
+    bits.extend((0..11).rev().map(|i| id >> i & 1 == 1));
+    bits.extend([false, false, false]); // RTR, IDE, r0: data frame, base format
+    bits.extend((0..4).rev().map(|i| (data.len() >> i) & 1 == 1));
+    for b in data {
+        bits.extend((0..8).rev().map(|i| b >> i & 1 == 1));
+    }
+    let mut crc: u16 = 0;
+    for &b in &bits {
+        let next = b ^ (crc >> 14 & 1 == 1);
+        crc = (crc << 1) & 0x7fff;
+        if next {
+            crc ^= 0x4599;
+        }
+    }
+    bits.extend((0..15).rev().map(|i| crc >> i & 1 == 1));
+    let (mut stuffed, mut run, mut last) = (0u32, 0u32, None);
+    for &b in &bits {
+        if Some(b) == last {
+            run += 1;
+        } else {
+            run = 1;
+            last = Some(b);
+        }
+        if run == 5 {
+            stuffed += 1;
+            // the stuff bit, the complement, starts the next run
+            last = Some(!b);
+            run = 1;
+        }
+    }
+    bits.len() as u32 + stuffed + 13
+}
+
+#[test]
+fn exact_frame_bits_are_within_the_worst_case_and_reach_it() {
+    use protocol::can::busload::frame_bits_worst_case;
+    for n in 0..=8u8 {
+        let wc = frame_bits_worst_case(n);
+        // The content decides the stuffing: never more than the worst case, never less than none.
+        for seed in 0..200u32 {
+            let data: Vec<u8> = (0..n)
+                .map(|i| (seed.wrapping_mul(2654435761).rotate_left(i as u32 * 5)) as u8)
+                .collect();
+            let b = frame_bits_exact((seed % 0x800) as u16, &data);
+            assert!(
+                b <= wc && b >= 47 + 8 * n as u32,
+                "n={n}: {b} bits, worst case {wc}"
+            );
+        }
+    }
+    // Long runs of equal bits stuff, alternating bits do not: 8 zero bytes need far more
+    // stuff bits than 8 bytes of 0x55 (only the header and the CRC can stuff there).
+    let zeros = frame_bits_exact(0x201, &[0; 8]);
+    let alternating = frame_bits_exact(0x201, &[0x55; 8]);
+    assert!(
+        zeros >= alternating + 10,
+        "zeros {zeros} alternating {alternating}"
+    );
+}
+
+/// Issue 15: the bus load of the SUMMIT-XL STEEL profile at base rates 100, 150, 250 and 500 Hz,
+/// measured on the frames the loop and the virtual drives put on the bus over one second of the
+/// door mission (exact bits with the stuffing each frame needs, and the worst case per frame) and
+/// computed (`protocol::can::busload`, worst case), beside the bridge's own meter (MOCA_STATUS
+/// `can_bus_load`). The loop's 1 kHz tick divides the rate: 150 Hz is a divider of 6.67, so the
+/// measurement runs at divider 7 (142.9 Hz, the profile's) and the computation at both.
+/// `cargo test --release -p bridge --test run_summit_profile bus_load -- --nocapture`
+#[test]
+fn bus_load_of_the_profile_at_100_150_250_500_hz() {
+    use protocol::can::busload::{bus_load, frame_bits_worst_case, BusConfig};
+    println!("rate Hz | computed worst case % | measured worst case % | measured exact % | bridge meter %");
+    for divider in [10u32, 7, 4, 2] {
+        let mut cfg = steel();
+        cfg.can.base_divider = divider;
+        let hz = cfg.can.base_rate_hz();
+        let (mut lp, _ev, mut tel) = make_loop_with(&cfg, true, RunOptions::default());
+        until_running(&mut lp, &mut tel);
+        let s = steps(&mut lp, &mut tel, 1500);
+        assert_eq!(s.last().unwrap().fault_flags, 0);
+        let bus = &lp.base_mut().unwrap().0;
+        let end = bus.trace.last().unwrap().at_us;
+        let start = end - 1_000_000;
+        let frames: Vec<&Traced> = bus
+            .trace
+            .iter()
+            .chain(bus.rx_trace.iter())
+            .filter(|t| t.at_us > start && t.at_us <= end)
+            .collect();
+        let wc: u64 = frames
+            .iter()
+            .map(|t| frame_bits_worst_case(t.frame.data().len() as u8) as u64)
+            .sum();
+        let exact: u64 = frames
+            .iter()
+            .map(|t| frame_bits_exact(t.frame.id, t.frame.data()) as u64)
+            .sum();
+        let rate = cfg.can.bitrate as f64;
+        let (m_wc, m_exact) = (wc as f64 / rate, exact as f64 / rate);
+        let mut bc = BusConfig::product(cfg.can.bitrate, hz, 4);
+        bc.heartbeat_ms = cfg.can.heartbeat_producer_ms as u32;
+        bc.master_heartbeat_ms = cfg.watchdog.master_heartbeat_ms as u32;
+        let computed = bus_load(&bc).unwrap().load;
+        let meter = s.last().unwrap().can_bus_load;
+        println!(
+            "{hz:7.1} | {:21.2} | {:21.2} | {:16.2} | {:14.2}",
+            computed * 100.0,
+            m_wc * 100.0,
+            m_exact * 100.0,
+            meter * 100.0
+        );
+        // The computation is the traffic: the same frames, within one cycle's worth.
+        assert!(
+            (m_wc - computed).abs() <= 0.02 * computed,
+            "{hz} Hz: measured worst case {m_wc} vs computed {computed}"
+        );
+        // The stuffing actually needed is less than the worst case, not less than no stuffing.
+        assert!(
+            m_exact < m_wc && m_exact > 0.75 * m_wc,
+            "{hz} Hz: exact {m_exact} wc {m_wc}"
+        );
+        // The bridge meters what it sends and receives (worst case per frame).
+        assert!(
+            (meter - m_wc).abs() <= 0.05 * m_wc,
+            "{hz} Hz: bridge meter {meter} vs measured {m_wc}"
+        );
+        if divider == 7 {
+            bc.cycle_hz = 150.0;
+            println!(
+                "  150.0 | {:21.2} | (computed at the vendor's desired_freq)",
+                bus_load(&bc).unwrap().load * 100.0
+            );
+        }
+    }
+}
