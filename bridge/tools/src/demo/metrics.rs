@@ -27,6 +27,9 @@ pub struct Summary {
     pub base_travel_m: Vec<(String, f64)>,
     pub limit_hits: u64,
     pub faults: Vec<String>,
+    /// Phase name -> the arm's joint positions at the phase's end, rad (where a phase leaves
+    /// the arm: the posture the next phase starts from).
+    pub q_at_phase_end_rad: Vec<(String, [f64; 7])>,
 }
 
 /// Path length of planar points.
@@ -103,7 +106,11 @@ impl Summary {
     pub fn of(run: &Run) -> Summary {
         let mut max_err = Vec::new();
         let mut travel = Vec::new();
+        let mut q_end = Vec::new();
         for (i, p) in run.phases.iter().enumerate() {
+            if let Some(s) = run.phase_samples(i).last() {
+                q_end.push((p.name.clone(), s.q));
+            }
             let e = run.phase_samples(i).map(err).fold(0.0, f64::max);
             max_err.push((p.name.clone(), e));
             let pts: Vec<[f64; 2]> = run
@@ -122,6 +129,7 @@ impl Summary {
             base_travel_m: travel,
             limit_hits: run.limit_hits,
             faults: run.faults.clone(),
+            q_at_phase_end_rad: q_end,
         }
     }
 
@@ -144,6 +152,8 @@ impl Summary {
             "base_travel_m": obj(&self.base_travel_m),
             "limit_hits": self.limit_hits,
             "faults": self.faults,
+            "q_at_phase_end_rad": self.q_at_phase_end_rad.iter()
+                .map(|(k, q)| (k.clone(), json!(q))).collect::<Map<String, Value>>(),
         })
     }
 
