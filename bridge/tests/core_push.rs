@@ -7,13 +7,12 @@
 //!
 //! Measured (`cargo test --release -p bridge --test core_push -- --nocapture`): over 4 s of
 //! push, the base under the hand (the base-fixed point where the TCP was when the push began)
-//! moved 13.5 mm along +x and 2.2 mm along -y more than without the push in CLM (the impedance
+//! moved 22.5 mm along +x and 13.0 mm along -y more than without the push in CLM (the impedance
 //! keeps the hand near its target, so the whole body yields by a few cm at most; sideways, the
-//! base yields mostly by turning), Manipulation's 1.13 / 1.05 mm. With the sign not turned the
-//! CLM base ran 430 mm
-//! towards the pusher. The runs are short because holding the start pose in CLM is not an
-//! equilibrium of the nullspace tasks: the base drifts under the hand (99 mm in 5 s without a
-//! push) until joint 2 reaches its limit at 8.3 s (issue 13).
+//! base yields mostly by turning), Manipulation's 4.06 / 4.64 mm. With the sign not turned the
+//! CLM base ran 430 mm towards the pusher (before the door scenario's arm started at the
+//! nullspace's equilibrium). Without a push the base stays put (0.0 mm in 5 s): the scenario
+//! starts the arm at that equilibrium (issue 13).
 #![allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; the MSRV is 1.80
 mod core_common;
 
@@ -140,11 +139,14 @@ fn in_clm_the_base_yields_to_a_push_and_in_manipulation_it_stays() {
 
 #[test]
 fn holding_in_clm_the_drift_towards_a_joint_limit_is_stopped_before_the_arms_reflex() {
-    // Holding the start pose in CLM is not an equilibrium of the nullspace tasks (issue 13):
-    // the base drifts under the hand until joint 2 reaches its limit (a reflex at 8.3 s
-    // without the guard). The guard band (`stop.joint_limit_guard_rad`) stops the robot under
-    // control first: the stop's damping and hold, no reflex, joint 2 off its limit.
-    let mut r = core_common::manual_rig(Mode::Clm, &Scenario::door().world());
+    // Holding a pose away from the nullspace's equilibrium in CLM: from the door scenario's
+    // former start posture the base drifts under the hand until joint 2 reaches its limit (a
+    // reflex at 8.3 s without the guard). The guard band (`stop.joint_limit_guard_rad`) stops
+    // the robot under control first: the stop's damping and hold, no reflex, joint 2 off its
+    // limit.
+    let mut params = Scenario::door().world();
+    params.arm_q = [0.0, -0.3, 0.0, -2.0, 0.0, 1.9, 0.785];
+    let mut r = core_common::manual_rig(Mode::Clm, &params);
     let q_min = r.core.model().q_min;
     let mut fault_at = None;
     let mut q_closest = f64::INFINITY;

@@ -89,23 +89,66 @@ fn the_door_opens_to_the_missions_angle() {
     );
 }
 
+/// sigma_2 / sigma_1 of the arm's translational TCP Jacobian at `q`: 1 where its two largest
+/// singular values cross.
+fn top_singular_ratio(q: &[f64; 7]) -> f64 {
+    use controller::kinematics::{update, Data};
+    use controller::wbc::Vector10;
+    let model = moca_config::Config::default().load_model().unwrap();
+    let mut d = Data::new(&model);
+    let mut x = Vector10::zeros();
+    for i in 0..7 {
+        x[3 + i] = q[i];
+    }
+    update(&model, &mut d, &x, &Vector10::zeros());
+    let jt = d.jacobian_arm.fixed_rows::<3>(0).into_owned();
+    let mut s: Vec<f64> = jt
+        .svd(false, false)
+        .singular_values
+        .iter()
+        .copied()
+        .collect();
+    s.sort_by(|a, b| b.partial_cmp(a).unwrap());
+    s[1] / s[0]
+}
+
 #[test]
 fn no_limit_hits_beyond_the_start_up_torque_ramp() {
     let r = report();
-    // Measured: the controller's torque-rate limiter clips 6 ticks while the
-    // first commands ramp up from zero torque and the base starts (first 0.2 s);
-    // any other limit hit, or any later one, is a failure.
+    // The torque-rate limiter may clip while the first commands ramp up from zero torque and
+    // the base starts (first 0.5 s; none from the shipped start posture). Later, the only clip
+    // allowed is where the arm's two largest singular values cross: there sigma_min /
+    // sigma_max (the base's nullspace objective, eqs. 32-33) has a kink, its gradient steps,
+    // and K_n (200 in Locomotion) times the step exceeds Franka's 1 Nm per tick; the limiter
+    // holds it to the rate. Measured: 7 ticks between 1.78 and 2.50 s of the locomotion, where
+    // the forward motion bends the arm across the ridge (sigma_2 / sigma_1 0.99977-0.99995).
+    // Any other limit hit, a clip anywhere else, or more than 10, is a failure.
     let mut hits = 0u64;
+    let mut kinks = 0u64;
     for s in &r.run.samples {
         if s.limit_flags != 0 {
             hits += 1;
-            assert!(
-                s.t <= 0.5
-                    && s.limit_flags == protocol::lcm::moca::WholebodyStatus::LIMIT_ARM_TORQUE_RATE,
+            assert_eq!(
+                s.limit_flags,
+                protocol::lcm::moca::WholebodyStatus::LIMIT_ARM_TORQUE_RATE,
                 "limit flags {} at {:.3} s",
                 s.limit_flags,
                 s.t
             );
+            if s.t > 0.5 {
+                let ratio = top_singular_ratio(&s.q);
+                assert!(
+                    ratio > 0.999,
+                    "torque-rate clip at {:.3} s away from a singular-value crossing \
+                     (sigma_2 / sigma_1 = {ratio:.5})",
+                    s.t
+                );
+                kinks += 1;
+                println!(
+                    "torque-rate clip at {:.3} s, sigma_2 / sigma_1 = {ratio:.5}",
+                    s.t
+                );
+            }
         }
     }
     assert_eq!(
@@ -113,6 +156,7 @@ fn no_limit_hits_beyond_the_start_up_torque_ramp() {
         "every hit is counted in the summary"
     );
     assert!(hits <= 10, "{hits}");
+    assert!(kinks <= 10, "{kinks} clips at singular-value crossings");
 }
 
 #[test]
@@ -127,7 +171,8 @@ fn summary_json_has_the_contract_keys_and_shapes() {
             "faults",
             "limit_hits",
             "max_tracking_error_m",
-            "phases"
+            "phases",
+            "q_at_phase_end_rad"
         ]
     );
     let phases = v["phases"].as_array().expect("phases list");
@@ -218,7 +263,12 @@ fn plots_are_drawn_from_the_series() {
 fn claim_1_base_moves_in_locomotion_stays_in_manipulation_both_in_mlm() {
     let r = report();
     let travel = |n: &str| r.summary.base_travel_m.iter().find(|x| x.0 == n).unwrap().1;
-    assert!(travel("locomotion") > 1.2, "{}", travel("locomotion"));
+    // P1 -> P2: the paper's 1.312 m, within 1 cm (measured 1.304 m).
+    assert!(
+        (travel("locomotion") - 1.312).abs() <= 0.01,
+        "{}",
+        travel("locomotion")
+    );
     // Manipulation, once blended in (after the reach's 2 s transition) and in the grasp.
     let reach = r.run.phase("reach").unwrap();
     let pts: Vec<[f64; 2]> = r
@@ -260,25 +310,28 @@ fn cmp(k: &str, m: &str) -> f64 {
 fn claim_2_arm_joints_move_least_in_locomotion_mode() {
     let c = report().comparisons.as_ref().unwrap();
     let r = &c.fig4_joint_range_rad;
-    // The paper's Fig. 4 shows the big joints 2 and 4 and the whole arm; joint 3 moves
-    // ~0.03 rad in every mode here and its order among them follows the base noise's draw
-    // (locomotion 0.0286 vs CLM 0.0269 with the speed-scaled ripple), so it is not asserted.
-    let sum = |m: &str| r[m].iter().sum::<f64>();
-    assert!(
-        sum("locomotion") < sum("clm") && sum("locomotion") < sum("mlm"),
-        "summed ranges: locomotion {} clm {} mlm {}",
-        sum("locomotion"),
-        sum("clm"),
-        sum("mlm")
-    );
+    // Every joint moves less in Locomotion than in CLM and in MLM (the paper's Fig. 4), the arm
+    // starting at the nullspace's equilibrium (the scenario's q). Measured: joints 2, 4, 6 (the
+    // ones the forward motion bends) 0.292 / 0.226 / 0.138 rad against CLM 1.034 / 1.148 /
+    // 0.182 and MLM 1.470 / 1.836 / 0.342. Joints 1, 3, 5, 7 move 4-21 mrad in every mode,
+    // jitter from the wheels' ripple: their order is this seed's draw (seed 3 reverses joints
+    // 1, 5 and 7 by at most 1 mrad), so those four hold for the shipped run, not as a law.
+    let (l, c, m) = (&r["locomotion"], &r["clm"], &r["mlm"]);
+    for (j, ((l, c), m)) in l.iter().zip(c).zip(m).enumerate() {
+        assert!(
+            l < c && l < m,
+            "joint {}: locomotion {l} clm {c} mlm {m}",
+            j + 1
+        );
+    }
+    // The bent joints by a clear factor.
     for j in [1, 3] {
         assert!(
-            r["locomotion"][j] < r["clm"][j] && r["locomotion"][j] < r["mlm"][j],
-            "joint {}: locomotion {} clm {} mlm {}",
+            3.0 * r["locomotion"][j] < r["clm"][j],
+            "joint {}: locomotion {} clm {}",
             j + 1,
             r["locomotion"][j],
-            r["clm"][j],
-            r["mlm"][j]
+            r["clm"][j]
         );
     }
 }
@@ -322,10 +375,12 @@ fn claim_5_manipulability_drops_in_clm_not_in_mlm_under_interaction_force() {
 }
 
 #[test]
-#[ignore = "claim 5's joint-limit half does not reproduce in the sim: omega drops by 0.0000 in \
-            either mode. At the grasp the arm is folded (q4 -2.7, q5 2.5 rad: the hand pointing \
-            +x at the handle needs a flipped wrist, the IK's best margin is 0.37 rad), so CLM's \
-            base backing away stretches it towards mid-range and omega rises (-0.031 to -0.024)"]
+#[ignore = "claim 5's joint-limit half does not reproduce in the sim: after the grasp omega \
+            drops by 0.0042 in CLM and by 0.0057 in MLM (the paper: markedly in CLM, not in \
+            MLM). The hand grasps from above and in front, q = (-0.39, -0.83, 0.48, -2.55, \
+            0.50, 2.55, 1.36), every joint at least 0.52 rad from its limits; under the pull \
+            the door's catch makes, MLM's hand and base share the arc and the arm leaves \
+            mid-range as much as CLM's (issue 13)"]
 fn claim_5_joint_limit_index_drops_in_clm_not_in_mlm_under_interaction_force() {
     let (a, b) = (
         cmp("fig7_drop_joint_limit_index", "clm"),

@@ -44,11 +44,10 @@ fn mission_door_is_the_sim_scenario_door() {
         })
         .expect("a door_arc phase");
     assert!(angle > scenario.door.min_angle && angle < scenario.door.max_angle);
-    // Locomotion: the end-effector target moves 1.2 m, the base then travels about
-    // the paper's 1.312 m (the nullspace pulls it further; see the mission file and
-    // bridge/tests/demo_door.rs).
+    // Locomotion: the end-effector target moves the paper's 1.312 m (P1 -> P2) and holds
+    // there while the base catches up (bridge/tests/demo_door.rs measures the base's travel).
     match &spec.phases[0].motion {
-        Motion::Waypoints { waypoints, .. } => assert_eq!(waypoints[0].position, [1.2, 0.0, 0.0]),
+        Motion::Waypoints { waypoints, .. } => assert_eq!(waypoints[0].position, [1.312, 0.0, 0.0]),
         m => panic!("{m:?}"),
     }
 }

@@ -121,7 +121,7 @@ fn unknown_field_is_an_error_not_a_silent_default() {
 #[test]
 fn short_q_is_an_error() {
     let text = DOOR_TOML.replace(
-        "q = [0.0, -0.3, 0.0, -2.0, 0.0, 1.9, 0.785]",
+        "q = [0.0, -0.6134, 0.0, -2.3095, 0.0, 1.6961, 0.0]",
         "q = [0.0, -0.3]",
     );
     match parse(&text).unwrap_err() {

@@ -310,7 +310,7 @@ fn shipped_door_mission_runs_like_the_paper() {
     assert_eq!(modes.first(), Some(&Mode::Locomotion));
     assert_eq!(modes.last(), Some(&Mode::Mlm));
     assert!(modes.contains(&Mode::Manipulation));
-    // Locomotion moves the target 1.2 m forward in x (the base travels ~1.3 m).
+    // Locomotion moves the target the paper's 1.312 m forward in x (P1 -> P2).
     let p0 = [0.6, 0.0, 0.9];
     let mut t = 0.0;
     let mut out = m.tick(t, &fb(p0, DOWN));
@@ -319,7 +319,7 @@ fn shipped_door_mission_runs_like_the_paper() {
         out = m.tick(t, &fb(out.target_position, out.target_quaternion_wxyz));
     }
     assert_eq!(out.phase_index, 1);
-    assert!((out.target_position[0] - (0.6 + 1.2)).abs() < 1e-9);
+    assert!((out.target_position[0] - (0.6 + 1.312)).abs() < 1e-9);
     // A perfect robot that follows the target completes the mission.
     let mut door = 0.0f64;
     let mut closed_seen = false;

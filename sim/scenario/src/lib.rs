@@ -302,5 +302,6 @@ impl Scenario {
     }
 }
 
-/// The door scenario's initial arm configuration (rad).
-pub const DOOR_Q0: [f64; 7] = [0.0, -0.3, 0.0, -2.0, 0.0, 1.9, 0.785];
+/// The door scenario's initial arm configuration (rad): the nullspace's equilibrium in
+/// Locomotion (sim/scenarios/door.toml says how it was found).
+pub const DOOR_Q0: [f64; 7] = [0.0, -0.6134, 0.0, -2.3095, 0.0, 1.6961, 0.0];

@@ -289,8 +289,12 @@ print("\nThe paper's comparisons over the wires (moca plot of the recorded MOCA_
 print("| claim | figure | Locomotion / Manipulation | CLM | MLM | holds? |")
 print("|---|---|---|---|---|---|")
 tot = {m: sum(r[m]) for m in r}
-ok2 = all(r["locomotion"][j] < r["clm"][j] and r["locomotion"][j] < r["mlm"][j] for j in (1, 3)) \
-    and tot["locomotion"] < tot["clm"] and tot["locomotion"] < tot["mlm"]
+# Joints 2, 4 and 6 are the ones the forward motion bends (asserted, with the sum); joints 1, 3,
+# 5 and 7 move a few mrad in every mode, the wheels' ripple, and their order is the noise's draw
+# (printed: in-process all seven hold for the shipped seed, bridge/tests/demo_door.rs).
+less = [j + 1 for j in range(7) if r["locomotion"][j] < r["clm"][j] and r["locomotion"][j] < r["mlm"][j]]
+ok2 = all(j in less for j in (2, 4, 6)) and tot["locomotion"] < tot["clm"] and tot["locomotion"] < tot["mlm"]
+print("claim 2: less in Locomotion than in CLM and MLM for joints", less)
 print(f"| 2 (Fig. 4) | joint ranges q1..q7 in locomotion (rad); sum | "
       f"{', '.join(f'{x:.3f}' for x in r['locomotion'])}; {tot['locomotion']:.3f} | "
       f"{', '.join(f'{x:.3f}' for x in r['clm'])}; {tot['clm']:.3f} | "
@@ -317,7 +321,7 @@ print(f"| 5 (Fig. 7) | drop of sigma_min/sigma_max, of omega after the transitio
       f"{'yes' if ok5d else 'no'} (not asserted: does not reproduce in the sim) |")
 print()
 chk = hil.Checker("checks/53-comparisons.py")
-chk.check(ok2, "claim 2: the arm joints move least in Locomotion mode (joints 2, 4 and the sum)", case="claim2")
+chk.check(ok2, "claim 2: the arm joints move least in Locomotion mode (joints 2, 4, 6 and the sum)", case="claim2")
 chk.check(ok3, "claim 3: the true hand's tracking noise is least in Manipulation mode", case="claim3")
 chk.check(ok4, "claim 4: MLM keeps both indices higher than Manipulation mode", case="claim4")
 if os.environ.get("HIL_KEEP"):
