@@ -353,7 +353,7 @@ fn unanswered_sdo_times_out_after_retries() {
         Some((
             n,
             DriveFault::SdoTimeout {
-                index: 0x1017,
+                index: 0x1000,
                 subindex: 0,
             },
         )) => assert_eq!(n, nodes()[1]),
@@ -366,7 +366,14 @@ fn unanswered_sdo_times_out_after_retries() {
 fn config_sequence_is_the_cia301_remapping_procedure() {
     let cfg = MasterConfig::new(nodes());
     let n = nodes()[0];
-    let steps: Vec<_> = (0..).map_while(|i| config_step(&cfg, n, i)).collect();
+    let all: Vec<_> = (0..).map_while(|i| config_step(&cfg, n, i)).collect();
+    // first the identity (0x1000, 0x1018:01..04), read before anything is written
+    assert_eq!(
+        all[..5],
+        IdentityObject::ALL.map(ConfigOp::ReadIdentity)[..],
+        "{all:?}"
+    );
+    let steps = &all[5..];
     // heartbeat, mode; RPDO1 and TPDO1: 5 + 2 entries; TPDO2: 5 + 1 entry; RPDO timeout;
     // the silent-master protection (0x1016:01, 0x6007, 0x605A, 0x6085, each written and read
     // back); mode read-back
@@ -418,6 +425,216 @@ fn config_sequence_is_the_cia301_remapping_procedure() {
             subindex: 0,
             value: 9
         }
+    );
+}
+
+#[test]
+fn identity_off_reads_nothing() {
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.identity_check = IdentityCheck::Off;
+    let n = nodes()[0];
+    assert!((0..)
+        .map_while(|i| config_step(&cfg, n, i))
+        .all(|op| !matches!(op, ConfigOp::ReadIdentity(_))));
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    assert_eq!(b.m.drives()[0].identity, Identity::default());
+}
+
+/// Four virtual drives from a scenario's `[drives]` section (the sim's own mapping of it).
+fn drives_of_scenario(toml: &str) -> Vec<Drive> {
+    let sc = moca_scenario::Scenario::from_toml_str(
+        &format!("{toml}\n[arm]\nq = [0.0, -0.3, 0.0, -2.0, 0.0, 1.9, 0.785]\n"),
+        "test-scenario.toml",
+    )
+    .unwrap();
+    sim::runner::drive_configs(&sim::runner::BaseConfig::new("vcan0"), &sc)
+        .into_iter()
+        .map(Drive::new)
+        .collect()
+}
+
+fn identity_bus(drives: Vec<Drive>, check: IdentityCheck) -> Bus {
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.identity_check = check;
+    // the configuration: every drive 0x29C's product 7 revision 2.1, serials 1001..1004
+    cfg.identity = [1001, 1002, 1003, 1004].map(|sn| Identity {
+        device_type: Some(0x0002_0192),
+        vendor_id: Some(0x29C),
+        product_code: Some(7),
+        revision: Some(0x0002_0001),
+        serial_number: Some(sn),
+    });
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
+    b.drives = drives;
+    b
+}
+
+const SCENARIO_DRIVES: &str =
+    "[drives]\nvendor_id = 0x29C\nproduct_code = 7\nrevision = 0x00020001\n\
+    [drives.front_left]\nserial_number = 1001\n[drives.front_right]\nserial_number = 1002\n\
+    [drives.rear_left]\nserial_number = 1003\n[drives.rear_right]\nserial_number = 1004\n";
+
+/// Issue 15: the identity of every drive is read at configuration (0x1000, 0x1018:01..04) and
+/// reported (event and drive status); with the configured identity, strict boots.
+#[test]
+fn strict_identity_check_boots_the_drives_it_was_told_of_and_reports_what_it_read() {
+    let mut b = identity_bus(drives_of_scenario(SCENARIO_DRIVES), IdentityCheck::Strict);
+    b.start();
+    b.m.enable();
+    let t = b.run_until(3000, enabled);
+    println!("strict identity check: operation enabled after {t:?}");
+    for (k, d) in b.m.drives().iter().enumerate() {
+        let want = Identity {
+            device_type: Some(0x0002_0192),
+            vendor_id: Some(0x29C),
+            product_code: Some(7),
+            revision: Some(0x0002_0001),
+            serial_number: Some(1001 + k as u32),
+        };
+        assert_eq!(d.identity, want);
+        assert!(b.events.iter().any(|(_, e)| *e
+            == MasterEvent::Identity {
+                node: d.node,
+                identity: want
+            }));
+    }
+    assert_eq!(
+        b.count(|e| matches!(e, MasterEvent::IdentityMismatch { .. })),
+        0
+    );
+}
+
+/// Issue 15: a swapped cable (the scenario's `swap_identities`: the drives at node-ids 1 and 2
+/// have each other's identity). Strict: start-up refused (no NMT start), each of the two
+/// drives failed with the mismatch named: node, object, expected, found.
+#[test]
+fn swapped_cables_are_refused_in_strict_with_the_mismatch_named() {
+    let toml = SCENARIO_DRIVES.replace(
+        "[drives]\n",
+        "[drives]\nswap_identities = [\"front_left\", \"front_right\"]\n",
+    );
+    let mut b = identity_bus(drives_of_scenario(&toml), IdentityCheck::Strict);
+    b.start();
+    b.m.enable();
+    b.run(1000);
+    assert!(!b.m.is_started(), "start-up refused");
+    assert!(b
+        .drives
+        .iter()
+        .all(|d| d.nmt_state() != protocol::can::nmt::NmtState::Operational));
+    let faults: Vec<_> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::Fault { node, fault } => Some((node.get(), *fault)),
+            _ => None,
+        })
+        .collect();
+    println!("swapped cables: {faults:?}");
+    assert_eq!(
+        faults,
+        [
+            (
+                1,
+                DriveFault::IdentityMismatch {
+                    object: IdentityObject::SerialNumber,
+                    expected: 1001,
+                    found: 1002
+                }
+            ),
+            (
+                2,
+                DriveFault::IdentityMismatch {
+                    object: IdentityObject::SerialNumber,
+                    expected: 1002,
+                    found: 1001
+                }
+            )
+        ]
+    );
+    assert_eq!(b.m.drives()[0].phase, DrivePhase::Failed);
+    assert_eq!(b.m.drives()[2].phase, DrivePhase::Configured);
+    // the same cables with "warn": a warning each, and the base starts
+    let mut b = identity_bus(drives_of_scenario(&toml), IdentityCheck::Warn);
+    b.start();
+    b.m.enable();
+    b.run_until(3000, enabled);
+    let warned: Vec<_> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::IdentityMismatch {
+                node,
+                object,
+                expected,
+                found,
+            } => Some((node.get(), *object, *expected, *found)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        warned,
+        [
+            (1, IdentityObject::SerialNumber, 1001, 1002),
+            (2, IdentityObject::SerialNumber, 1002, 1001)
+        ]
+    );
+    assert!(b.m.first_fault().is_none());
+}
+
+/// A vendor's drive without the identity's sub-indices 2..4 (only the mandatory vendor-id):
+/// in "warn" each is skipped with a warning; in "strict" one the configuration expects is a
+/// start-up error naming the object.
+#[test]
+fn a_drive_without_identity_sub_objects_warns_unless_strict_expects_them() {
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.identity_check = IdentityCheck::Warn;
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
+    for d in &mut b.drives {
+        let mut c = *d.config();
+        c.without_identity_details = true;
+        *d = Drive::new(c);
+    }
+    b.start();
+    b.m.enable();
+    b.run_until(3000, enabled);
+    let skipped = b.count(|e| {
+        matches!(
+            e,
+            MasterEvent::OptionalSkipped {
+                index: 0x1018,
+                subindex: 2..=4,
+                ..
+            }
+        )
+    });
+    assert_eq!(skipped, 3 * 4);
+    assert_eq!(b.m.drives()[0].identity.vendor_id, Some(0));
+    assert_eq!(b.m.drives()[0].identity.serial_number, None);
+
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.identity_check = IdentityCheck::Strict;
+    cfg.identity[3].serial_number = Some(4);
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
+    let mut c = *b.drives[3].config();
+    c.without_identity_details = true;
+    b.drives[3] = Drive::new(c);
+    b.start();
+    b.run(500);
+    assert!(!b.m.is_started());
+    assert_eq!(
+        b.m.first_fault(),
+        Some((
+            nodes()[3],
+            DriveFault::SdoAbort {
+                index: 0x1018,
+                subindex: 4,
+                code: protocol::can::sdo::AbortCode::NoSubindex
+            }
+        ))
     );
 }
 

@@ -94,7 +94,44 @@ pub struct DriveConfig {
     /// abort connection option, 0x6085 quick-stop deceleration): it answers "object does not
     /// exist" (default false).
     pub without_master_watch: bool,
+    /// The identity object 0x1018:01..04 (CiA 301).
+    pub identity: DriveIdentity,
+    /// A drive with only the mandatory vendor-id in 0x1018 (sub 0 = 1; CiA 301 makes sub-indices
+    /// 2..4 optional): product code, revision and serial number answer "sub-index does not
+    /// exist" (default false).
+    pub without_identity_details: bool,
 }
+
+/// A virtual drive's identity (CiA 301 0x1018). The vendor-id is CiA's assignment to the
+/// maker; a virtual drive has none (0, "not assigned"); the serial number is the node-id by
+/// default, so every drive on the bus is told apart and a swap is seen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DriveIdentity {
+    /// 0x1018:01 vendor-id (default 0).
+    pub vendor_id: u32,
+    /// 0x1018:02 product code (default 0x0402_0001: the sim's velocity drive).
+    pub product_code: u32,
+    /// 0x1018:03 revision number (major << 16 | minor; default 1.0).
+    pub revision: u32,
+    /// 0x1018:04 serial number (default: the node-id).
+    pub serial_number: u32,
+}
+
+impl DriveIdentity {
+    /// The defaults of a drive at `node`.
+    pub fn new(node: NodeId) -> DriveIdentity {
+        DriveIdentity {
+            vendor_id: 0,
+            product_code: 0x0402_0001,
+            revision: 0x0001_0000,
+            serial_number: node.get() as u32,
+        }
+    }
+}
+
+/// 0x1000 device type of the virtual drive (CiA 301): device profile 402 in the low word, and in
+/// the high word CiA 402's "additional information": type 0x02, servo drive.
+pub const DEVICE_TYPE: u32 = 0x0002_0192;
 
 impl DriveConfig {
     pub fn new(node: NodeId) -> DriveConfig {
@@ -110,6 +147,8 @@ impl DriveConfig {
             velocity_noise: 0.0,
             noise_seed: 0x9E37_79B9_7F4A_7C15,
             without_master_watch: false,
+            identity: DriveIdentity::new(node),
+            without_identity_details: false,
         }
     }
     /// Counts/s per wheel rad/s.
@@ -846,7 +885,7 @@ impl Drive {
             }
         };
         match index {
-            0x1000 => single(Expedited::from_u32(0x0002_0192)), // CiA 402 drive, servo
+            od::DEVICE_TYPE => single(Expedited::from_u32(DEVICE_TYPE)),
             0x1001 => single(Expedited::from_u8(self.error_register)),
             od::PRODUCER_HEARTBEAT_TIME => single(Expedited::from_u16(self.heartbeat_ms)),
             od::CONSUMER_HEARTBEAT_TIME
@@ -867,9 +906,19 @@ impl Drive {
                 single(Expedited::from_i16(self.abort_connection_option))
             }
             od::QUICK_STOP_DECELERATION => single(Expedited::from_u32(self.quick_stop_decel)),
-            0x1018 => match sub {
+            // CiA 301 identity: sub 0 the highest sub-index, then vendor-id, product code,
+            // revision number, serial number.
+            od::IDENTITY if self.cfg.without_identity_details => match sub {
                 0 => Ok(Expedited::from_u8(1)),
-                1 => Ok(Expedited::from_u32(0)), // vendor-id: none (a virtual drive)
+                1 => Ok(Expedited::from_u32(self.cfg.identity.vendor_id)),
+                _ => Err(AbortCode::NoSubindex),
+            },
+            od::IDENTITY => match sub {
+                0 => Ok(Expedited::from_u8(4)),
+                1 => Ok(Expedited::from_u32(self.cfg.identity.vendor_id)),
+                2 => Ok(Expedited::from_u32(self.cfg.identity.product_code)),
+                3 => Ok(Expedited::from_u32(self.cfg.identity.revision)),
+                4 => Ok(Expedited::from_u32(self.cfg.identity.serial_number)),
                 _ => Err(AbortCode::NoSubindex),
             },
             od::RPDO1_COMMUNICATION => comm_read(&self.rpdo1.comm, sub, false),

@@ -74,7 +74,7 @@ use protocol::can::NodeId;
 
 use crate::can_endpoint::{CanEndpoint, EndpointError, EndpointStats};
 use crate::clock::{wall_utime, ClockStats, RealtimeClock};
-use crate::drive::{Drive, DriveConfig};
+use crate::drive::{Drive, DriveConfig, DriveIdentity};
 use crate::ground_truth::GroundTruthPublisher;
 use crate::panda_driver::{DriverException, DriverTick};
 use crate::panda_lcm::{
@@ -535,7 +535,7 @@ pub fn feed_encoders(drives: &mut [Drive], direction: &PerWheel<f64>, world: &Wo
 /// acceleration limit; counts per wheel revolution as the scenario's encoder.
 pub fn drive_configs(base: &BaseConfig, scenario: &Scenario) -> PerWheel<DriveConfig> {
     let w = &scenario.base.wheels;
-    base.nodes.map(|n| {
+    let mut cfgs = base.nodes.map(|n| {
         let mut c = DriveConfig::new(n);
         c.time_constant_s = w.time_constant.max(0.0);
         if w.counts_per_rev.checked_rem(24) == Some(0) {
@@ -548,7 +548,26 @@ pub fn drive_configs(base: &BaseConfig, scenario: &Scenario) -> PerWheel<DriveCo
         c.max_accel = w.accel_limit * c.counts_per_wheel_rad();
         c.heartbeat_ms = base.heartbeat_ms;
         c
-    })
+    });
+    // The scenario's identities ([drives]), a swap applied: the drive at wheel i's node-id
+    // answers with identity i (its defaults are those of its node-id before the swap).
+    let defaults = cfgs.map(|c| c.identity);
+    let mut order = [0, 1, 2, 3];
+    if let Some((a, b)) = scenario.drives.swap() {
+        order.swap(a, b);
+    }
+    let fields = scenario.drives.identities();
+    for (i, c) in cfgs.iter_mut().enumerate() {
+        let d = defaults[order[i]];
+        let f = fields[i];
+        c.identity = DriveIdentity {
+            vendor_id: f.vendor_id.unwrap_or(d.vendor_id),
+            product_code: f.product_code.unwrap_or(d.product_code),
+            revision: f.revision.unwrap_or(d.revision),
+            serial_number: f.serial_number.unwrap_or(d.serial_number),
+        };
+    }
+    cfgs
 }
 
 /// The world of `scenario` as the runner needs it: with a base on CAN the drives do the wheels'

@@ -68,6 +68,87 @@ pub struct BaseSection {
     pub wheel_direction: PerWheel<i8>,
     /// CANopen node-ids of the drives.
     pub node_ids: WheelNodeIds,
+    /// How the drives' identity (0x1000, 0x1018:01..04), read at start-up, is checked against
+    /// `[base.identity]`: "strict" (a mismatch refuses start-up), "warn" (default: a mismatch
+    /// is a warning) or "off" (not read).
+    pub identity_check: IdentityCheckMode,
+    /// `[base.identity]`: the drives' expected identity.
+    pub identity: IdentitySection,
+}
+
+/// `identity_check` of `[base]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IdentityCheckMode {
+    Off,
+    #[default]
+    Warn,
+    Strict,
+}
+
+/// Expected values of a drive's identity objects (CiA 301); a missing one is not checked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IdentityFields {
+    /// 0x1000 device type.
+    pub device_type: Option<u32>,
+    /// 0x1018:01 vendor-id.
+    pub vendor_id: Option<u32>,
+    /// 0x1018:02 product code.
+    pub product_code: Option<u32>,
+    /// 0x1018:03 revision number.
+    pub revision: Option<u32>,
+    /// 0x1018:04 serial number.
+    pub serial_number: Option<u32>,
+}
+
+impl IdentityFields {
+    /// These fields, each missing one taken from `all`.
+    pub fn or(&self, all: &IdentityFields) -> IdentityFields {
+        IdentityFields {
+            device_type: self.device_type.or(all.device_type),
+            vendor_id: self.vendor_id.or(all.vendor_id),
+            product_code: self.product_code.or(all.product_code),
+            revision: self.revision.or(all.revision),
+            serial_number: self.serial_number.or(all.serial_number),
+        }
+    }
+}
+
+/// `[base.identity]`: the fields of [`IdentityFields`] for every drive, and a sub-table per
+/// wheel (`[base.identity.front_left]`, ...) whose fields override them for that drive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IdentitySection {
+    pub device_type: Option<u32>,
+    pub vendor_id: Option<u32>,
+    pub product_code: Option<u32>,
+    pub revision: Option<u32>,
+    pub serial_number: Option<u32>,
+    pub front_left: IdentityFields,
+    pub front_right: IdentityFields,
+    pub rear_left: IdentityFields,
+    pub rear_right: IdentityFields,
+}
+
+impl IdentitySection {
+    /// The expected identity of each wheel's drive, in [`Wheel::ALL`] order.
+    pub fn per_wheel(&self) -> PerWheel<IdentityFields> {
+        let all = IdentityFields {
+            device_type: self.device_type,
+            vendor_id: self.vendor_id,
+            product_code: self.product_code,
+            revision: self.revision,
+            serial_number: self.serial_number,
+        };
+        [
+            self.front_left,
+            self.front_right,
+            self.rear_left,
+            self.rear_right,
+        ]
+        .map(|w| w.or(&all))
+    }
 }
 
 impl Default for BaseSection {
@@ -81,6 +162,8 @@ impl Default for BaseSection {
             velocity_unit: VelocityUnit::CountsPerSecond,
             wheel_direction: [1, -1, 1, -1],
             node_ids: WheelNodeIds::default(),
+            identity_check: IdentityCheckMode::Warn,
+            identity: IdentitySection::default(),
         }
     }
 }
@@ -164,6 +247,23 @@ impl BaseSection {
             }
         }
         self.node_ids.validate(e);
+        let per_wheel = self.identity.per_wheel();
+        if self.identity_check == IdentityCheckMode::Strict
+            && per_wheel.iter().all(|f| *f == IdentityFields::default())
+        {
+            e.push(
+                "base.identity_check",
+                "\"strict\" needs an expected identity: set [base.identity] (e.g. vendor_id, product_code) or per wheel [base.identity.front_left] (e.g. serial_number)",
+            );
+        }
+        if self.identity_check == IdentityCheckMode::Off
+            && per_wheel.iter().any(|f| *f != IdentityFields::default())
+        {
+            e.push(
+                "base.identity_check",
+                "\"off\" does not read the identity, so [base.identity] would not be checked: use \"warn\" or \"strict\", or remove [base.identity]",
+            );
+        }
     }
 }
 

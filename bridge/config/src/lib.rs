@@ -37,7 +37,10 @@ pub use controller::modes::Mode;
 pub use moca_core::params::{Errors, FieldError};
 pub use moca_core::units::VelocityUnit;
 
-pub use base::{BaseSection, CanSection, DriveMode, WheelNodeIds};
+pub use base::{
+    BaseSection, CanSection, DriveMode, IdentityCheckMode, IdentityFields, IdentitySection,
+    WheelNodeIds,
+};
 pub use config::Config;
 pub use control::{
     default_urdf_path, AdmittanceSection, ImpedanceSection, ModeOverride, ModelSection,

@@ -277,6 +277,34 @@ mod tests {
     }
 
     #[test]
+    fn identity_errors_name_file_field_and_reason() {
+        let err = parse("[base]\nidentity_check = \"strict\"\n").unwrap_err();
+        let fe = &err.field_errors()[0];
+        assert_eq!(fe.path, "base.identity_check");
+        assert!(
+            fe.reason.contains("needs an expected identity"),
+            "{}",
+            fe.reason
+        );
+        assert!(err.to_string().starts_with("test.toml:2:"), "{err}");
+        let err = parse("[base]\nidentity_check = \"loose\"\n").unwrap_err();
+        assert_eq!(err.field_errors()[0].path, "base.identity_check");
+        let err = parse("[base.identity.front_left]\nserial = 3\n").unwrap_err();
+        let fe = &err.field_errors()[0];
+        assert_eq!(fe.path, "base.identity.front_left.serial");
+        assert!(
+            fe.reason.contains("unknown field `serial`"),
+            "{}",
+            fe.reason
+        );
+        let err = parse("[base.identity]\nvendor_id = -1\n").unwrap_err();
+        assert_eq!(err.field_errors()[0].path, "base.identity.vendor_id");
+        assert!(
+            parse("[base]\nidentity_check = \"strict\"\n[base.identity]\nvendor_id = 1\n").is_ok()
+        );
+    }
+
+    #[test]
     fn syntax_error_has_a_line() {
         let err = parse("[can\n").unwrap_err();
         assert_eq!(err.field_errors()[0].line_col.map(|l| l.0), Some(1));

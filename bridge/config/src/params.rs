@@ -3,7 +3,7 @@
 
 use moca_core::drives::{Drives, N_DRIVES};
 
-use crate::{Config, Diag, DriveMode, Level, Mode, ModesSection};
+use crate::{Config, Diag, DriveMode, IdentityCheckMode, Level, Mode, ModesSection};
 
 impl ModesSection {
     /// The effective parameters of `mode`: Table II with this file's overrides.
@@ -132,6 +132,19 @@ impl Config {
         m.configure_pdo_mapping = self.can.configure_pdo_mapping;
         m.master_heartbeat_ms = self.watchdog.master_heartbeat_ms;
         m.master_consumer_ms = self.watchdog.master_consumer_ms;
+        use moca_core::canopen_master::{Identity, IdentityCheck};
+        m.identity_check = match self.base.identity_check {
+            IdentityCheckMode::Off => IdentityCheck::Off,
+            IdentityCheckMode::Warn => IdentityCheck::Warn,
+            IdentityCheckMode::Strict => IdentityCheck::Strict,
+        };
+        m.identity = self.base.identity.per_wheel().map(|f| Identity {
+            device_type: f.device_type,
+            vendor_id: f.vendor_id,
+            product_code: f.product_code,
+            revision: f.revision,
+            serial_number: f.serial_number,
+        });
         Ok(m)
     }
 }
@@ -281,6 +294,28 @@ mod tests {
             d.mode_of_operation,
             protocol::can::od::MODE_CYCLIC_SYNC_VELOCITY
         );
+    }
+
+    #[test]
+    fn identity_check_follows_the_file_per_wheel_over_all() {
+        use moca_core::canopen_master::IdentityCheck;
+        let c = parse(
+            "[base]\nidentity_check = \"strict\"\n[base.identity]\nvendor_id = 0x0000029C\n\
+             product_code = 7\n[base.identity.rear_left]\nserial_number = 1003\nproduct_code = 8\n",
+        )
+        .unwrap();
+        let m = c.master_config().unwrap();
+        assert_eq!(m.identity_check, IdentityCheck::Strict);
+        assert_eq!(m.identity[0].vendor_id, Some(0x29C));
+        assert_eq!(m.identity[0].product_code, Some(7));
+        assert_eq!(m.identity[0].serial_number, None);
+        assert_eq!(m.identity[2].product_code, Some(8));
+        assert_eq!(m.identity[2].serial_number, Some(1003));
+        assert_eq!(m.identity[2].vendor_id, Some(0x29C));
+        // the default keeps the existing files working: read and reported, nothing expected
+        let d = Config::default().master_config().unwrap();
+        assert_eq!(d.identity_check, IdentityCheck::Warn);
+        assert!(d.identity.iter().all(|i| *i == Default::default()));
     }
 
     /// The file's default for the external wrench gain is the controller's (the paper's

@@ -72,6 +72,110 @@ pub struct MasterConfig<const N: usize> {
     pub quick_stop_option: i16,
     /// 0x6085 quick-stop deceleration, the drive's velocity units per second.
     pub quick_stop_deceleration: u32,
+    /// How the identity read at configuration (0x1000, 0x1018:01..04) is checked against
+    /// `identity` (default [`IdentityCheck::Warn`]).
+    pub identity_check: IdentityCheck,
+    /// The identity each drive is expected to have, in the order of `nodes` (a `None` field is
+    /// not checked; all `None` by default).
+    pub identity: [Identity; N],
+}
+
+/// How strictly the master checks each drive's identity against the configured one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IdentityCheck {
+    /// Not read.
+    Off,
+    /// Read and reported ([`MasterEvent::Identity`]); a mismatch is a warning
+    /// ([`MasterEvent::IdentityMismatch`]) and an object the drive lacks is skipped.
+    Warn,
+    /// Read; a mismatch fails the drive ([`DriveFault::IdentityMismatch`]) and start-up is
+    /// refused (no NMT start). An object with an expected value must exist; one without is
+    /// skipped with a warning when the drive lacks it.
+    Strict,
+}
+
+/// One object of a drive's identity (CiA 301).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IdentityObject {
+    /// 0x1000 device type.
+    DeviceType,
+    /// 0x1018:01 vendor-id (assigned by CiA).
+    VendorId,
+    /// 0x1018:02 product code.
+    ProductCode,
+    /// 0x1018:03 revision number.
+    Revision,
+    /// 0x1018:04 serial number.
+    SerialNumber,
+}
+
+impl IdentityObject {
+    /// In the order the master reads them.
+    pub const ALL: [IdentityObject; 5] = [
+        IdentityObject::DeviceType,
+        IdentityObject::VendorId,
+        IdentityObject::ProductCode,
+        IdentityObject::Revision,
+        IdentityObject::SerialNumber,
+    ];
+    /// (index, sub-index) in the object dictionary.
+    pub const fn address(self) -> (u16, u8) {
+        match self {
+            IdentityObject::DeviceType => (od::DEVICE_TYPE, 0),
+            IdentityObject::VendorId => (od::IDENTITY, 1),
+            IdentityObject::ProductCode => (od::IDENTITY, 2),
+            IdentityObject::Revision => (od::IDENTITY, 3),
+            IdentityObject::SerialNumber => (od::IDENTITY, 4),
+        }
+    }
+    /// Its name with its object number, for messages.
+    pub const fn name(self) -> &'static str {
+        match self {
+            IdentityObject::DeviceType => "device type 0x1000",
+            IdentityObject::VendorId => "vendor-id 0x1018:01",
+            IdentityObject::ProductCode => "product code 0x1018:02",
+            IdentityObject::Revision => "revision number 0x1018:03",
+            IdentityObject::SerialNumber => "serial number 0x1018:04",
+        }
+    }
+}
+
+/// A drive's identity (CiA 301 0x1000 and 0x1018:01..04): as read (`None`: not read, or the
+/// drive lacks it) or as expected (`None`: not checked).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Identity {
+    pub device_type: Option<u32>,
+    pub vendor_id: Option<u32>,
+    pub product_code: Option<u32>,
+    pub revision: Option<u32>,
+    pub serial_number: Option<u32>,
+}
+
+impl Identity {
+    pub fn get(&self, o: IdentityObject) -> Option<u32> {
+        *self.field(o)
+    }
+    pub fn set(&mut self, o: IdentityObject, v: Option<u32>) {
+        *self.field_mut(o) = v;
+    }
+    fn field(&self, o: IdentityObject) -> &Option<u32> {
+        match o {
+            IdentityObject::DeviceType => &self.device_type,
+            IdentityObject::VendorId => &self.vendor_id,
+            IdentityObject::ProductCode => &self.product_code,
+            IdentityObject::Revision => &self.revision,
+            IdentityObject::SerialNumber => &self.serial_number,
+        }
+    }
+    fn field_mut(&mut self, o: IdentityObject) -> &mut Option<u32> {
+        match o {
+            IdentityObject::DeviceType => &mut self.device_type,
+            IdentityObject::VendorId => &mut self.vendor_id,
+            IdentityObject::ProductCode => &mut self.product_code,
+            IdentityObject::Revision => &mut self.revision,
+            IdentityObject::SerialNumber => &mut self.serial_number,
+        }
+    }
 }
 
 impl<const N: usize> MasterConfig<N> {
@@ -92,6 +196,8 @@ impl<const N: usize> MasterConfig<N> {
             abort_connection_option: od::ABORT_CONNECTION_QUICK_STOP,
             quick_stop_option: 2,
             quick_stop_deceleration: 300_000,
+            identity_check: IdentityCheck::Warn,
+            identity: [Identity::default(); N],
         }
     }
 }
@@ -141,6 +247,12 @@ pub enum DriveFault {
     DriveFault,
     /// The drive left operation enabled while enabled was requested.
     LeftOperationEnabled(State),
+    /// Strict identity check: the drive at this node-id is not the configured one.
+    IdentityMismatch {
+        object: IdentityObject,
+        expected: u32,
+        found: u32,
+    },
 }
 
 impl DriveFault {
@@ -163,6 +275,9 @@ impl DriveFault {
             DriveFault::Emcy { .. } => "the drive sent an emergency message",
             DriveFault::DriveFault => "the drive is in CiA 402 fault",
             DriveFault::LeftOperationEnabled(_) => "the drive left operation enabled",
+            DriveFault::IdentityMismatch { .. } => {
+                "the drive at this node-id is not the configured one (identity mismatch: swapped cables, a wrong node-id or a replaced drive); start-up refused"
+            }
         }
     }
 }
@@ -197,6 +312,19 @@ pub enum MasterEvent {
         index: u16,
         subindex: u8,
     },
+    /// The identity read at configuration (also in [`DriveStatus::identity`]).
+    Identity {
+        node: NodeId,
+        identity: Identity,
+    },
+    /// Identity check "warn": the drive's identity differs from the configured one (in
+    /// "strict" this is [`DriveFault::IdentityMismatch`] instead).
+    IdentityMismatch {
+        node: NodeId,
+        object: IdentityObject,
+        expected: u32,
+        found: u32,
+    },
 }
 
 /// What the master knows of one drive.
@@ -229,6 +357,8 @@ pub struct DriveStatus {
     heartbeat_lost: bool,
     sdo_pending: Option<(SdoRequest, Duration, u8)>,
     phase_since: Duration,
+    /// The identity read at configuration (0x1000, 0x1018:01..04; `None` where not read).
+    pub identity: Identity,
 }
 
 impl DriveStatus {
@@ -252,6 +382,7 @@ impl DriveStatus {
             heartbeat_lost: false,
             sdo_pending: None,
             phase_since: Duration::ZERO,
+            identity: Identity::default(),
         }
     }
     pub fn heartbeat_lost(&self) -> bool {
@@ -296,6 +427,8 @@ pub enum ConfigOp {
         /// false: the write; true: its read-back.
         verify: bool,
     },
+    /// Read one identity object and check it ([`MasterConfig::identity_check`]).
+    ReadIdentity(IdentityObject),
 }
 
 impl ConfigOp {
@@ -329,6 +462,10 @@ impl ConfigOp {
                 verify: true,
                 ..
             } => SdoRequest::Upload { index, subindex },
+            ConfigOp::ReadIdentity(o) => {
+                let (index, subindex) = o.address();
+                SdoRequest::Upload { index, subindex }
+            }
         }
     }
 }
@@ -344,12 +481,19 @@ pub fn config_step<const N: usize>(cfg: &MasterConfig<N>, node: NodeId, i: u8) -
     };
     let cob = |base: u16| CanId::for_node(base, node).raw() as u32;
     const INVALID: u32 = 0x8000_0000;
-    let mut steps: Vec<ConfigOp, 32> = Vec::new();
+    // Room for every step (the longest sequence is under 48; a test checks its length).
+    let mut steps: Vec<ConfigOp, 64> = Vec::new();
     let mut push = |op: Option<ConfigOp>| {
         if let Some(op) = op {
             let _ = steps.push(op);
         }
     };
+    // Who is there, before anything is written to it (CiA 301 0x1000, 0x1018).
+    if cfg.identity_check != IdentityCheck::Off {
+        for o in IdentityObject::ALL {
+            push(Some(ConfigOp::ReadIdentity(o)));
+        }
+    }
     push(w(
         od::PRODUCER_HEARTBEAT_TIME,
         0,
@@ -615,6 +759,13 @@ impl<const N: usize> CanopenMaster<N> {
         all
     }
 
+    /// The configured identity of `node` (nothing expected for a node not in `nodes`).
+    fn expected_identity(&self, node: NodeId) -> Identity {
+        self.index_of(node)
+            .map(|k| self.cfg.identity[k])
+            .unwrap_or_default()
+    }
+
     fn index_of(&self, node: NodeId) -> Option<usize> {
         self.drives.iter().position(|d| d.node == node)
     }
@@ -820,6 +971,51 @@ impl<const N: usize> CanopenMaster<N> {
                 self.send_config(i, now, out);
                 return;
             }
+            (ConfigOp::ReadIdentity(object), SdoResponse::Upload { data, .. }) => {
+                let found = data.as_u32();
+                self.drives[i].identity.set(object, Some(found));
+                let node = self.drives[i].node;
+                let expected = self.expected_identity(node).get(object);
+                match expected {
+                    Some(expected) if expected != found => {
+                        if self.cfg.identity_check == IdentityCheck::Strict {
+                            Err(DriveFault::IdentityMismatch {
+                                object,
+                                expected,
+                                found,
+                            })
+                        } else {
+                            self.event(MasterEvent::IdentityMismatch {
+                                node,
+                                object,
+                                expected,
+                                found,
+                            });
+                            Ok(())
+                        }
+                    }
+                    _ => Ok(()),
+                }
+            }
+            (
+                ConfigOp::ReadIdentity(object),
+                SdoResponse::Abort {
+                    code: AbortCode::NoObject | AbortCode::NoSubindex,
+                    ..
+                },
+            ) if self.cfg.identity_check != IdentityCheck::Strict
+                || self.expected_identity(d.node).get(object).is_none() =>
+            {
+                // Optional unless strict with an expected value: skipped with a warning.
+                let node = d.node;
+                let (index, subindex) = object.address();
+                self.event(MasterEvent::OptionalSkipped {
+                    node,
+                    index,
+                    subindex,
+                });
+                Ok(())
+            }
             (ConfigOp::Expect { value, .. }, SdoResponse::Upload { data, .. }) => {
                 if data.as_u32() == value {
                     Ok(())
@@ -848,6 +1044,11 @@ impl<const N: usize> CanopenMaster<N> {
                 code: AbortCode::InvalidCommand,
             }),
         };
+        if let (ConfigOp::ReadIdentity(IdentityObject::SerialNumber), Ok(())) = (op, ok) {
+            let node = self.drives[i].node;
+            let identity = self.drives[i].identity;
+            self.event(MasterEvent::Identity { node, identity });
+        }
         match ok {
             Ok(()) => {
                 self.drives[i].phase = DrivePhase::Configuring(step + 1);

@@ -243,6 +243,11 @@ pub mod cob {
 
 /// Object dictionary indices used by the product (CiA 301 / CiA 402).
 pub mod od {
+    /// CiA 301 0x1000 device type (u32: profile number in the low 16 bits, 402 for a drive).
+    pub const DEVICE_TYPE: u16 = 0x1000;
+    /// CiA 301 0x1018 identity object: sub 1 vendor-id, 2 product code, 3 revision number,
+    /// 4 serial number (each u32).
+    pub const IDENTITY: u16 = 0x1018;
     pub const CONSUMER_HEARTBEAT_TIME: u16 = 0x1016;
     pub const PRODUCER_HEARTBEAT_TIME: u16 = 0x1017;
     pub const RPDO1_COMMUNICATION: u16 = 0x1400;
@@ -265,6 +270,15 @@ pub mod od {
     pub const PROFILE_ACCELERATION: u16 = 0x6083;
     pub const PROFILE_DECELERATION: u16 = 0x6084;
     pub const TARGET_VELOCITY: u16 = 0x60FF;
+    /// CiA 402 0x60C2 interpolation time period: sub 1 value (u8), sub 2 index (i8, the power
+    /// of ten of the second): the period is value x 10^index s.
+    pub const INTERPOLATION_TIME_PERIOD: u16 = 0x60C2;
+    /// CiA 402 0x6502 supported drive modes (u32, one bit per mode).
+    pub const SUPPORTED_DRIVE_MODES: u16 = 0x6502;
+    /// 0x6502 bit of profile velocity mode (bit 2).
+    pub const SUPPORTS_PROFILE_VELOCITY: u32 = 1 << 2;
+    /// 0x6502 bit of cyclic synchronous velocity mode (bit 8).
+    pub const SUPPORTS_CYCLIC_SYNC_VELOCITY: u32 = 1 << 8;
     /// 0x6060 value: profile velocity mode.
     pub const MODE_PROFILE_VELOCITY: i8 = 3;
     /// 0x6060 value: cyclic synchronous velocity mode.

@@ -47,6 +47,105 @@ impl Default for BaseSection {
     }
 }
 
+/// The wheel names, in the drives' order (FL FR RL RR), as in the bridge's configuration.
+pub const WHEEL_NAMES: [&str; 4] = ["front_left", "front_right", "rear_left", "rear_right"];
+
+/// One virtual drive's identity (CiA 301 0x1018:01..04); a missing field keeps the sim's
+/// default (`sim::drive::DriveIdentity`: vendor-id 0, product code 0x04020001, revision
+/// 0x00010000, serial number = node-id).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DriveIdentitySection {
+    /// 0x1018:01 vendor-id.
+    pub vendor_id: Option<u32>,
+    /// 0x1018:02 product code.
+    pub product_code: Option<u32>,
+    /// 0x1018:03 revision number.
+    pub revision: Option<u32>,
+    /// 0x1018:04 serial number.
+    pub serial_number: Option<u32>,
+}
+
+impl DriveIdentitySection {
+    /// These fields, each missing one taken from `all`.
+    pub fn or(&self, all: &DriveIdentitySection) -> DriveIdentitySection {
+        DriveIdentitySection {
+            vendor_id: self.vendor_id.or(all.vendor_id),
+            product_code: self.product_code.or(all.product_code),
+            revision: self.revision.or(all.revision),
+            serial_number: self.serial_number.or(all.serial_number),
+        }
+    }
+}
+
+/// `[drives]`: the virtual CiA 402 drives' identity, for every drive (the fields of
+/// [`DriveIdentitySection`] here) and per wheel (`[drives.front_left]`, ...), and a swapped
+/// cable: `swap_identities = ["front_left", "front_right"]` gives those two drives each
+/// other's identity (the drive at the front left's node-id is the front right's), as when two
+/// drives' cables or node-id switches are swapped.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DrivesSection {
+    pub vendor_id: Option<u32>,
+    pub product_code: Option<u32>,
+    pub revision: Option<u32>,
+    pub serial_number: Option<u32>,
+    pub front_left: DriveIdentitySection,
+    pub front_right: DriveIdentitySection,
+    pub rear_left: DriveIdentitySection,
+    pub rear_right: DriveIdentitySection,
+    /// Two wheel names whose drives swap identities (none by default).
+    pub swap_identities: Option<[String; 2]>,
+}
+
+impl DrivesSection {
+    /// The identity fields of each wheel's drive (FL FR RL RR), the swap applied.
+    pub fn identities(&self) -> [DriveIdentitySection; 4] {
+        let all = DriveIdentitySection {
+            vendor_id: self.vendor_id,
+            product_code: self.product_code,
+            revision: self.revision,
+            serial_number: self.serial_number,
+        };
+        let mut out = [
+            self.front_left,
+            self.front_right,
+            self.rear_left,
+            self.rear_right,
+        ]
+        .map(|w| w.or(&all));
+        if let Some((a, b)) = self.swap() {
+            out.swap(a, b);
+        }
+        out
+    }
+    /// The wheel indices of `swap_identities`, when both names are wheels.
+    pub fn swap(&self) -> Option<(usize, usize)> {
+        let [a, b] = self.swap_identities.as_ref()?;
+        let at = |n: &str| WHEEL_NAMES.iter().position(|w| *w == n);
+        Some((at(a)?, at(b)?))
+    }
+    fn validate(&self) -> Result<(), (String, String)> {
+        if let Some([a, b]) = &self.swap_identities {
+            for (k, n) in [a, b].into_iter().enumerate() {
+                if !WHEEL_NAMES.contains(&n.as_str()) {
+                    return Err((
+                        format!("drives.swap_identities[{k}]"),
+                        format!("'{n}' is not a wheel: one of {}", WHEEL_NAMES.join(", ")),
+                    ));
+                }
+            }
+            if a == b {
+                return Err((
+                    "drives.swap_identities".into(),
+                    format!("swaps '{a}' with itself: name two different wheels"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Where the arm starts and its physics.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -148,6 +247,9 @@ pub struct Scenario {
     /// tz]` Nm in the world frame, `start_s`, `duration_s`); none by default.
     #[serde(default)]
     pub push: PushParams,
+    /// The virtual drives' identity (and a swapped cable); the sim's defaults when absent.
+    #[serde(default)]
+    pub drives: DrivesSection,
 }
 
 /// A scenario error: which file, which field, why.
@@ -239,6 +341,7 @@ impl Scenario {
             door: DoorParams::default(),
             grasp: GraspParams::default(),
             push: PushParams::default(),
+            drives: DrivesSection::default(),
         }
     }
 
@@ -298,7 +401,8 @@ impl Scenario {
     /// Range checks (the world's, [`WorldParams::validate`]); returns the field and the
     /// reason of the first problem.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        self.world().validate()
+        self.world().validate()?;
+        self.drives.validate()
     }
 }
 

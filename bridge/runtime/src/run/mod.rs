@@ -1393,8 +1393,35 @@ fn master_event(ev: &MasterEvent, utime: i64) -> Event {
             e.severity = Event::SEVERITY_WARNING;
             let _ = write!(
                 Cut(&mut e.reason),
-                "drive {}: has no object 0x{index:04X}:{subindex}: skipped (its protection against a silent master is the drive's default)",
+                "drive {}: has no object 0x{index:04X}:{subindex}: skipped (the drive keeps its default)",
                 node.get()
+            );
+        }
+        MasterEvent::Identity { node, identity } => {
+            let f = |v: Option<u32>| v.map_or(-1, |v| v as i64);
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: device type 0x{:X} vendor-id 0x{:X} product 0x{:X} revision 0x{:X} serial {} (-1: not read)",
+                node.get(),
+                f(identity.device_type),
+                f(identity.vendor_id),
+                f(identity.product_code),
+                f(identity.revision),
+                f(identity.serial_number)
+            );
+        }
+        MasterEvent::IdentityMismatch {
+            node,
+            object,
+            expected,
+            found,
+        } => {
+            e.severity = Event::SEVERITY_WARNING;
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: {} is 0x{found:X}, the configuration expects 0x{expected:X} (identity_check = \"warn\": going on)",
+                node.get(),
+                object.name()
             );
         }
     }
