@@ -373,7 +373,48 @@ fn config_sequence_is_the_cia301_remapping_procedure() {
         IdentityObject::ALL.map(ConfigOp::ReadIdentity)[..],
         "{all:?}"
     );
-    let steps = &all[5..];
+    // then the heartbeat, 0x6502 read, the mode chosen (CSV here: no 0x6502 known), with
+    // CSV's 0x60C2:01/02 (10 ms: 10 x 10^-3 s) each written and read back
+    use protocol::can::sdo::Expedited as E;
+    let opt = |index, subindex, data, verify| ConfigOp::Optional {
+        index,
+        subindex,
+        data,
+        verify,
+    };
+    assert_eq!(all[6], ConfigOp::ReadSupportedModes);
+    assert_eq!(
+        all[7],
+        ConfigOp::Write {
+            index: 0x6060,
+            subindex: 0,
+            data: E::from_i8(9)
+        }
+    );
+    assert_eq!(all[8], opt(0x60C2, 1, E::from_u8(10), false));
+    assert_eq!(all[9], opt(0x60C2, 1, E::from_u8(10), true));
+    assert_eq!(all[10], opt(0x60C2, 2, E::from_i8(-3), false));
+    assert_eq!(all[11], opt(0x60C2, 2, E::from_i8(-3), true));
+    // a drive with profile velocity only: 0x6083, 0x6084 instead, and 3 read back at the end
+    let pv: Vec<_> = (0..)
+        .map_while(|i| config_step_for(&cfg, n, Some(0x4), i))
+        .collect();
+    assert_eq!(pv.len(), all.len());
+    assert_eq!(pv[8], opt(0x6083, 0, E::from_u32(300_000), false));
+    assert_eq!(pv[11], opt(0x6084, 0, E::from_u32(300_000), true));
+    assert_eq!(
+        *pv.last().unwrap(),
+        ConfigOp::Expect {
+            index: 0x6061,
+            subindex: 0,
+            value: 3
+        }
+    );
+    // the rest as before: heartbeat, mode, the mapping, ...
+    let steps: Vec<_> = [all[5], all[7]]
+        .into_iter()
+        .chain(all[12..].iter().copied())
+        .collect();
     // heartbeat, mode; RPDO1 and TPDO1: 5 + 2 entries; TPDO2: 5 + 1 entry; RPDO timeout;
     // the silent-master protection (0x1016:01, 0x6007, 0x605A, 0x6085, each written and read
     // back); mode read-back
@@ -410,7 +451,6 @@ fn config_sequence_is_the_cia301_remapping_procedure() {
         subindex,
         data,
     };
-    use protocol::can::sdo::Expedited as E;
     assert_eq!(steps[2], w(0x1400, 1, E::from_u32(0x8000_0201)));
     assert_eq!(steps[3], w(0x1600, 0, E::from_u8(0)));
     assert_eq!(steps[4], w(0x1600, 1, E::from_u32(0x6040_0010)));
@@ -426,6 +466,115 @@ fn config_sequence_is_the_cia301_remapping_procedure() {
             value: 9
         }
     );
+}
+
+#[test]
+fn interpolation_time_period_of_the_base_cycle() {
+    assert_eq!(interpolation_time_period(10_000), (10, -3));
+    assert_eq!(interpolation_time_period(1_000_000), (100, -2));
+    assert_eq!(interpolation_time_period(250), (250, -6));
+    assert_eq!(interpolation_time_period(2_500), (250, -5));
+    assert_eq!(choose_mode(9, Some(0x104)), 9);
+    assert_eq!(choose_mode(9, Some(0x4)), 3);
+    assert_eq!(
+        choose_mode(3, Some(0x104)),
+        3,
+        "the configured mode where supported"
+    );
+    assert_eq!(choose_mode(3, Some(0x100)), 9);
+    assert_eq!(choose_mode(9, None), 9);
+    assert_eq!(
+        choose_mode(9, Some(0x1)),
+        9,
+        "neither: the 0x6060 write will say"
+    );
+    assert_eq!(
+        choose_mode(1, Some(0x104)),
+        1,
+        "not a velocity mode: as configured"
+    );
+}
+
+/// Issue 15: a drive without cyclic synchronous velocity (the scenario's
+/// `supported_drive_modes = 0x4`) gets profile velocity with 0x6083 / 0x6084 from the
+/// configuration, written and read back; the others CSV with 0x60C2 = the base cycle; and the
+/// base drives: every wheel tracks its target.
+#[test]
+fn a_drive_without_csv_runs_in_profile_velocity_with_the_configured_ramps() {
+    let drives = drives_of_scenario("[drives.front_right]\nsupported_drive_modes = 0x4\n");
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.profile_acceleration = 250_000;
+    cfg.profile_deceleration = 280_000;
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
+    b.drives = drives;
+    b.start();
+    b.m.enable();
+    b.run_until(3000, enabled);
+    let chosen: Vec<_> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::ModeChosen {
+                node,
+                mode,
+                supported,
+            } => Some((node.get(), *mode, *supported)),
+            _ => None,
+        })
+        .collect();
+    println!("modes chosen: {chosen:?}");
+    assert_eq!(
+        chosen,
+        [
+            (1, 9, Some(0x104)),
+            (2, 3, Some(0x4)),
+            (3, 9, Some(0x104)),
+            (4, 9, Some(0x104))
+        ]
+    );
+    assert_eq!(b.m.drives()[1].mode, Some(3));
+    assert_eq!(b.m.drives()[1].supported_modes, Some(0x4));
+    assert_eq!(b.drives[1].mode_of_operation(), 3);
+    assert_eq!(b.drives[1].od_read(0x6083, 0).unwrap().as_u32(), 250_000);
+    assert_eq!(b.drives[1].od_read(0x6084, 0).unwrap().as_u32(), 280_000);
+    assert_eq!(b.drives[0].mode_of_operation(), 9);
+    assert_eq!(b.drives[0].od_read(0x60C2, 1).unwrap().as_u32(), 10);
+    assert_eq!(b.drives[0].od_read(0x60C2, 2).unwrap().as_i32() as i8, -3);
+    let v = [20_000, -20_000, 20_000, -20_000];
+    b.m.set_target_velocities(v);
+    let t = b.run_until(1000, |b| {
+        (0..4).all(|i| b.m.drives()[i].velocity_actual == v[i])
+    });
+    println!("every wheel at its target {t:?} after the command (TPDO1 velocity actual equal)");
+    b.run(500);
+    for (i, d) in b.drives.iter().enumerate() {
+        assert_eq!(d.velocity_actual(), v[i], "drive {}", i + 1);
+    }
+    assert!(b.m.first_fault().is_none());
+}
+
+/// A drive without 0x6502 keeps the configured mode, with a warning.
+#[test]
+fn a_drive_without_0x6502_keeps_the_configured_mode_with_a_warning() {
+    let mut b = Bus::product();
+    let mut c = DriveConfig::new(nodes()[2]);
+    c.supported_modes = None;
+    b.drives[2] = Drive::new(c);
+    b.start();
+    b.m.enable();
+    b.run_until(3000, enabled);
+    assert_eq!(
+        b.count(|e| matches!(e, MasterEvent::OptionalSkipped { index: 0x6502, .. })),
+        1
+    );
+    assert!(b.events.iter().any(|(_, e)| *e
+        == MasterEvent::ModeChosen {
+            node: nodes()[2],
+            mode: 9,
+            supported: None
+        }));
+    assert_eq!(b.drives[2].mode_of_operation(), 9);
+    assert_eq!(b.m.drives()[2].mode, Some(9));
 }
 
 #[test]

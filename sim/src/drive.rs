@@ -17,8 +17,17 @@
 //!   halt bit or without a velocity mode it ramps to zero with 0x6084, and in every other state
 //!   (quick stop, fault reaction, no power) it is braked to zero at the physical limit. Quick stop
 //!   ends in switch on disabled once stopped for option codes 0-2 (default 2), stays for 5-6.
-//! - Wheel physics: first-order lag (time constant, default 50 ms) with an acceleration limit (the
-//!   lower of the physical limit and 0x6083 / 0x6084), integrated exactly over each tick; the
+//! - Modes (CiA 402): 0x6502 supported drive modes (configurable, default profile velocity and
+//!   cyclic synchronous velocity; a drive may lack the object); 0x6060 takes only a supported
+//!   velocity mode. CSV: the setpoint goes to the velocity loop below; PV: the profile generator
+//!   ramps the demand linearly to the target with 0x6083 / 0x6084 (at most the physical limit).
+//!   0x60C2 interpolation time period is stored (a real CSV drive interpolates over it; this one
+//!   applies each setpoint at once).
+//! - Identity (CiA 301): 0x1000 device type, 0x1018:01..04 vendor-id, product code, revision,
+//!   serial number ([`DriveIdentity`], configurable; the sim's scenario sets them).
+//! - Wheel physics (CSV): first-order lag (time constant, default 50 ms) with an acceleration
+//!   limit (the lower of the physical limit and 0x6083 / 0x6084), integrated exactly over each
+//!   tick; the
 //!   encoder quantizes the position (0x6064 = floor of counts); 0x606C is the rounded velocity.
 //! - External encoder feedback ([`Drive::set_feedback`]): in the sim the drive's own
 //!   integration is the velocity loop only (what the motor is told to do), and the world's wheel
@@ -100,6 +109,10 @@ pub struct DriveConfig {
     /// 2..4 optional): product code, revision and serial number answer "sub-index does not
     /// exist" (default false).
     pub without_identity_details: bool,
+    /// 0x6502 supported drive modes (CiA 402: bit 2 profile velocity, bit 8 cyclic synchronous
+    /// velocity); default both. `None`: a drive without the object ("object does not exist").
+    /// 0x6060 refuses a velocity mode whose bit is clear.
+    pub supported_modes: Option<u32>,
 }
 
 /// A virtual drive's identity (CiA 301 0x1018). The vendor-id is CiA's assignment to the
@@ -149,6 +162,9 @@ impl DriveConfig {
             without_master_watch: false,
             identity: DriveIdentity::new(node),
             without_identity_details: false,
+            supported_modes: Some(
+                od::SUPPORTS_PROFILE_VELOCITY | od::SUPPORTS_CYCLIC_SYNC_VELOCITY,
+            ),
         }
     }
     /// Counts/s per wheel rad/s.
@@ -234,6 +250,8 @@ pub struct Drive {
     profile_accel: u32,
     profile_decel: u32,
     target_velocity: i32,
+    /// 0x60C2:01/02 interpolation time period (value, index: value x 10^index s).
+    interpolation_period: (u8, i8),
     heartbeat_ms: u16,
     next_heartbeat: Duration,
     /// 0x1016:01: (watched node-id, consumer time ms); time 0 = off.
@@ -277,6 +295,7 @@ impl Drive {
             profile_accel: cfg.profile_accel,
             profile_decel: cfg.profile_accel,
             target_velocity: 0,
+            interpolation_period: (1, -3),
             consumer: (0, 0),
             consumer_heard: None,
             abort_connection_option: 1,
@@ -372,6 +391,7 @@ impl Drive {
         self.profile_accel = self.cfg.profile_accel;
         self.profile_decel = self.cfg.profile_accel;
         self.target_velocity = 0;
+        self.interpolation_period = (1, -3);
         self.error_register = 0;
         self.fault_code = 0;
     }
@@ -790,6 +810,24 @@ impl Drive {
         );
         let v0 = self.velocity;
         let new_v = match self.state {
+            // Profile velocity (CiA 402 pv): the drive's profile generator ramps the demand to
+            // the target linearly with 0x6083 (speeding up) and 0x6084 (slowing down), at most
+            // the physical limit; the velocity loop follows the ramp.
+            State::OperationEnabled
+                if self.mode == od::MODE_PROFILE_VELOCITY && !self.controlword.halt() =>
+            {
+                let setpoint = self.target_velocity as f64;
+                let speeding_up = setpoint.abs() > v0.abs() && setpoint * v0 >= 0.0;
+                let profile = if speeding_up {
+                    self.profile_accel
+                } else {
+                    self.profile_decel
+                };
+                let max_dv = self.cfg.max_accel.min(profile as f64) * dt;
+                v0 + (setpoint - v0).clamp(-max_dv, max_dv)
+            }
+            // Cyclic synchronous velocity: the setpoint goes to the velocity loop (lag and
+            // acceleration limit).
             State::OperationEnabled if velocity_mode && !self.controlword.halt() => {
                 // following: first-order lag, exact over dt, then the acceleration limit
                 let setpoint = self.target_velocity as f64;
@@ -937,6 +975,16 @@ impl Drive {
             od::PROFILE_ACCELERATION => single(Expedited::from_u32(self.profile_accel)),
             od::PROFILE_DECELERATION => single(Expedited::from_u32(self.profile_decel)),
             od::TARGET_VELOCITY => single(Expedited::from_i32(self.target_velocity)),
+            od::SUPPORTED_DRIVE_MODES => match self.cfg.supported_modes {
+                Some(bits) => single(Expedited::from_u32(bits)),
+                None => Err(AbortCode::NoObject),
+            },
+            od::INTERPOLATION_TIME_PERIOD => match sub {
+                0 => Ok(Expedited::from_u8(2)),
+                1 => Ok(Expedited::from_u8(self.interpolation_period.0)),
+                2 => Ok(Expedited::from_i8(self.interpolation_period.1)),
+                _ => Err(AbortCode::NoSubindex),
+            },
             _ => Err(AbortCode::NoObject),
         }
     }
@@ -959,7 +1007,28 @@ impl Drive {
             | od::STATUSWORD
             | od::MODES_OF_OPERATION_DISPLAY
             | od::POSITION_ACTUAL_VALUE
-            | od::VELOCITY_ACTUAL_VALUE => Err(AbortCode::ReadOnly),
+            | od::VELOCITY_ACTUAL_VALUE
+            | od::SUPPORTED_DRIVE_MODES => Err(AbortCode::ReadOnly),
+            // The period of the SYNCs a CSV drive interpolates its setpoints over (CiA 402).
+            // This drive stores it and applies each setpoint at once (no interpolation).
+            od::INTERPOLATION_TIME_PERIOD => match sub {
+                0 => Err(AbortCode::ReadOnly),
+                1 => {
+                    size(1)?;
+                    self.interpolation_period.0 = data.as_u32() as u8;
+                    Ok(())
+                }
+                _ => {
+                    size(1)?;
+                    let index = data.as_i32() as i8;
+                    // CiA 402 allows -128..=63; a drive takes microseconds to seconds
+                    if !(-6..=0).contains(&index) {
+                        return Err(AbortCode::InvalidValue);
+                    }
+                    self.interpolation_period.1 = index;
+                    Ok(())
+                }
+            },
             od::CONSUMER_HEARTBEAT_TIME if sub == 0 => Err(AbortCode::ReadOnly),
             od::CONSUMER_HEARTBEAT_TIME => {
                 size(4)?;
@@ -1119,11 +1188,21 @@ impl Drive {
             }
             od::MODES_OF_OPERATION => {
                 let m = data.as_i32() as i8;
-                if m == od::MODE_PROFILE_VELOCITY || m == od::MODE_CYCLIC_SYNC_VELOCITY || m == 0 {
+                let bit = match m {
+                    od::MODE_PROFILE_VELOCITY => od::SUPPORTS_PROFILE_VELOCITY,
+                    od::MODE_CYCLIC_SYNC_VELOCITY => od::SUPPORTS_CYCLIC_SYNC_VELOCITY,
+                    _ => 0,
+                };
+                let supported = match self.cfg.supported_modes {
+                    Some(bits) => bits & bit != 0,
+                    None => bit != 0,
+                };
+                if supported || m == 0 {
                     self.mode = m;
                     Ok(())
                 } else {
-                    Err(AbortCode::InvalidValue) // a velocity drive: no position or torque modes
+                    // a velocity drive: no position or torque modes, and only those of 0x6502
+                    Err(AbortCode::InvalidValue)
                 }
             }
             od::QUICK_STOP_OPTION_CODE => {

@@ -566,6 +566,9 @@ pub fn drive_configs(base: &BaseConfig, scenario: &Scenario) -> PerWheel<DriveCo
             revision: f.revision.unwrap_or(d.revision),
             serial_number: f.serial_number.unwrap_or(d.serial_number),
         };
+        if let Some(bits) = f.supported_drive_modes {
+            c.supported_modes = Some(bits);
+        }
     }
     cfgs
 }

@@ -822,3 +822,80 @@ fn reboot_forgets_the_configuration_and_sends_boot_up() {
     let p = b.d.position_actual();
     assert!(p > 0 && p < 1000, "{p}");
 }
+
+/// Issue 15: the identity (CiA 301 0x1018:01..04, read-only), 0x6502 supported drive modes
+/// (CiA 402) and the modes 0x6060 accepts by it, 0x60C2 interpolation time period.
+#[test]
+fn identity_supported_modes_and_interpolation_period() {
+    let mut cfg = DriveConfig::new(node());
+    cfg.identity.vendor_id = 0x29C;
+    cfg.identity.serial_number = 4711;
+    let mut b = Bench::new(cfg);
+    assert_eq!(b.read(0x1000, 0).unwrap().as_u32(), 0x0002_0192);
+    assert_eq!(b.read(0x1018, 0).unwrap().as_u32(), 4);
+    assert_eq!(b.read(0x1018, 1).unwrap().as_u32(), 0x29C);
+    assert_eq!(b.read(0x1018, 4).unwrap().as_u32(), 4711);
+    assert_eq!(b.read(0x1018, 5), Err(AbortCode::NoSubindex));
+    assert_eq!(
+        b.write(0x1018, 4, Expedited::from_u32(1)),
+        Err(AbortCode::ReadOnly)
+    );
+    assert_eq!(b.read(0x6502, 0).unwrap().as_u32(), 0x104); // pv and csv
+    assert_eq!(
+        b.write(0x6502, 0, Expedited::from_u32(0)),
+        Err(AbortCode::ReadOnly)
+    );
+    assert_eq!(b.read(0x60C2, 0).unwrap().as_u32(), 2);
+    b.write(0x60C2, 1, Expedited::from_u8(10)).unwrap();
+    b.write(0x60C2, 2, Expedited::from_i8(-3)).unwrap();
+    assert_eq!(b.read(0x60C2, 1).unwrap().as_u32(), 10);
+    assert_eq!(b.read(0x60C2, 2).unwrap().as_i32() as i8, -3);
+    assert_eq!(
+        b.write(0x60C2, 2, Expedited::from_i8(3)),
+        Err(AbortCode::InvalidValue)
+    );
+    // a drive without CSV refuses mode 9, takes 3
+    let mut cfg = DriveConfig::new(node());
+    cfg.supported_modes = Some(0x4);
+    let mut b = Bench::new(cfg);
+    assert_eq!(
+        b.write(0x6060, 0, Expedited::from_i8(9)),
+        Err(AbortCode::InvalidValue)
+    );
+    b.write(0x6060, 0, Expedited::from_i8(3)).unwrap();
+    // a drive without 0x6502
+    let mut cfg = DriveConfig::new(node());
+    cfg.supported_modes = None;
+    cfg.without_identity_details = true;
+    let mut b = Bench::new(cfg);
+    assert_eq!(b.read(0x6502, 0), Err(AbortCode::NoObject));
+    assert_eq!(b.read(0x1018, 0).unwrap().as_u32(), 1);
+    assert_eq!(b.read(0x1018, 2), Err(AbortCode::NoSubindex));
+}
+
+/// Issue 15: profile velocity (CiA 402 pv) ramps the wheel linearly to the target with 0x6083
+/// and down with 0x6084 (no lag on top: the profile generator's ramp).
+#[test]
+fn profile_velocity_ramps_with_0x6083_and_0x6084() {
+    let mut b = Bench::default();
+    b.nmt(NmtCommand::Start);
+    b.write(0x6060, 0, Expedited::from_i8(3)).unwrap();
+    b.write(0x6083, 0, Expedited::from_u32(100_000)).unwrap();
+    b.write(0x6084, 0, Expedited::from_u32(200_000)).unwrap();
+    for cw in [0x06u16, 0x07, 0x0F] {
+        b.write(0x6040, 0, Expedited::from_u16(cw)).unwrap();
+    }
+    b.write(0x60FF, 0, Expedited::from_i32(50_000)).unwrap();
+    b.tick(250);
+    let v = b.d.velocity_actual();
+    println!("pv: {v} counts/s after 250 ms at 100 000 counts/s^2");
+    assert!((v - 25_000).abs() <= 150, "{v}");
+    b.tick(500);
+    assert_eq!(b.d.velocity_actual(), 50_000);
+    b.write(0x60FF, 0, Expedited::from_i32(0)).unwrap();
+    b.tick(100);
+    let v = b.d.velocity_actual();
+    assert!((v - 30_000).abs() <= 250, "{v}");
+    b.tick(200);
+    assert_eq!(b.d.velocity_actual(), 0);
+}

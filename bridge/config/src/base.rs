@@ -188,10 +188,16 @@ pub struct CanSection {
     pub sdo_retries: u8,
     /// Time from start to each drive's boot-up message, ms.
     pub boot_timeout_ms: u32,
-    /// The drives' mode of operation (0x6060).
+    /// The drives' preferred mode of operation (0x6060): a drive whose supported drive modes
+    /// (0x6502) lack it gets the other velocity mode.
     pub mode_of_operation: DriveMode,
     /// Write the PDO mapping at start-up (off for drives that store theirs).
     pub configure_pdo_mapping: bool,
+    /// Profile acceleration 0x6083 written to a drive in profile velocity mode, the drive's
+    /// velocity units per second (> 0).
+    pub profile_acceleration: u32,
+    /// Profile deceleration 0x6084 written to a drive in profile velocity mode (> 0).
+    pub profile_deceleration: u32,
 }
 
 /// CiA 402 velocity modes of operation.
@@ -217,6 +223,11 @@ impl Default for CanSection {
             boot_timeout_ms: 2000,
             mode_of_operation: DriveMode::CyclicSynchronousVelocity,
             configure_pdo_mapping: true,
+            // 300 000 counts/s^2: 19 wheel rad/s^2 with the default 4096 counts x 24:1, well
+            // above what [limits.base] lets the controller ask for, so the drive's ramp does
+            // not add lag to the commanded one.
+            profile_acceleration: 300_000,
+            profile_deceleration: 300_000,
         }
     }
 }
@@ -327,6 +338,12 @@ impl CanSection {
         }
         if self.boot_timeout_ms == 0 {
             e.push("can.boot_timeout_ms", "must be > 0");
+        }
+        if self.profile_acceleration == 0 {
+            e.push("can.profile_acceleration", "must be > 0 (0x6083)");
+        }
+        if self.profile_deceleration == 0 {
+            e.push("can.profile_deceleration", "must be > 0 (0x6084)");
         }
         if !(self.max_bus_load > 0.0 && self.max_bus_load <= 1.0) {
             e.push(

@@ -132,6 +132,10 @@ impl Config {
         m.configure_pdo_mapping = self.can.configure_pdo_mapping;
         m.master_heartbeat_ms = self.watchdog.master_heartbeat_ms;
         m.master_consumer_ms = self.watchdog.master_consumer_ms;
+        m.profile_acceleration = self.can.profile_acceleration;
+        m.profile_deceleration = self.can.profile_deceleration;
+        // the base cycle: every base_divider-th tick of 1 kHz
+        m.cycle_period_us = self.can.base_divider.saturating_mul(1000);
         use moca_core::canopen_master::{Identity, IdentityCheck};
         m.identity_check = match self.base.identity_check {
             IdentityCheckMode::Off => IdentityCheck::Off,
@@ -289,7 +293,22 @@ mod tests {
             m.mode_of_operation,
             protocol::can::od::MODE_PROFILE_VELOCITY
         );
+        let c = parse(
+            "[can]\nbase_divider = 4\nprofile_acceleration = 1000\nprofile_deceleration = 2000\n",
+        )
+        .unwrap();
+        let m = c.master_config().unwrap();
+        assert_eq!(
+            (
+                m.profile_acceleration,
+                m.profile_deceleration,
+                m.cycle_period_us
+            ),
+            (1000, 2000, 4000)
+        );
+        assert!(parse("[can]\nprofile_deceleration = 0\n").is_err());
         let d = Config::default().master_config().unwrap();
+        assert_eq!(d.cycle_period_us, 10_000);
         assert_eq!(
             d.mode_of_operation,
             protocol::can::od::MODE_CYCLIC_SYNC_VELOCITY

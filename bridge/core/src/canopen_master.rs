@@ -5,8 +5,11 @@
 //! Nothing here allocates after construction (heapless buffers).
 //!
 //! Sequence per drive: NMT reset communication (all nodes) -> wait for the boot-up message ->
-//! expedited SDO configuration ([`config_step`]: producer heartbeat 0x1017, mode of operation
-//! 0x6060, the product's PDO mapping with the CiA 301 procedure, the RPDO timeout 0x1400:05,
+//! expedited SDO configuration ([`config_step`]: the identity 0x1000 and 0x1018:01..04, read
+//! and checked ([`IdentityCheck`]), producer heartbeat 0x1017, supported drive modes 0x6502
+//! read and the mode chosen ([`choose_mode`]), mode of operation 0x6060 with its objects (CSV:
+//! interpolation time period 0x60C2:01/02; PV: profile acceleration and deceleration 0x6083,
+//! 0x6084; each read back), the product's PDO mapping with the CiA 301 procedure, the RPDO timeout 0x1400:05,
 //! read-back of 0x6061; the drive's protection against a silent master: heartbeat consumer
 //! 0x1016:01 watching the master's heartbeat, abort connection option 0x6007 = quick stop,
 //! quick-stop option 0x605A and deceleration 0x6085, each read back, each skipped with a
@@ -50,7 +53,9 @@ pub struct MasterConfig<const N: usize> {
     pub sdo_retries: u8,
     /// Time from `start` to each drive's boot-up message, ms.
     pub boot_timeout_ms: u32,
-    /// 0x6060: 9 cyclic synchronous velocity (default) or 3 profile velocity.
+    /// 0x6060: 9 cyclic synchronous velocity (default) or 3 profile velocity: the preferred
+    /// mode. A drive whose 0x6502 (supported drive modes) lacks it gets the other velocity mode
+    /// ([`choose_mode`]); one without 0x6502 gets this one.
     pub mode_of_operation: i8,
     /// Write the product's PDO mapping (off for drives whose mapping is stored already).
     pub configure_pdo_mapping: bool,
@@ -78,6 +83,57 @@ pub struct MasterConfig<const N: usize> {
     /// The identity each drive is expected to have, in the order of `nodes` (a `None` field is
     /// not checked; all `None` by default).
     pub identity: [Identity; N],
+    /// 0x6083 profile acceleration written in profile velocity mode, the drive's velocity
+    /// units per second.
+    pub profile_acceleration: u32,
+    /// 0x6084 profile deceleration written in profile velocity mode.
+    pub profile_deceleration: u32,
+    /// The base cycle period (SYNC to SYNC), µs: written to 0x60C2 in cyclic synchronous
+    /// velocity mode ([`interpolation_time_period`]).
+    pub cycle_period_us: u32,
+}
+
+/// The mode of operation for a drive: `preferred` (0x6060 code) where 0x6502 (`supported`,
+/// CiA 402 supported drive modes) has its bit, else the other velocity mode it has (cyclic
+/// synchronous velocity, bit 8, before profile velocity, bit 2); `preferred` when the drive
+/// has no 0x6502 (`None`), neither velocity mode, or `preferred` is no velocity mode (its
+/// 0x6060 write or read-back then fails).
+pub fn choose_mode(preferred: i8, supported: Option<u32>) -> i8 {
+    let Some(bits) = supported else {
+        return preferred;
+    };
+    let bit = |m: i8| match m {
+        od::MODE_CYCLIC_SYNC_VELOCITY => od::SUPPORTS_CYCLIC_SYNC_VELOCITY,
+        od::MODE_PROFILE_VELOCITY => od::SUPPORTS_PROFILE_VELOCITY,
+        _ => 0,
+    };
+    if bit(preferred) == 0 {
+        return preferred; // not a velocity mode: as configured (the drive will refuse it)
+    }
+    [
+        preferred,
+        od::MODE_CYCLIC_SYNC_VELOCITY,
+        od::MODE_PROFILE_VELOCITY,
+    ]
+    .into_iter()
+    .find(|&m| bits & bit(m) != 0)
+    .unwrap_or(preferred)
+}
+
+/// 0x60C2 (CiA 402 interpolation time period) of a period of `us` µs: (value 0x60C2:01,
+/// index 0x60C2:02) with value x 10^index s = the period; milliseconds (index -3) when the
+/// period is a whole number of them up to 255 ms, else the finest index whose value fits
+/// (rounded).
+pub fn interpolation_time_period(us: u32) -> (u8, i8) {
+    if us.is_multiple_of(1000) && us / 1000 <= 255 {
+        return ((us / 1000) as u8, -3);
+    }
+    let (mut v, mut index) = (us, -6i8);
+    while v > 255 {
+        v = (v + 5) / 10;
+        index += 1;
+    }
+    (v as u8, index)
 }
 
 /// How strictly the master checks each drive's identity against the configured one.
@@ -198,6 +254,9 @@ impl<const N: usize> MasterConfig<N> {
             quick_stop_deceleration: 300_000,
             identity_check: IdentityCheck::Warn,
             identity: [Identity::default(); N],
+            profile_acceleration: 300_000,
+            profile_deceleration: 300_000,
+            cycle_period_us: 10_000,
         }
     }
 }
@@ -317,6 +376,13 @@ pub enum MasterEvent {
         node: NodeId,
         identity: Identity,
     },
+    /// The mode of operation chosen for the drive (0x6060 code) from its supported drive modes
+    /// 0x6502 (`None`: it has no 0x6502, and keeps the configured mode: a warning).
+    ModeChosen {
+        node: NodeId,
+        mode: i8,
+        supported: Option<u32>,
+    },
     /// Identity check "warn": the drive's identity differs from the configured one (in
     /// "strict" this is [`DriveFault::IdentityMismatch`] instead).
     IdentityMismatch {
@@ -359,6 +425,10 @@ pub struct DriveStatus {
     phase_since: Duration,
     /// The identity read at configuration (0x1000, 0x1018:01..04; `None` where not read).
     pub identity: Identity,
+    /// 0x6502 supported drive modes as read (`None`: not yet, or the drive has none).
+    pub supported_modes: Option<u32>,
+    /// The mode of operation chosen for it (0x6060 code), once 0x6502 was asked.
+    pub mode: Option<i8>,
 }
 
 impl DriveStatus {
@@ -383,6 +453,8 @@ impl DriveStatus {
             sdo_pending: None,
             phase_since: Duration::ZERO,
             identity: Identity::default(),
+            supported_modes: None,
+            mode: None,
         }
     }
     pub fn heartbeat_lost(&self) -> bool {
@@ -429,6 +501,9 @@ pub enum ConfigOp {
     },
     /// Read one identity object and check it ([`MasterConfig::identity_check`]).
     ReadIdentity(IdentityObject),
+    /// Read 0x6502 (supported drive modes) to choose the mode ([`choose_mode`]); a drive
+    /// without it keeps the configured mode with a warning.
+    ReadSupportedModes,
 }
 
 impl ConfigOp {
@@ -466,12 +541,30 @@ impl ConfigOp {
                 let (index, subindex) = o.address();
                 SdoRequest::Upload { index, subindex }
             }
+            ConfigOp::ReadSupportedModes => SdoRequest::Upload {
+                index: od::SUPPORTED_DRIVE_MODES,
+                subindex: 0,
+            },
         }
     }
 }
 
-/// Step `i` of the configuration of drive `node`, or `None` past the end.
+/// Step `i` of the configuration of drive `node`, or `None` past the end, for a drive whose
+/// 0x6502 is not known (the configured mode's steps).
 pub fn config_step<const N: usize>(cfg: &MasterConfig<N>, node: NodeId, i: u8) -> Option<ConfigOp> {
+    config_step_for(cfg, node, None, i)
+}
+
+/// Step `i` of the configuration of drive `node` whose supported drive modes (0x6502) are
+/// `supported`: the steps after the 0x6502 read are those of the mode [`choose_mode`] picks
+/// (the steps before it do not depend on it, so the sequence is one).
+pub fn config_step_for<const N: usize>(
+    cfg: &MasterConfig<N>,
+    node: NodeId,
+    supported: Option<u32>,
+    i: u8,
+) -> Option<ConfigOp> {
+    let mode = choose_mode(cfg.mode_of_operation, supported);
     let w = |index, subindex, data| {
         Some(ConfigOp::Write {
             index,
@@ -499,11 +592,43 @@ pub fn config_step<const N: usize>(cfg: &MasterConfig<N>, node: NodeId, i: u8) -
         0,
         Expedited::from_u16(cfg.heartbeat_producer_ms),
     ));
-    push(w(
-        od::MODES_OF_OPERATION,
-        0,
-        Expedited::from_i8(cfg.mode_of_operation),
-    ));
+    push(Some(ConfigOp::ReadSupportedModes));
+    push(w(od::MODES_OF_OPERATION, 0, Expedited::from_i8(mode)));
+    // The mode's own objects, each written and read back (skipped with a warning by a drive
+    // that lacks it): CSV the SYNC period the drive interpolates over (0x60C2), PV the ramps of
+    // its profile generator (0x6083, 0x6084).
+    let mode_objects = if mode == od::MODE_CYCLIC_SYNC_VELOCITY {
+        let (value, index) = interpolation_time_period(cfg.cycle_period_us);
+        [
+            (od::INTERPOLATION_TIME_PERIOD, 1, Expedited::from_u8(value)),
+            (od::INTERPOLATION_TIME_PERIOD, 2, Expedited::from_i8(index)),
+        ]
+    } else {
+        [
+            (
+                od::PROFILE_ACCELERATION,
+                0,
+                Expedited::from_u32(cfg.profile_acceleration),
+            ),
+            (
+                od::PROFILE_DECELERATION,
+                0,
+                Expedited::from_u32(cfg.profile_deceleration),
+            ),
+        ]
+    };
+    if mode == od::MODE_CYCLIC_SYNC_VELOCITY || mode == od::MODE_PROFILE_VELOCITY {
+        for (index, subindex, data) in mode_objects {
+            for verify in [false, true] {
+                push(Some(ConfigOp::Optional {
+                    index,
+                    subindex,
+                    data,
+                    verify,
+                }));
+            }
+        }
+    }
     if cfg.configure_pdo_mapping {
         let pdos: [(u16, u16, u16, u8, &[u32]); 3] = [
             (
@@ -593,7 +718,7 @@ pub fn config_step<const N: usize>(cfg: &MasterConfig<N>, node: NodeId, i: u8) -
     push(Some(ConfigOp::Expect {
         index: od::MODES_OF_OPERATION_DISPLAY,
         subindex: 0,
-        value: cfg.mode_of_operation as u8 as u32,
+        value: mode as u8 as u32,
     }));
     steps.get(i as usize).copied()
 }
@@ -887,7 +1012,7 @@ impl<const N: usize> CanopenMaster<N> {
         let DrivePhase::Configuring(step) = d.phase else {
             return;
         };
-        match config_step(&self.cfg, d.node, step) {
+        match config_step_for(&self.cfg, d.node, d.supported_modes, step) {
             Some(op) => {
                 let req = op.request();
                 d.sdo_pending = Some((req, now, 0));
@@ -915,7 +1040,7 @@ impl<const N: usize> CanopenMaster<N> {
             self.malformed_frames += 1;
             return;
         }
-        let Some(op) = config_step(&self.cfg, d.node, step) else {
+        let Some(op) = config_step_for(&self.cfg, d.node, d.supported_modes, step) else {
             return;
         };
         let ok = match (op, resp) {
@@ -1013,6 +1138,43 @@ impl<const N: usize> CanopenMaster<N> {
                     node,
                     index,
                     subindex,
+                });
+                Ok(())
+            }
+            (ConfigOp::ReadSupportedModes, SdoResponse::Upload { data, .. }) => {
+                let node = d.node;
+                let supported = Some(data.as_u32());
+                let mode = choose_mode(self.cfg.mode_of_operation, supported);
+                self.drives[i].supported_modes = supported;
+                self.drives[i].mode = Some(mode);
+                self.event(MasterEvent::ModeChosen {
+                    node,
+                    mode,
+                    supported,
+                });
+                Ok(())
+            }
+            (
+                ConfigOp::ReadSupportedModes,
+                SdoResponse::Abort {
+                    code: AbortCode::NoObject | AbortCode::NoSubindex,
+                    ..
+                },
+            ) => {
+                // No 0x6502: the configured mode, with a warning.
+                let node = d.node;
+                let mode = self.cfg.mode_of_operation;
+                self.drives[i].supported_modes = None;
+                self.drives[i].mode = Some(mode);
+                self.event(MasterEvent::OptionalSkipped {
+                    node,
+                    index: od::SUPPORTED_DRIVE_MODES,
+                    subindex: 0,
+                });
+                self.event(MasterEvent::ModeChosen {
+                    node,
+                    mode,
+                    supported: None,
                 });
                 Ok(())
             }

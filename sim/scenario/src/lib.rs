@@ -64,6 +64,9 @@ pub struct DriveIdentitySection {
     pub revision: Option<u32>,
     /// 0x1018:04 serial number.
     pub serial_number: Option<u32>,
+    /// 0x6502 supported drive modes (CiA 402 bits: 0x4 profile velocity, 0x100 cyclic
+    /// synchronous velocity; default 0x104, both): e.g. 0x4 for a drive without CSV.
+    pub supported_drive_modes: Option<u32>,
 }
 
 impl DriveIdentitySection {
@@ -74,11 +77,12 @@ impl DriveIdentitySection {
             product_code: self.product_code.or(all.product_code),
             revision: self.revision.or(all.revision),
             serial_number: self.serial_number.or(all.serial_number),
+            supported_drive_modes: self.supported_drive_modes.or(all.supported_drive_modes),
         }
     }
 }
 
-/// `[drives]`: the virtual CiA 402 drives' identity, for every drive (the fields of
+/// `[drives]`: the virtual CiA 402 drives' identity and supported drive modes, for every drive (the fields of
 /// [`DriveIdentitySection`] here) and per wheel (`[drives.front_left]`, ...), and a swapped
 /// cable: `swap_identities = ["front_left", "front_right"]` gives those two drives each
 /// other's identity (the drive at the front left's node-id is the front right's), as when two
@@ -90,6 +94,7 @@ pub struct DrivesSection {
     pub product_code: Option<u32>,
     pub revision: Option<u32>,
     pub serial_number: Option<u32>,
+    pub supported_drive_modes: Option<u32>,
     pub front_left: DriveIdentitySection,
     pub front_right: DriveIdentitySection,
     pub rear_left: DriveIdentitySection,
@@ -106,6 +111,7 @@ impl DrivesSection {
             product_code: self.product_code,
             revision: self.revision,
             serial_number: self.serial_number,
+            supported_drive_modes: self.supported_drive_modes,
         };
         let mut out = [
             self.front_left,

@@ -1410,6 +1410,34 @@ fn master_event(ev: &MasterEvent, utime: i64) -> Event {
                 f(identity.serial_number)
             );
         }
+        MasterEvent::ModeChosen {
+            node,
+            mode,
+            supported,
+        } => {
+            let name = match *mode {
+                protocol::can::od::MODE_CYCLIC_SYNC_VELOCITY => "cyclic synchronous velocity",
+                protocol::can::od::MODE_PROFILE_VELOCITY => "profile velocity",
+                _ => "not a velocity mode",
+            };
+            match supported {
+                Some(bits) => {
+                    let _ = write!(
+                        Cut(&mut e.reason),
+                        "drive {}: mode of operation {mode} ({name}); supported drive modes 0x6502 = 0x{bits:08X}",
+                        node.get()
+                    );
+                }
+                None => {
+                    e.severity = Event::SEVERITY_WARNING;
+                    let _ = write!(
+                        Cut(&mut e.reason),
+                        "drive {}: no supported drive modes 0x6502: keeping the configured mode {mode} ({name})",
+                        node.get()
+                    );
+                }
+            }
+        }
         MasterEvent::IdentityMismatch {
             node,
             object,
