@@ -139,6 +139,8 @@ fn boots_configures_and_reaches_operation_enabled() {
         assert_eq!(d.mode_of_operation(), 9);
         assert_eq!(d.heartbeat_ms(), 20);
         assert_eq!(d.nmt_state(), protocol::can::nmt::NmtState::Operational);
+        // RPDO1 synchronous: the wheels take their targets together, at the next SYNC
+        assert_eq!(d.od_read(0x1400, 2).unwrap().as_u32(), 1);
     }
     // the path is 402's: switch on disabled -> ready -> switched on -> operation enabled
     let path: Vec<_> = b
@@ -456,7 +458,8 @@ fn config_sequence_is_the_cia301_remapping_procedure() {
     assert_eq!(steps[4], w(0x1600, 1, E::from_u32(0x6040_0010)));
     assert_eq!(steps[5], w(0x1600, 2, E::from_u32(0x60FF_0020)));
     assert_eq!(steps[6], w(0x1600, 0, E::from_u8(2)));
-    assert_eq!(steps[7], w(0x1400, 2, E::from_u8(0xFF)));
+    // synchronous RPDO1: the drive acts on the SYNC after reception (all wheels at once)
+    assert_eq!(steps[7], w(0x1400, 2, E::from_u8(1)));
     assert_eq!(steps[8], w(0x1400, 1, E::from_u32(0x201)));
     assert_eq!(
         *steps.last().unwrap(),

@@ -899,3 +899,18 @@ fn profile_velocity_ramps_with_0x6083_and_0x6084() {
     b.tick(200);
     assert_eq!(b.d.velocity_actual(), 0);
 }
+
+/// Issue 15: RPDO1 with transmission type 1 (CiA 301 synchronous, what the master writes):
+/// the drive takes the received controlword and target at the next SYNC, not at reception.
+#[test]
+fn a_synchronous_rpdo1_acts_at_the_next_sync() {
+    let mut b = Bench::default();
+    b.enable_via_rpdo(0);
+    b.write(0x1400, 2, Expedited::from_u8(1)).unwrap();
+    b.rpdo(0x0F, 12_345);
+    assert_eq!(b.d.target_velocity(), 0, "not at reception");
+    b.tick(5);
+    assert_eq!(b.d.target_velocity(), 0, "nor as time passes");
+    b.sync();
+    assert_eq!(b.d.target_velocity(), 12_345, "at the SYNC");
+}

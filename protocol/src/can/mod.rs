@@ -23,8 +23,9 @@
 //! | SDO rx (client to server) | 0x600 + n | 8 | expedited upload/download requests, abort |
 //! | heartbeat | 0x700 + n | 1 | NMT state |
 //!
-//! PDO communication parameters (see [`pdo`]): RPDO1 transmission type 0xFF (event driven: the
-//! drive acts on reception), TPDO1 and TPDO2 transmission type 1 (sent on every SYNC).
+//! PDO communication parameters (see [`pdo`]): RPDO1 transmission type 1 (synchronous: the
+//! drive acts on it at the SYNC after reception), TPDO1 and TPDO2 transmission type 1 (sent on
+//! every SYNC).
 //! Multi-byte values are little-endian. Velocity and position are in the drive's units
 //! (encoder counts per second and counts); see `sim::drive` for the defaults.
 

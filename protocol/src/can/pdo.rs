@@ -2,7 +2,7 @@
 //!
 //! | PDO | COB-ID | comm. object | transmission type | mapping object | mapped objects (entry values) | bytes |
 //! |---|---|---|---|---|---|---|
-//! | RPDO1 | 0x200 + n | 0x1400 | 0xFF (event driven: acted on at reception) | 0x1600 | 0x6040:00 controlword u16 (0x60400010), 0x60FF:00 target velocity i32 (0x60FF0020) | 6 |
+//! | RPDO1 | 0x200 + n | 0x1400 | 1 (synchronous: acted on at the SYNC after reception) | 0x1600 | 0x6040:00 controlword u16 (0x60400010), 0x60FF:00 target velocity i32 (0x60FF0020) | 6 |
 //! | TPDO1 | 0x180 + n | 0x1800 | 1 (every SYNC) | 0x1A00 | 0x6041:00 statusword u16 (0x60410010), 0x606C:00 velocity actual value i32 (0x606C0020) | 6 |
 //! | TPDO2 | 0x280 + n | 0x1801 | 1 (every SYNC) | 0x1A01 | 0x6064:00 position actual value i32 (0x60640020) | 4 |
 //!
@@ -22,8 +22,10 @@ pub const RPDO1_MAPPING: [u32; 2] = [mapping_entry(0x6040, 0, 16), mapping_entry
 pub const TPDO1_MAPPING: [u32; 2] = [mapping_entry(0x6041, 0, 16), mapping_entry(0x606C, 0, 32)];
 /// TPDO2's mapping entries, in order.
 pub const TPDO2_MAPPING: [u32; 1] = [mapping_entry(0x6064, 0, 32)];
-/// RPDO1 transmission type: event driven.
-pub const RPDO1_TRANSMISSION_TYPE: u8 = 0xFF;
+/// RPDO1 transmission type: synchronous (CiA 301 types 0..=240: the drive acts on the RPDO at
+/// the next SYNC after its reception), so all four wheels take their new targets at the same
+/// instant, however the frames were spread on the bus; costs one base cycle of latency.
+pub const RPDO1_TRANSMISSION_TYPE: u8 = 1;
 /// TPDO1 / TPDO2 transmission type: synchronous, every SYNC.
 pub const TPDO_TRANSMISSION_TYPE: u8 = 1;
 
