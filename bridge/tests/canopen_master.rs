@@ -580,6 +580,34 @@ fn a_drive_without_0x6502_keeps_the_configured_mode_with_a_warning() {
     assert_eq!(b.m.drives()[2].mode, Some(9));
 }
 
+/// The rule for optional objects holds for the mode's own: a CSV drive without 0x60C2 is
+/// configured with a warning for each of its sub-indices, and boots.
+#[test]
+fn a_csv_drive_without_0x60c2_is_configured_with_a_warning() {
+    let mut b = Bus::product();
+    let mut c = DriveConfig::new(nodes()[0]);
+    c.without_interpolation_period = true;
+    b.drives[0] = Drive::new(c);
+    b.start();
+    b.m.enable();
+    b.run_until(3000, enabled);
+    let skipped: Vec<_> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::OptionalSkipped {
+                node,
+                index: 0x60C2,
+                subindex,
+            } => Some((node.get(), *subindex)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(skipped, [(1, 1), (1, 2)]);
+    assert_eq!(b.drives[0].mode_of_operation(), 9);
+    assert!(b.m.first_fault().is_none());
+}
+
 #[test]
 fn identity_off_reads_nothing() {
     let mut cfg = MasterConfig::new(nodes());

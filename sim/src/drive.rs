@@ -113,6 +113,9 @@ pub struct DriveConfig {
     /// velocity); default both. `None`: a drive without the object ("object does not exist").
     /// 0x6060 refuses a velocity mode whose bit is clear.
     pub supported_modes: Option<u32>,
+    /// A drive without 0x60C2 interpolation time period (not every CSV drive has it: it
+    /// answers "object does not exist"; default false).
+    pub without_interpolation_period: bool,
 }
 
 /// A virtual drive's identity (CiA 301 0x1018). The vendor-id is CiA's assignment to the
@@ -165,6 +168,7 @@ impl DriveConfig {
             supported_modes: Some(
                 od::SUPPORTS_PROFILE_VELOCITY | od::SUPPORTS_CYCLIC_SYNC_VELOCITY,
             ),
+            without_interpolation_period: false,
         }
     }
     /// Counts/s per wheel rad/s.
@@ -979,6 +983,9 @@ impl Drive {
                 Some(bits) => single(Expedited::from_u32(bits)),
                 None => Err(AbortCode::NoObject),
             },
+            od::INTERPOLATION_TIME_PERIOD if self.cfg.without_interpolation_period => {
+                Err(AbortCode::NoObject)
+            }
             od::INTERPOLATION_TIME_PERIOD => match sub {
                 0 => Ok(Expedited::from_u8(2)),
                 1 => Ok(Expedited::from_u8(self.interpolation_period.0)),

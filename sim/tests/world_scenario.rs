@@ -218,3 +218,47 @@ fn a_scenario_built_in_code_is_checked_too() {
         other => panic!("{other:?}"),
     }
 }
+
+/// Issue 15: the virtual drives' `[drives]` section: identities for all and per wheel, a
+/// swapped cable, and its errors naming the field.
+#[test]
+fn drives_section_identities_swap_and_errors() {
+    let arm = "[arm]\nq = [0.0, -0.3, 0.0, -2.0, 0.0, 1.9, 0.785]\n";
+    let sc = parse(&format!(
+        "[drives]\nvendor_id = 0x29C\nswap_identities = [\"front_left\", \"rear_right\"]\n\
+         [drives.front_left]\nserial_number = 11\nsupported_drive_modes = 0x4\n{arm}"
+    ))
+    .unwrap();
+    let ids = sc.drives.identities();
+    assert_eq!(
+        ids[3].serial_number,
+        Some(11),
+        "front left's identity at rear right"
+    );
+    assert_eq!(ids[3].supported_drive_modes, Some(0x4));
+    assert_eq!(ids[0].serial_number, None);
+    assert!(ids.iter().all(|i| i.vendor_id == Some(0x29C)));
+    for (bad, field) in [
+        (
+            "swap_identities = [\"front_left\", \"middle\"]",
+            "drives.swap_identities[1]",
+        ),
+        (
+            "swap_identities = [\"rear_left\", \"rear_left\"]",
+            "drives.swap_identities",
+        ),
+    ] {
+        match parse(&format!("[drives]\n{bad}\n{arm}")) {
+            Err(ScenarioError::Invalid {
+                field: f, reason, ..
+            }) => {
+                assert_eq!(f, field, "{reason}")
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+    match parse(&format!("[drives.front_left]\nserial = 1\n{arm}")) {
+        Err(ScenarioError::Parse { field, .. }) => assert_eq!(field, "drives.front_left.serial"),
+        other => panic!("{other:?}"),
+    }
+}
