@@ -139,6 +139,8 @@ fn boots_configures_and_reaches_operation_enabled() {
         assert_eq!(d.mode_of_operation(), 9);
         assert_eq!(d.heartbeat_ms(), 20);
         assert_eq!(d.nmt_state(), protocol::can::nmt::NmtState::Operational);
+        // RPDO1 synchronous: the wheels take their targets together, at the next SYNC
+        assert_eq!(d.od_read(0x1400, 2).unwrap().as_u32(), 1);
     }
     // the path is 402's: switch on disabled -> ready -> switched on -> operation enabled
     let path: Vec<_> = b
@@ -353,7 +355,7 @@ fn unanswered_sdo_times_out_after_retries() {
         Some((
             n,
             DriveFault::SdoTimeout {
-                index: 0x1017,
+                index: 0x1000,
                 subindex: 0,
             },
         )) => assert_eq!(n, nodes()[1]),
@@ -366,7 +368,55 @@ fn unanswered_sdo_times_out_after_retries() {
 fn config_sequence_is_the_cia301_remapping_procedure() {
     let cfg = MasterConfig::new(nodes());
     let n = nodes()[0];
-    let steps: Vec<_> = (0..).map_while(|i| config_step(&cfg, n, i)).collect();
+    let all: Vec<_> = (0..).map_while(|i| config_step(&cfg, n, i)).collect();
+    // first the identity (0x1000, 0x1018:01..04), read before anything is written
+    assert_eq!(
+        all[..5],
+        IdentityObject::ALL.map(ConfigOp::ReadIdentity)[..],
+        "{all:?}"
+    );
+    // then the heartbeat, 0x6502 read, the mode chosen (CSV here: no 0x6502 known), with
+    // CSV's 0x60C2:01/02 (10 ms: 10 x 10^-3 s) each written and read back
+    use protocol::can::sdo::Expedited as E;
+    let opt = |index, subindex, data, verify| ConfigOp::Optional {
+        index,
+        subindex,
+        data,
+        verify,
+    };
+    assert_eq!(all[6], ConfigOp::ReadSupportedModes);
+    assert_eq!(
+        all[7],
+        ConfigOp::Write {
+            index: 0x6060,
+            subindex: 0,
+            data: E::from_i8(9)
+        }
+    );
+    assert_eq!(all[8], opt(0x60C2, 1, E::from_u8(10), false));
+    assert_eq!(all[9], opt(0x60C2, 1, E::from_u8(10), true));
+    assert_eq!(all[10], opt(0x60C2, 2, E::from_i8(-3), false));
+    assert_eq!(all[11], opt(0x60C2, 2, E::from_i8(-3), true));
+    // a drive with profile velocity only: 0x6083, 0x6084 instead, and 3 read back at the end
+    let pv: Vec<_> = (0..)
+        .map_while(|i| config_step_for(&cfg, n, Some(0x4), i))
+        .collect();
+    assert_eq!(pv.len(), all.len());
+    assert_eq!(pv[8], opt(0x6083, 0, E::from_u32(300_000), false));
+    assert_eq!(pv[11], opt(0x6084, 0, E::from_u32(300_000), true));
+    assert_eq!(
+        *pv.last().unwrap(),
+        ConfigOp::Expect {
+            index: 0x6061,
+            subindex: 0,
+            value: 3
+        }
+    );
+    // the rest as before: heartbeat, mode, the mapping, ...
+    let steps: Vec<_> = [all[5], all[7]]
+        .into_iter()
+        .chain(all[12..].iter().copied())
+        .collect();
     // heartbeat, mode; RPDO1 and TPDO1: 5 + 2 entries; TPDO2: 5 + 1 entry; RPDO timeout;
     // the silent-master protection (0x1016:01, 0x6007, 0x605A, 0x6085, each written and read
     // back); mode read-back
@@ -403,13 +453,13 @@ fn config_sequence_is_the_cia301_remapping_procedure() {
         subindex,
         data,
     };
-    use protocol::can::sdo::Expedited as E;
     assert_eq!(steps[2], w(0x1400, 1, E::from_u32(0x8000_0201)));
     assert_eq!(steps[3], w(0x1600, 0, E::from_u8(0)));
     assert_eq!(steps[4], w(0x1600, 1, E::from_u32(0x6040_0010)));
     assert_eq!(steps[5], w(0x1600, 2, E::from_u32(0x60FF_0020)));
     assert_eq!(steps[6], w(0x1600, 0, E::from_u8(2)));
-    assert_eq!(steps[7], w(0x1400, 2, E::from_u8(0xFF)));
+    // synchronous RPDO1: the drive acts on the SYNC after reception (all wheels at once)
+    assert_eq!(steps[7], w(0x1400, 2, E::from_u8(1)));
     assert_eq!(steps[8], w(0x1400, 1, E::from_u32(0x201)));
     assert_eq!(
         *steps.last().unwrap(),
@@ -418,6 +468,353 @@ fn config_sequence_is_the_cia301_remapping_procedure() {
             subindex: 0,
             value: 9
         }
+    );
+}
+
+#[test]
+fn interpolation_time_period_of_the_base_cycle() {
+    assert_eq!(interpolation_time_period(10_000), (10, -3));
+    assert_eq!(interpolation_time_period(1_000_000), (100, -2));
+    assert_eq!(interpolation_time_period(250), (250, -6));
+    assert_eq!(interpolation_time_period(2_500), (250, -5));
+    assert_eq!(choose_mode(9, Some(0x104)), 9);
+    assert_eq!(choose_mode(9, Some(0x4)), 3);
+    assert_eq!(
+        choose_mode(3, Some(0x104)),
+        3,
+        "the configured mode where supported"
+    );
+    assert_eq!(choose_mode(3, Some(0x100)), 9);
+    assert_eq!(choose_mode(9, None), 9);
+    assert_eq!(
+        choose_mode(9, Some(0x1)),
+        9,
+        "neither: the 0x6060 write will say"
+    );
+    assert_eq!(
+        choose_mode(1, Some(0x104)),
+        1,
+        "not a velocity mode: as configured"
+    );
+}
+
+/// Issue 15: a drive without cyclic synchronous velocity (the scenario's
+/// `supported_drive_modes = 0x4`) gets profile velocity with 0x6083 / 0x6084 from the
+/// configuration, written and read back; the others CSV with 0x60C2 = the base cycle; and the
+/// base drives: every wheel tracks its target.
+#[test]
+fn a_drive_without_csv_runs_in_profile_velocity_with_the_configured_ramps() {
+    let drives = drives_of_scenario("[drives.front_right]\nsupported_drive_modes = 0x4\n");
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.profile_acceleration = 250_000;
+    cfg.profile_deceleration = 280_000;
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
+    b.drives = drives;
+    b.start();
+    b.m.enable();
+    b.run_until(3000, enabled);
+    let chosen: Vec<_> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::ModeChosen {
+                node,
+                mode,
+                supported,
+            } => Some((node.get(), *mode, *supported)),
+            _ => None,
+        })
+        .collect();
+    println!("modes chosen: {chosen:?}");
+    assert_eq!(
+        chosen,
+        [
+            (1, 9, Some(0x104)),
+            (2, 3, Some(0x4)),
+            (3, 9, Some(0x104)),
+            (4, 9, Some(0x104))
+        ]
+    );
+    assert_eq!(b.m.drives()[1].mode, Some(3));
+    assert_eq!(b.m.drives()[1].supported_modes, Some(0x4));
+    assert_eq!(b.drives[1].mode_of_operation(), 3);
+    assert_eq!(b.drives[1].od_read(0x6083, 0).unwrap().as_u32(), 250_000);
+    assert_eq!(b.drives[1].od_read(0x6084, 0).unwrap().as_u32(), 280_000);
+    assert_eq!(b.drives[0].mode_of_operation(), 9);
+    assert_eq!(b.drives[0].od_read(0x60C2, 1).unwrap().as_u32(), 10);
+    assert_eq!(b.drives[0].od_read(0x60C2, 2).unwrap().as_i32() as i8, -3);
+    let v = [20_000, -20_000, 20_000, -20_000];
+    b.m.set_target_velocities(v);
+    let t = b.run_until(1000, |b| {
+        (0..4).all(|i| b.m.drives()[i].velocity_actual == v[i])
+    });
+    println!("every wheel at its target {t:?} after the command (TPDO1 velocity actual equal)");
+    b.run(500);
+    for (i, d) in b.drives.iter().enumerate() {
+        assert_eq!(d.velocity_actual(), v[i], "drive {}", i + 1);
+    }
+    assert!(b.m.first_fault().is_none());
+}
+
+/// A drive without 0x6502 keeps the configured mode, with a warning.
+#[test]
+fn a_drive_without_0x6502_keeps_the_configured_mode_with_a_warning() {
+    let mut b = Bus::product();
+    let mut c = DriveConfig::new(nodes()[2]);
+    c.supported_modes = None;
+    b.drives[2] = Drive::new(c);
+    b.start();
+    b.m.enable();
+    b.run_until(3000, enabled);
+    assert_eq!(
+        b.count(|e| matches!(e, MasterEvent::OptionalSkipped { index: 0x6502, .. })),
+        1
+    );
+    assert!(b.events.iter().any(|(_, e)| *e
+        == MasterEvent::ModeChosen {
+            node: nodes()[2],
+            mode: 9,
+            supported: None
+        }));
+    assert_eq!(b.drives[2].mode_of_operation(), 9);
+    assert_eq!(b.m.drives()[2].mode, Some(9));
+}
+
+/// The rule for optional objects holds for the mode's own: a CSV drive without 0x60C2 is
+/// configured with a warning for each of its sub-indices, and boots.
+#[test]
+fn a_csv_drive_without_0x60c2_is_configured_with_a_warning() {
+    let mut b = Bus::product();
+    let mut c = DriveConfig::new(nodes()[0]);
+    c.without_interpolation_period = true;
+    b.drives[0] = Drive::new(c);
+    b.start();
+    b.m.enable();
+    b.run_until(3000, enabled);
+    let skipped: Vec<_> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::OptionalSkipped {
+                node,
+                index: 0x60C2,
+                subindex,
+            } => Some((node.get(), *subindex)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(skipped, [(1, 1), (1, 2)]);
+    assert_eq!(b.drives[0].mode_of_operation(), 9);
+    assert!(b.m.first_fault().is_none());
+}
+
+#[test]
+fn identity_off_reads_nothing() {
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.identity_check = IdentityCheck::Off;
+    let n = nodes()[0];
+    assert!((0..)
+        .map_while(|i| config_step(&cfg, n, i))
+        .all(|op| !matches!(op, ConfigOp::ReadIdentity(_))));
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    assert_eq!(b.m.drives()[0].identity, Identity::default());
+}
+
+/// Four virtual drives from a scenario's `[drives]` section (the sim's own mapping of it).
+fn drives_of_scenario(toml: &str) -> Vec<Drive> {
+    let sc = moca_scenario::Scenario::from_toml_str(
+        &format!("{toml}\n[arm]\nq = [0.0, -0.3, 0.0, -2.0, 0.0, 1.9, 0.785]\n"),
+        "test-scenario.toml",
+    )
+    .unwrap();
+    sim::runner::drive_configs(&sim::runner::BaseConfig::new("vcan0"), &sc)
+        .into_iter()
+        .map(Drive::new)
+        .collect()
+}
+
+fn identity_bus(drives: Vec<Drive>, check: IdentityCheck) -> Bus {
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.identity_check = check;
+    // the configuration: every drive 0x29C's product 7 revision 2.1, serials 1001..1004
+    cfg.identity = [1001, 1002, 1003, 1004].map(|sn| Identity {
+        device_type: Some(0x0002_0192),
+        vendor_id: Some(0x29C),
+        product_code: Some(7),
+        revision: Some(0x0002_0001),
+        serial_number: Some(sn),
+    });
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
+    b.drives = drives;
+    b
+}
+
+const SCENARIO_DRIVES: &str =
+    "[drives]\nvendor_id = 0x29C\nproduct_code = 7\nrevision = 0x00020001\n\
+    [drives.front_left]\nserial_number = 1001\n[drives.front_right]\nserial_number = 1002\n\
+    [drives.rear_left]\nserial_number = 1003\n[drives.rear_right]\nserial_number = 1004\n";
+
+/// Issue 15: the identity of every drive is read at configuration (0x1000, 0x1018:01..04) and
+/// reported (event and drive status); with the configured identity, strict boots.
+#[test]
+fn strict_identity_check_boots_the_drives_it_was_told_of_and_reports_what_it_read() {
+    let mut b = identity_bus(drives_of_scenario(SCENARIO_DRIVES), IdentityCheck::Strict);
+    b.start();
+    b.m.enable();
+    let t = b.run_until(3000, enabled);
+    println!("strict identity check: operation enabled after {t:?}");
+    for (k, d) in b.m.drives().iter().enumerate() {
+        let want = Identity {
+            device_type: Some(0x0002_0192),
+            vendor_id: Some(0x29C),
+            product_code: Some(7),
+            revision: Some(0x0002_0001),
+            serial_number: Some(1001 + k as u32),
+        };
+        assert_eq!(d.identity, want);
+        assert!(b.events.iter().any(|(_, e)| *e
+            == MasterEvent::Identity {
+                node: d.node,
+                identity: want
+            }));
+    }
+    assert_eq!(
+        b.count(|e| matches!(e, MasterEvent::IdentityMismatch { .. })),
+        0
+    );
+}
+
+/// Issue 15: a swapped cable (the scenario's `swap_identities`: the drives at node-ids 1 and 2
+/// have each other's identity). Strict: start-up refused (no NMT start), each of the two
+/// drives failed with the mismatch named: node, object, expected, found.
+#[test]
+fn swapped_cables_are_refused_in_strict_with_the_mismatch_named() {
+    let toml = SCENARIO_DRIVES.replace(
+        "[drives]\n",
+        "[drives]\nswap_identities = [\"front_left\", \"front_right\"]\n",
+    );
+    let mut b = identity_bus(drives_of_scenario(&toml), IdentityCheck::Strict);
+    b.start();
+    b.m.enable();
+    b.run(1000);
+    assert!(!b.m.is_started(), "start-up refused");
+    assert!(b
+        .drives
+        .iter()
+        .all(|d| d.nmt_state() != protocol::can::nmt::NmtState::Operational));
+    let faults: Vec<_> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::Fault { node, fault } => Some((node.get(), *fault)),
+            _ => None,
+        })
+        .collect();
+    println!("swapped cables: {faults:?}");
+    assert_eq!(
+        faults,
+        [
+            (
+                1,
+                DriveFault::IdentityMismatch {
+                    object: IdentityObject::SerialNumber,
+                    expected: 1001,
+                    found: 1002
+                }
+            ),
+            (
+                2,
+                DriveFault::IdentityMismatch {
+                    object: IdentityObject::SerialNumber,
+                    expected: 1002,
+                    found: 1001
+                }
+            )
+        ]
+    );
+    assert_eq!(b.m.drives()[0].phase, DrivePhase::Failed);
+    assert_eq!(b.m.drives()[2].phase, DrivePhase::Configured);
+    // the same cables with "warn": a warning each, and the base starts
+    let mut b = identity_bus(drives_of_scenario(&toml), IdentityCheck::Warn);
+    b.start();
+    b.m.enable();
+    b.run_until(3000, enabled);
+    let warned: Vec<_> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::IdentityMismatch {
+                node,
+                object,
+                expected,
+                found,
+            } => Some((node.get(), *object, *expected, *found)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        warned,
+        [
+            (1, IdentityObject::SerialNumber, 1001, 1002),
+            (2, IdentityObject::SerialNumber, 1002, 1001)
+        ]
+    );
+    assert!(b.m.first_fault().is_none());
+}
+
+/// A vendor's drive without the identity's sub-indices 2..4 (only the mandatory vendor-id):
+/// in "warn" each is skipped with a warning; in "strict" one the configuration expects is a
+/// start-up error naming the object.
+#[test]
+fn a_drive_without_identity_sub_objects_warns_unless_strict_expects_them() {
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.identity_check = IdentityCheck::Warn;
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
+    for d in &mut b.drives {
+        let mut c = *d.config();
+        c.without_identity_details = true;
+        *d = Drive::new(c);
+    }
+    b.start();
+    b.m.enable();
+    b.run_until(3000, enabled);
+    let skipped = b.count(|e| {
+        matches!(
+            e,
+            MasterEvent::OptionalSkipped {
+                index: 0x1018,
+                subindex: 2..=4,
+                ..
+            }
+        )
+    });
+    assert_eq!(skipped, 3 * 4);
+    assert_eq!(b.m.drives()[0].identity.vendor_id, Some(0));
+    assert_eq!(b.m.drives()[0].identity.serial_number, None);
+
+    let mut cfg = MasterConfig::new(nodes());
+    cfg.identity_check = IdentityCheck::Strict;
+    cfg.identity[3].serial_number = Some(4);
+    let mut b = Bus::new(MappingDefaults::Product, cfg);
+    let mut c = *b.drives[3].config();
+    c.without_identity_details = true;
+    b.drives[3] = Drive::new(c);
+    b.start();
+    b.run(500);
+    assert!(!b.m.is_started());
+    assert_eq!(
+        b.m.first_fault(),
+        Some((
+            nodes()[3],
+            DriveFault::SdoAbort {
+                index: 0x1018,
+                subindex: 4,
+                code: protocol::can::sdo::AbortCode::NoSubindex
+            }
+        ))
     );
 }
 

@@ -5,8 +5,11 @@
 //! Nothing here allocates after construction (heapless buffers).
 //!
 //! Sequence per drive: NMT reset communication (all nodes) -> wait for the boot-up message ->
-//! expedited SDO configuration ([`config_step`]: producer heartbeat 0x1017, mode of operation
-//! 0x6060, the product's PDO mapping with the CiA 301 procedure, the RPDO timeout 0x1400:05,
+//! expedited SDO configuration ([`config_step`]: the identity 0x1000 and 0x1018:01..04, read
+//! and checked ([`IdentityCheck`]), producer heartbeat 0x1017, supported drive modes 0x6502
+//! read and the mode chosen ([`choose_mode`]), mode of operation 0x6060 with its objects (CSV:
+//! interpolation time period 0x60C2:01/02; PV: profile acceleration and deceleration 0x6083,
+//! 0x6084; each read back), the product's PDO mapping with the CiA 301 procedure, the RPDO timeout 0x1400:05,
 //! read-back of 0x6061; the drive's protection against a silent master: heartbeat consumer
 //! 0x1016:01 watching the master's heartbeat, abort connection option 0x6007 = quick stop,
 //! quick-stop option 0x605A and deceleration 0x6085, each read back, each skipped with a
@@ -50,7 +53,9 @@ pub struct MasterConfig<const N: usize> {
     pub sdo_retries: u8,
     /// Time from `start` to each drive's boot-up message, ms.
     pub boot_timeout_ms: u32,
-    /// 0x6060: 9 cyclic synchronous velocity (default) or 3 profile velocity.
+    /// 0x6060: 9 cyclic synchronous velocity (default) or 3 profile velocity: the preferred
+    /// mode. A drive whose 0x6502 (supported drive modes) lacks it gets the other velocity mode
+    /// ([`choose_mode`]); one without 0x6502 gets this one.
     pub mode_of_operation: i8,
     /// Write the product's PDO mapping (off for drives whose mapping is stored already).
     pub configure_pdo_mapping: bool,
@@ -72,6 +77,161 @@ pub struct MasterConfig<const N: usize> {
     pub quick_stop_option: i16,
     /// 0x6085 quick-stop deceleration, the drive's velocity units per second.
     pub quick_stop_deceleration: u32,
+    /// How the identity read at configuration (0x1000, 0x1018:01..04) is checked against
+    /// `identity` (default [`IdentityCheck::Warn`]).
+    pub identity_check: IdentityCheck,
+    /// The identity each drive is expected to have, in the order of `nodes` (a `None` field is
+    /// not checked; all `None` by default).
+    pub identity: [Identity; N],
+    /// 0x6083 profile acceleration written in profile velocity mode, the drive's velocity
+    /// units per second.
+    pub profile_acceleration: u32,
+    /// 0x6084 profile deceleration written in profile velocity mode.
+    pub profile_deceleration: u32,
+    /// The base cycle period (SYNC to SYNC), µs: written to 0x60C2 in cyclic synchronous
+    /// velocity mode ([`interpolation_time_period`]).
+    pub cycle_period_us: u32,
+}
+
+/// The mode of operation for a drive: `preferred` (0x6060 code) where 0x6502 (`supported`,
+/// CiA 402 supported drive modes) has its bit, else the other velocity mode it has (cyclic
+/// synchronous velocity, bit 8, before profile velocity, bit 2); `preferred` when the drive
+/// has no 0x6502 (`None`), neither velocity mode, or `preferred` is no velocity mode (its
+/// 0x6060 write or read-back then fails).
+pub fn choose_mode(preferred: i8, supported: Option<u32>) -> i8 {
+    let Some(bits) = supported else {
+        return preferred;
+    };
+    let bit = |m: i8| match m {
+        od::MODE_CYCLIC_SYNC_VELOCITY => od::SUPPORTS_CYCLIC_SYNC_VELOCITY,
+        od::MODE_PROFILE_VELOCITY => od::SUPPORTS_PROFILE_VELOCITY,
+        _ => 0,
+    };
+    if bit(preferred) == 0 {
+        return preferred; // not a velocity mode: as configured (the drive will refuse it)
+    }
+    [
+        preferred,
+        od::MODE_CYCLIC_SYNC_VELOCITY,
+        od::MODE_PROFILE_VELOCITY,
+    ]
+    .into_iter()
+    .find(|&m| bits & bit(m) != 0)
+    .unwrap_or(preferred)
+}
+
+/// 0x60C2 (CiA 402 interpolation time period) of a period of `us` µs: (value 0x60C2:01,
+/// index 0x60C2:02) with value x 10^index s = the period; milliseconds (index -3) when the
+/// period is a whole number of them up to 255 ms, else the finest index whose value fits
+/// (rounded).
+pub fn interpolation_time_period(us: u32) -> (u8, i8) {
+    if us.is_multiple_of(1000) && us / 1000 <= 255 {
+        return ((us / 1000) as u8, -3);
+    }
+    let (mut v, mut index) = (us, -6i8);
+    while v > 255 {
+        v = (v + 5) / 10;
+        index += 1;
+    }
+    (v as u8, index)
+}
+
+/// How strictly the master checks each drive's identity against the configured one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IdentityCheck {
+    /// Not read.
+    Off,
+    /// Read and reported ([`MasterEvent::Identity`]); a mismatch is a warning
+    /// ([`MasterEvent::IdentityMismatch`]) and an object the drive lacks is skipped.
+    Warn,
+    /// Read; a mismatch fails the drive ([`DriveFault::IdentityMismatch`]) and start-up is
+    /// refused (no NMT start). An object with an expected value must exist; one without is
+    /// skipped with a warning when the drive lacks it.
+    Strict,
+}
+
+/// One object of a drive's identity (CiA 301).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IdentityObject {
+    /// 0x1000 device type.
+    DeviceType,
+    /// 0x1018:01 vendor-id (assigned by CiA).
+    VendorId,
+    /// 0x1018:02 product code.
+    ProductCode,
+    /// 0x1018:03 revision number.
+    Revision,
+    /// 0x1018:04 serial number.
+    SerialNumber,
+}
+
+impl IdentityObject {
+    /// In the order the master reads them.
+    pub const ALL: [IdentityObject; 5] = [
+        IdentityObject::DeviceType,
+        IdentityObject::VendorId,
+        IdentityObject::ProductCode,
+        IdentityObject::Revision,
+        IdentityObject::SerialNumber,
+    ];
+    /// (index, sub-index) in the object dictionary.
+    pub const fn address(self) -> (u16, u8) {
+        match self {
+            IdentityObject::DeviceType => (od::DEVICE_TYPE, 0),
+            IdentityObject::VendorId => (od::IDENTITY, 1),
+            IdentityObject::ProductCode => (od::IDENTITY, 2),
+            IdentityObject::Revision => (od::IDENTITY, 3),
+            IdentityObject::SerialNumber => (od::IDENTITY, 4),
+        }
+    }
+    /// Its name with its object number, for messages.
+    pub const fn name(self) -> &'static str {
+        match self {
+            IdentityObject::DeviceType => "device type 0x1000",
+            IdentityObject::VendorId => "vendor-id 0x1018:01",
+            IdentityObject::ProductCode => "product code 0x1018:02",
+            IdentityObject::Revision => "revision number 0x1018:03",
+            IdentityObject::SerialNumber => "serial number 0x1018:04",
+        }
+    }
+}
+
+/// A drive's identity (CiA 301 0x1000 and 0x1018:01..04): as read (`None`: not read, or the
+/// drive lacks it) or as expected (`None`: not checked).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Identity {
+    pub device_type: Option<u32>,
+    pub vendor_id: Option<u32>,
+    pub product_code: Option<u32>,
+    pub revision: Option<u32>,
+    pub serial_number: Option<u32>,
+}
+
+impl Identity {
+    pub fn get(&self, o: IdentityObject) -> Option<u32> {
+        *self.field(o)
+    }
+    pub fn set(&mut self, o: IdentityObject, v: Option<u32>) {
+        *self.field_mut(o) = v;
+    }
+    fn field(&self, o: IdentityObject) -> &Option<u32> {
+        match o {
+            IdentityObject::DeviceType => &self.device_type,
+            IdentityObject::VendorId => &self.vendor_id,
+            IdentityObject::ProductCode => &self.product_code,
+            IdentityObject::Revision => &self.revision,
+            IdentityObject::SerialNumber => &self.serial_number,
+        }
+    }
+    fn field_mut(&mut self, o: IdentityObject) -> &mut Option<u32> {
+        match o {
+            IdentityObject::DeviceType => &mut self.device_type,
+            IdentityObject::VendorId => &mut self.vendor_id,
+            IdentityObject::ProductCode => &mut self.product_code,
+            IdentityObject::Revision => &mut self.revision,
+            IdentityObject::SerialNumber => &mut self.serial_number,
+        }
+    }
 }
 
 impl<const N: usize> MasterConfig<N> {
@@ -92,6 +252,11 @@ impl<const N: usize> MasterConfig<N> {
             abort_connection_option: od::ABORT_CONNECTION_QUICK_STOP,
             quick_stop_option: 2,
             quick_stop_deceleration: 300_000,
+            identity_check: IdentityCheck::Warn,
+            identity: [Identity::default(); N],
+            profile_acceleration: 300_000,
+            profile_deceleration: 300_000,
+            cycle_period_us: 10_000,
         }
     }
 }
@@ -141,6 +306,12 @@ pub enum DriveFault {
     DriveFault,
     /// The drive left operation enabled while enabled was requested.
     LeftOperationEnabled(State),
+    /// Strict identity check: the drive at this node-id is not the configured one.
+    IdentityMismatch {
+        object: IdentityObject,
+        expected: u32,
+        found: u32,
+    },
 }
 
 impl DriveFault {
@@ -163,6 +334,9 @@ impl DriveFault {
             DriveFault::Emcy { .. } => "the drive sent an emergency message",
             DriveFault::DriveFault => "the drive is in CiA 402 fault",
             DriveFault::LeftOperationEnabled(_) => "the drive left operation enabled",
+            DriveFault::IdentityMismatch { .. } => {
+                "the drive at this node-id is not the configured one (identity mismatch: swapped cables, a wrong node-id or a replaced drive); start-up refused"
+            }
         }
     }
 }
@@ -197,6 +371,26 @@ pub enum MasterEvent {
         index: u16,
         subindex: u8,
     },
+    /// The identity read at configuration (also in [`DriveStatus::identity`]).
+    Identity {
+        node: NodeId,
+        identity: Identity,
+    },
+    /// The mode of operation chosen for the drive (0x6060 code) from its supported drive modes
+    /// 0x6502 (`None`: it has no 0x6502, and keeps the configured mode: a warning).
+    ModeChosen {
+        node: NodeId,
+        mode: i8,
+        supported: Option<u32>,
+    },
+    /// Identity check "warn": the drive's identity differs from the configured one (in
+    /// "strict" this is [`DriveFault::IdentityMismatch`] instead).
+    IdentityMismatch {
+        node: NodeId,
+        object: IdentityObject,
+        expected: u32,
+        found: u32,
+    },
 }
 
 /// What the master knows of one drive.
@@ -229,6 +423,12 @@ pub struct DriveStatus {
     heartbeat_lost: bool,
     sdo_pending: Option<(SdoRequest, Duration, u8)>,
     phase_since: Duration,
+    /// The identity read at configuration (0x1000, 0x1018:01..04; `None` where not read).
+    pub identity: Identity,
+    /// 0x6502 supported drive modes as read (`None`: not yet, or the drive has none).
+    pub supported_modes: Option<u32>,
+    /// The mode of operation chosen for it (0x6060 code), once 0x6502 was asked.
+    pub mode: Option<i8>,
 }
 
 impl DriveStatus {
@@ -252,6 +452,9 @@ impl DriveStatus {
             heartbeat_lost: false,
             sdo_pending: None,
             phase_since: Duration::ZERO,
+            identity: Identity::default(),
+            supported_modes: None,
+            mode: None,
         }
     }
     pub fn heartbeat_lost(&self) -> bool {
@@ -296,6 +499,11 @@ pub enum ConfigOp {
         /// false: the write; true: its read-back.
         verify: bool,
     },
+    /// Read one identity object and check it ([`MasterConfig::identity_check`]).
+    ReadIdentity(IdentityObject),
+    /// Read 0x6502 (supported drive modes) to choose the mode ([`choose_mode`]); a drive
+    /// without it keeps the configured mode with a warning.
+    ReadSupportedModes,
 }
 
 impl ConfigOp {
@@ -329,12 +537,34 @@ impl ConfigOp {
                 verify: true,
                 ..
             } => SdoRequest::Upload { index, subindex },
+            ConfigOp::ReadIdentity(o) => {
+                let (index, subindex) = o.address();
+                SdoRequest::Upload { index, subindex }
+            }
+            ConfigOp::ReadSupportedModes => SdoRequest::Upload {
+                index: od::SUPPORTED_DRIVE_MODES,
+                subindex: 0,
+            },
         }
     }
 }
 
-/// Step `i` of the configuration of drive `node`, or `None` past the end.
+/// Step `i` of the configuration of drive `node`, or `None` past the end, for a drive whose
+/// 0x6502 is not known (the configured mode's steps).
 pub fn config_step<const N: usize>(cfg: &MasterConfig<N>, node: NodeId, i: u8) -> Option<ConfigOp> {
+    config_step_for(cfg, node, None, i)
+}
+
+/// Step `i` of the configuration of drive `node` whose supported drive modes (0x6502) are
+/// `supported`: the steps after the 0x6502 read are those of the mode [`choose_mode`] picks
+/// (the steps before it do not depend on it, so the sequence is one).
+pub fn config_step_for<const N: usize>(
+    cfg: &MasterConfig<N>,
+    node: NodeId,
+    supported: Option<u32>,
+    i: u8,
+) -> Option<ConfigOp> {
+    let mode = choose_mode(cfg.mode_of_operation, supported);
     let w = |index, subindex, data| {
         Some(ConfigOp::Write {
             index,
@@ -344,22 +574,61 @@ pub fn config_step<const N: usize>(cfg: &MasterConfig<N>, node: NodeId, i: u8) -
     };
     let cob = |base: u16| CanId::for_node(base, node).raw() as u32;
     const INVALID: u32 = 0x8000_0000;
-    let mut steps: Vec<ConfigOp, 32> = Vec::new();
+    // Room for every step (the longest sequence is under 48; a test checks its length).
+    let mut steps: Vec<ConfigOp, 64> = Vec::new();
     let mut push = |op: Option<ConfigOp>| {
         if let Some(op) = op {
             let _ = steps.push(op);
         }
     };
+    // Who is there, before anything is written to it (CiA 301 0x1000, 0x1018).
+    if cfg.identity_check != IdentityCheck::Off {
+        for o in IdentityObject::ALL {
+            push(Some(ConfigOp::ReadIdentity(o)));
+        }
+    }
     push(w(
         od::PRODUCER_HEARTBEAT_TIME,
         0,
         Expedited::from_u16(cfg.heartbeat_producer_ms),
     ));
-    push(w(
-        od::MODES_OF_OPERATION,
-        0,
-        Expedited::from_i8(cfg.mode_of_operation),
-    ));
+    push(Some(ConfigOp::ReadSupportedModes));
+    push(w(od::MODES_OF_OPERATION, 0, Expedited::from_i8(mode)));
+    // The mode's own objects, each written and read back (skipped with a warning by a drive
+    // that lacks it): CSV the SYNC period the drive interpolates over (0x60C2), PV the ramps of
+    // its profile generator (0x6083, 0x6084).
+    let mode_objects = if mode == od::MODE_CYCLIC_SYNC_VELOCITY {
+        let (value, index) = interpolation_time_period(cfg.cycle_period_us);
+        [
+            (od::INTERPOLATION_TIME_PERIOD, 1, Expedited::from_u8(value)),
+            (od::INTERPOLATION_TIME_PERIOD, 2, Expedited::from_i8(index)),
+        ]
+    } else {
+        [
+            (
+                od::PROFILE_ACCELERATION,
+                0,
+                Expedited::from_u32(cfg.profile_acceleration),
+            ),
+            (
+                od::PROFILE_DECELERATION,
+                0,
+                Expedited::from_u32(cfg.profile_deceleration),
+            ),
+        ]
+    };
+    if mode == od::MODE_CYCLIC_SYNC_VELOCITY || mode == od::MODE_PROFILE_VELOCITY {
+        for (index, subindex, data) in mode_objects {
+            for verify in [false, true] {
+                push(Some(ConfigOp::Optional {
+                    index,
+                    subindex,
+                    data,
+                    verify,
+                }));
+            }
+        }
+    }
     if cfg.configure_pdo_mapping {
         let pdos: [(u16, u16, u16, u8, &[u32]); 3] = [
             (
@@ -449,7 +718,7 @@ pub fn config_step<const N: usize>(cfg: &MasterConfig<N>, node: NodeId, i: u8) -
     push(Some(ConfigOp::Expect {
         index: od::MODES_OF_OPERATION_DISPLAY,
         subindex: 0,
-        value: cfg.mode_of_operation as u8 as u32,
+        value: mode as u8 as u32,
     }));
     steps.get(i as usize).copied()
 }
@@ -615,6 +884,13 @@ impl<const N: usize> CanopenMaster<N> {
         all
     }
 
+    /// The configured identity of `node` (nothing expected for a node not in `nodes`).
+    fn expected_identity(&self, node: NodeId) -> Identity {
+        self.index_of(node)
+            .map(|k| self.cfg.identity[k])
+            .unwrap_or_default()
+    }
+
     fn index_of(&self, node: NodeId) -> Option<usize> {
         self.drives.iter().position(|d| d.node == node)
     }
@@ -736,7 +1012,7 @@ impl<const N: usize> CanopenMaster<N> {
         let DrivePhase::Configuring(step) = d.phase else {
             return;
         };
-        match config_step(&self.cfg, d.node, step) {
+        match config_step_for(&self.cfg, d.node, d.supported_modes, step) {
             Some(op) => {
                 let req = op.request();
                 d.sdo_pending = Some((req, now, 0));
@@ -764,7 +1040,7 @@ impl<const N: usize> CanopenMaster<N> {
             self.malformed_frames += 1;
             return;
         }
-        let Some(op) = config_step(&self.cfg, d.node, step) else {
+        let Some(op) = config_step_for(&self.cfg, d.node, d.supported_modes, step) else {
             return;
         };
         let ok = match (op, resp) {
@@ -820,6 +1096,88 @@ impl<const N: usize> CanopenMaster<N> {
                 self.send_config(i, now, out);
                 return;
             }
+            (ConfigOp::ReadIdentity(object), SdoResponse::Upload { data, .. }) => {
+                let found = data.as_u32();
+                self.drives[i].identity.set(object, Some(found));
+                let node = self.drives[i].node;
+                let expected = self.expected_identity(node).get(object);
+                match expected {
+                    Some(expected) if expected != found => {
+                        if self.cfg.identity_check == IdentityCheck::Strict {
+                            Err(DriveFault::IdentityMismatch {
+                                object,
+                                expected,
+                                found,
+                            })
+                        } else {
+                            self.event(MasterEvent::IdentityMismatch {
+                                node,
+                                object,
+                                expected,
+                                found,
+                            });
+                            Ok(())
+                        }
+                    }
+                    _ => Ok(()),
+                }
+            }
+            (
+                ConfigOp::ReadIdentity(object),
+                SdoResponse::Abort {
+                    code: AbortCode::NoObject | AbortCode::NoSubindex,
+                    ..
+                },
+            ) if self.cfg.identity_check != IdentityCheck::Strict
+                || self.expected_identity(d.node).get(object).is_none() =>
+            {
+                // Optional unless strict with an expected value: skipped with a warning.
+                let node = d.node;
+                let (index, subindex) = object.address();
+                self.event(MasterEvent::OptionalSkipped {
+                    node,
+                    index,
+                    subindex,
+                });
+                Ok(())
+            }
+            (ConfigOp::ReadSupportedModes, SdoResponse::Upload { data, .. }) => {
+                let node = d.node;
+                let supported = Some(data.as_u32());
+                let mode = choose_mode(self.cfg.mode_of_operation, supported);
+                self.drives[i].supported_modes = supported;
+                self.drives[i].mode = Some(mode);
+                self.event(MasterEvent::ModeChosen {
+                    node,
+                    mode,
+                    supported,
+                });
+                Ok(())
+            }
+            (
+                ConfigOp::ReadSupportedModes,
+                SdoResponse::Abort {
+                    code: AbortCode::NoObject | AbortCode::NoSubindex,
+                    ..
+                },
+            ) => {
+                // No 0x6502: the configured mode, with a warning.
+                let node = d.node;
+                let mode = self.cfg.mode_of_operation;
+                self.drives[i].supported_modes = None;
+                self.drives[i].mode = Some(mode);
+                self.event(MasterEvent::OptionalSkipped {
+                    node,
+                    index: od::SUPPORTED_DRIVE_MODES,
+                    subindex: 0,
+                });
+                self.event(MasterEvent::ModeChosen {
+                    node,
+                    mode,
+                    supported: None,
+                });
+                Ok(())
+            }
             (ConfigOp::Expect { value, .. }, SdoResponse::Upload { data, .. }) => {
                 if data.as_u32() == value {
                     Ok(())
@@ -848,6 +1206,11 @@ impl<const N: usize> CanopenMaster<N> {
                 code: AbortCode::InvalidCommand,
             }),
         };
+        if let (ConfigOp::ReadIdentity(IdentityObject::SerialNumber), Ok(())) = (op, ok) {
+            let node = self.drives[i].node;
+            let identity = self.drives[i].identity;
+            self.event(MasterEvent::Identity { node, identity });
+        }
         match ok {
             Ok(()) => {
                 self.drives[i].phase = DrivePhase::Configuring(step + 1);
