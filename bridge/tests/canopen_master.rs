@@ -665,3 +665,138 @@ fn a_rebooted_drive_is_not_cleared_before_it_is_configured_again() {
     assert!(!b.m.fault_reset());
     assert_eq!(b.m.drives()[1].fault, Some(DriveFault::Rebooted));
 }
+
+#[test]
+fn emcy_severity_follows_the_code_and_the_error_register() {
+    use protocol::can::emcy::{EmcyRepr, EmcySeverity, ErrorRegister};
+    let e = |code, reg| {
+        EmcyRepr {
+            error_code: code,
+            error_register: ErrorRegister(reg),
+            vendor: [0; 5],
+        }
+        .severity()
+    };
+    assert_eq!(e(0x0000, 0x00), EmcySeverity::Reset);
+    // CAN-state codes with only the generic / communication bits: warnings
+    assert_eq!(e(0x8120, 0x11), EmcySeverity::Warning);
+    assert_eq!(e(0x8110, 0x10), EmcySeverity::Warning);
+    assert_eq!(e(0x8140, 0x00), EmcySeverity::Warning);
+    // the same code with another register bit (voltage, device profile): a fault
+    assert_eq!(e(0x8120, 0x15), EmcySeverity::Fault);
+    assert_eq!(e(0x8120, 0x31), EmcySeverity::Fault);
+    // other codes, whatever the register
+    assert_eq!(e(0x8130, 0x10), EmcySeverity::Fault);
+    assert_eq!(e(0x8210, 0x11), EmcySeverity::Fault);
+    assert_eq!(e(0x2310, 0x03), EmcySeverity::Fault);
+    assert_eq!(e(0x3220, 0x00), EmcySeverity::Fault);
+}
+
+#[test]
+fn an_emcy_warning_is_counted_and_does_not_stop_the_base() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([20_000; 4]);
+    b.run(300);
+    for _ in 0..3 {
+        b.drives[2].inject_warning(0x8120); // CAN error passive
+        b.run(50);
+    }
+    let warnings: Vec<u32> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::EmcyWarning { node, emcy, count } if *node == nodes()[2] => {
+                assert_eq!(emcy.error_code, 0x8120);
+                Some(*count)
+            }
+            _ => None,
+        })
+        .collect();
+    println!("EMCY warnings reported: {warnings:?}");
+    assert_eq!(warnings, [1, 2, 3]);
+    assert_eq!(b.m.drives()[2].emcy_warnings, 3);
+    assert_eq!(b.m.first_fault(), None, "a warning latches nothing");
+    assert!(!b.m.drives()[2].emcy_active);
+    assert_eq!(b.count(|e| matches!(e, MasterEvent::Emcy { .. })), 0);
+    assert_eq!(
+        b.count(|e| matches!(e, MasterEvent::ErrorHistory { .. })),
+        0,
+        "no history read for a warning"
+    );
+    b.run(500);
+    assert!(enabled(&b));
+    for d in &b.drives {
+        assert_eq!(d.velocity_actual(), 20_000, "the base runs on");
+    }
+}
+
+#[test]
+fn a_fault_emcy_stops_the_base_and_its_error_history_is_read_and_reported() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([20_000; 4]);
+    b.run(300);
+    // an earlier warning, then the fault: both in the drive's 0x1003, the fault newest
+    b.drives[1].inject_warning(0x8110);
+    b.run(20);
+    assert_eq!(b.m.first_fault(), None);
+    b.drives[1].inject_fault(0x2310);
+    let t = b.run_until(50, |b| b.m.first_fault().is_some());
+    let t_hist = b.run_until(100, |b| {
+        b.count(|e| matches!(e, MasterEvent::ErrorHistory { .. })) > 0
+    });
+    let (node, h) = b
+        .events
+        .iter()
+        .find_map(|(_, e)| match e {
+            MasterEvent::ErrorHistory { node, history } => Some((*node, *history)),
+            _ => None,
+        })
+        .unwrap();
+    println!(
+        "fault latched {t:?} after the EMCY; 0x1003 read {t_hist:?} later: count {} codes {:04X?} {:?}",
+        h.count,
+        h.codes().collect::<Vec<_>>(),
+        h.outcome
+    );
+    assert_eq!(node, nodes()[1]);
+    assert_eq!(h.outcome, HistoryOutcome::Complete);
+    assert_eq!(h.count, 2);
+    assert_eq!(h.codes().collect::<Vec<_>>(), [0x2310, 0x8110]);
+    assert_eq!(b.m.drives()[1].error_history, Some(h));
+    assert_eq!(
+        b.m.first_fault(),
+        Some((nodes()[1], DriveFault::Emcy { error_code: 0x2310 }))
+    );
+    b.run(300);
+    for d in &b.drives {
+        assert_eq!(d.velocity_actual(), 0, "the whole base stops");
+    }
+    assert_eq!(b.m.malformed_frames(), 0);
+    // the read does not disturb the reset: back to operation enabled
+    b.m.fault_reset();
+    b.run_until(1000, enabled);
+}
+
+#[test]
+fn an_unanswered_error_history_read_times_out_and_is_reported() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    // the drive's SDO answers are lost on the way (0x580 + 4)
+    b.drop_id = Some(0x584);
+    b.drives[3].inject_fault(0x4310);
+    b.run_until(1000, |b| {
+        b.count(|e| matches!(e, MasterEvent::ErrorHistory { .. })) > 0
+    });
+    let h = b.m.drives()[3].error_history.unwrap();
+    println!("unanswered 0x1003 read: {:?}", h.outcome);
+    assert_eq!(h.outcome, HistoryOutcome::TimedOut);
+    assert_eq!(h.read, 0);
+}

@@ -38,8 +38,10 @@
 //!   heartbeat received; a heartbeat event on a timeout), CiA 402 (0x6007 codes, its default 1,
 //!   so an unconfigured drive faults rather than quick-stops; consumer time 0 = off, the
 //!   default, so a drive nobody configured ignores a silent master, as real ones do).
-//! - Faults for tests: [`Drive::inject_fault`] (EMCY, fault reaction, fault), a stopped heartbeat,
-//!   bus silence (nothing received, nothing sent).
+//! - Faults for tests: [`Drive::inject_fault`] (EMCY, fault reaction, fault),
+//!   [`Drive::inject_warning`] (an EMCY only, the state unchanged), a stopped heartbeat, bus
+//!   silence (nothing received, nothing sent). Every injected error code goes into the
+//!   pre-defined error field 0x1003 (CiA 301: sub 0 the count, sub 1 the newest, 8 kept).
 //!
 //! Units (defaults, configurable in [`DriveConfig`]): velocity in motor encoder counts per second,
 //! position in counts; 4096 counts per motor revolution and a 24:1 gear between motor and wheel,
@@ -223,7 +225,14 @@ pub struct Drive {
     now: Duration,
     /// The encoder count at the last reboot: 0x6064 counts from there.
     position_offset: i32,
+    /// CiA 301 0x1003 pre-defined error field: the errors signalled by EMCY, newest first
+    /// (`error_history[..error_count]`); kept across fault resets, cleared at power-on.
+    error_history: [u32; ERROR_HISTORY_LEN],
+    error_count: u8,
 }
+
+/// Entries the virtual drive keeps in 0x1003.
+pub const ERROR_HISTORY_LEN: usize = 8;
 
 impl Drive {
     pub fn new(cfg: DriveConfig) -> Drive {
@@ -276,6 +285,8 @@ impl Drive {
             pending_emcy: None,
             now: Duration::ZERO,
             position_offset: 0,
+            error_history: [0; ERROR_HISTORY_LEN],
+            error_count: 0,
         };
         d.reset_communication();
         d
@@ -433,6 +444,7 @@ impl Drive {
 
     /// A drive fault with an EMCY error code (e.g. 0x2310 over-current): fault reaction, then fault.
     pub fn inject_fault(&mut self, code: u16) {
+        self.record_error(code);
         self.fault_code = code;
         self.error_register |= ErrorRegister::GENERIC | class_bit(code);
         self.state = State::FaultReactionActive;
@@ -441,6 +453,40 @@ impl Drive {
             error_register: ErrorRegister(self.error_register),
             vendor: [0; 5],
         });
+    }
+    /// An EMCY warning with this error code (e.g. 0x8120 CAN error passive): the EMCY carries the
+    /// error register with the generic and communication bits added (not kept: the condition
+    /// is momentary), the code goes into 0x1003; the drive's state is unchanged.
+    pub fn inject_warning(&mut self, code: u16) {
+        self.record_error(code);
+        self.pending_emcy = Some(EmcyRepr {
+            error_code: code,
+            error_register: ErrorRegister(
+                self.error_register | ErrorRegister::GENERIC | ErrorRegister::COMMUNICATION,
+            ),
+            vendor: [0; 5],
+        });
+    }
+    /// The pre-defined error field 0x1003, newest first.
+    pub fn error_history(&self) -> &[u32] {
+        &self.error_history[..self.error_count as usize]
+    }
+    /// An error into 0x1003 at sub 1, the older ones down by one (the oldest drops out).
+    fn record_error(&mut self, code: u16) {
+        self.error_history.copy_within(0..ERROR_HISTORY_LEN - 1, 1);
+        self.error_history[0] = code as u32;
+        self.error_count = (self.error_count + 1).min(ERROR_HISTORY_LEN as u8);
+    }
+    /// 0x1003: sub 0 the count, subs 1..=count the entries (CiA 301: a sub past the count is
+    /// "no data": abort 0x0800 0024 is not in this subset, so "no such sub-index").
+    fn error_history_read(&self, sub: u8) -> Result<Expedited, AbortCode> {
+        match sub {
+            0 => Ok(Expedited::from_u8(self.error_count)),
+            s if s <= self.error_count => {
+                Ok(Expedited::from_u32(self.error_history[s as usize - 1]))
+            }
+            _ => Err(AbortCode::NoSubindex),
+        }
     }
     /// Stop (true) or resume (false) the heartbeat, everything else unchanged.
     pub fn set_heartbeat_stopped(&mut self, stopped: bool) {
@@ -466,6 +512,8 @@ impl Drive {
         self.booted = false;
         self.position_offset = self.position_actual_raw();
         self.rpdo1.last_rx = None;
+        self.error_history = [0; ERROR_HISTORY_LEN];
+        self.error_count = 0;
     }
 
     // ---- the two entry points ----
@@ -848,6 +896,7 @@ impl Drive {
         match index {
             0x1000 => single(Expedited::from_u32(0x0002_0192)), // CiA 402 drive, servo
             0x1001 => single(Expedited::from_u8(self.error_register)),
+            protocol::can::emcy::PRE_DEFINED_ERROR_FIELD => self.error_history_read(sub),
             od::PRODUCER_HEARTBEAT_TIME => single(Expedited::from_u16(self.heartbeat_ms)),
             od::CONSUMER_HEARTBEAT_TIME
             | od::ABORT_CONNECTION_OPTION_CODE

@@ -822,3 +822,31 @@ fn reboot_forgets_the_configuration_and_sends_boot_up() {
     let p = b.d.position_actual();
     assert!(p > 0 && p < 1000, "{p}");
 }
+
+#[test]
+fn the_pre_defined_error_field_records_injected_errors_newest_first() {
+    let mut d = Drive::new(DriveConfig::new(node()));
+    assert_eq!(d.od_read(0x1003, 0), Ok(Expedited::from_u8(0)));
+    assert_eq!(d.od_read(0x1003, 1), Err(AbortCode::NoSubindex));
+    d.inject_warning(0x8120);
+    assert_eq!(
+        d.state(),
+        State::NotReadyToSwitchOn,
+        "a warning changes no state"
+    );
+    d.inject_fault(0x2310);
+    assert_eq!(d.od_read(0x1003, 0), Ok(Expedited::from_u8(2)));
+    assert_eq!(d.od_read(0x1003, 1), Ok(Expedited::from_u32(0x2310)));
+    assert_eq!(d.od_read(0x1003, 2), Ok(Expedited::from_u32(0x8120)));
+    for k in 0..10 {
+        d.inject_warning(0x8110 + k);
+    }
+    assert_eq!(d.error_history().len(), 8, "bounded: the oldest drop out");
+    assert_eq!(d.error_history()[0], 0x8119);
+    d.reboot();
+    assert_eq!(
+        d.od_read(0x1003, 0),
+        Ok(Expedited::from_u8(0)),
+        "power-on clears it"
+    );
+}

@@ -26,7 +26,7 @@ use heapless::{Deque, Vec};
 use protocol::can::cia402::{
     next_controlword_to_enable, stop_controlword, Command, Controlword, State,
 };
-use protocol::can::emcy::EmcyRepr;
+use protocol::can::emcy::{EmcyRepr, EmcySeverity, PRE_DEFINED_ERROR_FIELD};
 use protocol::can::message::RawFrame;
 use protocol::can::nmt::{NmtCommand, NmtRepr, NmtState, NmtTarget, SyncRepr};
 use protocol::can::pdo::{self, Rpdo1Repr};
@@ -72,6 +72,10 @@ pub struct MasterConfig<const N: usize> {
     pub quick_stop_option: i16,
     /// 0x6085 quick-stop deceleration, the drive's velocity units per second.
     pub quick_stop_deceleration: u32,
+    /// On a fault EMCY, read this many entries of the drive's pre-defined error field 0x1003
+    /// (its newest first) by SDO and report them ([`MasterEvent::ErrorHistory`]); at most
+    /// [`ERROR_HISTORY_LEN`], 0: not read.
+    pub error_history_len: u8,
 }
 
 impl<const N: usize> MasterConfig<N> {
@@ -92,8 +96,68 @@ impl<const N: usize> MasterConfig<N> {
             abort_connection_option: od::ABORT_CONNECTION_QUICK_STOP,
             quick_stop_option: 2,
             quick_stop_deceleration: 300_000,
+            error_history_len: ERROR_HISTORY_LEN as u8,
         }
     }
+}
+
+/// Most entries of a drive's pre-defined error field (0x1003) the master reads.
+pub const ERROR_HISTORY_LEN: usize = 8;
+
+/// How a read of a drive's pre-defined error field ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HistoryOutcome {
+    /// Every entry asked for was read.
+    Complete,
+    /// The drive aborted the read (no 0x1003, or fewer entries than sub 0 said): the entries
+    /// read before it are kept.
+    Aborted(AbortCode),
+    /// The drive did not answer after the SDO retries.
+    TimedOut,
+    /// Sub 0 was out of CiA 301's range (more than 254): counted as malformed, then read up to
+    /// [`MasterConfig::error_history_len`] entries.
+    BadCount,
+}
+
+/// A drive's pre-defined error field (CiA 301 0x1003) as read after a fault EMCY.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ErrorHistory {
+    /// Sub 0: the number of errors the drive has recorded (as it said, 0 when unread).
+    pub count: u8,
+    /// Entries read, newest first: error code in the low 16 bits, manufacturer information in
+    /// the high 16 bits. Only `errors[..read]` are valid.
+    pub errors: [u32; ERROR_HISTORY_LEN],
+    /// How many entries were read.
+    pub read: u8,
+    pub outcome: HistoryOutcome,
+}
+
+impl ErrorHistory {
+    fn new() -> Self {
+        ErrorHistory {
+            count: 0,
+            errors: [0; ERROR_HISTORY_LEN],
+            read: 0,
+            outcome: HistoryOutcome::Complete,
+        }
+    }
+    /// The error codes read (low 16 bits of each entry), newest first.
+    pub fn codes(&self) -> impl Iterator<Item = u16> + '_ {
+        self.errors[..(self.read as usize).min(ERROR_HISTORY_LEN)]
+            .iter()
+            .map(|e| *e as u16)
+    }
+}
+
+/// A read of 0x1003 in progress: the sub-index asked for, when, retries, what was read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct HistoryRead {
+    sub: u8,
+    /// Entries to read (from sub 0, bounded).
+    want: u8,
+    sent: Duration,
+    tries: u8,
+    history: ErrorHistory,
 }
 
 /// Where a drive is in the master's sequence.
@@ -197,6 +261,18 @@ pub enum MasterEvent {
         index: u16,
         subindex: u8,
     },
+    /// A warning-class EMCY ([`EmcySeverity::Warning`]): counted (`count`: this drive's
+    /// warnings so far), no stop.
+    EmcyWarning {
+        node: NodeId,
+        emcy: EmcyRepr,
+        count: u32,
+    },
+    /// The drive's pre-defined error field (0x1003), read after a fault EMCY.
+    ErrorHistory {
+        node: NodeId,
+        history: ErrorHistory,
+    },
 }
 
 /// What the master knows of one drive.
@@ -229,6 +305,12 @@ pub struct DriveStatus {
     heartbeat_lost: bool,
     sdo_pending: Option<(SdoRequest, Duration, u8)>,
     phase_since: Duration,
+    /// Warning-class EMCYs received ([`EmcySeverity::Warning`]), wrapping.
+    pub emcy_warnings: u32,
+    /// The last read of the drive's pre-defined error field (0x1003), after a fault EMCY.
+    pub error_history: Option<ErrorHistory>,
+    /// A read of 0x1003 in progress (its own SDO path, apart from the configuration's).
+    history_read: Option<HistoryRead>,
 }
 
 impl DriveStatus {
@@ -252,6 +334,9 @@ impl DriveStatus {
             heartbeat_lost: false,
             sdo_pending: None,
             phase_since: Duration::ZERO,
+            emcy_warnings: 0,
+            error_history: None,
+            history_read: None,
         }
     }
     pub fn heartbeat_lost(&self) -> bool {
@@ -638,6 +723,10 @@ impl<const N: usize> CanopenMaster<N> {
         };
         match msg {
             Message::Heartbeat { state, .. } => self.on_heartbeat(i, state, now, &mut out),
+            // A running drive's only SDO traffic is the error-history read.
+            Message::SdoResponse { sdo, .. } if self.history_reading(i) => {
+                self.on_history_response(i, sdo, now, &mut out)
+            }
             Message::SdoResponse { sdo, .. } => self.on_sdo_response(i, sdo, now, &mut out),
             Message::Tpdo1 { pdo, .. } => {
                 let d = &mut self.drives[i];
@@ -673,17 +762,31 @@ impl<const N: usize> CanopenMaster<N> {
             Message::Emcy { emcy, .. } => {
                 let node = self.drives[i].node;
                 self.drives[i].last_emcy = Some(emcy);
-                self.event(MasterEvent::Emcy { node, emcy });
-                if emcy.is_reset() {
-                    self.drives[i].emcy_active = false;
-                } else {
-                    self.drives[i].emcy_active = true;
-                    self.latch(
-                        i,
-                        DriveFault::Emcy {
-                            error_code: emcy.error_code,
-                        },
-                    );
+                // Classified by its code and error register (the rule and its sources:
+                // `EmcySeverity`): a warning is counted and reported, a fault latches and the
+                // drive's error history (0x1003) is read.
+                match emcy.severity() {
+                    EmcySeverity::Reset => {
+                        self.event(MasterEvent::Emcy { node, emcy });
+                        self.drives[i].emcy_active = false;
+                    }
+                    EmcySeverity::Warning => {
+                        let d = &mut self.drives[i];
+                        d.emcy_warnings = d.emcy_warnings.wrapping_add(1);
+                        let count = d.emcy_warnings;
+                        self.event(MasterEvent::EmcyWarning { node, emcy, count });
+                    }
+                    EmcySeverity::Fault => {
+                        self.event(MasterEvent::Emcy { node, emcy });
+                        self.drives[i].emcy_active = true;
+                        self.latch(
+                            i,
+                            DriveFault::Emcy {
+                                error_code: emcy.error_code,
+                            },
+                        );
+                        self.begin_history_read(i, now, &mut out);
+                    }
                 }
             }
             _ => {}
@@ -911,6 +1014,7 @@ impl<const N: usize> CanopenMaster<N> {
                 }
             }
         }
+        self.history_tick(now, &mut out);
         // The master's heartbeat (its NMT state: operational once it started the drives), which
         // every drive's consumer watches: a master that dies stops being heard.
         if self.cfg.master_heartbeat_ms > 0 {
@@ -960,6 +1064,139 @@ impl<const N: usize> CanopenMaster<N> {
             self.event(MasterEvent::Started);
         }
         out
+    }
+
+    /// Whether drive `i` has a read of its error history (0x1003) running.
+    fn history_reading(&self, i: usize) -> bool {
+        let d = &self.drives[i];
+        d.history_read.is_some() && d.phase == DrivePhase::Operational && d.sdo_pending.is_none()
+    }
+
+    /// After a fault EMCY: read the drive's pre-defined error field (0x1003, sub 0 then subs
+    /// 1..n, n bounded by `error_history_len`) on a path of its own, one expedited upload at a
+    /// time. Only a running drive (its configuration owns the SDO channel otherwise), one read
+    /// at a time. As ros_canopen's EMCY diagnostics read 0x1003 (sub 0 the count, each entry
+    /// code | info << 16); that read is on request, this one follows the fault.
+    fn begin_history_read(&mut self, i: usize, now: Duration, out: &mut MasterOut) {
+        let d = &self.drives[i];
+        if self.cfg.error_history_len == 0
+            || d.phase != DrivePhase::Operational
+            || d.sdo_pending.is_some()
+            || d.history_read.is_some()
+        {
+            return;
+        }
+        self.drives[i].history_read = Some(HistoryRead {
+            sub: 0,
+            want: 0,
+            sent: now,
+            tries: 0,
+            history: ErrorHistory::new(),
+        });
+        self.send_history_request(i, out);
+    }
+
+    fn send_history_request(&mut self, i: usize, out: &mut MasterOut) {
+        let d = &self.drives[i];
+        if let Some(h) = d.history_read {
+            let _ = out.push(RawFrame::from(Message::SdoRequest {
+                node: d.node,
+                sdo: SdoRequest::Upload {
+                    index: PRE_DEFINED_ERROR_FIELD,
+                    subindex: h.sub,
+                },
+            }));
+        }
+    }
+
+    fn finish_history_read(&mut self, i: usize, outcome: HistoryOutcome) {
+        if let Some(h) = self.drives[i].history_read.take() {
+            let mut history = h.history;
+            if history.outcome == HistoryOutcome::Complete {
+                history.outcome = outcome;
+            }
+            self.drives[i].error_history = Some(history);
+            let node = self.drives[i].node;
+            self.event(MasterEvent::ErrorHistory { node, history });
+        }
+    }
+
+    /// An SDO answer while the error history is read.
+    fn on_history_response(
+        &mut self,
+        i: usize,
+        resp: SdoResponse,
+        now: Duration,
+        out: &mut MasterOut,
+    ) {
+        let Some(mut h) = self.drives[i].history_read else {
+            return;
+        };
+        if resp.index() != (PRE_DEFINED_ERROR_FIELD, h.sub) {
+            self.malformed_frames += 1; // an answer to something else: wait for ours
+            return;
+        }
+        match resp {
+            SdoResponse::Upload { data, .. } => {
+                let v = data.as_u32();
+                if h.sub == 0 {
+                    // CiA 301: 0-254 errors; anything else is bad input, counted.
+                    if v > 254 {
+                        self.malformed_frames += 1;
+                        h.history.outcome = HistoryOutcome::BadCount;
+                    }
+                    h.history.count = v.min(255) as u8;
+                    let cap = (self.cfg.error_history_len as usize).min(ERROR_HISTORY_LEN);
+                    h.want = (v as usize).min(cap) as u8;
+                } else {
+                    h.history.errors[h.sub as usize - 1] = v;
+                    h.history.read = h.sub;
+                }
+                if h.sub >= h.want {
+                    self.drives[i].history_read = Some(h);
+                    self.finish_history_read(i, HistoryOutcome::Complete);
+                } else {
+                    h.sub += 1;
+                    h.sent = now;
+                    h.tries = 0;
+                    self.drives[i].history_read = Some(h);
+                    self.send_history_request(i, out);
+                }
+            }
+            SdoResponse::Abort { code, .. } => {
+                self.drives[i].history_read = Some(h);
+                self.finish_history_read(i, HistoryOutcome::Aborted(code));
+            }
+            _ => {
+                self.malformed_frames += 1;
+            }
+        }
+    }
+
+    /// Error-history reads: an unanswered request is sent again (`sdo_retries`), then the read
+    /// ends as timed out; a drive that left operational (a reboot: its configuration takes the
+    /// SDO channel) drops its read.
+    fn history_tick(&mut self, now: Duration, out: &mut MasterOut) {
+        let sdo_timeout = Duration::from_millis(self.cfg.sdo_timeout_ms as u64);
+        for i in 0..N {
+            let Some(h) = self.drives[i].history_read else {
+                continue;
+            };
+            if self.drives[i].phase != DrivePhase::Operational {
+                self.drives[i].history_read = None;
+            } else if now.saturating_sub(h.sent) > sdo_timeout {
+                if h.tries >= self.cfg.sdo_retries {
+                    self.finish_history_read(i, HistoryOutcome::TimedOut);
+                } else {
+                    self.drives[i].history_read = Some(HistoryRead {
+                        sent: now,
+                        tries: h.tries + 1,
+                        ..h
+                    });
+                    self.send_history_request(i, out);
+                }
+            }
+        }
     }
 
     /// The controlword for drive `i` this cycle.

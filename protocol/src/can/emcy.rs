@@ -65,6 +65,54 @@ impl EmcyRepr {
     pub fn text(&self) -> &'static str {
         error_code_text(self.error_code)
     }
+    /// What the master does with this EMCY: see [`EmcySeverity`] for the rule.
+    pub fn severity(&self) -> EmcySeverity {
+        if self.is_reset() {
+            EmcySeverity::Reset
+        } else if self.error_register.0 & !ErrorRegister::WARNING_BITS == 0
+            && is_warning_code(self.error_code)
+        {
+            EmcySeverity::Warning
+        } else {
+            EmcySeverity::Fault
+        }
+    }
+}
+
+/// How an EMCY is classified, from its error code and its error register (CiA 301: the EMCY
+/// carries the error register 0x1001 in byte 2; bit 0 "generic" is set on any error, bit 4
+/// is "communication error (overrun, error state)").
+///
+/// The rule: code 0x0000 is an error reset. A warning is an EMCY whose error register has no bit
+/// set other than generic (0) and communication (4) AND whose code is one of the recoverable
+/// CAN-state codes of CiA 301's communication class ([`is_warning_code`]: 0x8110 CAN overrun,
+/// 0x8120 error passive, 0x8140 recovered from bus-off): the drive still controls its motor, the
+/// bus told it something. Everything else is a fault: any current, voltage, temperature,
+/// device-profile (bit 5) or manufacturer (bit 7) bit, and every other code (0x8130 heartbeat
+/// error among them: the drive reacts to it with 0x6007; 0x82xx: a PDO the drive did not
+/// process).
+///
+/// For comparison, ros_canopen (canopen_master `EMCYHandler::handleEMCY`) ignores the code and
+/// calls an EMCY an error when the register has any bit other than bit 5 (device profile)
+/// set; it leaves CiA 402 errors to the statusword's fault bit. This rule is stricter for bit 5
+/// and for codes, and does not stop the base for the CAN-state warnings above.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum EmcySeverity {
+    /// Code 0x0000: the producer's error is gone.
+    Reset,
+    /// Counted and reported, no stop.
+    Warning,
+    /// Latched: the base stops until a reset.
+    Fault,
+}
+
+/// The codes an EMCY may carry and still be a warning ([`EmcySeverity`]): CAN overrun (0x8110),
+/// CAN error passive (0x8120), recovered from bus-off (0x8140).
+pub const fn is_warning_code(c: u16) -> bool {
+    matches!(
+        c,
+        code::CAN_OVERRUN | code::CAN_ERROR_PASSIVE | code::CAN_BUS_OFF_RECOVERED
+    )
 }
 
 /// The error register (object 0x1001), bit by bit (CiA 301).
@@ -79,10 +127,17 @@ impl ErrorRegister {
     pub const COMMUNICATION: u8 = 1 << 4;
     pub const DEVICE_PROFILE: u8 = 1 << 5;
     pub const MANUFACTURER: u8 = 1 << 7;
+    /// The bits a warning EMCY may carry ([`EmcySeverity`]): generic and communication.
+    pub const WARNING_BITS: u8 = Self::GENERIC | Self::COMMUNICATION;
     pub fn generic(self) -> bool {
         self.0 & Self::GENERIC != 0
     }
 }
+
+/// The pre-defined error field (CiA 301 0x1003): sub 0 the number of errors recorded (0-254;
+/// writing 0 deletes them), subs 1.. the errors, newest at sub 1, each u32 with the error code
+/// in the low 16 bits and manufacturer-specific information in the high 16 bits.
+pub const PRE_DEFINED_ERROR_FIELD: u16 = 0x1003;
 
 /// Common CiA 301 / CiA 402 emergency error codes.
 pub mod code {

@@ -43,7 +43,7 @@ use crate::telemetry::TelemetryProducer;
 pub use io::{ArmLink, BaseBus, BusRx, Clock, Inbox, LinkCounters, LinkError, SystemClock};
 use moca_core::bus_stats::{drive_state_code, heartbeat_age_ms, BusLoadMeter};
 use moca_core::can_errors::{BusLevel, BusMonitor, CanFault, IfaceName};
-use moca_core::canopen_master::{CanopenMaster, MasterEvent, MasterOut, Request};
+use moca_core::canopen_master::{CanopenMaster, HistoryOutcome, MasterEvent, MasterOut, Request};
 use moca_core::drives::{PerWheel, N_DRIVES};
 use moca_core::safety::FaultKind;
 use moca_core::tick::{Core, CoreEvent, DriveHealth, TickInput, TickOutput};
@@ -1396,6 +1396,37 @@ fn master_event(ev: &MasterEvent, utime: i64) -> Event {
                 "drive {}: has no object 0x{index:04X}:{subindex}: skipped (its protection against a silent master is the drive's default)",
                 node.get()
             );
+        }
+        MasterEvent::EmcyWarning { node, emcy, count } => {
+            // No stop: the drive still runs (`EmcySeverity`); code 0, not a fault bit.
+            e.severity = Event::SEVERITY_WARNING;
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: EMCY warning 0x{:04X} register 0x{:02X} ({}), {count} so far: no stop",
+                node.get(),
+                emcy.error_code,
+                emcy.error_register.0,
+                emcy.text()
+            );
+        }
+        MasterEvent::ErrorHistory { node, history } => {
+            e.severity = Event::SEVERITY_WARNING;
+            e.code = WholebodyStatus::FAULT_DRIVE_EMCY;
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: error history 0x1003: {} recorded, newest first:",
+                node.get(),
+                history.count
+            );
+            for c in history.codes() {
+                let _ = write!(Cut(&mut e.reason), " 0x{c:04X}");
+            }
+            match history.outcome {
+                HistoryOutcome::Complete => {}
+                o => {
+                    let _ = write!(Cut(&mut e.reason), " ({o:?})");
+                }
+            }
         }
     }
     e
