@@ -800,3 +800,80 @@ fn an_unanswered_error_history_read_times_out_and_is_reported() {
     assert_eq!(h.outcome, HistoryOutcome::TimedOut);
     assert_eq!(h.read, 0);
 }
+
+/// Issue 15: the e-stop cuts the motor power; the drives fault with under-voltage (0x3220) and
+/// cannot be reset until it is back. The reset is retried with a backoff (1 s, 2 s, 4 s, ...
+/// at most 10 s), each retry reported; once the power is back the next retry clears it.
+#[test]
+fn a_fault_reset_without_motor_power_is_retried_with_backoff_until_the_power_is_back() {
+    use protocol::can::cia402::Statusword;
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([20_000; 4]);
+    b.run(300);
+    for d in &mut b.drives {
+        d.set_motor_power(false);
+    }
+    b.run_until(50, |b| b.m.first_fault().is_some());
+    b.run(300);
+    for (k, d) in b.m.drives().iter().enumerate() {
+        assert_eq!(b.drives[k].state(), State::Fault);
+        assert_eq!(b.drives[k].fault_code(), 0x3220);
+        let sw = d.statusword.unwrap();
+        assert_eq!(
+            sw & Statusword::VOLTAGE_ENABLED,
+            0,
+            "bit 4 clear: no voltage"
+        );
+        assert_ne!(sw & Statusword::REMOTE, 0, "bit 9 set: remote");
+    }
+    // the resume: the reset is tried, and retried while the power is off
+    let t0 = b.t;
+    assert!(!b.m.fault_reset(), "a drive in fault is not free of it yet");
+    b.run(3500);
+    let retries: Vec<(Duration, u32, u32, bool)> = b
+        .events
+        .iter()
+        .filter_map(|(t, e)| match e {
+            MasterEvent::FaultResetRetry {
+                node,
+                attempt,
+                next_in_ms,
+                voltage_enabled,
+            } if *node == nodes()[0] => Some((*t - t0, *attempt, *next_in_ms, *voltage_enabled)),
+            _ => None,
+        })
+        .collect();
+    println!("retries while the power is off (since the reset, attempt, next in ms, voltage): {retries:?}");
+    assert_eq!(retries.len(), 2, "edges at 0, 1 s and 3 s");
+    assert_eq!((retries[0].1, retries[0].2), (2, 2000));
+    assert_eq!((retries[1].1, retries[1].2), (3, 4000));
+    assert!(retries.iter().all(|r| !r.3), "reported without voltage");
+    let gap = retries[1].0 - retries[0].0;
+    assert!(
+        gap >= Duration::from_millis(1990) && gap <= Duration::from_millis(2020),
+        "{gap:?}"
+    );
+    assert!(b.drives.iter().all(|d| d.state() == State::Fault));
+    assert!(
+        b.m.first_fault().is_some(),
+        "still latched: the base stays stopped"
+    );
+    // power back: the next retry (7 s after the reset) clears it
+    for d in &mut b.drives {
+        d.set_motor_power(true);
+    }
+    let t = b.run_until(6000, enabled);
+    println!(
+        "power back {:?} after the reset: operation enabled {t:?} later, {} edges to drive 1",
+        b.t - t - t0,
+        b.m.drives()[0].reset_attempts
+    );
+    assert_eq!(b.m.drives()[0].reset_attempts, 4);
+    assert!(b.m.first_fault().is_none());
+    b.m.set_target_velocities([20_000; 4]);
+    b.run(1000);
+    assert_eq!(b.drives[0].velocity_actual(), 20_000, "resume works");
+}

@@ -42,6 +42,9 @@
 //!   [`Drive::inject_warning`] (an EMCY only, the state unchanged), a stopped heartbeat, bus
 //!   silence (nothing received, nothing sent). Every injected error code goes into the
 //!   pre-defined error field 0x1003 (CiA 301: sub 0 the count, sub 1 the newest, 8 kept).
+//! - Motor power ([`Drive::set_motor_power`], what an e-stop cuts): off clears statusword bit 4
+//!   (voltage enabled) and faults the drive with 0x3220 (DC link under-voltage), and no fault
+//!   reset takes until it is on again. Bit 9 (remote) is always set: the drive obeys the bus.
 //!
 //! Units (defaults, configurable in [`DriveConfig`]): velocity in motor encoder counts per second,
 //! position in counts; 4096 counts per motor revolution and a 24:1 gear between motor and wheel,
@@ -229,6 +232,9 @@ pub struct Drive {
     /// (`error_history[..error_count]`); kept across fault resets, cleared at power-on.
     error_history: [u32; ERROR_HISTORY_LEN],
     error_count: u8,
+    /// The power stage's supply (the motor power an e-stop cuts): off clears statusword bit 4
+    /// and holds the drive in an under-voltage fault that no reset clears until it is back.
+    motor_power: bool,
 }
 
 /// Entries the virtual drive keeps in 0x1003.
@@ -287,6 +293,7 @@ impl Drive {
             position_offset: 0,
             error_history: [0; ERROR_HISTORY_LEN],
             error_count: 0,
+            motor_power: true,
         };
         d.reset_communication();
         d
@@ -365,7 +372,7 @@ impl Drive {
     }
     pub fn statusword(&self) -> u16 {
         let mut sw = self.state.statusword_bits() | 0x0200; // remote
-        if self.state != State::NotReadyToSwitchOn {
+        if self.state != State::NotReadyToSwitchOn && self.motor_power {
             sw |= 0x0010; // voltage enabled
         }
         if self.state == State::OperationEnabled
@@ -466,6 +473,21 @@ impl Drive {
             ),
             vendor: [0; 5],
         });
+    }
+    /// The motor power (the power stage's supply, which an e-stop cuts) off or on. Off: statusword
+    /// bit 4 (voltage enabled) clears and the drive faults with 0x3220 (CiA 402 DC link
+    /// under-voltage), unless it is in fault already; a fault reset is refused (the drive stays
+    /// in fault) until the power is back. On: bit 4 again, and the next fault reset clears it.
+    pub fn set_motor_power(&mut self, on: bool) {
+        let was = self.motor_power;
+        self.motor_power = on;
+        if was && !on && !matches!(self.state, State::Fault | State::FaultReactionActive) {
+            self.inject_fault(protocol::can::emcy::code::DC_LINK_UNDER_VOLTAGE);
+        }
+    }
+    /// Whether the motor power is on ([`Drive::set_motor_power`]).
+    pub fn motor_power(&self) -> bool {
+        self.motor_power
     }
     /// The pre-defined error field 0x1003, newest first.
     pub fn error_history(&self) -> &[u32] {
@@ -776,6 +798,10 @@ impl Drive {
         let prev = self.controlword;
         let before = self.state;
         self.state = apply_controlword(self.state, prev, cw, self.quick_stop_option);
+        if before == State::Fault && !self.motor_power {
+            // under-voltage: the cause persists, the reset does not take
+            self.state = State::Fault;
+        }
         self.controlword = cw;
         if before == State::Fault && self.state != State::Fault {
             // fault reset: error cleared, EMCY "error reset"

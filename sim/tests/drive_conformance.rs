@@ -850,3 +850,41 @@ fn the_pre_defined_error_field_records_injected_errors_newest_first() {
         "power-on clears it"
     );
 }
+
+#[test]
+fn without_motor_power_the_drive_reports_no_voltage_and_an_under_voltage_fault_that_no_reset_clears(
+) {
+    use protocol::can::cia402::{Controlword, Statusword};
+    let mut d = Drive::new(DriveConfig::new(node()));
+    let _ = d.tick(Duration::ZERO, 0.001); // boot: switch on disabled
+    let sw = d.statusword();
+    assert_ne!(sw & Statusword::VOLTAGE_ENABLED, 0);
+    assert_ne!(sw & Statusword::REMOTE, 0);
+    d.set_motor_power(false);
+    let _ = d.tick(Duration::from_millis(1), 0.001);
+    assert_eq!(d.state(), State::Fault);
+    assert_eq!(d.fault_code(), 0x3220);
+    assert_eq!(
+        d.statusword() & Statusword::VOLTAGE_ENABLED,
+        0,
+        "bit 4 clear"
+    );
+    assert_ne!(d.statusword() & Statusword::REMOTE, 0, "bit 9 still set");
+    let cw = |d: &mut Drive, v: u16| {
+        d.od_write(0x6040, 0, Expedited::from_u16(Controlword(v).0))
+            .unwrap()
+    };
+    cw(&mut d, 0x00);
+    cw(&mut d, 0x80);
+    assert_eq!(d.state(), State::Fault, "no reset without power");
+    d.set_motor_power(true);
+    assert_ne!(d.statusword() & Statusword::VOLTAGE_ENABLED, 0);
+    cw(&mut d, 0x00);
+    cw(&mut d, 0x80);
+    assert_eq!(
+        d.state(),
+        State::SwitchOnDisabled,
+        "power back: the reset takes"
+    );
+    assert_eq!(d.error_history().first(), Some(&0x3220));
+}

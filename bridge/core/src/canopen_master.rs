@@ -76,6 +76,13 @@ pub struct MasterConfig<const N: usize> {
     /// (its newest first) by SDO and report them ([`MasterEvent::ErrorHistory`]); at most
     /// [`ERROR_HISTORY_LEN`], 0: not read.
     pub error_history_len: u8,
+    /// A drive that stays in CiA 402 fault after a reset edge (an under-voltage fault while the
+    /// motor power is off) gets the edge again after this, ms, doubling each time up to
+    /// `fault_reset_retry_max_ms` (as Robotnik's robotnik_base_hw `auto_recovery` retries,
+    /// there every 10 s), until it resets or the request changes. 0: one edge, no retries.
+    pub fault_reset_retry_ms: u32,
+    /// The longest wait between two reset edges, ms.
+    pub fault_reset_retry_max_ms: u32,
 }
 
 impl<const N: usize> MasterConfig<N> {
@@ -97,6 +104,8 @@ impl<const N: usize> MasterConfig<N> {
             quick_stop_option: 2,
             quick_stop_deceleration: 300_000,
             error_history_len: ERROR_HISTORY_LEN as u8,
+            fault_reset_retry_ms: 1000,
+            fault_reset_retry_max_ms: 10_000,
         }
     }
 }
@@ -273,6 +282,15 @@ pub enum MasterEvent {
         node: NodeId,
         history: ErrorHistory,
     },
+    /// The drive stayed in fault after the previous reset edge: edge number `attempt` (2, 3,
+    /// ...) is sent now, the next one in `next_in_ms` if this one fails too;
+    /// `voltage_enabled` is statusword bit 4 (clear: its power stage has no supply).
+    FaultResetRetry {
+        node: NodeId,
+        attempt: u32,
+        next_in_ms: u32,
+        voltage_enabled: bool,
+    },
 }
 
 /// What the master knows of one drive.
@@ -311,6 +329,10 @@ pub struct DriveStatus {
     pub error_history: Option<ErrorHistory>,
     /// A read of 0x1003 in progress (its own SDO path, apart from the configuration's).
     history_read: Option<HistoryRead>,
+    /// Fault-reset edges sent since the last `fault_reset` (0: none yet).
+    pub reset_attempts: u32,
+    /// A fault reset in progress: when the next edge is due (`None`: at once).
+    reset_retry: Option<Option<Duration>>,
 }
 
 impl DriveStatus {
@@ -337,6 +359,8 @@ impl DriveStatus {
             emcy_warnings: 0,
             error_history: None,
             history_read: None,
+            reset_attempts: 0,
+            reset_retry: None,
         }
     }
     pub fn heartbeat_lost(&self) -> bool {
@@ -668,36 +692,106 @@ impl<const N: usize> CanopenMaster<N> {
 
     /// Clear latched faults that have recovered (heartbeat back, no active EMCY, drive not in
     /// fault) and walk drives in CiA 402 fault through the two-step fault reset (on the next
-    /// cycles, when enabled is requested). Returns whether every drive is now free of faults.
+    /// cycles, when enabled is requested): such a drive keeps its latched fault until it has
+    /// left fault; one that stays there gets the edge again with a backoff
+    /// ([`MasterConfig::fault_reset_retry_ms`], [`MasterEvent::FaultResetRetry`]). Returns
+    /// whether every drive is now free of faults.
     pub fn fault_reset(&mut self) -> bool {
         let mut all = true;
         for i in 0..N {
-            let d = &self.drives[i];
-            // A rebooted drive has recovered once it is configured and started again.
-            let recovered = !d.heartbeat_lost
-                && !d.emcy_active
-                && d.state != Some(State::Fault)
-                && d.state != Some(State::FaultReactionActive)
-                && !matches!(
-                    d.phase,
-                    DrivePhase::Failed
-                        | DrivePhase::WaitBoot
-                        | DrivePhase::Configuring(_)
-                        | DrivePhase::Configured
-                );
-            if d.fault.is_some() && recovered {
+            if self.drives[i].fault.is_some() && self.recovered(i) {
                 self.drives[i].fault = None;
                 let node = self.drives[i].node;
                 self.event(MasterEvent::FaultCleared(node));
             }
-            // drives in 402 fault: let the cycle send the reset edge
-            if matches!(self.drives[i].state, Some(State::Fault)) {
-                self.drives[i].fault = None;
-                self.drives[i].emcy_active = false;
+            // drives in 402 fault: the cycle sends the reset edge, and again until it takes
+            if matches!(
+                self.drives[i].state,
+                Some(State::Fault | State::FaultReactionActive)
+            ) {
+                self.drives[i].reset_retry = Some(None);
+                self.drives[i].reset_attempts = 0;
             }
             all &= self.drives[i].fault.is_none();
         }
         all
+    }
+
+    /// Whether drive `i`'s latched fault has gone: heartbeat back, no active EMCY, not in 402
+    /// fault, configured and started (a rebooted drive once it is configured again).
+    fn recovered(&self, i: usize) -> bool {
+        let d = &self.drives[i];
+        !d.heartbeat_lost
+            && !d.emcy_active
+            && d.state != Some(State::Fault)
+            && d.state != Some(State::FaultReactionActive)
+            && !matches!(
+                d.phase,
+                DrivePhase::Failed
+                    | DrivePhase::WaitBoot
+                    | DrivePhase::Configuring(_)
+                    | DrivePhase::Configured
+            )
+    }
+
+    /// The controlword of a fault reset in progress on drive `i` (`None`: none, the normal
+    /// path decides). In fault: bit 7 low, and its rising edge when due; the first edge at
+    /// once, then after `fault_reset_retry_ms`, doubling up to `fault_reset_retry_max_ms`
+    /// (Robotnik's `auto_recovery` retries every 10 s; the doubling is ours). Once the drive
+    /// has left fault its latched fault is cleared (if nothing else holds it) and the normal
+    /// path walks it to operation enabled.
+    fn reset_controlword(&mut self, i: usize, now: Duration) -> Option<Controlword> {
+        let d = &self.drives[i];
+        let due = d.reset_retry?;
+        if self.request != Request::Enabled {
+            return None; // resumes when enabled is requested again
+        }
+        match d.state {
+            Some(State::Fault) => {}
+            Some(State::FaultReactionActive) => return Some(Command::DisableVoltage.controlword()),
+            _ => {
+                // the reset took: its error is gone with it
+                self.drives[i].reset_retry = None;
+                self.drives[i].emcy_active = false;
+                if self.drives[i].fault.is_some() && self.recovered(i) {
+                    self.drives[i].fault = None;
+                    let node = self.drives[i].node;
+                    self.event(MasterEvent::FaultCleared(node));
+                }
+                return None;
+            }
+        }
+        let low = Command::DisableVoltage.controlword();
+        if d.controlword.fault_reset() || due.is_some_and(|t| now < t) {
+            return Some(low);
+        }
+        let attempt = d.reset_attempts.saturating_add(1);
+        let node = d.node;
+        let voltage_enabled = d
+            .statusword
+            .is_some_and(|sw| sw & protocol::can::cia402::Statusword::VOLTAGE_ENABLED != 0);
+        let base = self.cfg.fault_reset_retry_ms;
+        let next_in_ms = if base == 0 {
+            0
+        } else {
+            let doubled = (base as u64) << (attempt - 1).min(20);
+            doubled.min(self.cfg.fault_reset_retry_max_ms.max(base) as u64) as u32
+        };
+        self.drives[i].reset_attempts = attempt;
+        self.drives[i].reset_retry = if base == 0 {
+            Some(Some(Duration::MAX)) // one edge only (still watched for its success)
+        } else {
+            Some(Some(now + Duration::from_millis(next_in_ms as u64)))
+        };
+        if attempt > 1 {
+            self.event(MasterEvent::FaultResetRetry {
+                node,
+                attempt,
+                next_in_ms,
+                voltage_enabled,
+            });
+        }
+        Some(Command::FaultReset.controlword())
     }
 
     fn index_of(&self, node: NodeId) -> Option<usize> {
@@ -1218,14 +1312,17 @@ impl<const N: usize> CanopenMaster<N> {
 
     /// Every base cycle: SYNC, then RPDO1 (controlword + target velocity) to every drive.
     /// Before NMT start this sends nothing.
-    pub fn cycle(&mut self, _now: Duration) -> MasterOut {
+    pub fn cycle(&mut self, now: Duration) -> MasterOut {
         let mut out = MasterOut::new();
         if !self.nmt_started {
             return out;
         }
         let _ = out.push(RawFrame::from(Message::Sync(SyncRepr { counter: None })));
         for i in 0..N {
-            let cw = self.controlword_for(i);
+            let cw = match self.reset_controlword(i, now) {
+                Some(cw) => cw,
+                None => self.controlword_for(i),
+            };
             let d = &self.drives[i];
             let follow = self.request == Request::Enabled
                 && d.operation_enabled()

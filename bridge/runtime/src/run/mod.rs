@@ -1428,6 +1428,26 @@ fn master_event(ev: &MasterEvent, utime: i64) -> Event {
                 }
             }
         }
+        MasterEvent::FaultResetRetry {
+            node,
+            attempt,
+            next_in_ms,
+            voltage_enabled,
+        } => {
+            e.severity = Event::SEVERITY_WARNING;
+            e.code = WholebodyStatus::FAULT_DRIVE_STATE;
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: still in fault after its reset, fault reset attempt {attempt} (next in {:.1} s){}",
+                node.get(),
+                *next_in_ms as f64 * 1e-3,
+                if *voltage_enabled {
+                    ""
+                } else {
+                    ": no voltage (statusword bit 4 clear): motor power off, e-stop?"
+                }
+            );
+        }
     }
     e
 }
