@@ -109,6 +109,13 @@ pub struct CanSection {
     pub mode_of_operation: DriveMode,
     /// Write the PDO mapping at start-up (off for drives that store theirs).
     pub configure_pdo_mapping: bool,
+    /// A drive still in fault after a reset edge (under-voltage: the motor power is off) gets
+    /// it again after this, ms, doubling up to `fault_reset_retry_max_ms` (0: no retries).
+    pub fault_reset_retry_ms: u32,
+    /// The longest wait between two reset edges, ms.
+    pub fault_reset_retry_max_ms: u32,
+    /// Entries of a drive's error history (0x1003) read after a fault EMCY (0-8, 0: none).
+    pub error_history_len: u8,
 }
 
 /// CiA 402 velocity modes of operation.
@@ -134,6 +141,9 @@ impl Default for CanSection {
             boot_timeout_ms: 2000,
             mode_of_operation: DriveMode::CyclicSynchronousVelocity,
             configure_pdo_mapping: true,
+            fault_reset_retry_ms: 1000,
+            fault_reset_retry_max_ms: 10_000,
+            error_history_len: 8,
         }
     }
 }
@@ -232,6 +242,24 @@ impl CanSection {
             e.push(
                 "can.max_bus_load",
                 format!("must be in (0, 1], got {}", self.max_bus_load),
+            );
+        }
+        if self.fault_reset_retry_ms > 0
+            && self.fault_reset_retry_max_ms < self.fault_reset_retry_ms
+        {
+            e.push(
+                "can.fault_reset_retry_max_ms",
+                format!(
+                    "must be at least can.fault_reset_retry_ms ({}), got {}",
+                    self.fault_reset_retry_ms, self.fault_reset_retry_max_ms
+                ),
+            );
+        }
+        let most = moca_core::canopen_master::ERROR_HISTORY_LEN;
+        if self.error_history_len as usize > most {
+            e.push(
+                "can.error_history_len",
+                format!("must be in 0..={most}, got {}", self.error_history_len),
             );
         }
     }

@@ -132,6 +132,9 @@ impl Config {
         m.configure_pdo_mapping = self.can.configure_pdo_mapping;
         m.master_heartbeat_ms = self.watchdog.master_heartbeat_ms;
         m.master_consumer_ms = self.watchdog.master_consumer_ms;
+        m.fault_reset_retry_ms = self.can.fault_reset_retry_ms;
+        m.fault_reset_retry_max_ms = self.can.fault_reset_retry_max_ms;
+        m.error_history_len = self.can.error_history_len;
         Ok(m)
     }
 }
