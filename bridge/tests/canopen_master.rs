@@ -877,3 +877,34 @@ fn a_fault_reset_without_motor_power_is_retried_with_backoff_until_the_power_is_
     b.run(1000);
     assert_eq!(b.drives[0].velocity_actual(), 20_000, "resume works");
 }
+
+#[test]
+fn statusword_bits_4_and_9_are_reported_when_they_change() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    let bits = |b: &Bus| -> Vec<(NodeId, bool, bool)> {
+        b.events
+            .iter()
+            .filter_map(|(_, e)| match e {
+                MasterEvent::PowerBits {
+                    node,
+                    voltage_enabled,
+                    remote,
+                } => Some((*node, *voltage_enabled, *remote)),
+                _ => None,
+            })
+            .collect()
+    };
+    assert!(
+        bits(&b).is_empty(),
+        "bits 4 and 9 set from the start: nothing to say"
+    );
+    b.drives[3].set_motor_power(false);
+    b.run(100);
+    assert_eq!(bits(&b), [(nodes()[3], false, true)]);
+    b.drives[3].set_motor_power(true);
+    b.run(100);
+    assert_eq!(bits(&b)[1], (nodes()[3], true, true));
+}

@@ -24,7 +24,7 @@
 use core::time::Duration;
 use heapless::{Deque, Vec};
 use protocol::can::cia402::{
-    next_controlword_to_enable, stop_controlword, Command, Controlword, State,
+    next_controlword_to_enable, stop_controlword, Command, Controlword, State, Statusword,
 };
 use protocol::can::emcy::{EmcyRepr, EmcySeverity, PRE_DEFINED_ERROR_FIELD};
 use protocol::can::message::RawFrame;
@@ -290,6 +290,13 @@ pub enum MasterEvent {
         attempt: u32,
         next_in_ms: u32,
         voltage_enabled: bool,
+    },
+    /// Statusword bit 4 (voltage enabled) or bit 9 (remote) changed, or the first statusword
+    /// has one of them clear: their new values.
+    PowerBits {
+        node: NodeId,
+        voltage_enabled: bool,
+        remote: bool,
     },
 }
 
@@ -769,7 +776,7 @@ impl<const N: usize> CanopenMaster<N> {
         let node = d.node;
         let voltage_enabled = d
             .statusword
-            .is_some_and(|sw| sw & protocol::can::cia402::Statusword::VOLTAGE_ENABLED != 0);
+            .is_some_and(|sw| sw & Statusword::VOLTAGE_ENABLED != 0);
         let base = self.cfg.fault_reset_retry_ms;
         let next_in_ms = if base == 0 {
             0
@@ -826,7 +833,10 @@ impl<const N: usize> CanopenMaster<N> {
                 let d = &mut self.drives[i];
                 d.tpdo1_count = d.tpdo1_count.wrapping_add(1);
                 d.velocity_actual = pdo.velocity_actual;
+                let before = d.statusword;
                 d.statusword = Some(pdo.statusword);
+                self.watch_power_bits(i, before, pdo.statusword);
+                let d = &mut self.drives[i];
                 let new = State::from_statusword(pdo.statusword);
                 let old = d.state;
                 d.state = new;
@@ -1158,6 +1168,24 @@ impl<const N: usize> CanopenMaster<N> {
             self.event(MasterEvent::Started);
         }
         out
+    }
+
+    /// Statusword bits 4 (voltage enabled: the power stage has its supply) and 9 (remote: the
+    /// drive obeys the bus), reported when they change (or are clear in the first statusword).
+    fn watch_power_bits(&mut self, i: usize, before: Option<u16>, now_sw: u16) {
+        const BITS: u16 = Statusword::VOLTAGE_ENABLED | Statusword::REMOTE;
+        let changed = match before {
+            Some(b) => (b ^ now_sw) & BITS != 0,
+            None => now_sw & BITS != BITS,
+        };
+        if changed {
+            let node = self.drives[i].node;
+            self.event(MasterEvent::PowerBits {
+                node,
+                voltage_enabled: now_sw & Statusword::VOLTAGE_ENABLED != 0,
+                remote: now_sw & Statusword::REMOTE != 0,
+            });
+        }
     }
 
     /// Whether drive `i` has a read of its error history (0x1003) running.

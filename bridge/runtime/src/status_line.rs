@@ -85,6 +85,26 @@ pub struct Snapshot {
     pub heartbeat_age_us: i64,
     /// Measured CAN bus load, per mille.
     pub bus_load_permille: u64,
+    /// Drives (bit i: wheel i, FL FR RL RR) with statusword bit 4 (voltage enabled) clear.
+    pub drives_no_voltage: u32,
+    /// Drives with statusword bit 9 (remote) clear.
+    pub drives_local: u32,
+    /// EMCY warnings since the start (no stop).
+    pub emcy_warnings: u64,
+}
+
+/// The wheels of a drive bit mask, e.g. "FL RR".
+fn wheels_named(mask: u32) -> String {
+    let mut out = String::new();
+    for (i, n) in ["FL", "FR", "RL", "RR"].iter().enumerate() {
+        if mask & (1 << i) != 0 {
+            if !out.is_empty() {
+                out.push(' ');
+            }
+            out.push_str(n);
+        }
+    }
+    out
 }
 
 /// Render one status line (no newline).
@@ -117,6 +137,22 @@ pub fn render(s: &Snapshot, last_fault: &str) -> String {
             s.heartbeat_age_us / 1000,
             s.bus_load_permille as f64 / 10.0
         ));
+        // Statusword bits 4 and 9, named when they are off (CiA 402).
+        if s.drives_no_voltage != 0 {
+            line.push_str(&format!(
+                " | no voltage (sw bit 4): {}",
+                wheels_named(s.drives_no_voltage)
+            ));
+        }
+        if s.drives_local != 0 {
+            line.push_str(&format!(
+                " | not remote (sw bit 9): {}",
+                wheels_named(s.drives_local)
+            ));
+        }
+        if s.emcy_warnings > 0 {
+            line.push_str(&format!(" | emcy warnings {}", s.emcy_warnings));
+        }
     }
     if !last_fault.is_empty() {
         line.push_str(" | ");
@@ -178,6 +214,9 @@ impl StatusLine {
             can_errors: shared.can_errors.load(Ordering::Relaxed),
             heartbeat_age_us: shared.heartbeat_age_us.load(Ordering::Relaxed),
             bus_load_permille: shared.bus_load_permille.load(Ordering::Relaxed),
+            drives_no_voltage: shared.drives_no_voltage.load(Ordering::Relaxed),
+            drives_local: shared.drives_local.load(Ordering::Relaxed),
+            emcy_warnings: shared.emcy_warnings.load(Ordering::Relaxed),
         }
     }
 
@@ -258,6 +297,19 @@ mod tests {
             "hb 12 ms",
             "bus 12.3 %",
             "no arm status",
+        ] {
+            assert!(text.contains(want), "{want:?} not in {text:?}");
+        }
+        assert!(!text.contains("voltage") && !text.contains("remote"));
+        // a drive without voltage and one in local mode are named
+        shared.drives_no_voltage.store(0b1001, Ordering::Relaxed);
+        shared.drives_local.store(0b0010, Ordering::Relaxed);
+        shared.emcy_warnings.store(3, Ordering::Relaxed);
+        let text = render(&l.snapshot(&shared), "");
+        for want in [
+            "no voltage (sw bit 4): FL RR",
+            "not remote (sw bit 9): FR",
+            "emcy warnings 3",
         ] {
             assert!(text.contains(want), "{want:?} not in {text:?}");
         }

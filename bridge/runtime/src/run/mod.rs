@@ -31,11 +31,12 @@ pub mod lcm_link;
 pub mod service;
 
 use core::fmt::Write as _;
-use std::sync::atomic::{AtomicI32, AtomicI64, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicI32, AtomicI64, AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 use embedded_hal::digital::{InputPin, OutputPin};
+use protocol::can::cia402::Statusword;
 use protocol::lcm::moca::{Event, WholebodyStatus, REASON_CAPACITY};
 
 use crate::signals::StopSignals;
@@ -181,6 +182,13 @@ pub struct LoopShared {
     pub heartbeat_age_us: AtomicI64,
     /// Measured CAN bus load over the last second, per mille (0: no base).
     pub bus_load_permille: AtomicU64,
+    /// Drives (bit i: wheel i, FL FR RL RR) whose last statusword has bit 4 (voltage
+    /// enabled) clear: no supply to the power stage (an e-stop cut it).
+    pub drives_no_voltage: AtomicU32,
+    /// Drives whose last statusword has bit 9 (remote) clear: in local mode, deaf to the bus.
+    pub drives_local: AtomicU32,
+    /// EMCY warnings of all drives since the start (counted, no stop).
+    pub emcy_warnings: AtomicU64,
 }
 
 /// Latency histogram, 10 µs bins up to 10 ms (allocation-free).
@@ -1313,6 +1321,22 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                     .max()
                     .unwrap_or(-1);
                 s.heartbeat_age_us.store(age, Ordering::Relaxed);
+                let (mut no_voltage, mut local, mut warnings) = (0u32, 0u32, 0u64);
+                for (i, d) in m.drives().iter().enumerate().take(N_DRIVES) {
+                    warnings += d.emcy_warnings as u64;
+                    // Only a statusword heard: none yet is not "off".
+                    if let Some(sw) = d.statusword {
+                        if sw & Statusword::VOLTAGE_ENABLED == 0 {
+                            no_voltage |= 1 << i;
+                        }
+                        if sw & Statusword::REMOTE == 0 {
+                            local |= 1 << i;
+                        }
+                    }
+                }
+                s.drives_no_voltage.store(no_voltage, Ordering::Relaxed);
+                s.drives_local.store(local, Ordering::Relaxed);
+                s.emcy_warnings.store(warnings, Ordering::Relaxed);
             }
             None => s.heartbeat_age_us.store(-1, Ordering::Relaxed),
         }
@@ -1427,6 +1451,30 @@ fn master_event(ev: &MasterEvent, utime: i64) -> Event {
                     let _ = write!(Cut(&mut e.reason), " ({o:?})");
                 }
             }
+        }
+        MasterEvent::PowerBits {
+            node,
+            voltage_enabled,
+            remote,
+        } => {
+            if !(*voltage_enabled && *remote) {
+                e.severity = Event::SEVERITY_WARNING;
+            }
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: {}, {}",
+                node.get(),
+                if *voltage_enabled {
+                    "voltage enabled (statusword bit 4)"
+                } else {
+                    "no voltage (statusword bit 4 clear: motor power off, e-stop?)"
+                },
+                if *remote {
+                    "remote (bit 9)"
+                } else {
+                    "not remote (bit 9 clear: local mode, the bus cannot command it)"
+                }
+            );
         }
         MasterEvent::FaultResetRetry {
             node,
