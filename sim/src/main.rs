@@ -120,8 +120,9 @@ struct Args {
     /// Producer heartbeat of the drives from boot (ms; 0: off until a master writes 0x1017).
     #[arg(long, default_value_t = 0, value_name = "MS")]
     heartbeat_ms: u16,
-    /// Fault injection KIND:NODE@SECONDS (repeatable): fault[=CODE], heartbeat-stop,
-    /// heartbeat-resume, silence, silence-end; NODE a node-id or all. E.g. fault=0x2310:2@1.5
+    /// Fault injection KIND:NODE@SECONDS (repeatable): fault[=CODE], warning[=CODE], power-off,
+    /// power-on, heartbeat-stop, heartbeat-resume, silence, silence-end, reboot; NODE a node-id
+    /// or all. E.g. fault=0x2310:2@1.5. Added to the scenario's [[drives.inject]].
     #[arg(long, value_name = "SPEC")]
     inject: Vec<FaultSpec>,
     /// Ground truth rate (Hz) on the truth channel; 0 turns it off.
@@ -265,7 +266,9 @@ fn main() -> ExitCode {
         },
     };
     cfg.duration = args.duration;
-    cfg.faults = args.inject;
+    // the scenario's `[[drives.inject]]` first, then the flags'
+    cfg.faults = sim::runner::scenario_injections(&scenario);
+    cfg.faults.extend(args.inject);
     if with_base {
         let mut b = BaseConfig::new(&args.can);
         b.nodes = nodes;

@@ -113,6 +113,12 @@ pub enum FaultKind {
     BusSilenceEnd,
     /// The drive reboots (a brown-out: power lost and back): boot-up message, defaults.
     Reboot,
+    /// An EMCY warning with this error code, the drive's state unchanged.
+    Warning(u16),
+    /// The motor power off (an e-stop cut it): statusword bit 4 clear, under-voltage fault.
+    PowerOff,
+    /// The motor power back.
+    PowerOn,
 }
 
 impl fmt::Display for FaultKind {
@@ -124,6 +130,9 @@ impl fmt::Display for FaultKind {
             FaultKind::BusSilence => write!(f, "bus silence"),
             FaultKind::BusSilenceEnd => write!(f, "end of bus silence"),
             FaultKind::Reboot => write!(f, "reboot (brown-out)"),
+            FaultKind::Warning(c) => write!(f, "EMCY warning 0x{c:04X}"),
+            FaultKind::PowerOff => write!(f, "motor power off"),
+            FaultKind::PowerOn => write!(f, "motor power on"),
         }
     }
 }
@@ -131,8 +140,10 @@ impl fmt::Display for FaultKind {
 /// A fault injection: `kind` on drive `node` (all drives if `None`) at sim time `at` (s).
 ///
 /// Text form (the `--inject` flag): `KIND:NODE@SECONDS`, NODE a node-id or `all`, KIND one of
-/// `fault` (optionally `fault=0x2310`, default 0x2310 over-current), `heartbeat-stop`,
-/// `heartbeat-resume`, `silence`, `silence-end`, `reboot`. Example: `fault=0x7300:2@1.5`.
+/// `fault` (optionally `fault=0x2310`, default 0x2310 over-current), `warning` (optionally
+/// `warning=0x8110`, default 0x8120 CAN error passive), `power-off`, `power-on`,
+/// `heartbeat-stop`, `heartbeat-resume`, `silence`, `silence-end`, `reboot`. Example:
+/// `fault=0x7300:2@1.5`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FaultSpec {
     /// What.
@@ -145,7 +156,7 @@ pub struct FaultSpec {
 
 /// Why a fault specification does not parse.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("fault injection '{text}': {reason} (form: KIND:NODE@SECONDS, KIND fault[=CODE] | heartbeat-stop | heartbeat-resume | silence | silence-end | reboot, NODE 1-127 or all)")]
+#[error("fault injection '{text}': {reason} (form: KIND:NODE@SECONDS, KIND fault[=CODE] | warning[=CODE] | power-off | power-on | heartbeat-stop | heartbeat-resume | silence | silence-end | reboot, NODE 1-127 or all)")]
 pub struct FaultSpecError {
     /// The text given.
     pub text: String,
@@ -186,31 +197,62 @@ impl FromStr for FaultSpec {
             Some((k, c)) => (k, Some(c)),
             None => (kind, None),
         };
-        let kind = match (kname.trim(), code) {
-            ("fault", c) => {
-                let code = match c {
-                    None => 0x2310,
-                    Some(c) => {
-                        let c = c.trim();
-                        let r = match c.strip_prefix("0x").or_else(|| c.strip_prefix("0X")) {
-                            Some(h) => u16::from_str_radix(h, 16),
-                            None => c.parse(),
-                        };
-                        r.map_err(|_| err(format!("error code '{c}' is not a u16")))?
-                    }
-                };
-                FaultKind::DriveFault(code)
+        let parse_code = |c: Option<&str>, default: u16| -> Result<u16, FaultSpecError> {
+            match c {
+                None => Ok(default),
+                Some(c) => {
+                    let c = c.trim();
+                    let r = match c.strip_prefix("0x").or_else(|| c.strip_prefix("0X")) {
+                        Some(h) => u16::from_str_radix(h, 16),
+                        None => c.parse(),
+                    };
+                    r.map_err(|_| err(format!("error code '{c}' is not a u16")))
+                }
             }
+        };
+        let kind = match (kname.trim(), code) {
+            ("fault", c) => FaultKind::DriveFault(parse_code(c, 0x2310)?),
+            ("warning", c) => FaultKind::Warning(parse_code(c, 0x8120)?),
+            ("power-off", None) => FaultKind::PowerOff,
+            ("power-on", None) => FaultKind::PowerOn,
             ("heartbeat-stop", None) => FaultKind::HeartbeatStop,
             ("heartbeat-resume", None) => FaultKind::HeartbeatResume,
             ("silence", None) => FaultKind::BusSilence,
             ("silence-end", None) => FaultKind::BusSilenceEnd,
             ("reboot", None) => FaultKind::Reboot,
-            (k, Some(_)) if k != "fault" => return Err(err(format!("'{k}' takes no =CODE"))),
+            (k, Some(_)) if k != "fault" && k != "warning" => {
+                return Err(err(format!("'{k}' takes no =CODE")))
+            }
             (k, _) => return Err(err(format!("unknown kind '{k}'"))),
         };
         Ok(FaultSpec { kind, node, at })
     }
+}
+
+/// The scenario's drive injections (`[[drives.inject]]`) as fault specifications (validated
+/// when the scenario was read).
+pub fn scenario_injections(scenario: &Scenario) -> Vec<FaultSpec> {
+    use moca_scenario::InjectKind as K;
+    scenario
+        .drives
+        .inject
+        .iter()
+        .map(|j| FaultSpec {
+            kind: match j.kind {
+                K::Fault => FaultKind::DriveFault(j.code.unwrap_or(0x2310)),
+                K::Warning => FaultKind::Warning(j.code.unwrap_or(0x8120)),
+                K::PowerOff => FaultKind::PowerOff,
+                K::PowerOn => FaultKind::PowerOn,
+                K::HeartbeatStop => FaultKind::HeartbeatStop,
+                K::HeartbeatResume => FaultKind::HeartbeatResume,
+                K::Silence => FaultKind::BusSilence,
+                K::SilenceEnd => FaultKind::BusSilenceEnd,
+                K::Reboot => FaultKind::Reboot,
+            },
+            node: j.node.and_then(|n| NodeId::new(n).ok()),
+            at: j.at,
+        })
+        .collect()
 }
 
 /// The virtual base's configuration.
@@ -922,6 +964,9 @@ impl Runner {
                     FaultKind::BusSilence => d.set_bus_silent(true),
                     FaultKind::BusSilenceEnd => d.set_bus_silent(false),
                     FaultKind::Reboot => d.reboot(),
+                    FaultKind::Warning(code) => d.inject_warning(code),
+                    FaultKind::PowerOff => d.set_motor_power(false),
+                    FaultKind::PowerOn => d.set_motor_power(true),
                 }
             }
             eprintln!(
@@ -952,6 +997,31 @@ mod tests {
         assert_eq!((f.kind, f.node), (FaultKind::BusSilence, None));
         let f: FaultSpec = "heartbeat-stop:4@2.25".parse().unwrap();
         assert_eq!(f.kind, FaultKind::HeartbeatStop);
+        let f: FaultSpec = "warning:3@1".parse().unwrap();
+        assert_eq!(f.kind, FaultKind::Warning(0x8120));
+        let f: FaultSpec = "warning=0x8110:3@1".parse().unwrap();
+        assert_eq!(f.kind, FaultKind::Warning(0x8110));
+        let f: FaultSpec = "power-off:all@2".parse().unwrap();
+        assert_eq!((f.kind, f.node), (FaultKind::PowerOff, None));
+        let f: FaultSpec = "power-on:all@4".parse().unwrap();
+        assert_eq!(f.kind, FaultKind::PowerOn);
+    }
+
+    #[test]
+    fn scenario_injections_become_fault_specs() {
+        let text = format!(
+            "{}\n[[drives.inject]]\nkind = \"warning\"\ncode = 0x8110\nnode = 2\nat = 1.0\n\n[[drives.inject]]\nkind = \"power-off\"\nat = 2.5\n",
+            "[arm]\nq = [0.0, -0.3, 0.0, -2.0, 0.0, 1.9, 0.785]"
+        );
+        let sc = Scenario::from_toml_str(&text, "t.toml").unwrap();
+        let f = scenario_injections(&sc);
+        assert_eq!(f.len(), 2);
+        assert_eq!(f[0].kind, FaultKind::Warning(0x8110));
+        assert_eq!(f[0].node.map(|n| n.get()), Some(2));
+        assert_eq!(
+            (f[1].kind, f[1].node, f[1].at),
+            (FaultKind::PowerOff, None, 2.5)
+        );
     }
 
     #[test]
@@ -963,6 +1033,8 @@ mod tests {
             ("fault:x@1", "node 'x' is not a number"),
             ("boom:1@1", "unknown kind 'boom'"),
             ("silence=3:1@1", "'silence' takes no =CODE"),
+            ("power-off=3:1@1", "'power-off' takes no =CODE"),
+            ("warning=0xZZ:1@1", "error code '0xZZ' is not a u16"),
             ("fault=0xZZ:1@1", "error code '0xZZ' is not a u16"),
             ("fault:1@-2", "must be finite and >= 0"),
         ] {

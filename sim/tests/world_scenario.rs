@@ -218,3 +218,38 @@ fn a_scenario_built_in_code_is_checked_too() {
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn drive_injections_are_read_and_bad_ones_name_their_field() {
+    let arm = "[arm]\nq = [0.0, -0.3, 0.0, -2.0, 0.0, 1.9, 0.785]\n";
+    let ok = format!(
+        "{arm}[[drives.inject]]\nkind = \"fault\"\ncode = 0x3220\nnode = 1\nat = 0.5\n\n[[drives.inject]]\nkind = \"power-on\"\nat = 9\n"
+    );
+    let sc = Scenario::from_toml_str(&ok, "t.toml").unwrap();
+    assert_eq!(sc.drives.inject.len(), 2);
+    assert_eq!(sc.drives.inject[0].code, Some(0x3220));
+    for (extra, field) in [
+        (
+            "kind = \"power-off\"\ncode = 1\nat = 1\n",
+            "drives.inject[0].code",
+        ),
+        (
+            "kind = \"warning\"\nnode = 0\nat = 1\n",
+            "drives.inject[0].node",
+        ),
+        ("kind = \"warning\"\nat = -1\n", "drives.inject[0].at"),
+        (
+            "kind = \"fault\"\ncode = 0\nat = 1\n",
+            "drives.inject[0].code",
+        ),
+    ] {
+        let text = format!("{arm}[[drives.inject]]\n{extra}");
+        match Scenario::from_toml_str(&text, "t.toml") {
+            Err(ScenarioError::Invalid { field: f, .. }) => assert_eq!(f, field, "{extra}"),
+            other => panic!("{extra}: {other:?}"),
+        }
+    }
+    let text = format!("{arm}[[drives.inject]]\nkind = \"boom\"\nat = 1\n");
+    let e = Scenario::from_toml_str(&text, "t.toml").unwrap_err();
+    assert!(e.to_string().contains("drives.inject"), "{e}");
+}

@@ -148,6 +148,94 @@ pub struct Scenario {
     /// tz]` Nm in the world frame, `start_s`, `duration_s`); none by default.
     #[serde(default)]
     pub push: PushParams,
+    /// The virtual drives: what is injected into them and when (`[[drives.inject]]`); none by
+    /// default. Used by moca-sim with a base on CAN, added to its `--inject` flags.
+    #[serde(default)]
+    pub drives: DrivesSection,
+}
+
+/// `[drives]`: injections into the virtual CiA 402 drives.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DrivesSection {
+    /// In any order; each applies once, at its time.
+    pub inject: Vec<DriveInjection>,
+}
+
+/// What an injection does to a drive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InjectKind {
+    /// A drive fault with `code` (default 0x2310 over-current): EMCY, fault reaction, fault.
+    Fault,
+    /// An EMCY warning with `code` (default 0x8120 CAN error passive), the state unchanged.
+    Warning,
+    /// The motor power off (an e-stop): statusword bit 4 clear, under-voltage fault 0x3220
+    /// that no reset clears until `power-on`.
+    PowerOff,
+    /// The motor power back.
+    PowerOn,
+    /// The heartbeat stops.
+    HeartbeatStop,
+    /// The heartbeat resumes.
+    HeartbeatResume,
+    /// The drive neither receives nor sends.
+    Silence,
+    /// Bus silence ends.
+    SilenceEnd,
+    /// The drive reboots (a brown-out).
+    Reboot,
+}
+
+/// One injection: `kind` on drive `node` (all drives if absent) at sim time `at` (s).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveInjection {
+    pub kind: InjectKind,
+    /// The EMCY error code (fault and warning only).
+    #[serde(default)]
+    pub code: Option<u16>,
+    /// The drive's node-id (1-127); absent: every drive.
+    #[serde(default)]
+    pub node: Option<u8>,
+    /// When, s of sim time (finite, >= 0).
+    pub at: f64,
+}
+
+impl DrivesSection {
+    /// The field and the reason of the first bad injection.
+    fn validate(&self) -> Result<(), (String, String)> {
+        for (i, j) in self.inject.iter().enumerate() {
+            let field = |f: &str| format!("drives.inject[{i}].{f}");
+            if !(j.at.is_finite() && j.at >= 0.0) {
+                return Err((
+                    field("at"),
+                    format!("must be finite and >= 0, got {}", j.at),
+                ));
+            }
+            if let Some(n) = j.node {
+                if !(1..=127).contains(&n) {
+                    return Err((
+                        field("node"),
+                        format!("must be a node-id in 1-127, got {n}"),
+                    ));
+                }
+            }
+            if j.code.is_some() && !matches!(j.kind, InjectKind::Fault | InjectKind::Warning) {
+                return Err((
+                    field("code"),
+                    "only a fault or a warning takes a code".into(),
+                ));
+            }
+            if j.code == Some(0) {
+                return Err((
+                    field("code"),
+                    "0x0000 is the error reset, not an error".into(),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// A scenario error: which file, which field, why.
@@ -239,6 +327,7 @@ impl Scenario {
             door: DoorParams::default(),
             grasp: GraspParams::default(),
             push: PushParams::default(),
+            drives: DrivesSection::default(),
         }
     }
 
@@ -298,7 +387,8 @@ impl Scenario {
     /// Range checks (the world's, [`WorldParams::validate`]); returns the field and the
     /// reason of the first problem.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        self.world().validate()
+        self.world().validate()?;
+        self.drives.validate()
     }
 }
 
