@@ -255,3 +255,102 @@ fn the_interface_gone_is_a_fault_naming_it() {
         W::FAULT_CAN_BUS
     );
 }
+
+/// Issue 15 on the run loop: an EMCY warning is reported and counted, no stop; the e-stop's
+/// motor power cut (under-voltage 0x3220, statusword bit 4 clear) is a fault whose error
+/// history is logged; a resume while the power is off retries the drives' reset with a backoff
+/// (each retry logged) and is refused after its timeout; with the power back the next retry
+/// takes and a resume runs the robot again.
+#[test]
+fn an_emcy_warning_is_no_stop_and_an_under_voltage_fault_resumes_once_the_power_is_back() {
+    let (mut lp, mut ev, mut tel) = make_loop(false, RunOptions::default());
+    until_running(&mut lp, &mut tel);
+    steps(&mut lp, &mut tel, 100);
+    events(&mut ev);
+    lp.base_mut().unwrap().0.drive(2).inject_warning(0x8120);
+    let s = steps(&mut lp, &mut tel, 200);
+    assert_eq!(s.last().unwrap().run_state, W::RUN_RUNNING);
+    assert_eq!(s.last().unwrap().fault_flags, 0);
+    let e = events(&mut ev);
+    let w = e
+        .iter()
+        .find(|(_, r)| r.contains("EMCY warning 0x8120"))
+        .unwrap_or_else(|| panic!("{e:?}"));
+    println!("warning logged: {w:?}");
+    assert!(w.1.contains("no stop"));
+    assert_eq!(lp.master().unwrap().drives()[1].emcy_warnings, 1);
+    // the e-stop cuts the motor power of every drive
+    for n in 1..=4 {
+        lp.base_mut().unwrap().0.drive(n).set_motor_power(false);
+    }
+    let s = steps(&mut lp, &mut tel, 300);
+    let last = s.last().unwrap();
+    assert_eq!(last.run_state, W::RUN_FAULT);
+    for sw in last.drive_statusword {
+        assert_eq!(
+            sw & W::STATUSWORD_VOLTAGE_ENABLED,
+            0,
+            "bit 4 clear: {sw:#x}"
+        );
+        assert_ne!(sw & W::STATUSWORD_REMOTE, 0, "bit 9 set: {sw:#x}");
+    }
+    let e = events(&mut ev);
+    let h = e
+        .iter()
+        .find(|(_, r)| r.contains("error history 0x1003"))
+        .unwrap_or_else(|| panic!("{e:?}"));
+    println!("history logged: {h:?}");
+    assert!(h.1.contains("0x3220"), "{h:?}");
+    assert!(e
+        .iter()
+        .any(|(_, r)| r.contains("no voltage (statusword bit 4 clear")));
+    // resume with the power still off: retried, then refused
+    lp.arm_mut().pending.resume = Some(moca_core::safety::ACK_ALL);
+    steps(&mut lp, &mut tel, 3500);
+    let e = events(&mut ev);
+    let retries: Vec<&String> = e
+        .iter()
+        .filter(|(_, r)| r.contains("fault reset attempt"))
+        .map(|(_, r)| r)
+        .collect();
+    println!(
+        "{} retries while off, e.g. {:?}",
+        retries.len(),
+        retries.first()
+    );
+    assert_eq!(
+        retries.len(),
+        4 * 2,
+        "attempts 2 and 3 on each drive (1 s, 3 s)"
+    );
+    assert!(retries.iter().all(|r| r.contains("no voltage")));
+    assert!(
+        e.iter()
+            .any(|(_, r)| r.contains("resume refused: the drives did not enable")),
+        "{e:?}"
+    );
+    assert!(!e.iter().any(|(_, r)| r == "resumed"));
+    // the power back: the retries went on after the refusal, the 7 s one takes (the drives to
+    // switch on disabled, their faults cleared), then a resume runs again
+    for n in 1..=4 {
+        lp.base_mut().unwrap().0.drive(n).set_motor_power(true);
+    }
+    let mut waited = 0;
+    while lp.master().unwrap().first_fault().is_some() {
+        steps(&mut lp, &mut tel, 10);
+        waited += 10;
+        assert!(waited < 5000, "still faulted after the power came back");
+    }
+    println!("drive faults cleared {waited} ms after the power came back");
+    let e = events(&mut ev);
+    assert!(
+        e.iter().any(|(_, r)| r.contains("fault reset attempt 4")),
+        "{e:?}"
+    );
+    lp.arm_mut().pending.resume = Some(moca_core::safety::ACK_ALL);
+    let s = steps(&mut lp, &mut tel, 300);
+    let e = events(&mut ev);
+    assert!(e.iter().any(|(_, r)| r == "resumed"), "{e:?}");
+    assert_eq!(s.last().unwrap().run_state, W::RUN_RUNNING);
+    assert!(lp.master().unwrap().all_operation_enabled());
+}

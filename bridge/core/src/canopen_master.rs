@@ -701,7 +701,8 @@ impl<const N: usize> CanopenMaster<N> {
     /// fault) and walk drives in CiA 402 fault through the two-step fault reset (on the next
     /// cycles, when enabled is requested): such a drive keeps its latched fault until it has
     /// left fault; one that stays there gets the edge again with a backoff
-    /// ([`MasterConfig::fault_reset_retry_ms`], [`MasterEvent::FaultResetRetry`]). Returns
+    /// ([`MasterConfig::fault_reset_retry_ms`], [`MasterEvent::FaultResetRetry`]) until it
+    /// takes, the next `fault_reset` or `disable`. Returns
     /// whether every drive is now free of faults.
     pub fn fault_reset(&mut self) -> bool {
         let mut all = true;
@@ -746,12 +747,14 @@ impl<const N: usize> CanopenMaster<N> {
     /// once, then after `fault_reset_retry_ms`, doubling up to `fault_reset_retry_max_ms`
     /// (Robotnik's `auto_recovery` retries every 10 s; the doubling is ours). Once the drive
     /// has left fault its latched fault is cleared (if nothing else holds it) and the normal
-    /// path walks it to operation enabled.
+    /// path walks it to operation enabled. The retries go on under a quick-stop request too
+    /// (the run loop's stop after a resume timed out: the reset only takes the drive to switch
+    /// on disabled, the next resume enables it), not once the drives are disabled.
     fn reset_controlword(&mut self, i: usize, now: Duration) -> Option<Controlword> {
         let d = &self.drives[i];
         let due = d.reset_retry?;
-        if self.request != Request::Enabled {
-            return None; // resumes when enabled is requested again
+        if self.request == Request::Disabled {
+            return None; // resumes when the drives are asked for again
         }
         match d.state {
             Some(State::Fault) => {}

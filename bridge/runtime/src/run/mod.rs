@@ -1486,13 +1486,13 @@ fn master_event(ev: &MasterEvent, utime: i64) -> Event {
             e.code = WholebodyStatus::FAULT_DRIVE_STATE;
             let _ = write!(
                 Cut(&mut e.reason),
-                "drive {}: still in fault after its reset, fault reset attempt {attempt} (next in {:.1} s){}",
+                "drive {}: still in fault, fault reset attempt {attempt} (next in {:.1} s){}",
                 node.get(),
                 *next_in_ms as f64 * 1e-3,
                 if *voltage_enabled {
                     ""
                 } else {
-                    ": no voltage (statusword bit 4 clear): motor power off, e-stop?"
+                    ": no voltage (sw bit 4 clear: motor power off?)"
                 }
             );
         }
