@@ -908,3 +908,93 @@ fn statusword_bits_4_and_9_are_reported_when_they_change() {
     b.run(100);
     assert_eq!(bits(&b)[1], (nodes()[3], true, true));
 }
+
+#[test]
+fn a_bad_error_history_answer_is_counted_and_reported() {
+    use protocol::can::emcy::{EmcyRepr, ErrorRegister};
+    use protocol::can::sdo::{AbortCode, Expedited, SdoResponse};
+    use protocol::can::Message;
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    let node = nodes()[0];
+    let t = b.t;
+    let send = |b: &mut Bus, m: Message| -> Vec<RawFrame> {
+        let f = RawFrame::from(m);
+        b.m.on_frame(f.id, f.data(), t).to_vec()
+    };
+    // a fault EMCY straight into the master: it asks for 0x1003:0
+    let out = send(
+        &mut b,
+        Message::Emcy {
+            node,
+            emcy: EmcyRepr {
+                error_code: 0x5000,
+                error_register: ErrorRegister(0x81),
+                vendor: [0; 5],
+            },
+        },
+    );
+    assert_eq!(out.len(), 1, "the upload of 0x1003:0");
+    let before = b.m.malformed_frames();
+    // an answer for another object: counted, ignored
+    send(
+        &mut b,
+        Message::SdoResponse {
+            node,
+            sdo: SdoResponse::Upload {
+                index: 0x1001,
+                subindex: 0,
+                data: Expedited::from_u8(0x81),
+            },
+        },
+    );
+    // sub 0 out of CiA 301's 0-254: counted, then at most 8 entries asked for
+    let out = send(
+        &mut b,
+        Message::SdoResponse {
+            node,
+            sdo: SdoResponse::Upload {
+                index: 0x1003,
+                subindex: 0,
+                data: Expedited::from_u16(300),
+            },
+        },
+    );
+    assert_eq!(out.len(), 1, "the upload of 0x1003:1");
+    send(
+        &mut b,
+        Message::SdoResponse {
+            node,
+            sdo: SdoResponse::Upload {
+                index: 0x1003,
+                subindex: 1,
+                data: Expedited::from_u32(0x0001_5000),
+            },
+        },
+    );
+    // then the drive aborts sub 2
+    send(
+        &mut b,
+        Message::SdoResponse {
+            node,
+            sdo: SdoResponse::Abort {
+                index: 0x1003,
+                subindex: 2,
+                code: AbortCode::NoSubindex,
+            },
+        },
+    );
+    let h = b.m.drives()[0].error_history.expect("reported");
+    println!(
+        "bad answers: {} counted; history {:?}",
+        b.m.malformed_frames() - before,
+        h
+    );
+    assert_eq!(b.m.malformed_frames() - before, 2);
+    assert_eq!(h.outcome, HistoryOutcome::BadCount);
+    assert_eq!((h.count, h.read), (255, 1));
+    assert_eq!(h.codes().collect::<Vec<_>>(), [0x5000]);
+    assert_eq!(h.errors[0] >> 16, 1, "the manufacturer's part kept");
+}
