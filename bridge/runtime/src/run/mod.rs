@@ -1149,8 +1149,9 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         self.input.base.wheel_angle_deltas = moved.then(|| self.units.wheel_angles(&turned));
     }
 
-    /// The master's events of this tick into the event queue; an EMCY also goes into its
-    /// drive's health (the master latches it; the event carries the code).
+    /// The master's events of this tick into the event queue; a fault EMCY also goes into its
+    /// drive's health (the master latches it; the event carries the code). A warning EMCY comes
+    /// as `MasterEvent::EmcyWarning`: logged, never a stop.
     fn drain_master_events(&mut self, health: &mut PerWheel<DriveHealth>) {
         let Some((_, m)) = &mut self.base else {
             return;
