@@ -14,8 +14,11 @@
 //! once every drive is configured -> the CiA 402 path to operation enabled through RPDO1's
 //! controlword when enabling is requested -> velocity targets in operation enabled only.
 //! Heartbeat consumer: a drive whose heartbeat is older than the consumer time is lost. EMCY
-//! messages are decoded and latched. Any fault is latched per drive until [`fault_reset`]
-//! (which also performs the drive's two-step fault reset) clears what has recovered; while any
+//! messages are decoded and classified by code and error register (`EmcySeverity`): a warning
+//! is counted and reported, a fault latched and followed by a read of the drive's error history
+//! 0x1003 on an SDO path of its own. Any fault is latched per drive until [`fault_reset`]
+//! (which also performs the drive's two-step fault reset, retried with a backoff while the
+//! drive stays in fault) clears what has recovered; while any
 //! drive has a latched fault, every drive is quick-stopped (a mecanum base must not run on three
 //! wheels) and no target velocity is sent.
 //!
