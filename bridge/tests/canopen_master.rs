@@ -1062,3 +1062,336 @@ fn a_rebooted_drive_is_not_cleared_before_it_is_configured_again() {
     assert!(!b.m.fault_reset());
     assert_eq!(b.m.drives()[1].fault, Some(DriveFault::Rebooted));
 }
+
+#[test]
+fn emcy_severity_follows_the_code_and_the_error_register() {
+    use protocol::can::emcy::{EmcyRepr, EmcySeverity, ErrorRegister};
+    let e = |code, reg| {
+        EmcyRepr {
+            error_code: code,
+            error_register: ErrorRegister(reg),
+            vendor: [0; 5],
+        }
+        .severity()
+    };
+    assert_eq!(e(0x0000, 0x00), EmcySeverity::Reset);
+    // CAN-state codes with only the generic / communication bits: warnings
+    assert_eq!(e(0x8120, 0x11), EmcySeverity::Warning);
+    assert_eq!(e(0x8110, 0x10), EmcySeverity::Warning);
+    assert_eq!(e(0x8140, 0x00), EmcySeverity::Warning);
+    // the same code with another register bit (voltage, device profile): a fault
+    assert_eq!(e(0x8120, 0x15), EmcySeverity::Fault);
+    assert_eq!(e(0x8120, 0x31), EmcySeverity::Fault);
+    // other codes, whatever the register
+    assert_eq!(e(0x8130, 0x10), EmcySeverity::Fault);
+    assert_eq!(e(0x8210, 0x11), EmcySeverity::Fault);
+    assert_eq!(e(0x2310, 0x03), EmcySeverity::Fault);
+    assert_eq!(e(0x3220, 0x00), EmcySeverity::Fault);
+}
+
+#[test]
+fn an_emcy_warning_is_counted_and_does_not_stop_the_base() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([20_000; 4]);
+    b.run(300);
+    for _ in 0..3 {
+        b.drives[2].inject_warning(0x8120); // CAN error passive
+        b.run(50);
+    }
+    let warnings: Vec<u32> = b
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            MasterEvent::EmcyWarning { node, emcy, count } if *node == nodes()[2] => {
+                assert_eq!(emcy.error_code, 0x8120);
+                Some(*count)
+            }
+            _ => None,
+        })
+        .collect();
+    println!("EMCY warnings reported: {warnings:?}");
+    assert_eq!(warnings, [1, 2, 3]);
+    assert_eq!(b.m.drives()[2].emcy_warnings, 3);
+    assert_eq!(b.m.first_fault(), None, "a warning latches nothing");
+    assert!(!b.m.drives()[2].emcy_active);
+    assert_eq!(b.count(|e| matches!(e, MasterEvent::Emcy { .. })), 0);
+    assert_eq!(
+        b.count(|e| matches!(e, MasterEvent::ErrorHistory { .. })),
+        0,
+        "no history read for a warning"
+    );
+    b.run(500);
+    assert!(enabled(&b));
+    for d in &b.drives {
+        assert_eq!(d.velocity_actual(), 20_000, "the base runs on");
+    }
+}
+
+#[test]
+fn a_fault_emcy_stops_the_base_and_its_error_history_is_read_and_reported() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([20_000; 4]);
+    b.run(300);
+    // an earlier warning, then the fault: both in the drive's 0x1003, the fault newest
+    b.drives[1].inject_warning(0x8110);
+    b.run(20);
+    assert_eq!(b.m.first_fault(), None);
+    b.drives[1].inject_fault(0x2310);
+    let t = b.run_until(50, |b| b.m.first_fault().is_some());
+    let t_hist = b.run_until(100, |b| {
+        b.count(|e| matches!(e, MasterEvent::ErrorHistory { .. })) > 0
+    });
+    let (node, h) = b
+        .events
+        .iter()
+        .find_map(|(_, e)| match e {
+            MasterEvent::ErrorHistory { node, history } => Some((*node, *history)),
+            _ => None,
+        })
+        .unwrap();
+    println!(
+        "fault latched {t:?} after the EMCY; 0x1003 read {t_hist:?} later: count {} codes {:04X?} {:?}",
+        h.count,
+        h.codes().collect::<Vec<_>>(),
+        h.outcome
+    );
+    assert_eq!(node, nodes()[1]);
+    assert_eq!(h.outcome, HistoryOutcome::Complete);
+    assert_eq!(h.count, 2);
+    assert_eq!(h.codes().collect::<Vec<_>>(), [0x2310, 0x8110]);
+    assert_eq!(b.m.drives()[1].error_history, Some(h));
+    assert_eq!(
+        b.m.first_fault(),
+        Some((nodes()[1], DriveFault::Emcy { error_code: 0x2310 }))
+    );
+    b.run(300);
+    for d in &b.drives {
+        assert_eq!(d.velocity_actual(), 0, "the whole base stops");
+    }
+    assert_eq!(b.m.malformed_frames(), 0);
+    // the read does not disturb the reset: back to operation enabled
+    b.m.fault_reset();
+    b.run_until(1000, enabled);
+}
+
+#[test]
+fn an_unanswered_error_history_read_times_out_and_is_reported() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    // the drive's SDO answers are lost on the way (0x580 + 4)
+    b.drop_id = Some(0x584);
+    b.drives[3].inject_fault(0x4310);
+    b.run_until(1000, |b| {
+        b.count(|e| matches!(e, MasterEvent::ErrorHistory { .. })) > 0
+    });
+    let h = b.m.drives()[3].error_history.unwrap();
+    println!("unanswered 0x1003 read: {:?}", h.outcome);
+    assert_eq!(h.outcome, HistoryOutcome::TimedOut);
+    assert_eq!(h.read, 0);
+}
+
+/// Issue 15: the e-stop cuts the motor power; the drives fault with under-voltage (0x3220) and
+/// cannot be reset until it is back. The reset is retried with a backoff (1 s, 2 s, 4 s, ...
+/// at most 10 s), each retry reported; once the power is back the next retry clears it.
+#[test]
+fn a_fault_reset_without_motor_power_is_retried_with_backoff_until_the_power_is_back() {
+    use protocol::can::cia402::Statusword;
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    b.m.set_target_velocities([20_000; 4]);
+    b.run(300);
+    for d in &mut b.drives {
+        d.set_motor_power(false);
+    }
+    b.run_until(50, |b| b.m.first_fault().is_some());
+    b.run(300);
+    for (k, d) in b.m.drives().iter().enumerate() {
+        assert_eq!(b.drives[k].state(), State::Fault);
+        assert_eq!(b.drives[k].fault_code(), 0x3220);
+        let sw = d.statusword.unwrap();
+        assert_eq!(
+            sw & Statusword::VOLTAGE_ENABLED,
+            0,
+            "bit 4 clear: no voltage"
+        );
+        assert_ne!(sw & Statusword::REMOTE, 0, "bit 9 set: remote");
+    }
+    // the resume: the reset is tried, and retried while the power is off
+    let t0 = b.t;
+    assert!(!b.m.fault_reset(), "a drive in fault is not free of it yet");
+    b.run(3500);
+    let retries: Vec<(Duration, u32, u32, bool)> = b
+        .events
+        .iter()
+        .filter_map(|(t, e)| match e {
+            MasterEvent::FaultResetRetry {
+                node,
+                attempt,
+                next_in_ms,
+                voltage_enabled,
+            } if *node == nodes()[0] => Some((*t - t0, *attempt, *next_in_ms, *voltage_enabled)),
+            _ => None,
+        })
+        .collect();
+    println!("retries while the power is off (since the reset, attempt, next in ms, voltage): {retries:?}");
+    assert_eq!(retries.len(), 2, "edges at 0, 1 s and 3 s");
+    assert_eq!((retries[0].1, retries[0].2), (2, 2000));
+    assert_eq!((retries[1].1, retries[1].2), (3, 4000));
+    assert!(retries.iter().all(|r| !r.3), "reported without voltage");
+    let gap = retries[1].0 - retries[0].0;
+    assert!(
+        gap >= Duration::from_millis(1990) && gap <= Duration::from_millis(2020),
+        "{gap:?}"
+    );
+    assert!(b.drives.iter().all(|d| d.state() == State::Fault));
+    assert!(
+        b.m.first_fault().is_some(),
+        "still latched: the base stays stopped"
+    );
+    // power back: the next retry (7 s after the reset) clears it
+    for d in &mut b.drives {
+        d.set_motor_power(true);
+    }
+    let t = b.run_until(6000, enabled);
+    println!(
+        "power back {:?} after the reset: operation enabled {t:?} later, {} edges to drive 1",
+        b.t - t - t0,
+        b.m.drives()[0].reset_attempts
+    );
+    assert_eq!(b.m.drives()[0].reset_attempts, 4);
+    assert!(b.m.first_fault().is_none());
+    b.m.set_target_velocities([20_000; 4]);
+    b.run(1000);
+    assert_eq!(b.drives[0].velocity_actual(), 20_000, "resume works");
+}
+
+#[test]
+fn statusword_bits_4_and_9_are_reported_when_they_change() {
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    let bits = |b: &Bus| -> Vec<(NodeId, bool, bool)> {
+        b.events
+            .iter()
+            .filter_map(|(_, e)| match e {
+                MasterEvent::PowerBits {
+                    node,
+                    voltage_enabled,
+                    remote,
+                } => Some((*node, *voltage_enabled, *remote)),
+                _ => None,
+            })
+            .collect()
+    };
+    assert!(
+        bits(&b).is_empty(),
+        "bits 4 and 9 set from the start: nothing to say"
+    );
+    b.drives[3].set_motor_power(false);
+    b.run(100);
+    assert_eq!(bits(&b), [(nodes()[3], false, true)]);
+    b.drives[3].set_motor_power(true);
+    b.run(100);
+    assert_eq!(bits(&b)[1], (nodes()[3], true, true));
+}
+
+#[test]
+fn a_bad_error_history_answer_is_counted_and_reported() {
+    use protocol::can::emcy::{EmcyRepr, ErrorRegister};
+    use protocol::can::sdo::{AbortCode, Expedited, SdoResponse};
+    use protocol::can::Message;
+    let mut b = Bus::product();
+    b.start();
+    b.m.enable();
+    b.run_until(2000, enabled);
+    let node = nodes()[0];
+    let t = b.t;
+    let send = |b: &mut Bus, m: Message| -> Vec<RawFrame> {
+        let f = RawFrame::from(m);
+        b.m.on_frame(f.id, f.data(), t).to_vec()
+    };
+    // a fault EMCY straight into the master: it asks for 0x1003:0
+    let out = send(
+        &mut b,
+        Message::Emcy {
+            node,
+            emcy: EmcyRepr {
+                error_code: 0x5000,
+                error_register: ErrorRegister(0x81),
+                vendor: [0; 5],
+            },
+        },
+    );
+    assert_eq!(out.len(), 1, "the upload of 0x1003:0");
+    let before = b.m.malformed_frames();
+    // an answer for another object: counted, ignored
+    send(
+        &mut b,
+        Message::SdoResponse {
+            node,
+            sdo: SdoResponse::Upload {
+                index: 0x1001,
+                subindex: 0,
+                data: Expedited::from_u8(0x81),
+            },
+        },
+    );
+    // sub 0 out of CiA 301's 0-254: counted, then at most 8 entries asked for
+    let out = send(
+        &mut b,
+        Message::SdoResponse {
+            node,
+            sdo: SdoResponse::Upload {
+                index: 0x1003,
+                subindex: 0,
+                data: Expedited::from_u16(300),
+            },
+        },
+    );
+    assert_eq!(out.len(), 1, "the upload of 0x1003:1");
+    send(
+        &mut b,
+        Message::SdoResponse {
+            node,
+            sdo: SdoResponse::Upload {
+                index: 0x1003,
+                subindex: 1,
+                data: Expedited::from_u32(0x0001_5000),
+            },
+        },
+    );
+    // then the drive aborts sub 2
+    send(
+        &mut b,
+        Message::SdoResponse {
+            node,
+            sdo: SdoResponse::Abort {
+                index: 0x1003,
+                subindex: 2,
+                code: AbortCode::NoSubindex,
+            },
+        },
+    );
+    let h = b.m.drives()[0].error_history.expect("reported");
+    println!(
+        "bad answers: {} counted; history {:?}",
+        b.m.malformed_frames() - before,
+        h
+    );
+    assert_eq!(b.m.malformed_frames() - before, 2);
+    assert_eq!(h.outcome, HistoryOutcome::BadCount);
+    assert_eq!((h.count, h.read), (255, 1));
+    assert_eq!(h.codes().collect::<Vec<_>>(), [0x5000]);
+    assert_eq!(h.errors[0] >> 16, 1, "the manufacturer's part kept");
+}

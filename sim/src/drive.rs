@@ -47,8 +47,13 @@
 //!   heartbeat received; a heartbeat event on a timeout), CiA 402 (0x6007 codes, its default 1,
 //!   so an unconfigured drive faults rather than quick-stops; consumer time 0 = off, the
 //!   default, so a drive nobody configured ignores a silent master, as real ones do).
-//! - Faults for tests: [`Drive::inject_fault`] (EMCY, fault reaction, fault), a stopped heartbeat,
-//!   bus silence (nothing received, nothing sent).
+//! - Faults for tests: [`Drive::inject_fault`] (EMCY, fault reaction, fault),
+//!   [`Drive::inject_warning`] (an EMCY only, the state unchanged), a stopped heartbeat, bus
+//!   silence (nothing received, nothing sent). Every injected error code goes into the
+//!   pre-defined error field 0x1003 (CiA 301: sub 0 the count, sub 1 the newest, 8 kept).
+//! - Motor power ([`Drive::set_motor_power`], what an e-stop cuts): off clears statusword bit 4
+//!   (voltage enabled) and faults the drive with 0x3220 (DC link under-voltage), and no fault
+//!   reset takes until it is on again. Bit 9 (remote) is always set: the drive obeys the bus.
 //!
 //! Units (defaults, configurable in [`DriveConfig`]): velocity in motor encoder counts per second,
 //! position in counts; 4096 counts per motor revolution and a 24:1 gear between motor and wheel,
@@ -284,7 +289,17 @@ pub struct Drive {
     now: Duration,
     /// The encoder count at the last reboot: 0x6064 counts from there.
     position_offset: i32,
+    /// CiA 301 0x1003 pre-defined error field: the errors signalled by EMCY, newest first
+    /// (`error_history[..error_count]`); kept across fault resets, cleared at power-on.
+    error_history: [u32; ERROR_HISTORY_LEN],
+    error_count: u8,
+    /// The power stage's supply (the motor power an e-stop cuts): off clears statusword bit 4
+    /// and holds the drive in an under-voltage fault that no reset clears until it is back.
+    motor_power: bool,
 }
+
+/// Entries the virtual drive keeps in 0x1003.
+pub const ERROR_HISTORY_LEN: usize = 8;
 
 impl Drive {
     pub fn new(cfg: DriveConfig) -> Drive {
@@ -338,6 +353,9 @@ impl Drive {
             pending_emcy: None,
             now: Duration::ZERO,
             position_offset: 0,
+            error_history: [0; ERROR_HISTORY_LEN],
+            error_count: 0,
+            motor_power: true,
         };
         d.reset_communication();
         d
@@ -417,7 +435,7 @@ impl Drive {
     }
     pub fn statusword(&self) -> u16 {
         let mut sw = self.state.statusword_bits() | 0x0200; // remote
-        if self.state != State::NotReadyToSwitchOn {
+        if self.state != State::NotReadyToSwitchOn && self.motor_power {
             sw |= 0x0010; // voltage enabled
         }
         if self.state == State::OperationEnabled
@@ -496,6 +514,7 @@ impl Drive {
 
     /// A drive fault with an EMCY error code (e.g. 0x2310 over-current): fault reaction, then fault.
     pub fn inject_fault(&mut self, code: u16) {
+        self.record_error(code);
         self.fault_code = code;
         self.error_register |= ErrorRegister::GENERIC | class_bit(code);
         self.state = State::FaultReactionActive;
@@ -504,6 +523,55 @@ impl Drive {
             error_register: ErrorRegister(self.error_register),
             vendor: [0; 5],
         });
+    }
+    /// An EMCY warning with this error code (e.g. 0x8120 CAN error passive): the EMCY carries the
+    /// error register with the generic and communication bits added (not kept: the condition
+    /// is momentary), the code goes into 0x1003; the drive's state is unchanged.
+    pub fn inject_warning(&mut self, code: u16) {
+        self.record_error(code);
+        self.pending_emcy = Some(EmcyRepr {
+            error_code: code,
+            error_register: ErrorRegister(
+                self.error_register | ErrorRegister::GENERIC | ErrorRegister::COMMUNICATION,
+            ),
+            vendor: [0; 5],
+        });
+    }
+    /// The motor power (the power stage's supply, which an e-stop cuts) off or on. Off: statusword
+    /// bit 4 (voltage enabled) clears and the drive faults with 0x3220 (CiA 402 DC link
+    /// under-voltage), unless it is in fault already; a fault reset is refused (the drive stays
+    /// in fault) until the power is back. On: bit 4 again, and the next fault reset clears it.
+    pub fn set_motor_power(&mut self, on: bool) {
+        let was = self.motor_power;
+        self.motor_power = on;
+        if was && !on && !matches!(self.state, State::Fault | State::FaultReactionActive) {
+            self.inject_fault(protocol::can::emcy::code::DC_LINK_UNDER_VOLTAGE);
+        }
+    }
+    /// Whether the motor power is on ([`Drive::set_motor_power`]).
+    pub fn motor_power(&self) -> bool {
+        self.motor_power
+    }
+    /// The pre-defined error field 0x1003, newest first.
+    pub fn error_history(&self) -> &[u32] {
+        &self.error_history[..self.error_count as usize]
+    }
+    /// An error into 0x1003 at sub 1, the older ones down by one (the oldest drops out).
+    fn record_error(&mut self, code: u16) {
+        self.error_history.copy_within(0..ERROR_HISTORY_LEN - 1, 1);
+        self.error_history[0] = code as u32;
+        self.error_count = (self.error_count + 1).min(ERROR_HISTORY_LEN as u8);
+    }
+    /// 0x1003: sub 0 the count, subs 1..=count the entries (CiA 301: a sub past the count is
+    /// "no data": abort 0x0800 0024 is not in this subset, so "no such sub-index").
+    fn error_history_read(&self, sub: u8) -> Result<Expedited, AbortCode> {
+        match sub {
+            0 => Ok(Expedited::from_u8(self.error_count)),
+            s if s <= self.error_count => {
+                Ok(Expedited::from_u32(self.error_history[s as usize - 1]))
+            }
+            _ => Err(AbortCode::NoSubindex),
+        }
     }
     /// Stop (true) or resume (false) the heartbeat, everything else unchanged.
     pub fn set_heartbeat_stopped(&mut self, stopped: bool) {
@@ -529,6 +597,8 @@ impl Drive {
         self.booted = false;
         self.position_offset = self.position_actual_raw();
         self.rpdo1.last_rx = None;
+        self.error_history = [0; ERROR_HISTORY_LEN];
+        self.error_count = 0;
     }
 
     // ---- the two entry points ----
@@ -791,6 +861,10 @@ impl Drive {
         let prev = self.controlword;
         let before = self.state;
         self.state = apply_controlword(self.state, prev, cw, self.quick_stop_option);
+        if before == State::Fault && !self.motor_power {
+            // under-voltage: the cause persists, the reset does not take
+            self.state = State::Fault;
+        }
         self.controlword = cw;
         if before == State::Fault && self.state != State::Fault {
             // fault reset: error cleared, EMCY "error reset"
@@ -929,6 +1003,7 @@ impl Drive {
         match index {
             od::DEVICE_TYPE => single(Expedited::from_u32(DEVICE_TYPE)),
             0x1001 => single(Expedited::from_u8(self.error_register)),
+            protocol::can::emcy::PRE_DEFINED_ERROR_FIELD => self.error_history_read(sub),
             od::PRODUCER_HEARTBEAT_TIME => single(Expedited::from_u16(self.heartbeat_ms)),
             od::CONSUMER_HEARTBEAT_TIME
             | od::ABORT_CONNECTION_OPTION_CODE

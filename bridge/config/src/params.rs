@@ -149,6 +149,9 @@ impl Config {
             revision: f.revision,
             serial_number: f.serial_number,
         });
+        m.fault_reset_retry_ms = self.can.fault_reset_retry_ms;
+        m.fault_reset_retry_max_ms = self.can.fault_reset_retry_max_ms;
+        m.error_history_len = self.can.error_history_len;
         Ok(m)
     }
 }

@@ -17,8 +17,11 @@
 //! once every drive is configured -> the CiA 402 path to operation enabled through RPDO1's
 //! controlword when enabling is requested -> velocity targets in operation enabled only.
 //! Heartbeat consumer: a drive whose heartbeat is older than the consumer time is lost. EMCY
-//! messages are decoded and latched. Any fault is latched per drive until [`fault_reset`]
-//! (which also performs the drive's two-step fault reset) clears what has recovered; while any
+//! messages are decoded and classified by code and error register (`EmcySeverity`): a warning
+//! is counted and reported, a fault latched and followed by a read of the drive's error history
+//! 0x1003 on an SDO path of its own. Any fault is latched per drive until [`fault_reset`]
+//! (which also performs the drive's two-step fault reset, retried with a backoff while the
+//! drive stays in fault) clears what has recovered; while any
 //! drive has a latched fault, every drive is quick-stopped (a mecanum base must not run on three
 //! wheels) and no target velocity is sent.
 //!
@@ -27,9 +30,9 @@
 use core::time::Duration;
 use heapless::{Deque, Vec};
 use protocol::can::cia402::{
-    next_controlword_to_enable, stop_controlword, Command, Controlword, State,
+    next_controlword_to_enable, stop_controlword, Command, Controlword, State, Statusword,
 };
-use protocol::can::emcy::EmcyRepr;
+use protocol::can::emcy::{EmcyRepr, EmcySeverity, PRE_DEFINED_ERROR_FIELD};
 use protocol::can::message::RawFrame;
 use protocol::can::nmt::{NmtCommand, NmtRepr, NmtState, NmtTarget, SyncRepr};
 use protocol::can::pdo::{self, Rpdo1Repr};
@@ -91,6 +94,17 @@ pub struct MasterConfig<const N: usize> {
     /// The base cycle period (SYNC to SYNC), µs: written to 0x60C2 in cyclic synchronous
     /// velocity mode ([`interpolation_time_period`]).
     pub cycle_period_us: u32,
+    /// On a fault EMCY, read this many entries of the drive's pre-defined error field 0x1003
+    /// (its newest first) by SDO and report them ([`MasterEvent::ErrorHistory`]); at most
+    /// [`ERROR_HISTORY_LEN`], 0: not read.
+    pub error_history_len: u8,
+    /// A drive that stays in CiA 402 fault after a reset edge (an under-voltage fault while the
+    /// motor power is off) gets the edge again after this, ms, doubling each time up to
+    /// `fault_reset_retry_max_ms` (as Robotnik's robotnik_base_hw `auto_recovery` retries,
+    /// there every 10 s), until it resets or the request changes. 0: one edge, no retries.
+    pub fault_reset_retry_ms: u32,
+    /// The longest wait between two reset edges, ms.
+    pub fault_reset_retry_max_ms: u32,
 }
 
 /// The mode of operation for a drive: `preferred` (0x6060 code) where 0x6502 (`supported`,
@@ -257,8 +271,70 @@ impl<const N: usize> MasterConfig<N> {
             profile_acceleration: 300_000,
             profile_deceleration: 300_000,
             cycle_period_us: 10_000,
+            error_history_len: ERROR_HISTORY_LEN as u8,
+            fault_reset_retry_ms: 1000,
+            fault_reset_retry_max_ms: 10_000,
         }
     }
+}
+
+/// Most entries of a drive's pre-defined error field (0x1003) the master reads.
+pub const ERROR_HISTORY_LEN: usize = 8;
+
+/// How a read of a drive's pre-defined error field ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HistoryOutcome {
+    /// Every entry asked for was read.
+    Complete,
+    /// The drive aborted the read (no 0x1003, or fewer entries than sub 0 said): the entries
+    /// read before it are kept.
+    Aborted(AbortCode),
+    /// The drive did not answer after the SDO retries.
+    TimedOut,
+    /// Sub 0 was out of CiA 301's range (more than 254): counted as malformed, then read up to
+    /// [`MasterConfig::error_history_len`] entries.
+    BadCount,
+}
+
+/// A drive's pre-defined error field (CiA 301 0x1003) as read after a fault EMCY.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ErrorHistory {
+    /// Sub 0: the number of errors the drive has recorded (as it said, 0 when unread).
+    pub count: u8,
+    /// Entries read, newest first: error code in the low 16 bits, manufacturer information in
+    /// the high 16 bits. Only `errors[..read]` are valid.
+    pub errors: [u32; ERROR_HISTORY_LEN],
+    /// How many entries were read.
+    pub read: u8,
+    pub outcome: HistoryOutcome,
+}
+
+impl ErrorHistory {
+    fn new() -> Self {
+        ErrorHistory {
+            count: 0,
+            errors: [0; ERROR_HISTORY_LEN],
+            read: 0,
+            outcome: HistoryOutcome::Complete,
+        }
+    }
+    /// The error codes read (low 16 bits of each entry), newest first.
+    pub fn codes(&self) -> impl Iterator<Item = u16> + '_ {
+        self.errors[..(self.read as usize).min(ERROR_HISTORY_LEN)]
+            .iter()
+            .map(|e| *e as u16)
+    }
+}
+
+/// A read of 0x1003 in progress: the sub-index asked for, when, retries, what was read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct HistoryRead {
+    sub: u8,
+    /// Entries to read (from sub 0, bounded).
+    want: u8,
+    sent: Duration,
+    tries: u8,
+    history: ErrorHistory,
 }
 
 /// Where a drive is in the master's sequence.
@@ -391,6 +467,34 @@ pub enum MasterEvent {
         expected: u32,
         found: u32,
     },
+    /// A warning-class EMCY ([`EmcySeverity::Warning`]): counted (`count`: this drive's
+    /// warnings so far), no stop.
+    EmcyWarning {
+        node: NodeId,
+        emcy: EmcyRepr,
+        count: u32,
+    },
+    /// The drive's pre-defined error field (0x1003), read after a fault EMCY.
+    ErrorHistory {
+        node: NodeId,
+        history: ErrorHistory,
+    },
+    /// The drive stayed in fault after the previous reset edge: edge number `attempt` (2, 3,
+    /// ...) is sent now, the next one in `next_in_ms` if this one fails too;
+    /// `voltage_enabled` is statusword bit 4 (clear: its power stage has no supply).
+    FaultResetRetry {
+        node: NodeId,
+        attempt: u32,
+        next_in_ms: u32,
+        voltage_enabled: bool,
+    },
+    /// Statusword bit 4 (voltage enabled) or bit 9 (remote) changed, or the first statusword
+    /// has one of them clear: their new values.
+    PowerBits {
+        node: NodeId,
+        voltage_enabled: bool,
+        remote: bool,
+    },
 }
 
 /// What the master knows of one drive.
@@ -429,6 +533,16 @@ pub struct DriveStatus {
     pub supported_modes: Option<u32>,
     /// The mode of operation chosen for it (0x6060 code), once 0x6502 was asked.
     pub mode: Option<i8>,
+    /// Warning-class EMCYs received ([`EmcySeverity::Warning`]), wrapping.
+    pub emcy_warnings: u32,
+    /// The last read of the drive's pre-defined error field (0x1003), after a fault EMCY.
+    pub error_history: Option<ErrorHistory>,
+    /// A read of 0x1003 in progress (its own SDO path, apart from the configuration's).
+    history_read: Option<HistoryRead>,
+    /// Fault-reset edges sent since the last `fault_reset` (0: none yet).
+    pub reset_attempts: u32,
+    /// A fault reset in progress: when the next edge is due (`None`: at once).
+    reset_retry: Option<Option<Duration>>,
 }
 
 impl DriveStatus {
@@ -455,6 +569,11 @@ impl DriveStatus {
             identity: Identity::default(),
             supported_modes: None,
             mode: None,
+            emcy_warnings: 0,
+            error_history: None,
+            history_read: None,
+            reset_attempts: 0,
+            reset_retry: None,
         }
     }
     pub fn heartbeat_lost(&self) -> bool {
@@ -852,32 +971,26 @@ impl<const N: usize> CanopenMaster<N> {
 
     /// Clear latched faults that have recovered (heartbeat back, no active EMCY, drive not in
     /// fault) and walk drives in CiA 402 fault through the two-step fault reset (on the next
-    /// cycles, when enabled is requested). Returns whether every drive is now free of faults.
+    /// cycles, when enabled is requested): such a drive keeps its latched fault until it has
+    /// left fault; one that stays there gets the edge again with a backoff
+    /// ([`MasterConfig::fault_reset_retry_ms`], [`MasterEvent::FaultResetRetry`]) until it
+    /// takes, the next `fault_reset` or `disable`. Returns
+    /// whether every drive is now free of faults.
     pub fn fault_reset(&mut self) -> bool {
         let mut all = true;
         for i in 0..N {
-            let d = &self.drives[i];
-            // A rebooted drive has recovered once it is configured and started again.
-            let recovered = !d.heartbeat_lost
-                && !d.emcy_active
-                && d.state != Some(State::Fault)
-                && d.state != Some(State::FaultReactionActive)
-                && !matches!(
-                    d.phase,
-                    DrivePhase::Failed
-                        | DrivePhase::WaitBoot
-                        | DrivePhase::Configuring(_)
-                        | DrivePhase::Configured
-                );
-            if d.fault.is_some() && recovered {
+            if self.drives[i].fault.is_some() && self.recovered(i) {
                 self.drives[i].fault = None;
                 let node = self.drives[i].node;
                 self.event(MasterEvent::FaultCleared(node));
             }
-            // drives in 402 fault: let the cycle send the reset edge
-            if matches!(self.drives[i].state, Some(State::Fault)) {
-                self.drives[i].fault = None;
-                self.drives[i].emcy_active = false;
+            // drives in 402 fault: the cycle sends the reset edge, and again until it takes
+            if matches!(
+                self.drives[i].state,
+                Some(State::Fault | State::FaultReactionActive)
+            ) {
+                self.drives[i].reset_retry = Some(None);
+                self.drives[i].reset_attempts = 0;
             }
             all &= self.drives[i].fault.is_none();
         }
@@ -889,6 +1002,85 @@ impl<const N: usize> CanopenMaster<N> {
         self.index_of(node)
             .map(|k| self.cfg.identity[k])
             .unwrap_or_default()
+    }
+
+    /// Whether drive `i`'s latched fault has gone: heartbeat back, no active EMCY, not in 402
+    /// fault, configured and started (a rebooted drive once it is configured again).
+    fn recovered(&self, i: usize) -> bool {
+        let d = &self.drives[i];
+        !d.heartbeat_lost
+            && !d.emcy_active
+            && d.state != Some(State::Fault)
+            && d.state != Some(State::FaultReactionActive)
+            && !matches!(
+                d.phase,
+                DrivePhase::Failed
+                    | DrivePhase::WaitBoot
+                    | DrivePhase::Configuring(_)
+                    | DrivePhase::Configured
+            )
+    }
+
+    /// The controlword of a fault reset in progress on drive `i` (`None`: none, the normal
+    /// path decides). In fault: bit 7 low, and its rising edge when due; the first edge at
+    /// once, then after `fault_reset_retry_ms`, doubling up to `fault_reset_retry_max_ms`
+    /// (Robotnik's `auto_recovery` retries every 10 s; the doubling is ours). Once the drive
+    /// has left fault its latched fault is cleared (if nothing else holds it) and the normal
+    /// path walks it to operation enabled. The retries go on under a quick-stop request too
+    /// (the run loop's stop after a resume timed out: the reset only takes the drive to switch
+    /// on disabled, the next resume enables it), not once the drives are disabled.
+    fn reset_controlword(&mut self, i: usize, now: Duration) -> Option<Controlword> {
+        let d = &self.drives[i];
+        let due = d.reset_retry?;
+        if self.request == Request::Disabled {
+            return None; // resumes when the drives are asked for again
+        }
+        match d.state {
+            Some(State::Fault) => {}
+            Some(State::FaultReactionActive) => return Some(Command::DisableVoltage.controlword()),
+            _ => {
+                // the reset took: its error is gone with it
+                self.drives[i].reset_retry = None;
+                self.drives[i].emcy_active = false;
+                if self.drives[i].fault.is_some() && self.recovered(i) {
+                    self.drives[i].fault = None;
+                    let node = self.drives[i].node;
+                    self.event(MasterEvent::FaultCleared(node));
+                }
+                return None;
+            }
+        }
+        let low = Command::DisableVoltage.controlword();
+        if d.controlword.fault_reset() || due.is_some_and(|t| now < t) {
+            return Some(low);
+        }
+        let attempt = d.reset_attempts.saturating_add(1);
+        let node = d.node;
+        let voltage_enabled = d
+            .statusword
+            .is_some_and(|sw| sw & Statusword::VOLTAGE_ENABLED != 0);
+        let base = self.cfg.fault_reset_retry_ms;
+        let next_in_ms = if base == 0 {
+            0
+        } else {
+            let doubled = (base as u64) << (attempt - 1).min(20);
+            doubled.min(self.cfg.fault_reset_retry_max_ms.max(base) as u64) as u32
+        };
+        self.drives[i].reset_attempts = attempt;
+        self.drives[i].reset_retry = if base == 0 {
+            Some(Some(Duration::MAX)) // one edge only (still watched for its success)
+        } else {
+            Some(Some(now + Duration::from_millis(next_in_ms as u64)))
+        };
+        if attempt > 1 {
+            self.event(MasterEvent::FaultResetRetry {
+                node,
+                attempt,
+                next_in_ms,
+                voltage_enabled,
+            });
+        }
+        Some(Command::FaultReset.controlword())
     }
 
     fn index_of(&self, node: NodeId) -> Option<usize> {
@@ -914,12 +1106,19 @@ impl<const N: usize> CanopenMaster<N> {
         };
         match msg {
             Message::Heartbeat { state, .. } => self.on_heartbeat(i, state, now, &mut out),
+            // A running drive's only SDO traffic is the error-history read.
+            Message::SdoResponse { sdo, .. } if self.history_reading(i) => {
+                self.on_history_response(i, sdo, now, &mut out)
+            }
             Message::SdoResponse { sdo, .. } => self.on_sdo_response(i, sdo, now, &mut out),
             Message::Tpdo1 { pdo, .. } => {
                 let d = &mut self.drives[i];
                 d.tpdo1_count = d.tpdo1_count.wrapping_add(1);
                 d.velocity_actual = pdo.velocity_actual;
+                let before = d.statusword;
                 d.statusword = Some(pdo.statusword);
+                self.watch_power_bits(i, before, pdo.statusword);
+                let d = &mut self.drives[i];
                 let new = State::from_statusword(pdo.statusword);
                 let old = d.state;
                 d.state = new;
@@ -949,17 +1148,31 @@ impl<const N: usize> CanopenMaster<N> {
             Message::Emcy { emcy, .. } => {
                 let node = self.drives[i].node;
                 self.drives[i].last_emcy = Some(emcy);
-                self.event(MasterEvent::Emcy { node, emcy });
-                if emcy.is_reset() {
-                    self.drives[i].emcy_active = false;
-                } else {
-                    self.drives[i].emcy_active = true;
-                    self.latch(
-                        i,
-                        DriveFault::Emcy {
-                            error_code: emcy.error_code,
-                        },
-                    );
+                // Classified by its code and error register (the rule and its sources:
+                // `EmcySeverity`): a warning is counted and reported, a fault latches and the
+                // drive's error history (0x1003) is read.
+                match emcy.severity() {
+                    EmcySeverity::Reset => {
+                        self.event(MasterEvent::Emcy { node, emcy });
+                        self.drives[i].emcy_active = false;
+                    }
+                    EmcySeverity::Warning => {
+                        let d = &mut self.drives[i];
+                        d.emcy_warnings = d.emcy_warnings.wrapping_add(1);
+                        let count = d.emcy_warnings;
+                        self.event(MasterEvent::EmcyWarning { node, emcy, count });
+                    }
+                    EmcySeverity::Fault => {
+                        self.event(MasterEvent::Emcy { node, emcy });
+                        self.drives[i].emcy_active = true;
+                        self.latch(
+                            i,
+                            DriveFault::Emcy {
+                                error_code: emcy.error_code,
+                            },
+                        );
+                        self.begin_history_read(i, now, &mut out);
+                    }
                 }
             }
             _ => {}
@@ -1274,6 +1487,7 @@ impl<const N: usize> CanopenMaster<N> {
                 }
             }
         }
+        self.history_tick(now, &mut out);
         // The master's heartbeat (its NMT state: operational once it started the drives), which
         // every drive's consumer watches: a master that dies stops being heard.
         if self.cfg.master_heartbeat_ms > 0 {
@@ -1325,6 +1539,157 @@ impl<const N: usize> CanopenMaster<N> {
         out
     }
 
+    /// Statusword bits 4 (voltage enabled: the power stage has its supply) and 9 (remote: the
+    /// drive obeys the bus), reported when they change (or are clear in the first statusword).
+    fn watch_power_bits(&mut self, i: usize, before: Option<u16>, now_sw: u16) {
+        const BITS: u16 = Statusword::VOLTAGE_ENABLED | Statusword::REMOTE;
+        let changed = match before {
+            Some(b) => (b ^ now_sw) & BITS != 0,
+            None => now_sw & BITS != BITS,
+        };
+        if changed {
+            let node = self.drives[i].node;
+            self.event(MasterEvent::PowerBits {
+                node,
+                voltage_enabled: now_sw & Statusword::VOLTAGE_ENABLED != 0,
+                remote: now_sw & Statusword::REMOTE != 0,
+            });
+        }
+    }
+
+    /// Whether drive `i` has a read of its error history (0x1003) running.
+    fn history_reading(&self, i: usize) -> bool {
+        let d = &self.drives[i];
+        d.history_read.is_some() && d.phase == DrivePhase::Operational && d.sdo_pending.is_none()
+    }
+
+    /// After a fault EMCY: read the drive's pre-defined error field (0x1003, sub 0 then subs
+    /// 1..n, n bounded by `error_history_len`) on a path of its own, one expedited upload at a
+    /// time. Only a running drive (its configuration owns the SDO channel otherwise), one read
+    /// at a time. As ros_canopen's EMCY diagnostics read 0x1003 (sub 0 the count, each entry
+    /// code | info << 16); that read is on request, this one follows the fault.
+    fn begin_history_read(&mut self, i: usize, now: Duration, out: &mut MasterOut) {
+        let d = &self.drives[i];
+        if self.cfg.error_history_len == 0
+            || d.phase != DrivePhase::Operational
+            || d.sdo_pending.is_some()
+            || d.history_read.is_some()
+        {
+            return;
+        }
+        self.drives[i].history_read = Some(HistoryRead {
+            sub: 0,
+            want: 0,
+            sent: now,
+            tries: 0,
+            history: ErrorHistory::new(),
+        });
+        self.send_history_request(i, out);
+    }
+
+    fn send_history_request(&mut self, i: usize, out: &mut MasterOut) {
+        let d = &self.drives[i];
+        if let Some(h) = d.history_read {
+            let _ = out.push(RawFrame::from(Message::SdoRequest {
+                node: d.node,
+                sdo: SdoRequest::Upload {
+                    index: PRE_DEFINED_ERROR_FIELD,
+                    subindex: h.sub,
+                },
+            }));
+        }
+    }
+
+    fn finish_history_read(&mut self, i: usize, outcome: HistoryOutcome) {
+        if let Some(h) = self.drives[i].history_read.take() {
+            let mut history = h.history;
+            if history.outcome == HistoryOutcome::Complete {
+                history.outcome = outcome;
+            }
+            self.drives[i].error_history = Some(history);
+            let node = self.drives[i].node;
+            self.event(MasterEvent::ErrorHistory { node, history });
+        }
+    }
+
+    /// An SDO answer while the error history is read.
+    fn on_history_response(
+        &mut self,
+        i: usize,
+        resp: SdoResponse,
+        now: Duration,
+        out: &mut MasterOut,
+    ) {
+        let Some(mut h) = self.drives[i].history_read else {
+            return;
+        };
+        if resp.index() != (PRE_DEFINED_ERROR_FIELD, h.sub) {
+            self.malformed_frames += 1; // an answer to something else: wait for ours
+            return;
+        }
+        match resp {
+            SdoResponse::Upload { data, .. } => {
+                let v = data.as_u32();
+                if h.sub == 0 {
+                    // CiA 301: 0-254 errors; anything else is bad input, counted.
+                    if v > 254 {
+                        self.malformed_frames += 1;
+                        h.history.outcome = HistoryOutcome::BadCount;
+                    }
+                    h.history.count = v.min(255) as u8;
+                    let cap = (self.cfg.error_history_len as usize).min(ERROR_HISTORY_LEN);
+                    h.want = (v as usize).min(cap) as u8;
+                } else {
+                    h.history.errors[h.sub as usize - 1] = v;
+                    h.history.read = h.sub;
+                }
+                if h.sub >= h.want {
+                    self.drives[i].history_read = Some(h);
+                    self.finish_history_read(i, HistoryOutcome::Complete);
+                } else {
+                    h.sub += 1;
+                    h.sent = now;
+                    h.tries = 0;
+                    self.drives[i].history_read = Some(h);
+                    self.send_history_request(i, out);
+                }
+            }
+            SdoResponse::Abort { code, .. } => {
+                self.drives[i].history_read = Some(h);
+                self.finish_history_read(i, HistoryOutcome::Aborted(code));
+            }
+            _ => {
+                self.malformed_frames += 1;
+            }
+        }
+    }
+
+    /// Error-history reads: an unanswered request is sent again (`sdo_retries`), then the read
+    /// ends as timed out; a drive that left operational (a reboot: its configuration takes the
+    /// SDO channel) drops its read.
+    fn history_tick(&mut self, now: Duration, out: &mut MasterOut) {
+        let sdo_timeout = Duration::from_millis(self.cfg.sdo_timeout_ms as u64);
+        for i in 0..N {
+            let Some(h) = self.drives[i].history_read else {
+                continue;
+            };
+            if self.drives[i].phase != DrivePhase::Operational {
+                self.drives[i].history_read = None;
+            } else if now.saturating_sub(h.sent) > sdo_timeout {
+                if h.tries >= self.cfg.sdo_retries {
+                    self.finish_history_read(i, HistoryOutcome::TimedOut);
+                } else {
+                    self.drives[i].history_read = Some(HistoryRead {
+                        sent: now,
+                        tries: h.tries + 1,
+                        ..h
+                    });
+                    self.send_history_request(i, out);
+                }
+            }
+        }
+    }
+
     /// The controlword for drive `i` this cycle.
     fn controlword_for(&self, i: usize) -> Controlword {
         let d = &self.drives[i];
@@ -1344,14 +1709,17 @@ impl<const N: usize> CanopenMaster<N> {
 
     /// Every base cycle: SYNC, then RPDO1 (controlword + target velocity) to every drive.
     /// Before NMT start this sends nothing.
-    pub fn cycle(&mut self, _now: Duration) -> MasterOut {
+    pub fn cycle(&mut self, now: Duration) -> MasterOut {
         let mut out = MasterOut::new();
         if !self.nmt_started {
             return out;
         }
         let _ = out.push(RawFrame::from(Message::Sync(SyncRepr { counter: None })));
         for i in 0..N {
-            let cw = self.controlword_for(i);
+            let cw = match self.reset_controlword(i, now) {
+                Some(cw) => cw,
+                None => self.controlword_for(i),
+            };
             let d = &self.drives[i];
             let follow = self.request == Request::Enabled
                 && d.operation_enabled()

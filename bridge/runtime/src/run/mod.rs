@@ -31,11 +31,12 @@ pub mod lcm_link;
 pub mod service;
 
 use core::fmt::Write as _;
-use std::sync::atomic::{AtomicI32, AtomicI64, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicI32, AtomicI64, AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 use embedded_hal::digital::{InputPin, OutputPin};
+use protocol::can::cia402::Statusword;
 use protocol::lcm::moca::{Event, WholebodyStatus, REASON_CAPACITY};
 
 use crate::signals::StopSignals;
@@ -43,7 +44,7 @@ use crate::telemetry::TelemetryProducer;
 pub use io::{ArmLink, BaseBus, BusRx, Clock, Inbox, LinkCounters, LinkError, SystemClock};
 use moca_core::bus_stats::{drive_state_code, heartbeat_age_ms, BusLoadMeter};
 use moca_core::can_errors::{BusLevel, BusMonitor, CanFault, IfaceName};
-use moca_core::canopen_master::{CanopenMaster, MasterEvent, MasterOut, Request};
+use moca_core::canopen_master::{CanopenMaster, HistoryOutcome, MasterEvent, MasterOut, Request};
 use moca_core::drives::{PerWheel, N_DRIVES};
 use moca_core::safety::FaultKind;
 use moca_core::tick::{Core, CoreEvent, DriveHealth, TickInput, TickOutput};
@@ -181,6 +182,13 @@ pub struct LoopShared {
     pub heartbeat_age_us: AtomicI64,
     /// Measured CAN bus load over the last second, per mille (0: no base).
     pub bus_load_permille: AtomicU64,
+    /// Drives (bit i: wheel i, FL FR RL RR) whose last statusword has bit 4 (voltage
+    /// enabled) clear: no supply to the power stage (an e-stop cut it).
+    pub drives_no_voltage: AtomicU32,
+    /// Drives whose last statusword has bit 9 (remote) clear: in local mode, deaf to the bus.
+    pub drives_local: AtomicU32,
+    /// EMCY warnings of all drives since the start (counted, no stop).
+    pub emcy_warnings: AtomicU64,
 }
 
 /// Latency histogram, 10 µs bins up to 10 ms (allocation-free).
@@ -1141,8 +1149,9 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         self.input.base.wheel_angle_deltas = moved.then(|| self.units.wheel_angles(&turned));
     }
 
-    /// The master's events of this tick into the event queue; an EMCY also goes into its
-    /// drive's health (the master latches it; the event carries the code).
+    /// The master's events of this tick into the event queue; a fault EMCY also goes into its
+    /// drive's health (the master latches it; the event carries the code). A warning EMCY comes
+    /// as `MasterEvent::EmcyWarning`: logged, never a stop.
     fn drain_master_events(&mut self, health: &mut PerWheel<DriveHealth>) {
         let Some((_, m)) = &mut self.base else {
             return;
@@ -1313,6 +1322,22 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                     .max()
                     .unwrap_or(-1);
                 s.heartbeat_age_us.store(age, Ordering::Relaxed);
+                let (mut no_voltage, mut local, mut warnings) = (0u32, 0u32, 0u64);
+                for (i, d) in m.drives().iter().enumerate().take(N_DRIVES) {
+                    warnings += d.emcy_warnings as u64;
+                    // Only a statusword heard: none yet is not "off".
+                    if let Some(sw) = d.statusword {
+                        if sw & Statusword::VOLTAGE_ENABLED == 0 {
+                            no_voltage |= 1 << i;
+                        }
+                        if sw & Statusword::REMOTE == 0 {
+                            local |= 1 << i;
+                        }
+                    }
+                }
+                s.drives_no_voltage.store(no_voltage, Ordering::Relaxed);
+                s.drives_local.store(local, Ordering::Relaxed);
+                s.emcy_warnings.store(warnings, Ordering::Relaxed);
             }
             None => s.heartbeat_age_us.store(-1, Ordering::Relaxed),
         }
@@ -1450,6 +1475,81 @@ fn master_event(ev: &MasterEvent, utime: i64) -> Event {
                 "drive {}: {} is 0x{found:X}, the configuration expects 0x{expected:X} (identity_check = \"warn\": going on)",
                 node.get(),
                 object.name()
+            );
+        }
+        MasterEvent::EmcyWarning { node, emcy, count } => {
+            // No stop: the drive still runs (`EmcySeverity`); code 0, not a fault bit.
+            e.severity = Event::SEVERITY_WARNING;
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: EMCY warning 0x{:04X} register 0x{:02X} ({}), {count} so far: no stop",
+                node.get(),
+                emcy.error_code,
+                emcy.error_register.0,
+                emcy.text()
+            );
+        }
+        MasterEvent::ErrorHistory { node, history } => {
+            e.severity = Event::SEVERITY_WARNING;
+            e.code = WholebodyStatus::FAULT_DRIVE_EMCY;
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: error history 0x1003: {} recorded, newest first:",
+                node.get(),
+                history.count
+            );
+            for c in history.codes() {
+                let _ = write!(Cut(&mut e.reason), " 0x{c:04X}");
+            }
+            match history.outcome {
+                HistoryOutcome::Complete => {}
+                o => {
+                    let _ = write!(Cut(&mut e.reason), " ({o:?})");
+                }
+            }
+        }
+        MasterEvent::PowerBits {
+            node,
+            voltage_enabled,
+            remote,
+        } => {
+            if !(*voltage_enabled && *remote) {
+                e.severity = Event::SEVERITY_WARNING;
+            }
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: {}, {}",
+                node.get(),
+                if *voltage_enabled {
+                    "voltage enabled (statusword bit 4)"
+                } else {
+                    "no voltage (statusword bit 4 clear: motor power off, e-stop?)"
+                },
+                if *remote {
+                    "remote (bit 9)"
+                } else {
+                    "not remote (bit 9 clear: local mode, the bus cannot command it)"
+                }
+            );
+        }
+        MasterEvent::FaultResetRetry {
+            node,
+            attempt,
+            next_in_ms,
+            voltage_enabled,
+        } => {
+            e.severity = Event::SEVERITY_WARNING;
+            e.code = WholebodyStatus::FAULT_DRIVE_STATE;
+            let _ = write!(
+                Cut(&mut e.reason),
+                "drive {}: still in fault, fault reset attempt {attempt} (next in {:.1} s){}",
+                node.get(),
+                *next_in_ms as f64 * 1e-3,
+                if *voltage_enabled {
+                    ""
+                } else {
+                    ": no voltage (sw bit 4 clear: motor power off?)"
+                }
             );
         }
     }
