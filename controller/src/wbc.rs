@@ -12,14 +12,16 @@
 //! # Which path runs the robot
 //!
 //! [`WbcWorkspace`] (the block forms (15) and (19)-(23), evaluated as matrix-vector
-//! products on a Cholesky inverse of the 7x7 M_r) runs the robot. It needs one 7x7
-//! Cholesky, one 6x6 Cholesky (Lambda) and one 6x6 LU per task and mode, and never
-//! forms a 10x10 matrix; the general forms (9) and (12) need 10x10 products, a 10x10
-//! inverse of M and three 6x6 inverses per call, and are kept as the references the
-//! tests check the block forms against. Measured medians on the 2-core dev machine
-//! (`cargo bench -p controller --bench tick -- percentiles`): prepare 0.93 us, tau_task
-//! 0.34 us and tau_null 0.34 us, i.e. 1.6 us per tick and mode, against 3.35 us for (9)
-//! and 4.9 us for (12). Both agree to < 1e-9 for any positive diagonal weights
+//! products on an LDL^T factor of the 7x7 M_r, [`ldlt`]) runs the robot. It needs one 7x7
+//! LDL^T (no explicit M_r^-1: X = J_r M_r^-1 by six solves), one 6x6 LDL^T (Lambda) and
+//! one 6x6 LDL^T per task and mode, and never forms a 10x10 matrix; the general forms (9)
+//! and (12) need 10x10 products, a 10x10 inverse of M and three 6x6 inverses per call, and
+//! are kept as the references the tests check the block forms against. Measured medians on
+//! the 2-core dev machine (`taskset -c 1 cargo bench -p controller --bench tick --
+//! percentiles`, median of 3 runs, shared load): prepare 0.67 us, tau_task 0.29 us and
+//! tau_null 0.33 us, i.e. 1.3 us per tick and mode (1.24, 0.64 and 0.63 us with nalgebra's
+//! Cholesky inverse of M_r and an LU per weighted matrix, measured in the same sitting).
+//! Both agree to < 1e-9 with the general forms for any positive diagonal weights
 //! (`tests/wbc_forms.rs`).
 //!
 //! # Singularities and damping
@@ -32,9 +34,10 @@
 //! J_r M_r^-1 J_r^T, singular, while Lambda^-1 keeps the base's J_v M_v^-1 J_v^T and stays
 //! regular. So each matrix A is measured itself, when it is inverted, by the Cholesky pivot
 //! ratio r of its unit-normalised A_n = D^-1/2 A D^-1/2, D = diag(A): for Lambda^-1 the
-//! pivots L_ii^2 / A_ii of the Cholesky that is computed anyway (those of A_n), for the
-//! weighted matrices a Cholesky of A_n ([`normalized_pivot_ratio`]; when S_r is not a
-//! multiple of I they are not symmetric, and the smallest LU pivot of A_n stands in).
+//! pivots d_i / A_ii of the LDL^T that is computed anyway (those of A_n, = L_ii^2 / A_ii of
+//! a Cholesky), for the weighted matrices the same from the LDL^T that then solves with it
+//! when S_r is a multiple of I (Table II); otherwise they are not symmetric, and
+//! [`normalized_pivot_ratio`] (the smallest LU pivot of A_n) measures them for an LU.
 //!
 //! Why this normalisation: the rows of A are in m/s and rad/s, and a pivot ratio of A itself
 //! changes with the units (a metre is not a radian: the old unnormalised ratio of Lambda^-1
@@ -359,6 +362,117 @@ pub fn damped_pinv_6x7(j: &Matrix6x7, damping: f64) -> Option<SMatrix<f64, 7, 6>
     Some(j.transpose() * c.inverse())
 }
 
+/// LDL^T = A of a symmetric NxN matrix (its lower triangle is read): the unit lower
+/// factor L and the pivots D (= the squared diagonal of the Cholesky factor, without its
+/// square roots). `None` unless every pivot is positive and finite, i.e. exactly when
+/// the Cholesky factorisation fails.
+pub fn ldlt<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+) -> Option<(SMatrix<f64, N, N>, SVector<f64, N>)> {
+    let mut l = SMatrix::<f64, N, N>::identity();
+    let mut d = SVector::<f64, N>::zeros();
+    let mut ld = SVector::<f64, N>::zeros();
+    for j in 0..N {
+        let mut dj = a[(j, j)];
+        for k in 0..j {
+            ld[k] = l[(j, k)] * d[k];
+            dj -= l[(j, k)] * ld[k];
+        }
+        if !(dj > 0.0 && dj.is_finite()) {
+            return None;
+        }
+        d[j] = dj;
+        let inv = 1.0 / dj;
+        for i in (j + 1)..N {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= l[(i, k)] * ld[k];
+            }
+            l[(i, j)] = s * inv;
+        }
+    }
+    Some((l, d))
+}
+
+/// Solves L D L^T x = b in place (factors of [`ldlt`]).
+#[inline]
+pub fn ldlt_solve_mut<const N: usize>(
+    l: &SMatrix<f64, N, N>,
+    d: &SVector<f64, N>,
+    b: &mut SVector<f64, N>,
+) {
+    for i in 0..N {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[(i, k)] * b[k];
+        }
+        b[i] = s;
+    }
+    for i in 0..N {
+        b[i] /= d[i];
+    }
+    for i in (0..N).rev() {
+        let mut s = b[i];
+        for k in (i + 1)..N {
+            s -= l[(k, i)] * b[k];
+        }
+        b[i] = s;
+    }
+}
+
+/// (L D L^T)^-1, symmetrised.
+fn ldlt_inverse(l: &Matrix6<f64>, d: &Vector6<f64>) -> Matrix6<f64> {
+    let mut inv = Matrix6::identity();
+    for c in 0..6 {
+        let mut col: Vector6<f64> = inv.column(c).into_owned();
+        ldlt_solve_mut(l, d, &mut col);
+        inv.set_column(c, &col);
+    }
+    (inv + inv.transpose()) * 0.5
+}
+
+/// The unit-normalised pivot ratio min(p_i) / max(p_i), p_i = d_i / A_ii, from the LDL^T
+/// pivots of A (as [`scaled_pivots`] from a Cholesky factor). 0 if a diagonal is not
+/// positive and finite.
+fn ldlt_pivot_ratio(d: &Vector6<f64>, a: &Matrix6<f64>) -> f64 {
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for i in 0..6 {
+        let ai = a[(i, i)];
+        if !(ai > 0.0 && ai.is_finite()) {
+            return 0.0;
+        }
+        let p = d[i] / ai;
+        lo = lo.min(p);
+        hi = hi.max(p);
+    }
+    if hi > 0.0 && lo.is_finite() {
+        lo / hi
+    } else {
+        0.0
+    }
+}
+
+/// A factorised weighted 6x6 matrix of (15) or (20).
+enum Factor6 {
+    /// Symmetric and regular: L D L^T.
+    Ldlt(Matrix6<f64>, Vector6<f64>),
+    /// General (S_r not a multiple of I) or damped.
+    Lu(LU<f64, nalgebra::Const<6>, nalgebra::Const<6>>),
+}
+
+impl Factor6 {
+    fn solve(&self, b: &Vector6<f64>) -> Option<Vector6<f64>> {
+        match self {
+            Factor6::Ldlt(l, d) => {
+                let mut x = *b;
+                ldlt_solve_mut(l, d, &mut x);
+                Some(x)
+            }
+            Factor6::Lu(lu) => lu.solve(b),
+        }
+    }
+}
+
 /// Singularity handling of [`WbcWorkspace`] (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SingularityConfig {
@@ -392,10 +506,15 @@ pub struct WbcWorkspace {
     pub jr: Matrix6x7,
     /// M_v diagonal.
     pub m_v: Vector3<f64>,
-    /// M_r^-1.
-    pub mr_inv: Matrix7,
+    /// M_r = L D L^T: the unit lower factor L (see [`ldlt`]).
+    mr_l: Matrix7,
+    /// M_r = L D L^T: the pivots D.
+    mr_d: Vector7,
     /// X = J_r M_r^-1 (6x7).
     pub x: Matrix6x7,
+    /// J_r M_r^-1 J_r^T (symmetrised): the arm's share of Lambda^-1 and of the weighted
+    /// matrices of (15) and (20) when S_r is a multiple of I.
+    pub a_r: Matrix6<f64>,
     /// Lambda^-1 = J M^-1 J^T.
     pub lambda_inv: Matrix6<f64>,
     /// Lambda (damped when singular).
@@ -504,8 +623,10 @@ impl WbcWorkspace {
             jv: Matrix6x3::zeros(),
             jr: Matrix6x7::zeros(),
             m_v: Vector3::new(1.0, 1.0, 1.0),
-            mr_inv: Matrix7::identity(),
+            mr_l: Matrix7::identity(),
+            mr_d: Vector7::repeat(1.0),
             x: Matrix6x7::zeros(),
+            a_r: Matrix6::zeros(),
             lambda_inv: Matrix6::identity(),
             lambda: Matrix6::identity(),
             pivot_ratio: 1.0,
@@ -531,24 +652,34 @@ impl WbcWorkspace {
         self.jv = jv;
         self.jr = jr;
         self.m_v = *m_v;
-        let chol = Cholesky::new(*m_r).ok_or(WbcError::ArmInertiaNotPositiveDefinite)?;
-        self.mr_inv = chol.inverse();
-        self.x = jr * self.mr_inv;
-        let mut l_inv = self.x * jr.transpose();
+        let (mr_l, mr_d) = ldlt(m_r).ok_or(WbcError::ArmInertiaNotPositiveDefinite)?;
+        self.mr_l = mr_l;
+        self.mr_d = mr_d;
+        // X^T = M_r^-1 J_r^T by the factor (no explicit M_r^-1).
+        let mut xt = jr.transpose();
+        for c in 0..6 {
+            let mut col: Vector7 = xt.column(c).into_owned();
+            ldlt_solve_mut(&self.mr_l, &self.mr_d, &mut col);
+            xt.set_column(c, &col);
+        }
+        self.x = xt.transpose();
+        let a_r = self.x * jr.transpose();
+        // Symmetrise against round-off.
+        self.a_r = (a_r + a_r.transpose()) * 0.5;
+        let mut l_inv = self.a_r;
         for k in 0..3 {
             let c = jv.column(k);
             l_inv += (c * c.transpose()) / m_v[k];
         }
-        // Symmetrise against round-off.
-        self.lambda_inv = (l_inv + l_inv.transpose()) * 0.5;
+        self.lambda_inv = l_inv;
         if !self.lambda_inv.iter().all(|x| x.is_finite()) {
             return Err(WbcError::Singular);
         }
-        // Unit-normalised pivot ratio from the Cholesky of Lambda^-1 (rank loss shows as a
-        // vanishing pivot); the pivots of D^-1/2 A D^-1/2 are L_ii^2 / A_ii.
-        let chol = Cholesky::new(self.lambda_inv);
-        let ratio = match &chol {
-            Some(c) => scaled_pivots(&c.l_dirty().clone_owned(), &self.lambda_inv),
+        // Unit-normalised pivot ratio from the LDL^T of Lambda^-1 (rank loss shows as a
+        // vanishing pivot); the pivots of D^-1/2 A D^-1/2 are d_i / A_ii.
+        let fac = ldlt(&self.lambda_inv);
+        let ratio = match &fac {
+            Some((_, d)) => ldlt_pivot_ratio(d, &self.lambda_inv),
             None => 0.0,
         };
         self.pivot_ratio = 1.0;
@@ -558,12 +689,11 @@ impl WbcWorkspace {
         self.task_pivot_ratio = 1.0;
         self.null_pivot_ratio = 1.0;
         let mu2 = self.note(ratio);
-        self.lambda = match chol {
-            Some(c) if mu2 == 0.0 => c.inverse(),
-            _ => Cholesky::new(damp6(&self.lambda_inv, mu2))
-                .ok_or(WbcError::Singular)?
-                .inverse(),
+        let (l, d) = match fac {
+            Some(f) if mu2 == 0.0 => f,
+            _ => ldlt(&damp6(&self.lambda_inv, mu2)).ok_or(WbcError::Singular)?,
         };
+        self.lambda = ldlt_inverse(&l, &d);
         Ok(())
     }
 
@@ -603,18 +733,42 @@ impl WbcWorkspace {
         a
     }
 
+    /// The weighted matrix J_v M_v^-1 D_v J_v^T + J_r M_r^-1 D_r J_r^T, measured, damped
+    /// as its own pivot ratio asks, factorised; also returns the ratio. When D_r is a
+    /// multiple of I (Table II: S_r = I) the matrix is symmetric positive semi-definite: it
+    /// is built from the prepared J_r M_r^-1 J_r^T and one LDL^T both measures it (its
+    /// pivots d_i / A_ii are the Cholesky pivots of A_n, as for Lambda^-1) and, when it is
+    /// regular, solves with it. Otherwise, and for a damped matrix, an LU as before.
+    fn weighted_factor(&mut self, d_v: &Vector3<f64>, d_r: &Vector7) -> (Factor6, f64) {
+        if d_r.iter().all(|&x| x == d_r[0]) {
+            let mut a = self.a_r * d_r[0];
+            for k in 0..3 {
+                let c = self.jv.column(k);
+                a += (c * c.transpose()) * (d_v[k] / self.m_v[k]);
+            }
+            let fac = ldlt(&a);
+            let ratio = match &fac {
+                Some((_, d)) => ldlt_pivot_ratio(d, &a),
+                None => 0.0,
+            };
+            let mu2 = self.note(ratio);
+            return match fac {
+                Some((l, d)) if mu2 == 0.0 => (Factor6::Ldlt(l, d), ratio),
+                _ => (Factor6::Lu(LU::new(damp6(&a, mu2))), ratio),
+            };
+        }
+        let a = self.weighted(d_v, d_r);
+        let (a, ratio) = self.measured(&a);
+        (Factor6::Lu(LU::new(a)), ratio)
+    }
+
     /// Lambda_wv^-1 + Lambda_wr^-1 of (15) for the task weights, measured, damped as its
     /// own pivot ratio asks, factorised.
-    fn task_lu(
-        &mut self,
-        s_v: &Vector3<f64>,
-        s_r: &Vector7,
-    ) -> Result<LU<f64, nalgebra::Const<6>, nalgebra::Const<6>>, WbcError> {
+    fn task_lu(&mut self, s_v: &Vector3<f64>, s_r: &Vector7) -> Result<Factor6, WbcError> {
         check_weights(s_v, s_r)?;
-        let a = self.weighted(&s_v.map(|x| 1.0 / x), &s_r.map(|x| 1.0 / x));
-        let (a, ratio) = self.measured(&a);
+        let (f, ratio) = self.weighted_factor(&s_v.map(|x| 1.0 / x), &s_r.map(|x| 1.0 / x));
         self.task_pivot_ratio = self.task_pivot_ratio.min(ratio);
-        Ok(LU::new(a))
+        Ok(f)
     }
 
     /// S^-1 J^T y: the weighted torque of (15) from y = (...)^-1 Lambda^-1 F.
@@ -669,12 +823,14 @@ impl WbcWorkspace {
         f_ext: &Vector6<f64>,
     ) -> Result<(Vector10, Vector3<f64>), WbcError> {
         let lu = self.task_lu(s_v, s_r)?;
-        let mut rhs = nalgebra::Matrix6x2::<f64>::zeros();
-        rhs.set_column(0, &(self.lambda_inv * f_c));
-        rhs.set_column(1, &(self.lambda_inv * f_ext));
-        let y = lu.solve(&rhs).ok_or(WbcError::Singular)?;
-        let tau = self.weighted_torque(s_v, s_r, &y.column(0).into_owned());
-        let ext = (self.jv.transpose() * y.column(1)).component_div(s_v);
+        let y0 = lu
+            .solve(&(self.lambda_inv * f_c))
+            .ok_or(WbcError::Singular)?;
+        let y1 = lu
+            .solve(&(self.lambda_inv * f_ext))
+            .ok_or(WbcError::Singular)?;
+        let tau = self.weighted_torque(s_v, s_r, &y0);
+        let ext = (self.jv.transpose() * y1).component_div(s_v);
         if tau.iter().chain(ext.iter()).all(|x| x.is_finite()) {
             Ok((tau, ext))
         } else {
@@ -694,10 +850,8 @@ impl WbcWorkspace {
         check_weights(s_v, s_r)?;
         let cv = s_v.map(|x| fm::sqrt(x) / (1.0 + x));
         let cr = s_r.map(|x| fm::sqrt(x) / (1.0 + x));
-        let b = self.weighted(&cv, &cr);
-        let (b, ratio) = self.measured(&b);
+        let (lu, ratio) = self.weighted_factor(&cv, &cr);
         self.null_pivot_ratio = self.null_pivot_ratio.min(ratio);
-        let lu = LU::new(b);
         let mut u = k_n.component_mul(tau0);
         for k in 0..3 {
             u[k] /= 1.0 + s_v[k];
@@ -706,7 +860,8 @@ impl WbcWorkspace {
             u[3 + k] /= 1.0 + s_r[k];
         }
         let uv: Vector3<f64> = u.fixed_rows::<3>(0).component_div(&self.m_v);
-        let ur: Vector7 = self.mr_inv * u.fixed_rows::<7>(3);
+        let mut ur: Vector7 = u.fixed_rows::<7>(3).into_owned();
+        ldlt_solve_mut(&self.mr_l, &self.mr_d, &mut ur);
         let w = self.jv * uv + self.jr * ur;
         let z = lu.solve(&w).ok_or(WbcError::Singular)?;
         let tv = self.jv.transpose() * z;
@@ -741,7 +896,8 @@ impl WbcWorkspace {
     /// J_bar^T v = Lambda J M^-1 v (uses the damped Lambda when singular); for checks.
     pub fn j_bar_transpose_mul(&self, v: &Vector10) -> Vector6<f64> {
         let uv: Vector3<f64> = v.fixed_rows::<3>(0).component_div(&self.m_v);
-        let ur: Vector7 = self.mr_inv * v.fixed_rows::<7>(3);
+        let mut ur: Vector7 = v.fixed_rows::<7>(3).into_owned();
+        ldlt_solve_mut(&self.mr_l, &self.mr_d, &mut ur);
         self.lambda * (self.jv * uv + self.jr * ur)
     }
 }
