@@ -271,3 +271,37 @@ fn controller_tick_damping_equals_double_diagonalization() {
     eprintln!("worst tick |D - D_dd| / |D_dd|: {worst:.2e}");
     assert!(worst < 1e-9, "{worst}");
 }
+
+/// The warm square root stops after fewer sweeps with a second-order correction when M
+/// changed little (as from tick to tick): it equals the cold one (Jacobi to convergence)
+/// to 1e-12 and squares back to M to 1e-12, along slow drifts (the second-order regime)
+/// and faster ones.
+#[test]
+fn warm_square_root_with_second_order_correction_equals_the_cold_one() {
+    let mut rng = Rng::new(1604);
+    let mut worst = (0.0f64, 0.0f64);
+    for run in 0..40 {
+        let (lo, hi) = if run % 2 == 0 {
+            (0.05, 50.0)
+        } else {
+            (1e-3, 1e2)
+        };
+        let rate = [1e-7, 1e-6, 1e-5, 1e-4][run % 4];
+        let mut m = random_spd6(&mut rng, lo, hi);
+        let mut v = None;
+        for _ in 0..300 {
+            m += random_spd6(&mut rng, rate * lo, 10.0 * rate * lo);
+            let (s, vw) = spd_sqrt6(&m, v.as_ref()).unwrap();
+            let (s_cold, _) = spd_sqrt6(&m, None).unwrap();
+            worst.0 = worst.0.max(rel_err(&s, &s_cold));
+            worst.1 = worst.1.max(rel_err(&(s * s), &m));
+            v = Some(vw);
+        }
+    }
+    eprintln!(
+        "worst warm sqrt: vs cold {:.2e}, |S^2 - M| {:.2e}",
+        worst.0, worst.1
+    );
+    assert!(worst.0 < 1e-12, "{}", worst.0);
+    assert!(worst.1 < 1e-12, "{}", worst.1);
+}
