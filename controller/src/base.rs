@@ -147,8 +147,12 @@ pub fn external_wrench(
     }
     // (J_r^T)^+ tau = (J_r J_r^T + d^2 I)^-1 J_r tau: one solve, no explicit inverse.
     let a = j_r * j_r.transpose() + nalgebra::Matrix6::identity() * (damping * damping);
-    match nalgebra::Cholesky::new(a) {
-        Some(c) => c.solve(&(j_r * tau_ext)) * gain,
+    match crate::wbc::ldlt(&a) {
+        Some((l, d)) => {
+            let mut x = j_r * tau_ext;
+            crate::wbc::ldlt_solve_mut(&l, &d, &mut x);
+            x * gain
+        }
         None => Vector6::zeros(),
     }
 }

@@ -36,9 +36,9 @@ use crate::limits::{limit_arm_torque, ArmLimits, BaseLimits, LimitFlags};
 use crate::model::Model;
 use crate::modes::{Mode, ModeBlend, ModeParamError, ModeTable, DEFAULT_STEEPNESS};
 use crate::nullspace::{
-    base_manipulability_gradient, base_manipulability_gradient_analytic, joint_limit_index,
-    joint_limit_index_gradient, manipulability, tau0 as make_tau0, NullspaceConfig,
-    ANALYTIC_GRADIENT_MIN_GAP,
+    base_manipulability_gradient, base_manipulability_gradient_analytic_and_manip,
+    joint_limit_index, joint_limit_index_gradient, manipulability, tau0 as make_tau0,
+    NullspaceConfig, ANALYTIC_GRADIENT_MIN_GAP,
 };
 use crate::wbc::{SingularityConfig, Vector10, Vector7, WbcError, WbcWorkspace};
 use nalgebra::{Isometry3, Matrix6, Vector3, Vector4, Vector6};
@@ -509,26 +509,37 @@ impl Controller {
         let q_r: Vector7 = data.q.fixed_rows::<7>(3).into_owned();
         let n = &self.config.nullspace;
         let r = data.ee_pose.translation.vector - data.base_pose.translation.vector;
+        // Manip comes with the analytic gradient (the same eigenvalues, bit for bit).
+        let mut manip = None;
         let grad_base = if n.manipulability_gain != 0.0 {
             // Analytic; (33)'s central differences where Manip bends sharply.
-            base_manipulability_gradient_analytic(
+            match base_manipulability_gradient_analytic_and_manip(
                 &data.jacobian_arm,
                 &self.ws.jr,
                 &r,
                 n.pinv_damping,
                 ANALYTIC_GRADIENT_MIN_GAP,
-            )
-            .unwrap_or_else(|| {
-                base_manipulability_gradient(&q_r, &self.ws.jr, &r, n.step, n.pinv_damping, |q| {
-                    arm_translational_jacobian(model, q)
-                })
-            })
+            ) {
+                Some((g, m)) => {
+                    manip = Some(m);
+                    g
+                }
+                None => base_manipulability_gradient(
+                    &q_r,
+                    &self.ws.jr,
+                    &r,
+                    n.step,
+                    n.pinv_damping,
+                    |q| arm_translational_jacobian(model, q),
+                ),
+            }
         } else {
             Vector3::zeros()
         };
         let grad_w = joint_limit_index_gradient(&q_r, &model.q_min, &model.q_max);
         let t0 = make_tau0(n, &grad_base, &grad_w, &data.dq);
-        let manip = manipulability(&data.jacobian_arm.fixed_rows::<3>(0).into_owned());
+        let manip = manip
+            .unwrap_or_else(|| manipulability(&data.jacobian_arm.fixed_rows::<3>(0).into_owned()));
         let omega = joint_limit_index(&q_r, &model.q_min, &model.q_max);
         (t0, manip, omega)
     }

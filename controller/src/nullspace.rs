@@ -196,6 +196,12 @@ pub const ANALYTIC_GRADIENT_MIN_GAP: f64 = 1e-2;
 /// `min_gap` (at least [`MANIP_GRADIENT_MIN_GAP`]; then use differences,
 /// [`base_manipulability_gradient`]).
 pub fn manipulability_gradient(j_arm: &Matrix6x7, min_gap: f64) -> Option<Vector7> {
+    manipulability_and_gradient(j_arm, min_gap).map(|(g, _)| g)
+}
+
+/// [`manipulability_gradient`] and Manip itself (bit for bit [`manipulability`] of the
+/// translational rows: the same eigenvalues), for a tick that needs both.
+pub fn manipulability_and_gradient(j_arm: &Matrix6x7, min_gap: f64) -> Option<(Vector7, f64)> {
     let min_gap = min_gap.max(MANIP_GRADIENT_MIN_GAP);
     let jt: Matrix3x7 = j_arm.fixed_rows::<3>(0).into_owned();
     let a = jt * jt.transpose();
@@ -233,7 +239,7 @@ pub fn manipulability_gradient(j_arm: &Matrix6x7, min_gap: f64) -> Option<Vector
     // d lambda = 2 dlam(u); dManip = Manip/2 (d lo / lo - d hi / hi).
     let g = (dlam(&u_lo) / lo - dlam(&u_hi) / hi) * manip;
     if g.iter().all(|x| x.is_finite()) {
-        Some(g)
+        Some((g, manip))
     } else {
         None
     }
@@ -253,13 +259,26 @@ pub fn base_manipulability_gradient_analytic(
     pinv_damping: f64,
     min_gap: f64,
 ) -> Option<Vector3<f64>> {
-    let grad = manipulability_gradient(j_arm, min_gap)?;
+    base_manipulability_gradient_analytic_and_manip(j_arm, j_r, r_mr, pinv_damping, min_gap)
+        .map(|(g, _)| g)
+}
+
+/// [`base_manipulability_gradient_analytic`] and Manip (as [`manipulability_and_gradient`]).
+pub fn base_manipulability_gradient_analytic_and_manip(
+    j_arm: &Matrix6x7,
+    j_r: &Matrix6x7,
+    r_mr: &Vector3<f64>,
+    pinv_damping: f64,
+    min_gap: f64,
+) -> Option<(Vector3<f64>, f64)> {
+    let (grad, manip) = manipulability_and_gradient(j_arm, min_gap)?;
     let mut g = Vector3::zeros();
     let a = j_r * j_r.transpose() + nalgebra::Matrix6::identity() * (pinv_damping * pinv_damping);
-    let Some(chol) = nalgebra::Cholesky::new(a) else {
-        return Some(g);
+    let Some((l, d)) = crate::wbc::ldlt(&a) else {
+        return Some((g, manip));
     };
-    let z = chol.solve(&(j_r * grad));
+    let mut z = j_r * grad;
+    crate::wbc::ldlt_solve_mut(&l, &d, &mut z);
     let s = skew(r_mr);
     for k in 0..3 {
         let mut dqm = Vector6::zeros();
@@ -274,7 +293,7 @@ pub fn base_manipulability_gradient_analytic(
         t.fixed_rows_mut::<3>(3).copy_from(&dqm.fixed_rows::<3>(3));
         g[k] = -t.dot(&z);
     }
-    Some(g)
+    Some((g, manip))
 }
 
 /// Gains of tau_0.
