@@ -31,7 +31,9 @@ use crate::damping::{
     double_diagonalization, double_diagonalization_warm, DampingError, GeometricMeanDamping, XI,
 };
 use crate::impedance::{pose_error, stiffness, K_ROT, K_TRA};
-use crate::kinematics::{arm_translational_jacobian, update as model_update, Data};
+use crate::kinematics::{
+    arm_translational_jacobian, update as model_update, update_without_gravity, Data,
+};
 use crate::limits::{limit_arm_torque, ArmLimits, BaseLimits, LimitFlags};
 use crate::model::Model;
 use crate::modes::{Mode, ModeBlend, ModeParamError, ModeTable, DEFAULT_STEEPNESS};
@@ -544,7 +546,9 @@ impl Controller {
         (t0, manip, omega)
     }
 
-    /// One tick: state and period in, command out (see the module documentation).
+    /// One tick: state and period in, command out (see the module documentation). `data`
+    /// is updated to the input's state except `gravity_arm`, which the tick does not use
+    /// ([`crate::kinematics::update_without_gravity`]; [`Controller::evaluate`] fills it).
     pub fn update(
         &mut self,
         model: &Model,
@@ -562,8 +566,8 @@ impl Controller {
         }
         self.blend.command(input.mode, input.transition_time);
 
-        // Model.
-        model_update(model, data, &input.q, &input.dq);
+        // Model (without g_r: the tick never reads it, FCI compensates gravity).
+        update_without_gravity(model, data, &input.q, &input.dq);
         let m_v = self.config.admittance.m_v;
         if let Err(e) = self.ws.prepare(&data.jacobian, &m_v, &data.mass_arm) {
             return self.stop(yaw, dt, Status::Fault(e));

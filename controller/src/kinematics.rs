@@ -103,13 +103,25 @@ pub fn compute_jacobian(model: &Model, data: &mut Data) {
 /// Everything for one tick at (q, dq): kinematics, Jacobians, TCP twist, M_r, C_r dq_r, g_r.
 /// No allocation, no panic (non-finite input gives non-finite output).
 pub fn update(model: &Model, data: &mut Data, q: &SVector<f64, NQ>, dq: &SVector<f64, NQ>) {
+    update_without_gravity(model, data, q, dq);
+    rnea_gravity(model, data);
+}
+
+/// [`update`] without the gravity torques g_r (`data.gravity_arm` is left as it was):
+/// for the controller's tick, which never reads them (FCI compensates gravity; the
+/// command is tau_r + C_r dq_r). Everything else bit for bit as [`update`].
+pub fn update_without_gravity(
+    model: &Model,
+    data: &mut Data,
+    q: &SVector<f64, NQ>,
+    dq: &SVector<f64, NQ>,
+) {
     forward_kinematics(model, data, q);
     compute_jacobian(model, data);
     data.dq = *dq;
     data.ee_twist = data.jacobian * dq;
     crba(model, data);
     rnea_coriolis(model, data, dq);
-    rnea_gravity(model, data);
 }
 
 /// Translational rows of the arm's Jacobian at the TCP in link0 for arm angles `q_r`
