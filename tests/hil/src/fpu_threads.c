@@ -24,8 +24,10 @@ static void *run(void *arg)
 	long id = (long)arg;
 	uint64_t v = 0x0101010101010101ull * (uint64_t)(id + 1), out[8];
 	for (int it = 0; it < ITERS; it++) {
+		/* From memory: vpbroadcastq from a general register is AVX-512 (EVEX) only and
+		 * raises SIGILL on an AVX2-only CPU; from m64 it is AVX2. */
 		__asm__ volatile("vpbroadcastq %0, %%xmm0\n\tvinserti128 $1, %%xmm0, %%ymm0, %%ymm15"
-				 :: "r"(v) : "xmm0", "xmm15");
+				 :: "m"(v) : "xmm0", "xmm15");
 		if (has_avx512)
 			__asm__ volatile("vpbroadcastq %0, %%zmm31" :: "r"(v));
 		for (volatile int k = 0; k < 300; k++)
