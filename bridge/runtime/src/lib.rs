@@ -6,6 +6,7 @@ pub mod check;
 #[cfg(feature = "gpio")]
 pub mod gpio;
 pub mod panic_stop;
+pub mod probe;
 pub mod rt;
 pub mod run;
 pub mod safety_pins;
