@@ -1,4 +1,5 @@
-//! `moca`: the MOCA bridge executable: `moca run` and `moca check` (moca-runtime) and, with
+//! `moca`: the MOCA bridge executable: `moca run`, `moca check` and `moca drives probe`
+//! (moca-runtime) and, with
 //! the `tools` feature (on by default), `moca demo`, `moca plot` and `moca inspect`
 //! (moca-tools). The robot's build leaves the tools out:
 //! `cargo build --release -p bridge --no-default-features --features gpio`.
@@ -127,12 +128,67 @@ enum Command {
         #[arg(long, value_name = "CHANNEL", default_value = moca_tools::plot_log::DEFAULT_CHANNEL)]
         channel: String,
     },
+    /// Commissioning of the base's wheel drives (CANopen, the configuration's interface).
+    Drives {
+        #[command(subcommand)]
+        drives: DrivesCommand,
+    },
     #[cfg(feature = "tools")]
     /// Run a demonstration in-process against the sim's world (no CAN, no LCM, no root).
     Demo {
         #[command(subcommand)]
         demo: DemoCommand,
     },
+}
+
+#[derive(Subcommand, Debug)]
+enum DrivesCommand {
+    /// For each node of [base.node_ids]: NMT reset communication, its boot-up, then a table of
+    /// its identity (0x1000, 0x1018:01..04), supported drive modes (0x6502), the units the
+    /// configuration implies and the objects `moca run` writes at configuration.
+    ///
+    /// With --jog --node N (and a confirmation typed on the terminal): configures that drive as
+    /// `moca run` does, enables it, turns its wheel slowly for a fixed time, stops and disables
+    /// it, and reports the encoder counts per wheel turn and the direction against
+    /// [base] (verdict within 1 %). The drive is left disabled, also on an error or Ctrl-C.
+    /// Exit status: 0 done (jog verdict ok), 1 jog verdict not ok, 2 an error.
+    Probe {
+        /// The configuration file (TOML), e.g. config/summit-xl-steel.toml.
+        #[arg(long, value_name = "FILE")]
+        config: PathBuf,
+        /// Turn one wheel (needs --node).
+        #[arg(long, requires = "node")]
+        jog: bool,
+        /// The node-id of the wheel to jog.
+        #[arg(long, value_name = "N", requires = "jog")]
+        node: Option<u8>,
+        /// The jog's wheel speed, rad/s (0.05-2).
+        #[arg(long, value_name = "RAD_S", default_value_t = 0.5, value_parser = jog_speed)]
+        jog_speed: f64,
+        /// How long the speed is commanded, s (0.2-30; 12.57 at 0.5 rad/s is one wheel turn).
+        #[arg(long, value_name = "S", default_value_t = 2.0, value_parser = jog_seconds)]
+        jog_seconds: f64,
+        /// Skip the typed confirmation (tests, benches with the base on blocks).
+        #[arg(long)]
+        yes_i_am_clear_of_the_wheels: bool,
+    },
+}
+
+fn ranged(s: &str, lo: f64, hi: f64) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if (lo..=hi).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} is outside {lo}..={hi}"))
+    }
+}
+
+fn jog_speed(s: &str) -> Result<f64, String> {
+    ranged(s, 0.05, 2.0)
+}
+
+fn jog_seconds(s: &str) -> Result<f64, String> {
+    ranged(s, 0.2, 30.0)
 }
 
 #[cfg(feature = "tools")]
@@ -368,6 +424,29 @@ fn main() -> ExitCode {
                     config,
                 },
         } => demo_door(out, mission, scenario, no_comparisons, config),
+        Command::Drives {
+            drives:
+                DrivesCommand::Probe {
+                    config,
+                    jog,
+                    node,
+                    jog_speed,
+                    jog_seconds,
+                    yes_i_am_clear_of_the_wheels,
+                },
+        } => {
+            use moca_runtime::probe::{JogOptions, ProbeArgs};
+            let jog = node.filter(|_| jog).map(|n| JogOptions {
+                node: n,
+                speed_rad_s: jog_speed,
+                seconds: jog_seconds,
+            });
+            ExitCode::from(moca_runtime::probe::run(&ProbeArgs {
+                config,
+                jog,
+                yes_clear_of_wheels: yes_i_am_clear_of_the_wheels,
+            }))
+        }
         Command::Run {
             config,
             exit_after_mission,
