@@ -299,6 +299,14 @@ impl JogOptions {
     }
 }
 
+/// What the jog measured, before it is judged.
+struct Measured {
+    target: i32,
+    commanded_s: f64,
+    p0: i32,
+    p1: i32,
+}
+
 /// The jog's figures and verdict.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JogReport {
@@ -570,8 +578,6 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
                             | SdoResponse::Abort {
                                 index, subindex, ..
                             } => (index, subindex),
-                            #[allow(unreachable_patterns)]
-                            _ => (0, 0),
                         };
                         if from == n && i == index && s == subindex {
                             answer = Some(sdo);
@@ -815,9 +821,53 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
             target: NmtTarget::Node(n),
         }));
         let final_state = left?;
-        let mut rep = result?;
-        rep.final_state = final_state;
-        Ok(rep)
+        let Measured {
+            target,
+            commanded_s,
+            p0,
+            p1,
+        } = result?;
+        // asked only now: the drive is disabled while the operator looks
+        let wheel = r.wheel;
+        let u = WheelUnits::new(&self.units, wheel);
+        // the wheel speed the rounded target stands for (forward), over the time it was sent
+        let commanded_rad = target as f64 / u.velocity_per_rad_s * commanded_s;
+        let delta = p1 as i64 - p0 as i64;
+        let expected = u.direction as f64 * u.counts_per_wheel_turn;
+        let per_commanded = delta as f64 / (commanded_rad / core::f64::consts::TAU);
+        let observed = observer
+            .after(&mut self.bus, node, commanded_rad)
+            .filter(|a| a.is_finite() && *a != 0.0)
+            .map(|a| (a, delta as f64 / (a / core::f64::consts::TAU)));
+        let (ok, verdict) = match observed {
+            Some((_, c)) => {
+                // both must hold: the unit check on the commanded turn, the gear on the observed
+                let (ok_c, v_c) = judge(per_commanded, expected, wheel, u.direction, false);
+                let (ok_o, v_o) = judge(c, expected, wheel, u.direction, true);
+                match (ok_c, ok_o) {
+                    (true, true) => (true, v_o),
+                    (true, false) => (false, v_o),
+                    (false, true) => (false, v_c),
+                    (false, false) => (false, format!("{v_o}; and {v_c}")),
+                }
+            }
+            None => judge(per_commanded, expected, wheel, u.direction, false),
+        };
+        Ok(JogReport {
+            node,
+            wheel,
+            target,
+            commanded_s,
+            commanded_rad,
+            position_before: p0,
+            position_after: p1,
+            counts_per_commanded_turn: per_commanded,
+            observed,
+            expected,
+            ok,
+            verdict,
+            final_state,
+        })
     }
 
     fn jog_enabled<O: WheelObserver<B>>(
@@ -825,10 +875,9 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
         r: &NodeReport,
         opts: &JogOptions,
         observer: &mut O,
-    ) -> Result<JogReport, ProbeError> {
+    ) -> Result<Measured, ProbeError> {
         let node = r.node;
         let wheel = r.wheel;
-        let u = WheelUnits::new(&self.units, wheel);
         let mut speeds = [0.0; N_DRIVES];
         speeds[wheel.index()] = opts.speed_rad_s;
         let target = DriveUnits::new(&self.units).to_drive(&speeds)[wheel.index()];
@@ -901,43 +950,11 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
             }
         }
         let p1 = self.read(node, od::POSITION_ACTUAL_VALUE, 0)? as i32;
-        // the wheel speed the rounded target stands for (forward), over the time it was sent
-        let commanded_rad = target as f64 / u.velocity_per_rad_s * commanded_s;
-        let delta = p1 as i64 - p0 as i64;
-        let expected = u.direction as f64 * u.counts_per_wheel_turn;
-        let per_commanded = delta as f64 / (commanded_rad / core::f64::consts::TAU);
-        let observed = observer
-            .after(&mut self.bus, node, commanded_rad)
-            .filter(|a| a.is_finite() && *a != 0.0)
-            .map(|a| (a, delta as f64 / (a / core::f64::consts::TAU)));
-        let (ok, verdict) = match observed {
-            Some((_, c)) => {
-                // both must hold: the unit check on the commanded turn, the gear on the observed
-                let (ok_c, v_c) = judge(per_commanded, expected, wheel, u.direction, false);
-                let (ok_o, v_o) = judge(c, expected, wheel, u.direction, true);
-                match (ok_c, ok_o) {
-                    (true, true) => (true, v_o),
-                    (true, false) => (false, v_o),
-                    (false, true) => (false, v_c),
-                    (false, false) => (false, format!("{v_o}; and {v_c}")),
-                }
-            }
-            None => judge(per_commanded, expected, wheel, u.direction, false),
-        };
-        Ok(JogReport {
-            node,
-            wheel,
+        Ok(Measured {
             target,
             commanded_s,
-            commanded_rad,
-            position_before: p0,
-            position_after: p1,
-            counts_per_commanded_turn: per_commanded,
-            observed,
-            expected,
-            ok,
-            verdict,
-            final_state: State::SwitchOnDisabled,
+            p0,
+            p1,
         })
     }
 
@@ -1078,13 +1095,6 @@ pub fn run(args: &ProbeArgs) -> u8 {
             }
         }
     }
-    let stop = std::sync::Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
-            eprintln!("error: signal handler: {e}");
-            return 2;
-        }
-    }
     let bus = match crate::run::can_bus::SocketCanBus::open(&cfg.can.interface) {
         Ok(b) => b,
         Err(e) => {
@@ -1093,6 +1103,17 @@ pub fn run(args: &ProbeArgs) -> u8 {
         }
     };
     let clock = crate::run::io::SystemClock::new();
+    // SIGINT/SIGTERM: a flag the jog polls (stop the wheel, disable, exit 2); registered
+    // only for the jog, so that Ctrl-C ends the table at once
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    if args.jog.is_some() {
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
+                eprintln!("error: signal handler: {e}");
+                return 2;
+            }
+        }
+    }
     let mut probe =
         Probe::new(bus, &clock, std::thread::sleep, mc, cfg.unit_params()).with_stop(&stop);
     let nodes = match probe.probe_all() {
@@ -1123,5 +1144,37 @@ pub fn run(args: &ProbeArgs) -> u8 {
             eprintln!("error: {e}");
             2
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{decode_modes, judge};
+    use moca_core::drives::Wheel;
+
+    #[test]
+    fn supported_drive_modes_are_decoded_by_their_cia402_bits() {
+        assert_eq!(decode_modes(0x0104), "pv csv");
+        assert_eq!(
+            decode_modes(0x0000_03FF & !0x10),
+            "pp vl pv tq hm ip csp csv cst"
+        );
+        assert_eq!(decode_modes(0x0001_0000), "manufacturer 0x0001");
+        assert_eq!(decode_modes(0), "none");
+    }
+
+    #[test]
+    fn the_verdict_is_ok_within_one_percent_and_names_what_to_check() {
+        let w = Wheel::FrontRight;
+        assert!(judge(-50_500.0, -50_080.0, w, -1, true).0);
+        let (ok, v) = judge(-50_700.0, -50_080.0, w, -1, true);
+        assert!(!ok && v.contains("base.gear_ratio"), "{v}");
+        let (ok, v) = judge(50_080.0, -50_080.0, w, -1, true);
+        assert!(
+            !ok && v.contains("base.wheel_direction[1] = -1: set it to +1"),
+            "{v}"
+        );
+        let (ok, v) = judge(0.0, 50_080.0, w, 1, false);
+        assert!(!ok && v.contains("did not move"), "{v}");
     }
 }
