@@ -91,7 +91,10 @@ fn probe_table_shows_each_nodes_identity_modes_units_and_configuration() {
     let cfg = steel();
     let clock = FakeClock::default();
     let c2 = clock.clone();
-    let mc = cfg.master_config().unwrap();
+    let mut mc = cfg.master_config().unwrap();
+    // [base.identity]: front_left's vendor as its drive has it, front_right's serial not
+    mc.identity[0].vendor_id = Some(0x9A);
+    mc.identity[1].serial_number = Some(999);
     let mut p = Probe::new(
         bus(&cfg, &clock, cfg.base.gear_ratio),
         &clock,
@@ -153,6 +156,10 @@ fn probe_table_shows_each_nodes_identity_modes_units_and_configuration() {
     assert!(text.contains("write 0x1017:00 = 20 (0x0014)"));
     assert!(text.contains("4000 counts/motor turn x gear 12.52 = 50080 counts/wheel turn"));
     assert!(text.contains("wheel_direction -1"));
+    assert!(text.contains("vendor-id 0x1018:01          0x0000009A  (as [base.identity])"));
+    assert!(text.contains(
+        "serial number 0x1018:04      0x000003EB  MISMATCH: [base.identity] expects 0x000003E7"
+    ));
     // the probe alone enables nothing
     assert!(p
         .bus

@@ -22,7 +22,9 @@ use std::fmt::Write as _;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use moca_core::canopen_master::{config_step_for, ConfigOp, IdentityObject, MasterConfig};
+use moca_core::canopen_master::{
+    config_step_for, ConfigOp, Identity, IdentityObject, MasterConfig,
+};
 use moca_core::drives::{Wheel, N_DRIVES};
 use moca_core::units::{DriveUnits, UnitParams, VelocityUnit};
 use protocol::can::cia402::{next_controlword_to_enable, Command, Controlword, State};
@@ -127,6 +129,8 @@ pub struct NodeReport {
     pub mode: i8,
     /// The configuration steps `moca run` performs on this node, in order.
     pub steps: Vec<ConfigOp>,
+    /// What `[base.identity]` expects of it (`None` fields: not checked).
+    pub expected: Identity,
 }
 
 /// The units `[base]` implies for one wheel.
@@ -229,7 +233,12 @@ pub fn table_text(nodes: &[NodeReport], units: &UnitParams) -> String {
         let u = WheelUnits::new(units, n.wheel);
         let _ = writeln!(s, "node {} {}", n.node, n.wheel.name());
         for (o, r) in &n.identity {
-            let _ = writeln!(s, "  {:<28} {}", o.name(), r.hex());
+            let check = match (n.expected.get(*o), r.value()) {
+                (None, _) => String::new(),
+                (Some(e), Some(v)) if e == v => "  (as [base.identity])".into(),
+                (Some(e), _) => format!("  MISMATCH: [base.identity] expects 0x{e:08X}"),
+            };
+            let _ = writeln!(s, "  {:<28} {}{check}", o.name(), r.hex());
         }
         let modes = match n.supported_modes {
             Read::Value(b) => format!("0x{b:08X} {}", decode_modes(b)),
@@ -711,6 +720,7 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
             supported_modes,
             mode,
             steps,
+            expected: self.cfg.identity[wheel.index()],
         })
     }
 
