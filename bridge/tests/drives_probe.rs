@@ -192,6 +192,22 @@ fn jog_measures_the_configured_counts_per_wheel_turn_and_direction() {
         assert_ne!(rep.final_state, State::OperationEnabled);
         assert_eq!(bus.drive(node).target_velocity(), 0);
         assert!(bus.drive(node).wheel_velocity().abs() < 1e-9);
+        // not faulted (its RPDO timeout, its watch of the master's heartbeat kept quiet)
+        assert_eq!(bus.drive(node).fault_code(), 0);
+        assert_ne!(bus.drive(node).state(), State::Fault);
+        // RPDO1 at the base cycle (7 ms) with SYNC, as moca run sends them, during the jog
+        let rpdo = bus
+            .trace
+            .iter()
+            .filter(|t| t.frame.id == 0x200 + node as u16)
+            .count();
+        let sync = bus.trace.iter().filter(|t| t.frame.id == 0x80).count();
+        println!("node {node}: {rpdo} RPDO1, {sync} SYNC sent");
+        assert!(rpdo > 250 && sync >= rpdo, "{rpdo} RPDO1, {sync} SYNC");
+        // the other drives were never started: nothing turned there
+        for d in bus.drives.iter().filter(|d| d.node().get() != node) {
+            assert_eq!(d.wheel_angle(), 0.0);
+        }
     }
 }
 

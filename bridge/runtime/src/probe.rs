@@ -11,7 +11,9 @@
 //! probe that dies leaves a drive that stops on its own), the CiA 402 path to operation
 //! enabled by SDO controlword ([`next_controlword_to_enable`]), a small wheel speed for a fixed
 //! time as 0x60FF in the drive's units, zero, then disabled (always, also on an error or a
-//! signal). 0x6064 is read before and after. The drive's own encoder sits on the motor: it
+//! signal). Each controlword and target also goes out in RPDO1 before every SYNC at the base
+//! cycle, as `moca run` sends them (a CSV drive wants its cyclic set-point; the RPDO timeout
+//! 0x1400:05 written at configuration then watches the probe too). 0x6064 is read before and after. The drive's own encoder sits on the motor: it
 //! checks the velocity unit and the encoder resolution against the position (counts per
 //! *commanded* wheel turn), not the gear; the gear and the direction need the wheel's real
 //! turn, which an observer ([`WheelObserver`]: the operator at the wheel, or the sim's truth
@@ -30,6 +32,7 @@ use moca_core::units::{DriveUnits, UnitParams, VelocityUnit};
 use protocol::can::cia402::{next_controlword_to_enable, Command, Controlword, State};
 use protocol::can::message::RawFrame;
 use protocol::can::nmt::{NmtCommand, NmtRepr, NmtState, NmtTarget, SyncRepr};
+use protocol::can::pdo::Rpdo1Repr;
 use protocol::can::sdo::{AbortCode, Expedited, SdoRequest, SdoResponse};
 use protocol::can::{od, Message, NodeId};
 
@@ -456,8 +459,11 @@ pub struct Probe<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> {
     /// The master's heartbeat is on (the drive's consumer watches it).
     heartbeat: bool,
     next_heartbeat_us: u64,
-    /// SYNC at the base cycle (cyclic synchronous velocity).
+    /// SYNC at the base cycle, after the jogged drive's RPDO1 (`rpdo`), as `moca run` sends
+    /// them (the drive takes the RPDO1 at the SYNC; its RPDO timeout 0x1400:05 watches it).
     sync: bool,
+    /// The jogged drive's RPDO1: controlword and target velocity, the same as written by SDO.
+    rpdo: Option<(NodeId, u16, i32)>,
     next_sync_us: u64,
     last_boot: Option<u8>,
 }
@@ -480,6 +486,7 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
             heartbeat: false,
             next_heartbeat_us: 0,
             sync: false,
+            rpdo: None,
             next_sync_us: 0,
             last_boot: None,
         }
@@ -535,6 +542,15 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
             self.next_heartbeat_us = now + self.cfg.master_heartbeat_ms.max(1) as u64 * 1000;
         }
         if self.sync && now >= self.next_sync_us {
+            if let Some((node, controlword, target_velocity)) = self.rpdo {
+                self.send(Message::Rpdo1 {
+                    node,
+                    pdo: Rpdo1Repr {
+                        controlword,
+                        target_velocity,
+                    },
+                })?;
+            }
             self.send(Message::Sync(SyncRepr { counter: None }))?;
             self.next_sync_us = now + self.cfg.cycle_period_us.max(1000) as u64;
         }
@@ -657,6 +673,22 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
             false,
         )
         .map(|_| ())
+    }
+
+    /// The controlword, by SDO and in the RPDO1 that follows.
+    fn set_controlword(&mut self, node: u8, cw: Controlword) -> Result<(), ProbeError> {
+        if let Some(r) = &mut self.rpdo {
+            r.1 = cw.0;
+        }
+        self.write(node, od::CONTROLWORD, 0, Expedited::from_u16(cw.0))
+    }
+
+    /// The target velocity, by SDO and in the RPDO1 that follows.
+    fn set_target(&mut self, node: u8, v: i32) -> Result<(), ProbeError> {
+        if let Some(r) = &mut self.rpdo {
+            r.2 = v;
+        }
+        self.write(node, od::TARGET_VELOCITY, 0, Expedited::from_i32(v))
     }
 
     /// NMT reset communication of `node` and its boot-up message.
@@ -820,11 +852,14 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
             target: NmtTarget::Node(n),
         }))?;
         self.heartbeat = self.cfg.master_heartbeat_ms > 0;
-        self.sync = r.mode == od::MODE_CYCLIC_SYNC_VELOCITY;
+        // SYNC and RPDO1 (disable voltage, 0) from now on, as moca run sends them
+        self.sync = true;
+        self.rpdo = Some((n, Command::DisableVoltage.controlword().0, 0));
         let result = self.jog_enabled(r, opts, observer);
         let left = self.leave_disabled(node);
         self.heartbeat = false;
         self.sync = false;
+        self.rpdo = None;
         // back to pre-operational: the drive's consumer of our heartbeat is off there
         let _ = self.send(Message::Nmt(NmtRepr {
             command: NmtCommand::EnterPreOperational,
@@ -891,7 +926,7 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
         let mut speeds = [0.0; N_DRIVES];
         speeds[wheel.index()] = opts.speed_rad_s;
         let target = DriveUnits::new(&self.units).to_drive(&speeds)[wheel.index()];
-        self.write(node, od::TARGET_VELOCITY, 0, Expedited::from_i32(0))?;
+        self.set_target(node, 0)?;
         let p0 = self.read(node, od::POSITION_ACTUAL_VALUE, 0)? as i32;
         observer.before(&mut self.bus, node);
         // the CiA 402 path to operation enabled
@@ -915,10 +950,10 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
                 });
             }
             let cw = next_controlword_to_enable(s, last);
-            self.write(node, od::CONTROLWORD, 0, Expedited::from_u16(cw.0))?;
+            self.set_controlword(node, cw)?;
             last = cw;
         }
-        self.write(node, od::TARGET_VELOCITY, 0, Expedited::from_i32(target))?;
+        self.set_target(node, target)?;
         let t0 = self.clock.now_us();
         let end = t0 + (opts.seconds * 1e6) as u64;
         let mut next_check = t0;
@@ -942,7 +977,7 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
                 self.pump(&mut |_| {})?;
             }
         }
-        self.write(node, od::TARGET_VELOCITY, 0, Expedited::from_i32(0))?;
+        self.set_target(node, 0)?;
         let commanded_s = (self.clock.now_us() - t0) as f64 * 1e-6;
         // the wheel coasts to a stop on the drive's ramp: wait for it
         let deadline = self.clock.now_us() + 3_000_000;
@@ -971,30 +1006,22 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
     /// Target 0, a quick stop where the drive is powered, then disable voltage; checked. Runs
     /// after every jog (ok, error or signal).
     fn leave_disabled(&mut self, node: u8) -> Result<State, ProbeError> {
-        let _ = self.write(node, od::TARGET_VELOCITY, 0, Expedited::from_i32(0));
+        let _ = self.set_target(node, 0);
         if let Ok(State::OperationEnabled) = self.state(node) {
-            let _ = self.write(
-                node,
-                od::CONTROLWORD,
-                0,
-                Expedited::from_u16(Command::QuickStop.controlword().0),
-            );
+            let _ = self.set_controlword(node, Command::QuickStop.controlword());
             // stop on the quick-stop ramp (at most 3 s)
             let deadline = self.clock.now_us() + 3_000_000;
             while self.clock.now_us() < deadline {
-                self.wait_us(20_000)?;
+                if self.wait_us(20_000).is_err() {
+                    break;
+                }
                 match self.read(node, od::VELOCITY_ACTUAL_VALUE, 0) {
                     Ok(0) | Err(_) => break,
                     Ok(_) => {}
                 }
             }
         }
-        self.write(
-            node,
-            od::CONTROLWORD,
-            0,
-            Expedited::from_u16(Command::DisableVoltage.controlword().0),
-        )?;
+        self.set_controlword(node, Command::DisableVoltage.controlword())?;
         let s = self.state(node)?;
         if s.is_enabled() {
             return Err(ProbeError {
