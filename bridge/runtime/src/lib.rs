@@ -1,7 +1,7 @@
 //! The runtime of `moca run` and `moca check`: the loop around the pure tick
 //! (wait, read, tick, write), the LCM and CAN links, the e-stop GPIO lines, the
-//! realtime set-up, the signals, telemetry and the status line. The configuration
-//! comes from moca-config; the logic from moca-core.
+//! realtime set-up, the signals, telemetry and the status line; and `moca drives probe`
+//! ([`probe`]). The configuration comes from moca-config; the logic from moca-core.
 pub mod check;
 #[cfg(feature = "gpio")]
 pub mod gpio;
