@@ -307,3 +307,54 @@ fn a_silent_node_and_an_interrupted_jog_are_errors_that_leave_the_drive_disabled
     assert_eq!(p.bus.drive(1).target_velocity(), 0);
     assert!(p.bus.drive(1).wheel_velocity().abs() < 1e-9);
 }
+
+/// `moca drives probe` refuses before it touches the bus: a jog without a terminal and without
+/// the flag, a node not in [base.node_ids], a bad configuration (file, line, field, reason).
+#[test]
+fn the_command_refuses_a_jog_without_confirmation_and_names_bad_input() {
+    let moca = env!("CARGO_BIN_EXE_moca");
+    let steel =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/summit-xl-steel.toml");
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(moca)
+            .args(["drives", "probe", "--config"])
+            .args(args)
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    };
+    let s = steel.to_str().unwrap();
+    let (code, err) = run(&[s, "--jog", "--node", "1"]);
+    println!("{err}");
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("needs a confirmation typed on a terminal"),
+        "{err}"
+    );
+    let (code, err) = run(&[s, "--jog", "--node", "9", "--yes-i-am-clear-of-the-wheels"]);
+    println!("{err}");
+    assert_eq!(code, Some(2));
+    assert!(err.contains("--node 9: not in [base.node_ids]"), "{err}");
+    let (code, err) = run(&[s, "--jog", "--node", "1", "--jog-speed", "5"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("outside 0.05..=2"), "{err}");
+    let text = std::fs::read_to_string(&steel)
+        .unwrap()
+        .replace("gear_ratio = 12.52 ", "gear_ratio = -3 ");
+    let dir = std::env::temp_dir().join(format!("drives_probe_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad_file = dir.join("drives_probe_bad.toml");
+    std::fs::write(&bad_file, &text).unwrap();
+    let (code, err) = run(&[bad_file.to_str().unwrap()]);
+    let _ = std::fs::remove_dir_all(&dir);
+    println!("{err}");
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("drives_probe_bad.toml:") && err.contains("base.gear_ratio: must be in"),
+        "{err}"
+    );
+}
