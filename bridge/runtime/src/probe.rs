@@ -652,7 +652,11 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
     fn read(&mut self, node: u8, index: u16, subindex: u8) -> Result<u32, ProbeError> {
         match self.sdo(node, SdoRequest::Upload { index, subindex }, false)? {
             Read::Value(v) => Ok(v),
-            Read::Absent(_) => unreachable!("absent is an error here"),
+            // not returned without `absent_ok`; an error all the same
+            Read::Absent(code) => Err(ProbeError {
+                node,
+                what: format!("0x{index:04X}:{subindex:02X}: {}", code.text()),
+            }),
         }
     }
 
