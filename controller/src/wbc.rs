@@ -435,13 +435,20 @@ fn ldlt_inverse(l: &Matrix6<f64>, d: &Vector6<f64>) -> Matrix6<f64> {
 /// pivots of A (as [`scaled_pivots`] from a Cholesky factor). 0 if a diagonal is not
 /// positive and finite.
 fn ldlt_pivot_ratio(d: &Vector6<f64>, a: &Matrix6<f64>) -> f64 {
+    pivot_ratio(a, |i| d[i])
+}
+
+/// min(p_i) / max(p_i) of p_i = `pivot(i)` / A_ii: the pivots of the unit-normalised
+/// D^-1/2 A D^-1/2, D = diag(A), from either factorisation. 0 if a diagonal of A is not
+/// positive and finite.
+fn pivot_ratio(a: &Matrix6<f64>, pivot: impl Fn(usize) -> f64) -> f64 {
     let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
     for i in 0..6 {
         let ai = a[(i, i)];
         if !(ai > 0.0 && ai.is_finite()) {
             return 0.0;
         }
-        let p = d[i] / ai;
+        let p = pivot(i) / ai;
         lo = lo.min(p);
         hi = hi.max(p);
     }
@@ -563,21 +570,7 @@ fn damp6(a: &Matrix6<f64>, mu2: f64) -> Matrix6<f64> {
 /// (the lower factor of A), i.e. the Cholesky pivots of the unit-normalised
 /// D^-1/2 A D^-1/2, D = diag(A). 0 if a diagonal is not positive.
 fn scaled_pivots(l: &Matrix6<f64>, a: &Matrix6<f64>) -> f64 {
-    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
-    for i in 0..6 {
-        let d = a[(i, i)];
-        if !(d > 0.0 && d.is_finite()) {
-            return 0.0;
-        }
-        let p = l[(i, i)] * l[(i, i)] / d;
-        lo = lo.min(p);
-        hi = hi.max(p);
-    }
-    if hi > 0.0 && lo.is_finite() {
-        lo / hi
-    } else {
-        0.0
-    }
+    pivot_ratio(a, |i| l[(i, i)] * l[(i, i)])
 }
 
 /// The singularity measure of a 6x6 matrix A that is inverted, on its unit-normalised
