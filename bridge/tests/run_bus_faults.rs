@@ -354,3 +354,87 @@ fn an_emcy_warning_is_no_stop_and_an_under_voltage_fault_resumes_once_the_power_
     assert_eq!(s.last().unwrap().run_state, W::RUN_RUNNING);
     assert!(lp.master().unwrap().all_operation_enabled());
 }
+
+/// Issue 15: swapped cables with `identity_check = "strict"` refuse the start-up with the
+/// mismatch named, and the refusal is a stop, not silence: every arm status until the exit is
+/// answered (the start-up's damping, then the stop's damping and hold, as at any stop), the
+/// drives are never started or enabled, and the exit (code 2) names node, object, expected and
+/// found. (HIL 58 checks the same over vcan + LCM.)
+#[test]
+fn swapped_cables_refuse_the_start_up_by_a_controlled_stop_naming_the_mismatch() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/moca-sim.toml");
+    let src = std::fs::read_to_string(&p).unwrap();
+    // The fake drives' serial numbers are their node-ids; a configuration that expects front
+    // left's drive (node 1) to be serial 2 and front right's to be serial 1: the cables swapped.
+    let src = src.replacen(
+        "gear_ratio = 24.0\n",
+        "gear_ratio = 24.0\nidentity_check = \"strict\"\n",
+        1,
+    ) + "\n[base.identity.front_left]\nserial_number = 2\n\
+         [base.identity.front_right]\nserial_number = 1\n";
+    let cfg = moca_config::Config::from_toml_str(&src, &p, p.parent().unwrap()).unwrap();
+    let (mut lp, mut ev, mut tel) = make_loop_with(&cfg, true, RunOptions::default());
+    lp.begin();
+    let mut exit = None;
+    let mut stopping = false;
+    let mut statuses = 0u64;
+    for _ in 0..10_000 {
+        statuses += 1; // the fake arm sends a status every tick
+        if let Some(e) = lp.step() {
+            exit = Some(e);
+            break;
+        }
+        stopping |= matches!(lp.stage(), Stage::Stopping { .. });
+        while tel.pop().is_some() {}
+    }
+    let exit = exit.expect("no exit in 10 s");
+    println!("exit {}: {}", exit.code, exit.reason);
+    assert_eq!(exit.code, 2);
+    assert!(
+        exit.reason
+            .contains("drive 1: serial number 0x1018:04 is 0x1, the configuration expects 0x2"),
+        "{}",
+        exit.reason
+    );
+    assert!(stopping, "the refusal went through the controlled stop");
+    let sent = lp.arm_mut().sent.clone();
+    println!(
+        "{statuses} statuses, {} commands; the last: {:?}",
+        sent.len(),
+        sent.last().map(|s| s.tau)
+    );
+    assert_eq!(sent.len() as u64, statuses, "every status answered");
+    assert!(sent.len() > 10, "the hold sent for its ticks");
+    assert!(sent
+        .iter()
+        .all(|s| s.tau.iter().all(|t| t.is_finite() && t.abs() < 1.0)));
+    let e = events(&mut ev);
+    for (node, found, expected) in [(1, 1, 2), (2, 2, 1)] {
+        let want = format!(
+            "drive {node}: serial number 0x1018:04 is 0x{found:X}, the configuration expects 0x{expected:X}"
+        );
+        assert!(
+            e.iter()
+                .any(|(sev, r)| *sev == Event::SEVERITY_FAULT && r.starts_with(&want)),
+            "{want} in {e:?}"
+        );
+    }
+    assert!(
+        e.iter()
+            .any(|(_, r)| r.starts_with("moca run: start-up refused")),
+        "{e:?}"
+    );
+    let trace = &lp.base_mut().unwrap().0.trace;
+    assert!(
+        !trace
+            .iter()
+            .any(|t| t.frame.id == 0 && t.frame.data().first() == Some(&0x01)),
+        "no NMT start"
+    );
+    assert!(
+        !trace.iter().any(|t| (0x201..=0x204).contains(&t.frame.id)
+            && t.frame.data().len() >= 2
+            && u16::from_le_bytes([t.frame.data()[0], t.frame.data()[1]]) & 0x8F == 0x0F),
+        "no drive commanded to operation enabled"
+    );
+}

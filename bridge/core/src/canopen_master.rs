@@ -417,6 +417,27 @@ impl DriveFault {
     }
 }
 
+/// The fault as a person reads it: what was found first (an identity mismatch names the object,
+/// what the configuration expects and what the drive answered), then what to do about it. Other
+/// faults: [`DriveFault::describe`] with the details in Rust's notation.
+impl core::fmt::Display for DriveFault {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            DriveFault::IdentityMismatch {
+                object,
+                expected,
+                found,
+            } => write!(
+                f,
+                "{} is 0x{found:X}, the configuration expects 0x{expected:X}: {}",
+                object.name(),
+                self.describe()
+            ),
+            other => write!(f, "{} ({other:?})", other.describe()),
+        }
+    }
+}
+
 /// Something the bridge should log or act on.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum MasterEvent {

@@ -44,7 +44,9 @@ use crate::telemetry::TelemetryProducer;
 pub use io::{ArmLink, BaseBus, BusRx, Clock, Inbox, LinkCounters, LinkError, SystemClock};
 use moca_core::bus_stats::{drive_state_code, heartbeat_age_ms, BusLoadMeter};
 use moca_core::can_errors::{BusLevel, BusMonitor, CanFault, IfaceName};
-use moca_core::canopen_master::{CanopenMaster, HistoryOutcome, MasterEvent, MasterOut, Request};
+use moca_core::canopen_master::{
+    CanopenMaster, DriveFault, HistoryOutcome, MasterEvent, MasterOut, Request,
+};
 use moca_core::drives::{PerWheel, N_DRIVES};
 use moca_core::safety::FaultKind;
 use moca_core::tick::{Core, CoreEvent, DriveHealth, TickInput, TickOutput};
@@ -725,12 +727,8 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 }
             }
         } else if let Some((node, f)) = self.base.as_ref().and_then(|(_, m)| m.first_fault()) {
-            let exit = Exit::new(
-                2,
-                format_args!("drive {}: {} ({f:?})", node.get(), f.describe()),
-            );
-            self.finish(exit.clone());
-            return Some(exit);
+            let exit = Exit::new(2, format_args!("drive {}: {f}", node.get()));
+            return self.refuse_start(now, exit);
         } else if now.saturating_sub(self.started_at_us) > self.opts.start_timeout_us {
             let exit = if self.seen_status {
                 Exit::new(
@@ -740,10 +738,29 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             } else {
                 Exit::new(2, format_args!("no valid arm status arrived"))
             };
-            self.finish(exit.clone());
-            return Some(exit);
+            return self.refuse_start(now, exit);
         }
         None
+    }
+
+    /// A refused start-up. Once the arm has been answered (the start-up's damping), moca does
+    /// not fall silent on it: the core starts with the stop latched, so the arm is damped and
+    /// then held as at any stop, the drives (never enabled) are told to stay disabled, and the
+    /// exit follows the hold ([`Self::finish_when_stopped`]). Without an arm status there is
+    /// nothing to answer: the exit is at once.
+    fn refuse_start(&mut self, now: u64, exit: Exit) -> Option<Exit> {
+        if self.seen_status && self.core.start(now).is_ok() {
+            self.event(
+                Event::SEVERITY_FAULT,
+                0,
+                format_args!("moca run: start-up refused: {}", exit.reason),
+            );
+            self.input.stop = Some("moca run (start-up refused)");
+            self.enter_stopping(now, exit);
+            return None;
+        }
+        self.finish(exit.clone());
+        Some(exit)
     }
 
     /// Run the core on this tick's input.
@@ -1391,12 +1408,11 @@ fn master_event(ev: &MasterEvent, utime: i64) -> Event {
         }
         MasterEvent::Fault { node, fault } => {
             e.severity = Event::SEVERITY_WARNING;
-            let _ = write!(
-                Cut(&mut e.reason),
-                "drive {}: {} ({fault:?})",
-                node.get(),
-                fault.describe()
-            );
+            let _ = write!(Cut(&mut e.reason), "drive {}: {fault}", node.get());
+            if matches!(fault, DriveFault::IdentityMismatch { .. }) {
+                // It refuses the start-up (the cause; the exit names it again).
+                e.severity = Event::SEVERITY_FAULT;
+            }
         }
         MasterEvent::FaultCleared(n) => {
             let _ = write!(Cut(&mut e.reason), "drive {}: fault cleared", n.get());
