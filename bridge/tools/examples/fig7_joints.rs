@@ -1,0 +1,163 @@
+//! Where claim 5's omega (joint-limit index, eq. 34) goes in Fig. 7's runs, joint by joint
+//! (issue 13): `cargo run --release -p moca-tools --example fig7_joints`.
+//!
+//! Runs the door-opening phase in MLM and in CLM exactly as `moca demo door` does for
+//! Fig. 7 (the door with FIG7_CATCH x its catch and FIG7_DOOR_LOAD x its damping and
+//! closer, the hand's wrench not fed to the base) and prints, per mode:
+//! - the drop of omega as `comparisons.json`'s `fig7_drop_joint_limit_index` measures it
+//!   (its value where the transition ends minus its minimum after), when and at which door
+//!   angle the minimum comes, and each joint's share of that drop
+//!   (-(x_i^2)/14 at the transition's end minus at the minimum, x_i = (q_i - q_mid,i) /
+//!   (q_max,i - q_min,i); > 0: the joint moved toward a limit);
+//! - the window of the interaction force after the grasp (from the transition's end until
+//!   the door leaves its catch, 1 deg): how far the base moved, the largest handle force,
+//!   the indices at its end;
+//! - with `EVERY=n` (ms), the state every n ms.
+//!
+//! Environment (all optional): `CATCH`, `LOAD` (factors on the shipped door, default the
+//! FIG7 constants), `EWG` (external-wrench gain, default FIG7_EXTERNAL_WRENCH_GAIN),
+//! `SCENARIO`, `MISSION` (files; default the shipped door scenario and mission).
+use moca_config::Mode;
+use moca_tools::demo::{
+    demo_config, run_mission, MissionVariant, RunOptions, Sample, FIG7_CATCH, FIG7_DOOR_LOAD,
+    FIG7_EXTERNAL_WRENCH_GAIN,
+};
+
+fn env(k: &str, d: f64) -> f64 {
+    std::env::var(k)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(d)
+}
+
+fn round(v: &[f64; 7], scale: f64) -> [f64; 7] {
+    v.map(|x| (x * scale).round() / scale)
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let cfg0 = demo_config();
+    let model = cfg0.load_model()?;
+    let mission = match std::env::var("MISSION") {
+        Ok(p) => std::fs::read_to_string(p)?,
+        Err(_) => moca_config::mission::DOOR_MISSION.to_string(),
+    };
+    let mut sc = match std::env::var("SCENARIO") {
+        Ok(p) => moca_scenario::Scenario::from_file(std::path::Path::new(&p))?,
+        Err(_) => moca_scenario::Scenario::door(),
+    };
+    sc.door.damping *= env("LOAD", FIG7_DOOR_LOAD);
+    sc.door.spring *= env("LOAD", FIG7_DOOR_LOAD);
+    sc.door.catch_torque *= env("CATCH", FIG7_CATCH);
+    let mut cfg = cfg0.clone();
+    cfg.base_admittance.external_wrench_gain = env("EWG", FIG7_EXTERNAL_WRENCH_GAIN);
+    let (qmin, qmax) = (model.q_min, model.q_max);
+    let share = |q: &[f64; 7]| -> [f64; 7] {
+        std::array::from_fn(|j| {
+            let x = (q[j] - 0.5 * (qmin[j] + qmax[j])) / (qmax[j] - qmin[j]);
+            -x * x / 14.0
+        })
+    };
+    let every = env("EVERY", 0.0) as usize;
+    // The door-opening phase: the mission's last (door_arc) phase.
+    let open =
+        moca_config::mission::from_toml_str(&mission, std::path::Path::new("m.toml"))?.len() - 1;
+    for m in [Mode::Mlm, Mode::Clm] {
+        let r = run_mission(
+            &cfg,
+            &model,
+            &sc,
+            &MissionVariant::phase_in(&mission, open, m),
+            &RunOptions::default(),
+        )?;
+        let spec = moca_config::mission::from_toml_str(&r.mission, std::path::Path::new("m"))?;
+        let t0 =
+            r.phases.get(open).map_or(0.0, |p| p.start_s) + spec.spec().phases[open].transition_s;
+        let after: Vec<&Sample> = r
+            .phase_samples(open)
+            .filter(|s| s.t >= t0 && s.controlled)
+            .collect();
+        println!(
+            "== {}: door {:.1} deg, mission {}, faults {:?}",
+            m.name(),
+            r.door_angle_deg,
+            if r.done { "complete" } else { "not complete" },
+            r.faults
+        );
+        let (Some(s0), Some(lo)) = (
+            after.first(),
+            after
+                .iter()
+                .min_by(|a, b| a.joint_limit_index.total_cmp(&b.joint_limit_index)),
+        ) else {
+            continue;
+        };
+        let (c0, c1) = (share(&s0.q), share(&lo.q));
+        println!(
+            "omega drop {:.5}: {:.5} at the transition's end ({:.3} s), minimum {:.5} at {:.3} s (door {:.1} deg)",
+            s0.joint_limit_index - lo.joint_limit_index,
+            s0.joint_limit_index,
+            s0.t,
+            lo.joint_limit_index,
+            lo.t,
+            lo.door_angle.to_degrees()
+        );
+        println!("  q at the transition's end {:?}", round(&s0.q, 1e3));
+        println!("  q at the minimum          {:?}", round(&lo.q, 1e3));
+        println!(
+            "  share of the drop, joints 1-7 {:?}",
+            round(&std::array::from_fn(|j| c0[j] - c1[j]), 1e5)
+        );
+        let m_min = after
+            .iter()
+            .map(|s| s.manipulability)
+            .fold(f64::INFINITY, f64::min);
+        println!(
+            "manipulability drop {:.5} ({:.4} -> min {:.4}); max handle force {:.1} N",
+            s0.manipulability - m_min,
+            s0.manipulability,
+            m_min,
+            after.iter().map(|s| s.contact_force).fold(0.0, f64::max)
+        );
+        // The catch's window: until the door has turned 1 deg.
+        let held: Vec<&&Sample> = after
+            .iter()
+            .take_while(|s| s.door_angle < 1f64.to_radians())
+            .collect();
+        if let Some(e) = held.last() {
+            println!(
+                "catch window {:.3}-{:.3} s: base moved ({:+.3}, {:+.3}) m, {:+.3} rad; max handle force {:.1} N; \
+                 omega {:.5} -> {:.5} (max {:.5}); manipulability {:.4} -> {:.4} (min {:.4})",
+                s0.t,
+                e.t,
+                e.base[0] - s0.base[0],
+                e.base[1] - s0.base[1],
+                e.base[2] - s0.base[2],
+                held.iter().map(|s| s.contact_force).fold(0.0, f64::max),
+                s0.joint_limit_index,
+                e.joint_limit_index,
+                held.iter().map(|s| s.joint_limit_index).fold(f64::NEG_INFINITY, f64::max),
+                s0.manipulability,
+                e.manipulability,
+                held.iter().map(|s| s.manipulability).fold(f64::INFINITY, f64::min),
+            );
+            println!("  q at the catch's release  {:?}", round(&e.q, 1e3));
+        }
+        if every > 0 {
+            for s in r.phase_samples(open).step_by(every) {
+                println!(
+                    "t {:6.2} omega {:.5} manip {:.3} F {:5.1} N door {:5.1} deg base ({:.3}, {:.3}, {:.3}) q {:?}",
+                    s.t,
+                    s.joint_limit_index,
+                    s.manipulability,
+                    s.contact_force,
+                    s.door_angle.to_degrees(),
+                    s.base[0],
+                    s.base[1],
+                    s.base[2],
+                    round(&s.q, 1e2)
+                );
+            }
+        }
+    }
+    Ok(())
+}
