@@ -375,12 +375,21 @@ fn claim_5_manipulability_drops_in_clm_not_in_mlm_under_interaction_force() {
 }
 
 #[test]
-#[ignore = "claim 5's joint-limit half does not reproduce in the sim: after the grasp omega \
-            drops by 0.0042 in CLM and by 0.0057 in MLM (the paper: markedly in CLM, not in \
-            MLM). The hand grasps from above and in front, q = (-0.39, -0.83, 0.48, -2.55, \
-            0.50, 2.55, 1.36), every joint at least 0.52 rad from its limits; under the pull \
-            the door's catch makes, MLM's hand and base share the arc and the arm leaves \
-            mid-range as much as CLM's (issue 13)"]
+#[ignore = "claim 5's joint-limit half does not reproduce in the sim, for a physical reason \
+            (issue 13; `cargo run --release -p moca-tools --example fig7_joints`): omega drops \
+            0.0042 in CLM and 0.0057 in MLM, and neither minimum is the interaction force's. \
+            Both come late in the arc (MLM 31.9 s, door 36 deg; CLM 36.2 s, door 68 deg), where \
+            the base's manipulability gradient (33) has turned the arm to its well-conditioned \
+            posture (joint 6 from 2.58 to 0.66 rad, joint 2 from -0.75 to -1.1 rad: omega -0.022 \
+            to -0.024 in both modes), load or not: 0.0057 and 0.0050 with the shipped door, MLM \
+            0.0057-0.0059 with 1-6 x its catch. Under the force after the grasp (the catch, up \
+            to 35 N at the handle) CLM's base does move unexpectedly, 0.17 m back against MLM's \
+            0.06 m, and sigma_min/sigma_max falls (0.281 -> 0.266, the half that holds); but \
+            from the folded grasp (joint 4 at -2.51, joint 2 at -0.75 rad) the arm unfolds, \
+            joints 2 and 4 toward mid-range: omega rises, -0.0180 -> -0.0098. Only 18 or 20 x \
+            the shipped closer and hinge damping (68-75 N at the handle) give CLM twice MLM's \
+            drop, by the base wandering at the arc's end (joint 1 near its limit; 14, 16 and \
+            22 x fault or fail the mission), not after the grasp: not the paper's mechanism"]
 fn claim_5_joint_limit_index_drops_in_clm_not_in_mlm_under_interaction_force() {
     let (a, b) = (
         cmp("fig7_drop_joint_limit_index", "clm"),
