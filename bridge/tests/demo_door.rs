@@ -401,6 +401,121 @@ fn claim_5_joint_limit_index_drops_in_clm_not_in_mlm_under_interaction_force() {
     );
 }
 
+/// Why claim 5's omega half does not hold (the ignore above), asserted so that a change of
+/// the grasp, the door or the controller that alters the mechanism shows here. Fig. 7's runs
+/// (`fig7_experiment`, as `moca demo door` runs them; the figures are from
+/// `cargo run --release -p moca-tools --example fig7_joints`):
+/// - while the catch holds the door after the grasp, CLM's base backs away (0.174 m, MLM's
+///   0.058 m): the paper's "unexpected movement of the base in the CLM control mode", and
+///   sigma_min/sigma_max falls (0.2811 -> 0.2661);
+/// - but from the folded grasp the arm unfolds: joints 2 and 4 move toward mid-range and
+///   omega rises (-0.0180 -> -0.0098);
+/// - omega's minimum after the transition comes from the arc in both modes (door at 36 and
+///   68 deg), at the posture the base's manipulability gradient turns the arm to, about the
+///   same in both (-0.0238 MLM, -0.0222 CLM).
+#[test]
+fn claim_5_omega_rises_in_clm_after_the_grasp_and_falls_in_the_arc_in_both_modes() {
+    use moca_tools::demo::{fig7_experiment, run_mission, MissionVariant, RunOptions, Sample};
+    let cfg = moca_tools::demo::demo_config();
+    let model = cfg.load_model().expect("model");
+    let (cfg, door) = fig7_experiment(&cfg, &moca_scenario::Scenario::door());
+    let mission = moca_config::mission::door();
+    let open = mission.len() - 1;
+    let transition_s = mission.spec().phases[open].transition_s;
+    let (q_min, q_max) = (model.q_min, model.q_max);
+    // |q_i - q_mid,i| / (q_max,i - q_min,i): 0 at mid-range, 0.5 at a limit.
+    let off_mid =
+        |q: &[f64; 7], i: usize| (q[i] - 0.5 * (q_min[i] + q_max[i])).abs() / (q_max[i] - q_min[i]);
+    struct Measured {
+        backed_m: f64,
+        omega: [f64; 3], // at the transition's end, at the catch's release, minimum after
+        manip: [f64; 2], // at the transition's end, minimum in the catch's window
+        q: [[f64; 7]; 2], // at the transition's end, at the catch's release
+        door_at_min_deg: f64,
+    }
+    let measure = |m: Mode| -> Measured {
+        let r = run_mission(
+            &cfg,
+            &model,
+            &door,
+            &MissionVariant::phase_in(moca_config::mission::DOOR_MISSION, open, m),
+            &RunOptions::default(),
+        )
+        .expect("runs");
+        let t0 = r.phases[open].start_s + transition_s;
+        let after: Vec<&Sample> = r
+            .phase_samples(open)
+            .filter(|s| s.t >= t0 && s.controlled)
+            .collect();
+        // The catch's window: until the door has turned 1 deg.
+        let held: Vec<&Sample> = after
+            .iter()
+            .copied()
+            .take_while(|s| s.door_angle < 1f64.to_radians())
+            .collect();
+        let (s0, rel) = (after[0], held[held.len() - 1]);
+        let lo = after
+            .iter()
+            .min_by(|a, b| a.joint_limit_index.total_cmp(&b.joint_limit_index))
+            .expect("samples");
+        Measured {
+            backed_m: s0.base[0] - rel.base[0],
+            omega: [
+                s0.joint_limit_index,
+                rel.joint_limit_index,
+                lo.joint_limit_index,
+            ],
+            manip: [
+                s0.manipulability,
+                held.iter()
+                    .map(|s| s.manipulability)
+                    .fold(f64::INFINITY, f64::min),
+            ],
+            q: [s0.q, rel.q],
+            door_at_min_deg: lo.door_angle.to_degrees(),
+        }
+    };
+    let (mlm, clm) = (measure(Mode::Mlm), measure(Mode::Clm));
+    assert!(
+        clm.backed_m > 0.1 && clm.backed_m > 2.0 * mlm.backed_m,
+        "in the catch's window CLM's base backs away {:.3} m, MLM's {:.3} m",
+        clm.backed_m,
+        mlm.backed_m
+    );
+    assert!(
+        clm.manip[1] < clm.manip[0] - 0.01,
+        "CLM's sigma_min/sigma_max in the catch's window: {:?}",
+        clm.manip
+    );
+    for i in [1, 3] {
+        assert!(
+            off_mid(&clm.q[1], i) < off_mid(&clm.q[0], i),
+            "CLM's joint {} at the catch's release {:.3} rad, at the transition's end {:.3}",
+            i + 1,
+            clm.q[1][i],
+            clm.q[0][i]
+        );
+    }
+    assert!(
+        clm.omega[1] > clm.omega[0] + 0.005,
+        "CLM's omega over the catch's window: {:?}",
+        clm.omega
+    );
+    for (name, x) in [("mlm", &mlm), ("clm", &clm)] {
+        assert!(
+            x.door_at_min_deg > 30.0,
+            "{name}'s omega minimum comes with the door at {:.1} deg",
+            x.door_at_min_deg
+        );
+    }
+    assert!(
+        (mlm.omega[2] - clm.omega[2]).abs() < 0.003,
+        "omega's minimum after the transition: mlm {:.5}, clm {:.5}",
+        mlm.omega[2],
+        clm.omega[2]
+    );
+}
+
 /// `moca demo door` prints the claims as a person reads them, and what it prints is what
 /// the figures say (claims 3 and 4 hold, as asserted above).
 #[test]

@@ -19,8 +19,8 @@
 //! `SCENARIO`, `MISSION` (files; default the shipped door scenario and mission).
 use moca_config::Mode;
 use moca_tools::demo::{
-    demo_config, run_mission, MissionVariant, RunOptions, Sample, FIG7_CATCH, FIG7_DOOR_LOAD,
-    FIG7_EXTERNAL_WRENCH_GAIN,
+    demo_config, fig7_experiment, run_mission, MissionVariant, RunOptions, Sample, FIG7_CATCH,
+    FIG7_DOOR_LOAD, FIG7_EXTERNAL_WRENCH_GAIN,
 };
 
 fn env(k: &str, d: f64) -> f64 {
@@ -41,14 +41,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Ok(p) => std::fs::read_to_string(p)?,
         Err(_) => moca_config::mission::DOOR_MISSION.to_string(),
     };
-    let mut sc = match std::env::var("SCENARIO") {
+    let sc = match std::env::var("SCENARIO") {
         Ok(p) => moca_scenario::Scenario::from_file(std::path::Path::new(&p))?,
         Err(_) => moca_scenario::Scenario::door(),
     };
-    sc.door.damping *= env("LOAD", FIG7_DOOR_LOAD);
-    sc.door.spring *= env("LOAD", FIG7_DOOR_LOAD);
-    sc.door.catch_torque *= env("CATCH", FIG7_CATCH);
-    let mut cfg = cfg0.clone();
+    // Fig. 7's experiment as `moca demo door` runs it, then the factors asked for.
+    let (mut cfg, mut sc) = fig7_experiment(&cfg0, &sc);
+    let load = env("LOAD", FIG7_DOOR_LOAD) / FIG7_DOOR_LOAD;
+    sc.door.damping *= load;
+    sc.door.spring *= load;
+    sc.door.catch_torque *= env("CATCH", FIG7_CATCH) / FIG7_CATCH;
     cfg.base_admittance.external_wrench_gain = env("EWG", FIG7_EXTERNAL_WRENCH_GAIN);
     let (qmin, qmax) = (model.q_min, model.q_max);
     let share = |q: &[f64; 7]| -> [f64; 7] {

@@ -445,12 +445,7 @@ pub fn compare(
         // damping and closing spring, opened in MLM and in CLM, in the paper's
         // configuration: the hand's wrench not fed to the base admittance (see
         // FIG7_EXTERNAL_WRENCH_GAIN).
-        let mut heavy = scenario.clone();
-        heavy.door.damping *= FIG7_DOOR_LOAD;
-        heavy.door.spring *= FIG7_DOOR_LOAD;
-        heavy.door.catch_torque *= FIG7_CATCH;
-        let mut paper_cfg = cfg.clone();
-        paper_cfg.base_admittance.external_wrench_gain = FIG7_EXTERNAL_WRENCH_GAIN;
+        let (paper_cfg, heavy) = fig7_experiment(cfg, scenario);
         for m in [Mode::Mlm, Mode::Clm] {
             let r = run_mission(
                 &paper_cfg,
@@ -567,6 +562,19 @@ pub const FIG7_CATCH: f64 = 2.0;
 /// mode, 0.0000 against 0.0199 in CLM at 0.0).
 pub const FIG7_EXTERNAL_WRENCH_GAIN: f64 = 0.0;
 const HEAVY: &str = "heavy_door";
+
+/// The configuration and the world of Fig. 7's runs: `scenario`'s door with FIG7_CATCH x its
+/// catch and FIG7_DOOR_LOAD x its hinge damping and closing spring, and `cfg` with the hand's
+/// wrench not fed to the base (FIG7_EXTERNAL_WRENCH_GAIN).
+pub fn fig7_experiment(cfg: &Config, scenario: &Scenario) -> (Config, Scenario) {
+    let mut heavy = scenario.clone();
+    heavy.door.damping *= FIG7_DOOR_LOAD;
+    heavy.door.spring *= FIG7_DOOR_LOAD;
+    heavy.door.catch_torque *= FIG7_CATCH;
+    let mut paper_cfg = cfg.clone();
+    paper_cfg.base_admittance.external_wrench_gain = FIG7_EXTERNAL_WRENCH_GAIN;
+    (paper_cfg, heavy)
+}
 
 /// Fig. 7's run (heavy door) whose door-opening phase ran in `mode`.
 pub fn heavy_run<'a>(runs: &'a [(String, Run)], nominal: &Run, mode: Mode) -> Option<&'a Run> {

@@ -47,8 +47,8 @@ mod metrics;
 mod run;
 
 pub use metrics::{
-    fig7_drop_holds, high_pass_rms, joint_ranges, path_length, Claim, Comparisons, Summary,
-    FIG7_CATCH, FIG7_DOOR_LOAD, FIG7_EXTERNAL_WRENCH_GAIN,
+    fig7_drop_holds, fig7_experiment, high_pass_rms, joint_ranges, path_length, Claim, Comparisons,
+    Summary, FIG7_CATCH, FIG7_DOOR_LOAD, FIG7_EXTERNAL_WRENCH_GAIN,
 };
 pub use run::{arm_state, run_mission, MissionVariant, PhaseRecord, Run, RunOptions, Sample};
 
