@@ -375,12 +375,21 @@ fn claim_5_manipulability_drops_in_clm_not_in_mlm_under_interaction_force() {
 }
 
 #[test]
-#[ignore = "claim 5's joint-limit half does not reproduce in the sim: after the grasp omega \
-            drops by 0.0042 in CLM and by 0.0057 in MLM (the paper: markedly in CLM, not in \
-            MLM). The hand grasps from above and in front, q = (-0.39, -0.83, 0.48, -2.55, \
-            0.50, 2.55, 1.36), every joint at least 0.52 rad from its limits; under the pull \
-            the door's catch makes, MLM's hand and base share the arc and the arm leaves \
-            mid-range as much as CLM's (issue 13)"]
+#[ignore = "claim 5's joint-limit half does not reproduce in the sim, for a physical reason \
+            (issue 13; `cargo run --release -p moca-tools --example fig7_joints`): omega drops \
+            0.0042 in CLM and 0.0057 in MLM, and neither minimum is the interaction force's. \
+            Both come late in the arc (MLM 31.9 s, door 36 deg; CLM 36.2 s, door 68 deg), where \
+            the base's manipulability gradient (33) has turned the arm to its well-conditioned \
+            posture (joint 6 from 2.58 to 0.66 rad, joint 2 from -0.75 to -1.1 rad: omega -0.022 \
+            to -0.024 in both modes), load or not: 0.0057 and 0.0050 with the shipped door, MLM \
+            0.0057-0.0059 with 1-6 x its catch. Under the force after the grasp (the catch, up \
+            to 35 N at the handle) CLM's base does move unexpectedly, 0.17 m back against MLM's \
+            0.06 m, and sigma_min/sigma_max falls (0.281 -> 0.266, the half that holds); but \
+            from the folded grasp (joint 4 at -2.51, joint 2 at -0.75 rad) the arm unfolds, \
+            joints 2 and 4 toward mid-range: omega rises, -0.0180 -> -0.0098. Only 18 or 20 x \
+            the shipped closer and hinge damping (68-75 N at the handle) give CLM twice MLM's \
+            drop, by the base wandering at the arc's end (joint 1 near its limit; 14, 16 and \
+            22 x fault or fail the mission), not after the grasp: not the paper's mechanism"]
 fn claim_5_joint_limit_index_drops_in_clm_not_in_mlm_under_interaction_force() {
     let (a, b) = (
         cmp("fig7_drop_joint_limit_index", "clm"),
@@ -389,6 +398,121 @@ fn claim_5_joint_limit_index_drops_in_clm_not_in_mlm_under_interaction_force() {
     assert!(
         moca_tools::demo::fig7_drop_holds(a, b),
         "drop of omega: clm {a} mlm {b}"
+    );
+}
+
+/// Why claim 5's omega half does not hold (the ignore above), asserted so that a change of
+/// the grasp, the door or the controller that alters the mechanism shows here. Fig. 7's runs
+/// (`fig7_experiment`, as `moca demo door` runs them; the figures are from
+/// `cargo run --release -p moca-tools --example fig7_joints`):
+/// - while the catch holds the door after the grasp, CLM's base backs away (0.174 m, MLM's
+///   0.058 m): the paper's "unexpected movement of the base in the CLM control mode", and
+///   sigma_min/sigma_max falls (0.2811 -> 0.2661);
+/// - but from the folded grasp the arm unfolds: joints 2 and 4 move toward mid-range and
+///   omega rises (-0.0180 -> -0.0098);
+/// - omega's minimum after the transition comes from the arc in both modes (door at 36 and
+///   68 deg), at the posture the base's manipulability gradient turns the arm to, about the
+///   same in both (-0.0238 MLM, -0.0222 CLM).
+#[test]
+fn claim_5_omega_rises_in_clm_after_the_grasp_and_falls_in_the_arc_in_both_modes() {
+    use moca_tools::demo::{fig7_experiment, run_mission, MissionVariant, RunOptions, Sample};
+    let cfg = moca_tools::demo::demo_config();
+    let model = cfg.load_model().expect("model");
+    let (cfg, door) = fig7_experiment(&cfg, &moca_scenario::Scenario::door());
+    let mission = moca_config::mission::door();
+    let open = mission.len() - 1;
+    let transition_s = mission.spec().phases[open].transition_s;
+    let (q_min, q_max) = (model.q_min, model.q_max);
+    // |q_i - q_mid,i| / (q_max,i - q_min,i): 0 at mid-range, 0.5 at a limit.
+    let off_mid =
+        |q: &[f64; 7], i: usize| (q[i] - 0.5 * (q_min[i] + q_max[i])).abs() / (q_max[i] - q_min[i]);
+    struct Measured {
+        backed_m: f64,
+        omega: [f64; 3], // at the transition's end, at the catch's release, minimum after
+        manip: [f64; 2], // at the transition's end, minimum in the catch's window
+        q: [[f64; 7]; 2], // at the transition's end, at the catch's release
+        door_at_min_deg: f64,
+    }
+    let measure = |m: Mode| -> Measured {
+        let r = run_mission(
+            &cfg,
+            &model,
+            &door,
+            &MissionVariant::phase_in(moca_config::mission::DOOR_MISSION, open, m),
+            &RunOptions::default(),
+        )
+        .expect("runs");
+        let t0 = r.phases[open].start_s + transition_s;
+        let after: Vec<&Sample> = r
+            .phase_samples(open)
+            .filter(|s| s.t >= t0 && s.controlled)
+            .collect();
+        // The catch's window: until the door has turned 1 deg.
+        let held: Vec<&Sample> = after
+            .iter()
+            .copied()
+            .take_while(|s| s.door_angle < 1f64.to_radians())
+            .collect();
+        let (s0, rel) = (after[0], held[held.len() - 1]);
+        let lo = after
+            .iter()
+            .min_by(|a, b| a.joint_limit_index.total_cmp(&b.joint_limit_index))
+            .expect("samples");
+        Measured {
+            backed_m: s0.base[0] - rel.base[0],
+            omega: [
+                s0.joint_limit_index,
+                rel.joint_limit_index,
+                lo.joint_limit_index,
+            ],
+            manip: [
+                s0.manipulability,
+                held.iter()
+                    .map(|s| s.manipulability)
+                    .fold(f64::INFINITY, f64::min),
+            ],
+            q: [s0.q, rel.q],
+            door_at_min_deg: lo.door_angle.to_degrees(),
+        }
+    };
+    let (mlm, clm) = (measure(Mode::Mlm), measure(Mode::Clm));
+    assert!(
+        clm.backed_m > 0.1 && clm.backed_m > 2.0 * mlm.backed_m,
+        "in the catch's window CLM's base backs away {:.3} m, MLM's {:.3} m",
+        clm.backed_m,
+        mlm.backed_m
+    );
+    assert!(
+        clm.manip[1] < clm.manip[0] - 0.01,
+        "CLM's sigma_min/sigma_max in the catch's window: {:?}",
+        clm.manip
+    );
+    for i in [1, 3] {
+        assert!(
+            off_mid(&clm.q[1], i) < off_mid(&clm.q[0], i),
+            "CLM's joint {} at the catch's release {:.3} rad, at the transition's end {:.3}",
+            i + 1,
+            clm.q[1][i],
+            clm.q[0][i]
+        );
+    }
+    assert!(
+        clm.omega[1] > clm.omega[0] + 0.005,
+        "CLM's omega over the catch's window: {:?}",
+        clm.omega
+    );
+    for (name, x) in [("mlm", &mlm), ("clm", &clm)] {
+        assert!(
+            x.door_at_min_deg > 30.0,
+            "{name}'s omega minimum comes with the door at {:.1} deg",
+            x.door_at_min_deg
+        );
+    }
+    assert!(
+        (mlm.omega[2] - clm.omega[2]).abs() < 0.003,
+        "omega's minimum after the transition: mlm {:.5}, clm {:.5}",
+        mlm.omega[2],
+        clm.omega[2]
     );
 }
 
