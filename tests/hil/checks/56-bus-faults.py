@@ -59,46 +59,20 @@ W = wholebody_status
 
 
 def statuses(after):
-    out = []
-    for t, d in rec["MOCA_STATUS"]:
-        if t >= after:
-            try:
-                out.append(W.decode(d))
-            except ValueError:
-                pass
-    return out
+    return rec.decoded("MOCA_STATUS", W, after)
 
 
 def events(after):
-    out = []
-    for _, d in rec["MOCA_EVENT"]:
-        e = event.decode(d)
-        if e.utime * 1e-6 >= after:
-            out.append(e)
-    return out
-
-
-def cansend(frame):
-    subprocess.run(["cansend", IFACE, frame], check=True)
+    return [e for e in rec.decoded("MOCA_EVENT", event) if e.utime * 1e-6 >= after]
 
 
 def resume(tag, after):
     """MOCA_RESUME acknowledging the last MOCA_STATUS fault_flags; True once moca says resumed."""
     st = statuses(after)
     flags = st[-1].fault_flags if st else -1
-    msg = resume_command()
-    msg.utime = int(time.time() * 1e6)
-    msg.acknowledge_faults = flags
-    n_from = len(s.moca.text())
-    rec.publish("MOCA_RESUME", msg.encode())
-    end = time.time() + 30
-    while time.time() < end:
-        if "resumed" in s.moca.text()[n_from:]:
-            check(True, f"{tag}: MOCA_RESUME (acknowledging 0x{flags:x}) resumed")
-            return True
-        time.sleep(0.2)
-    check(False, f"{tag}: MOCA_RESUME (acknowledging 0x{flags:x}) resumed")
-    return False
+    ok = hil.send_resume(rec, s.moca, resume_command, flags)
+    check(ok, f"{tag}: MOCA_RESUME (acknowledging 0x{flags:x}) resumed")
+    return ok
 
 
 def door_done(tag, case=None):
@@ -190,19 +164,10 @@ if "burst-down" in CASES:
             time.sleep(0.2)
         check(s.moca.wait_for(rf"CAN interface {IFACE} is up again", 10), "down: the return logged")
         time.sleep(0.3)
-        flags = statuses(t_up)[-1].fault_flags if statuses(t_up) else W.FAULT_CAN_BUS
+        flags = (statuses(t_up)[-1].fault_flags if statuses(t_up) else 0) | W.FAULT_CAN_BUS
         t_resume = time.time()
-        msg = resume_command()
-        msg.utime = int(time.time() * 1e6)
-        msg.acknowledge_faults = flags | W.FAULT_CAN_BUS
-        rec.publish("MOCA_RESUME", msg.encode())
-        n_from = len(s.moca.text())
-        end = time.time() + 30
-        resumed = False
-        while time.time() < end and not resumed:
-            resumed = "resumed" in s.moca.text()[n_from:]
-            time.sleep(0.2)
-        check(resumed, f"down: MOCA_RESUME (acknowledging 0x{msg.acknowledge_faults:x}) resumed")
+        resumed = hil.send_resume(rec, s.moca, resume_command, flags)
+        check(resumed, f"down: MOCA_RESUME (acknowledging 0x{flags:x}) resumed")
         time.sleep(1.0)
         fr2 = dump2.frames()
         enabled = all(any(cw & 0x8F == 0x0F for t, cw, v in hil.rpdo1(fr2, n, t_resume)) for n in range(1, 5))

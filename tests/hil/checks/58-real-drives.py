@@ -78,24 +78,11 @@ def scenario(name, drives):
 
 
 def statuses(after):
-    out = []
-    for t, d in rec["MOCA_STATUS"]:
-        if t >= after:
-            try:
-                out.append(W.decode(d))
-            except ValueError:
-                pass
-    return out
+    return rec.decoded("MOCA_STATUS", W, after)
 
 
 def events(after, severity=None):
-    out = []
-    for t, d in rec["MOCA_EVENT"]:
-        if t >= after:
-            e = event.decode(d)
-            if severity is None or e.severity == severity:
-                out.append(e)
-    return out
+    return [e for e in rec.decoded("MOCA_EVENT", event, after) if severity is None or e.severity == severity]
 
 
 def sdo_downloads(frames, node, index, sub=0):
@@ -109,21 +96,11 @@ def sdo_downloads(frames, node, index, sub=0):
     return out
 
 
-def resume(s, tag, after, expect="resumed", timeout_s=30):
-    """MOCA_RESUME acknowledging the last MOCA_STATUS fault_flags; True once `expect` is logged."""
+def resume(s, after, expect="resumed", timeout_s=30):
+    """MOCA_RESUME acknowledging the last MOCA_STATUS fault_flags -> (`expect` logged, flags)."""
     st = statuses(after)
     flags = st[-1].fault_flags if st else -1
-    msg = resume_command()
-    msg.utime = int(time.time() * 1e6)
-    msg.acknowledge_faults = flags
-    n_from = len(s.moca.text())
-    rec.publish("MOCA_RESUME", msg.encode())
-    end = time.time() + timeout_s
-    while time.time() < end:
-        if expect in s.moca.text()[n_from:]:
-            return True, flags
-        time.sleep(0.2)
-    return False, flags
+    return hil.send_resume(rec, s.moca, resume_command, flags, expect, timeout_s), flags
 
 
 def door_open(tag):
@@ -256,7 +233,7 @@ if "under-voltage" in CASES:
         check(hist and "0x3220" in hist[0], f"under-voltage: the error history read and logged: {hist[:1]}")
         # MOCA_RESUME with the power off: retried (each attempt logged), then refused.
         n_from = len(out)
-        refused, flags = resume(s, "under-voltage", t0, expect="resume refused: the drives did not enable", timeout_s=90)
+        refused, flags = resume(s, t0, expect="resume refused: the drives did not enable", timeout_s=90)
         tail = s.moca.text()[n_from:]
         retries = [line for line in tail.splitlines() if "fault reset attempt" in line]
         print(f"under-voltage: {len(retries)} retries while off, e.g. {retries[:1]}")
@@ -275,7 +252,7 @@ if "under-voltage" in CASES:
         check(cleared, f"under-voltage: with the power back every drive's fault cleared, voltage enabled "
               f"({[hex(x) for x in st[-1].drive_statusword] if st else None})")
         t_resume = time.time()
-        resumed, flags = resume(s, "under-voltage", t_resume - 1.0)
+        resumed, flags = resume(s, t_resume - 1.0)
         check(resumed, f"under-voltage: MOCA_RESUME (0x{flags & 0xffffffff:x}) with the power back resumed")
         if resumed:
             time.sleep(1.5)

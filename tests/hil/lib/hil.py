@@ -172,6 +172,18 @@ class LcmRecorder:
     def publish(self, ch, data):
         self.lc.publish(ch, data)
 
+    def decoded(self, ch, cls, after=0.0):
+        """The messages on `ch` received at or after `after` (time.time()), decoded with the
+        lcm-gen class `cls`; one that does not decode (another type on the channel) is skipped."""
+        out = []
+        for t, d in self[ch]:
+            if t >= after:
+                try:
+                    out.append(cls.decode(d))
+                except ValueError:
+                    pass
+        return out
+
     def close(self):
         self._stop.set()
         self._thread.join(timeout=2)
@@ -329,6 +341,22 @@ def check_torques(checker, rec, case, after, breaks=()):
     if breaks:
         checker.check(not resume, f"{case}: the first torque command after the resume within 1 Nm of the stop's last: {resume[:3]}",
                       case="resume-ramp")
+
+
+def send_resume(rec, proc, resume_cls, flags, expect="resumed", timeout_s=30):
+    """MOCA_RESUME (the lcm-gen class `resume_cls`) acknowledging `flags` (MOCA_STATUS
+    fault_flags), as an operator sends it; True once `expect` appears in `proc`'s log after it."""
+    msg = resume_cls()
+    msg.utime = int(time.time() * 1e6)
+    msg.acknowledge_faults = flags
+    n_from = len(proc.text())
+    rec.publish("MOCA_RESUME", msg.encode())
+    end = time.time() + timeout_s
+    while time.time() < end:
+        if expect in proc.text()[n_from:]:
+            return True
+        time.sleep(0.2)
+    return False
 
 
 # ------------------------------------------------------------------ CAN
