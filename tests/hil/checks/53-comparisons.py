@@ -1,8 +1,8 @@
 #!/bin/sh
 ''''exec "${HIL_PYTHON:-python3}" "$0" "$@" # '''
-# hil-timeout: 1500
-# (six missions, four of them whole: 330-380 s of runs in UML here; CI's machine timed out at
-# the default 300 s with four; 900 s leaves room for a machine half as fast)
+# hil-timeout: 2100
+# (eight missions, six of them whole: 330-380 s of runs in UML here for the first six; CI's
+# machine timed out at the default 300 s with four; this leaves room for a machine half as fast)
 """The paper's comparisons (claims 2-5, ../shared/reference/paper-notes.md) measured over the
 wires: moca-sim (--clock lockstep, drives on vcan0, the fake Panda on LCM, the door scenario
 with its base noise on: wheel ripple and slip, seeded) and `moca run --exit-after-mission`,
@@ -33,8 +33,16 @@ Asserted:
           than in CLM and in MLM (the bridge's own estimate is printed too);
   claim 4 (Fig. 6): during door opening, the means of sigma_min/sigma_max and of omega are
           larger in MLM than in Manipulation mode.
-Printed, not asserted: claim 5 (Fig. 7, the minima of both indices under the interaction
-force, CLM vs MLM), which does not hold in-process either (README, `moca demo door`).
+  claim 5 (Fig. 7), its manipulability half: two more missions in the paper's configuration
+          for Fig. 7, as `moca demo door` runs it in-process (moca_tools::demo::fig7_experiment):
+          the door sticks (the scenario's catch x2, its hinge damping and closing spring x10)
+          and the hand's wrench is not fed to the base (base_admittance.external_wrench_gain =
+          0), the opening in MLM (fig7-mlm: the paper's modes) and in CLM (fig7-clm), recorded
+          into a log of their own and put through `moca plot`: sigma_min/sigma_max drops after
+          the transition into the opening by more than 0.01 and at least twice as much in CLM
+          as in MLM (moca_tools::demo::fig7_drop_holds).
+Printed, not asserted: claim 5's omega half (it does not hold in-process either: README,
+`moca demo door`, bridge/tests/demo_door.rs), and the normal door's Fig. 7 figures.
 The paper variant must open the door (moca run exit 0); the others may end with the mission
 failed or the arm in a reflex (Manipulation mode cannot follow the door's whole arc with a
 fixed base): their recorded phases still count.
@@ -66,7 +74,13 @@ VARIANTS = {
     "clm": ["clm", "clm", "clm", "clm"],
     "mlm-loco": ["mlm"],
     "open-manip": ["locomotion", "manipulation", "manipulation", "manipulation"],
+    # Fig. 7's experiment (FIG7 below), logged apart.
+    "fig7-mlm": ["locomotion", "manipulation", "manipulation", "mlm"],
+    "fig7-clm": ["locomotion", "manipulation", "manipulation", "clm"],
 }
+FIG7 = ("fig7-mlm", "fig7-clm")
+# moca_tools::demo's FIG7_CATCH, FIG7_DOOR_LOAD, FIG7_EXTERNAL_WRENCH_GAIN (bridge/tools/src/demo/metrics.rs)
+FIG7_CATCH, FIG7_DOOR_LOAD, FIG7_EXTERNAL_WRENCH_GAIN = 2.0, 10.0, 0.0
 wanted = os.environ.get("HIL_COMPARE_RUNS", ",".join(VARIANTS)).split(",")
 
 moca, sim = hil.need_bins(("moca", "MOCA_BIN"), ("moca-sim", "MOCA_SIM"))
@@ -103,31 +117,60 @@ def variant_mission(name):
     return path
 
 
-log_path = os.path.join(tmp, "compare.lcmlog")
-logger = hil.start_lcm_logger(URL, log_path)
+def heavy_scenario():
+    """sim/scenarios/door.toml with Fig. 7's door: its catch x FIG7_CATCH, its hinge damping
+    and closing spring x FIG7_DOOR_LOAD (moca_tools::demo::fig7_experiment)."""
+    sc = open(os.path.join(hil.REPO, "sim", "scenarios", "door.toml")).read()
+    door = re.search(r"^\[door\]$(.*?)(?=^\[)", sc, re.M | re.S)
+    if door is None:
+        raise RuntimeError("sim/scenarios/door.toml has no [door] section followed by another: update this check")
+    body = door.group(1)
+    for key, k in (("catch_torque", FIG7_CATCH), ("damping", FIG7_DOOR_LOAD), ("spring", FIG7_DOOR_LOAD)):
+        m = re.search(rf"^{key} = ([0-9.eE+-]+)", body, re.M)
+        if m is None:
+            raise RuntimeError(f"sim/scenarios/door.toml's [door] has no '{key} = ': update this check")
+        body = body[:m.start(1)] + repr(float(m.group(1)) * k) + body[m.end(1):]
+    path = os.path.join(tmp, "door-fig7.toml")
+    open(path, "w").write(sc[:door.start(1)] + body + sc[door.end(1):])
+    return path
+
+
+def run_variants(names, log_path, sim_args=(), extra=""):
+    """Each variant once, one after the other, all recorded by one lcm-logger into log_path."""
+    logger = hil.start_lcm_logger(URL, log_path)
+    for name in names:
+        mission = variant_mission(name)
+        cfg = hil.moca_sim_config(tmp, URL, hb_consumer_ms=2000, name=f"moca-{name}.toml", extra=extra)
+        text = open(cfg).read()
+        text = text.replace(os.path.join(hil.REPO, "config", "missions", "door.toml"), mission)
+        open(cfg, "w").write(text)
+        t0 = time.time()
+        s = hil.RunSession(name, tmp, cfg, URL, moca, sim, sim_args=list(sim_args),
+                           moca_args=["--exit-after-mission"], truth_hz=TRUTH_HZ)
+        rc = s.moca.wait(RUN_TIMEOUT_S)
+        rc_end = s.end()
+        rc = rc if rc is not None else rc_end
+        out = s.moca.text()
+        phases = [int(m.group(1)) for m in re.finditer(r"phase (\d+) started", out)]
+        done = "mission complete" in out
+        results[name] = (rc, phases, done, time.time() - t0)
+        print(f"run {name}: modes {VARIANTS[name]}: moca exit {rc}, phases {phases}, "
+              f"{'mission complete' if done else 'mission not complete'}, {time.time() - t0:.0f} s")
+        if rc != 0:
+            print("\n".join(out.splitlines()[-8:]))
+        time.sleep(2.0)  # > RUN_GAP_US: moca plot starts a new run after a 1 s gap
+    logger.send_signal(signal.SIGINT)
+    logger.wait(timeout=10)
+
+
 results = {}
-for name in wanted:
-    mission = variant_mission(name)
-    cfg = hil.moca_sim_config(tmp, URL, hb_consumer_ms=2000, name=f"moca-{name}.toml")
-    text = open(cfg).read()
-    text = text.replace(os.path.join(hil.REPO, "config", "missions", "door.toml"), mission)
-    open(cfg, "w").write(text)
-    t0 = time.time()
-    s = hil.RunSession(name, tmp, cfg, URL, moca, sim, moca_args=["--exit-after-mission"], truth_hz=TRUTH_HZ)
-    rc = s.moca.wait(RUN_TIMEOUT_S)
-    rc_end = s.end()
-    rc = rc if rc is not None else rc_end
-    out = s.moca.text()
-    phases = [int(m.group(1)) for m in re.finditer(r"phase (\d+) started", out)]
-    done = "mission complete" in out
-    results[name] = (rc, phases, done, time.time() - t0)
-    print(f"run {name}: modes {VARIANTS[name]}: moca exit {rc}, phases {phases}, "
-          f"{'mission complete' if done else 'mission not complete'}, {time.time() - t0:.0f} s")
-    if rc != 0:
-        print("\n".join(out.splitlines()[-8:]))
-    time.sleep(2.0)  # > RUN_GAP_US: moca plot starts a new run after a 1 s gap
-logger.send_signal(signal.SIGINT)
-logger.wait(timeout=10)
+log_path = os.path.join(tmp, "compare.lcmlog")
+run_variants([n for n in wanted if n not in FIG7], log_path)
+fig7_runs = [n for n in wanted if n in FIG7]
+if fig7_runs:
+    run_variants(fig7_runs, os.path.join(tmp, "fig7.lcmlog"), sim_args=["--scenario", heavy_scenario()],
+                 extra=f"[base_admittance]\nexternal_wrench_gain = {FIG7_EXTERNAL_WRENCH_GAIN}\n")
+wanted = [n for n in wanted if n not in FIG7]  # the main log's runs, in order (claim 3 pairs them)
 
 plot_dir = os.path.join(tmp, "plot")
 p = subprocess.run([moca, "plot", log_path, "--out", plot_dir], capture_output=True, text=True)
@@ -157,6 +200,15 @@ r = {m: get("fig4_joint_range_rad", m) for m in ("locomotion", "clm", "mlm")}
 n = {m: get("fig5_tracking_noise_m", m) for m in ("manipulation", "clm", "mlm")}
 m6 = {m: get("fig6_mean_manipulability", m) for m in ("mlm", "manipulation")}
 o6 = {m: get("fig6_mean_joint_limit_index", m) for m in ("mlm", "manipulation")}
+c7 = None
+if fig7_runs:
+    plot7 = os.path.join(tmp, "plot-fig7")
+    p7 = subprocess.run([moca, "plot", os.path.join(tmp, "fig7.lcmlog"), "--out", plot7], capture_output=True, text=True)
+    print(p7.stdout[-1500:], p7.stderr[-1000:])
+    if p7.returncode != 0 or not os.path.exists(os.path.join(plot7, "comparisons.json")):
+        fails.append(f"moca plot of Fig. 7's log exited {p7.returncode} without comparisons.json")
+    else:
+        c7 = json.load(open(os.path.join(plot7, "comparisons.json")))
 m7 = {m: c.get("fig7_min_manipulability", {}).get(m) for m in ("mlm", "clm")}
 o7 = {m: c.get("fig7_min_joint_limit_index", {}).get(m) for m in ("mlm", "clm")}
 dm7 = {m: c.get("fig7_drop_manipulability", {}).get(m) for m in ("mlm", "clm")}
@@ -319,8 +371,20 @@ ok5d = None not in (dm7["mlm"], dm7["clm"], do7["mlm"], do7["clm"]) and all(
 print(f"| 5 (Fig. 7) | drop of sigma_min/sigma_max, of omega after the transition | - | "
       f"{fmt(dm7['clm'])}, {fmt(do7['clm'])} | {fmt(dm7['mlm'])}, {fmt(do7['mlm'])} | "
       f"{'yes' if ok5d else 'no'} (not asserted: does not reproduce in the sim) |")
+ok7 = None
+if c7 is not None:
+    hm = {m: c7.get("fig7_drop_manipulability", {}).get(m) for m in ("mlm", "clm")}
+    ho = {m: c7.get("fig7_drop_joint_limit_index", {}).get(m) for m in ("mlm", "clm")}
+    ok7 = None not in (hm["clm"], hm["mlm"]) and hm["clm"] > 0.01 and hm["clm"] >= 2.0 * max(hm["mlm"], 0.0)
+    ok7o = None not in (ho["clm"], ho["mlm"]) and ho["clm"] > 0.01 and ho["clm"] >= 2.0 * max(ho["mlm"], 0.0)
+    print(f"| 5 (Fig. 7), the paper's configuration (door stuck, wrench not fed to the base) | drop of "
+          f"sigma_min/sigma_max, of omega after the transition | - | {fmt(hm['clm'])}, {fmt(ho['clm'])} | "
+          f"{fmt(hm['mlm'])}, {fmt(ho['mlm'])} | manipulability {'yes' if ok7 else 'NO'}; "
+          f"omega {'yes' if ok7o else 'no'} (not asserted) |")
 print()
 chk = hil.Checker("checks/53-comparisons.py")
+if fig7_runs:
+    chk.check(ok7, "claim 5: in Fig. 7's configuration sigma_min/sigma_max drops markedly in CLM, not in MLM", case="claim5")
 chk.check(ok2, "claim 2: the arm joints move least in Locomotion mode (joints 2, 4, 6 and the sum)", case="claim2")
 chk.check(ok3, "claim 3: the true hand's tracking noise is least in Manipulation mode", case="claim3")
 chk.check(ok4, "claim 4: MLM keeps both indices higher than Manipulation mode", case="claim4")
@@ -328,4 +392,4 @@ if os.environ.get("HIL_KEEP"):
     print("files kept in", tmp)
 else:
     shutil.rmtree(tmp, ignore_errors=True)
-chk.finish(f"the paper's comparisons over {hil.IFACE} + LCM ({', '.join(wanted)}); claim 5 printed")
+chk.finish(f"the paper's comparisons over {hil.IFACE} + LCM ({', '.join(wanted + fig7_runs)}); claim 5's omega half printed")
