@@ -32,7 +32,7 @@ use crate::damping::{
 };
 use crate::impedance::{pose_error, stiffness, K_ROT, K_TRA};
 use crate::kinematics::{
-    arm_translational_jacobian, update as model_update, update_without_gravity, Data,
+    arm_translational_jacobian, update as model_update, update_without_gravity_reusing, Data,
 };
 use crate::limits::{limit_arm_torque, ArmLimits, BaseLimits, LimitFlags};
 use crate::model::Model;
@@ -556,6 +556,22 @@ impl Controller {
         input: &ControllerInput,
         dt: f64,
     ) -> ControllerOutput {
+        self.update_reusing(model, data, input, dt, None)
+    }
+
+    /// [`Controller::update`], with the arm's part of the model update taken from `arm`
+    /// when that workspace was updated at the input's arm angles and rates, bit for bit (a
+    /// simulator's model of the same arm at the state it reports, in-process): see
+    /// [`crate::kinematics::update_without_gravity_reusing`]. The output is the same, bit
+    /// for bit, as [`Controller::update`]'s.
+    pub fn update_reusing(
+        &mut self,
+        model: &Model,
+        data: &mut Data,
+        input: &ControllerInput,
+        dt: f64,
+        arm: Option<&Data>,
+    ) -> ControllerOutput {
         let yaw = if input.q[2].is_finite() {
             input.q[2]
         } else {
@@ -567,7 +583,7 @@ impl Controller {
         self.blend.command(input.mode, input.transition_time);
 
         // Model (without g_r: the tick never reads it, FCI compensates gravity).
-        update_without_gravity(model, data, &input.q, &input.dq);
+        update_without_gravity_reusing(model, data, &input.q, &input.dq, arm);
         let m_v = self.config.admittance.m_v;
         if let Err(e) = self.ws.prepare(&data.jacobian, &m_v, &data.mass_arm) {
             return self.stop(yaw, dt, Status::Fault(e));

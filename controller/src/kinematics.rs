@@ -62,6 +62,12 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &SVector<f64, NQ>) 
     data.tcp_rot_arm = r7 * model.tcp_rot;
     data.tcp_pos_arm = data.link_pos[NA - 1] + r7 * model.tcp.translation.vector;
     data.ee_pose_arm = iso_from(&data.tcp_rot_arm, &data.tcp_pos_arm);
+    place_in_world(model, data, q);
+}
+
+/// The base-dependent part of [`forward_kinematics`]: the root, link0 and the TCP in the
+/// world from `q`'s base pose and the arm frames already in `data`.
+fn place_in_world(model: &Model, data: &mut Data, q: &SVector<f64, NQ>) {
     data.base_pose = base_pose(q[0], q[1], q[2]);
     data.arm_base_pose = data.base_pose * model.mount;
     data.ee_pose = data.arm_base_pose * data.ee_pose_arm;
@@ -122,6 +128,52 @@ pub fn update_without_gravity(
     data.ee_twist = data.jacobian * dq;
     crba(model, data);
     rnea_coriolis(model, data, dq);
+}
+
+/// True when `data`'s last update was at the arm angles and rates of (`q`, `dq`), bit for
+/// bit (the base's entries may differ).
+pub fn same_arm_state(data: &Data, q: &SVector<f64, NQ>, dq: &SVector<f64, NQ>) -> bool {
+    (3..NQ)
+        .all(|i| data.q[i].to_bits() == q[i].to_bits() && data.dq[i].to_bits() == dq[i].to_bits())
+}
+
+/// [`update_without_gravity`] reusing the arm's part of another workspace `arm` that was
+/// updated at the same arm angles and rates (bit for bit, [`same_arm_state`]; the base may
+/// differ), e.g. a simulator's model of the same arm at the state it reports: the frames in
+/// link0, J_r, M_r and C_r dq_r depend on (q_r, dq_r) only, so they are copied and only the
+/// base-dependent part (world poses, J_wb, the TCP twist) is computed. The result is the
+/// same, bit for bit, as [`update_without_gravity`]'s (`gravity_arm` is left as it was). With
+/// `arm` None or at another arm state it is [`update_without_gravity`]. Returns whether
+/// `arm` was used.
+pub fn update_without_gravity_reusing(
+    model: &Model,
+    data: &mut Data,
+    q: &SVector<f64, NQ>,
+    dq: &SVector<f64, NQ>,
+    arm: Option<&Data>,
+) -> bool {
+    let Some(src) = arm.filter(|a| same_arm_state(a, q, dq)) else {
+        update_without_gravity(model, data, q, dq);
+        return false;
+    };
+    data.q = *q;
+    data.link_rot = src.link_rot;
+    data.link_pos = src.link_pos;
+    data.s_w = src.s_w;
+    data.s_v = src.s_v;
+    data.body_m = src.body_m;
+    data.body_h = src.body_h;
+    data.body_i = src.body_i;
+    data.tcp_rot_arm = src.tcp_rot_arm;
+    data.tcp_pos_arm = src.tcp_pos_arm;
+    data.ee_pose_arm = src.ee_pose_arm;
+    data.mass_arm = src.mass_arm;
+    data.coriolis_arm = src.coriolis_arm;
+    place_in_world(model, data, q);
+    compute_jacobian(model, data);
+    data.dq = *dq;
+    data.ee_twist = data.jacobian * dq;
+    true
 }
 
 /// Translational rows of the arm's Jacobian at the TCP in link0 for arm angles `q_r`

@@ -569,6 +569,21 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
     /// One tick at `now_us` (monotonic µs). See the module documentation: its numbered
     /// stages are the calls below, in order.
     pub fn tick(&mut self, input: &TickInput, now_us: u64) -> TickOutput {
+        self.tick_reusing(input, now_us, None)
+    }
+
+    /// [`Core::tick`], with `arm_model` a model workspace of the same arm updated at the
+    /// state the arm status reports (an in-process simulator's, `sim::world::World::data`):
+    /// when its arm angles and rates are the status's, bit for bit, the controller copies the
+    /// arm's part of the model update from it rather than computing it again
+    /// ([`Controller::update_reusing`]); the output is the same, bit for bit, as
+    /// [`Core::tick`]'s.
+    pub fn tick_reusing(
+        &mut self,
+        input: &TickInput,
+        now_us: u64,
+        arm_model: Option<&Data>,
+    ) -> TickOutput {
         let mut events: heapless::Vec<CoreEvent, MAX_EVENTS> = heapless::Vec::new();
         let (dt, base_due) = self.advance_loop_clock(now_us);
 
@@ -598,7 +613,12 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         match (run, fresh, self.arm) {
             (true, false, _) => self.hold_between_statuses(&mut out, &mut tel),
             (true, true, Some(arm)) => {
-                self.control(input, &arm, t, ctrl_dt, &mut out, &mut tel, &mut events)
+                let ctx = ControlClock {
+                    t,
+                    ctrl_dt,
+                    arm_model,
+                };
+                self.control(input, &arm, ctx, &mut out, &mut tel, &mut events)
             }
             _ => self.stop(verdict, fresh, ctrl_dt, &mut out, &mut tel),
         }
@@ -810,12 +830,16 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         &mut self,
         input: &TickInput,
         arm: &ArmState,
-        t: f64,
-        ctrl_dt: f64,
+        ctx: ControlClock<'_>,
         out: &mut TickOutput,
         tel: &mut WholebodyStatus,
         events: &mut heapless::Vec<CoreEvent, MAX_EVENTS>,
     ) {
+        let ControlClock {
+            t,
+            ctrl_dt,
+            arm_model,
+        } = ctx;
         let (q, dq) = self.q10(arm);
         if self.ticks == 1 || self.setpoint.is_none() {
             // First tick: the mission starts from the measured pose.
@@ -832,9 +856,9 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         ci.target_twist = Vector6::from(sp.target_twist);
         ci.transition_time = self.transition;
         ci.stiffness_scale = self.stiffness_scale(t);
-        let co = self
-            .controller
-            .update(&self.model, &mut self.data, &ci, ctrl_dt);
+        let co =
+            self.controller
+                .update_reusing(&self.model, &mut self.data, &ci, ctrl_dt, arm_model);
         if co.status != Status::Ok {
             let _ = events.push(CoreEvent::Controller(co.status));
             tel.fault_flags |= WholebodyStatus::FAULT_CONTROLLER;
@@ -1075,4 +1099,13 @@ fn control_telemetry(
     tel.manipulability = tm.manipulability;
     tel.joint_limit_index = tm.joint_limit_index;
     tel.run_state = WholebodyStatus::RUN_RUNNING;
+}
+
+/// The control stage's clocks (mission time t, the controller's step) and the optional
+/// arm model to reuse ([`Core::tick_reusing`]).
+#[derive(Clone, Copy)]
+struct ControlClock<'a> {
+    t: f64,
+    ctrl_dt: f64,
+    arm_model: Option<&'a Data>,
 }

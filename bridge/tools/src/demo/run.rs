@@ -213,7 +213,8 @@ pub fn run_mission(
     while tick < max_ticks {
         let now_us = tick * 1000;
         read_world(&world, &mut input, now_us, tick % divider == 0);
-        let out = core.tick(&input, now_us);
+        // The world's model is at the state it reports: the core reuses its arm part.
+        let out = core.tick_reusing(&input, now_us, Some(world.data()));
         let t = tick as f64 * 1e-3;
         rec.on_events(&out.events, t);
         rec.apply_gripper(&mut world, out.gripper);
