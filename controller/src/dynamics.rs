@@ -94,10 +94,22 @@ pub fn rnea_coriolis(model: &Model, data: &mut Data, dq: &SVector<f64, NQ>) {
 }
 
 /// g_r (RNEA at rest with the base accelerating against gravity): fills `data.gravity_arm`.
+///
+/// At rest the RNEA's forward pass leaves every body with the spatial acceleration (0, a0),
+/// so body i's force is (h_i x a0, m_i a0) and the backward pass sums them: tau_i =
+/// S_w,i . ((sum_{j>=i} h_j) x a0) + S_v,i . (sum_{j>=i} m_j) a0. That is summed here over
+/// the composite mass and first moment directly (one cross product a joint instead of the
+/// RNEA's two passes with velocity terms that vanish); the same g_r to round-off.
 pub fn rnea_gravity(model: &Model, data: &mut Data) {
     let r = data.arm_base_pose.rotation.to_rotation_matrix();
     let a0 = r.inverse() * (-model.gravity);
-    data.gravity_arm = rnea(data, &[0.0; NA], &a0);
+    let mut cm = 0.0;
+    let mut ch = Vector3::zeros();
+    for i in (0..NA).rev() {
+        cm += data.body_m[i];
+        ch += data.body_h[i];
+        data.gravity_arm[i] = data.s_w[i].dot(&ch.cross(&a0)) + data.s_v[i].dot(&(a0 * cm));
+    }
 }
 
 /// Potential energy of the arm's bodies in world gravity at q (J), for checking g_r = dV/dq_r.
