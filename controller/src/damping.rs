@@ -79,6 +79,18 @@ fn jacobi_sweep_sym6(a: &mut Matrix6<f64>, v: &mut Matrix6<f64>) {
                 let t = x * (1.0 - x2 * (1.0 - 2.0 * x2));
                 let t2 = t * t;
                 (t, 1.0 - t2 * (0.5 - 0.375 * t2))
+            } else if apq.abs() < 1e-2 * dqp.abs() {
+                // A moderate one (a tick of a fast motion): the same series further, t = sum
+                // (-1)^n C_n x^(2n+1) (Catalan numbers) to 14 x^9 (next term 42 x^11 < 5e-21
+                // x for |x| < 1e-2) and c = (1+t^2)^-1/2 to 35 t^8/128 (next 63 t^10/256 <
+                // 3e-21): polynomials in place of the dependent square roots and divisions
+                // of the exact rotation.
+                let x = apq / dqp;
+                let x2 = x * x;
+                let t = x * (1.0 - x2 * (1.0 - x2 * (2.0 - x2 * (5.0 - 14.0 * x2))));
+                let t2 = t * t;
+                let c = 1.0 - t2 * (0.5 - t2 * (0.375 - t2 * (0.3125 - 0.273_437_5 * t2)));
+                (t, c)
             } else {
                 jacobi_rotation(dqp / (2.0 * apq))
             };
