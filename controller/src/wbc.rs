@@ -423,12 +423,55 @@ pub fn ldlt_solve_mut<const N: usize>(
 /// (L D L^T)^-1, symmetrised.
 fn ldlt_inverse(l: &Matrix6<f64>, d: &Vector6<f64>) -> Matrix6<f64> {
     let mut inv = Matrix6::identity();
-    for c in 0..6 {
-        let mut col: Vector6<f64> = inv.column(c).into_owned();
-        ldlt_solve_mut(l, d, &mut col);
-        inv.set_column(c, &col);
-    }
+    ldlt_solve_columns_mut(l, d, &mut inv);
     (inv + inv.transpose()) * 0.5
+}
+
+/// [`ldlt_solve_mut`] for each of the C columns of `b` at once, the same operations in the
+/// same order for each column (so bit for bit the column-by-column result), interleaved
+/// across the columns: the substitutions' chains of dependent subtractions then overlap
+/// instead of running one after another, and the inner loop over the columns vectorizes.
+pub fn ldlt_solve_columns_mut<const N: usize, const C: usize>(
+    l: &SMatrix<f64, N, N>,
+    d: &SVector<f64, N>,
+    b: &mut SMatrix<f64, N, C>,
+) {
+    // Row-major copy: row i holds entry i of every right-hand side, contiguous.
+    let mut x = [[0.0f64; C]; N];
+    for (i, row) in x.iter_mut().enumerate() {
+        for (c, v) in row.iter_mut().enumerate() {
+            *v = b[(i, c)];
+        }
+    }
+    for i in 0..N {
+        for k in 0..i {
+            let lik = l[(i, k)];
+            let xk = x[k];
+            for c in 0..C {
+                x[i][c] -= lik * xk[c];
+            }
+        }
+    }
+    for i in 0..N {
+        let di = d[i];
+        for v in x[i].iter_mut() {
+            *v /= di;
+        }
+    }
+    for i in (0..N).rev() {
+        for k in (i + 1)..N {
+            let lki = l[(k, i)];
+            let xk = x[k];
+            for c in 0..C {
+                x[i][c] -= lki * xk[c];
+            }
+        }
+    }
+    for (i, row) in x.iter().enumerate() {
+        for (c, v) in row.iter().enumerate() {
+            b[(i, c)] = *v;
+        }
+    }
 }
 
 /// The unit-normalised pivot ratio min(p_i) / max(p_i), p_i = d_i / A_ii, from the LDL^T
@@ -650,11 +693,7 @@ impl WbcWorkspace {
         self.mr_d = mr_d;
         // X^T = M_r^-1 J_r^T by the factor (no explicit M_r^-1).
         let mut xt = jr.transpose();
-        for c in 0..6 {
-            let mut col: Vector7 = xt.column(c).into_owned();
-            ldlt_solve_mut(&self.mr_l, &self.mr_d, &mut col);
-            xt.set_column(c, &col);
-        }
+        ldlt_solve_columns_mut(&self.mr_l, &self.mr_d, &mut xt);
         self.x = xt.transpose();
         let a_r = self.x * jr.transpose();
         // Symmetrise against round-off.
