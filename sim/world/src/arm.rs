@@ -442,11 +442,22 @@ impl Arm {
         implicit: &ImplicitTerms,
         dt: f64,
     ) -> bool {
-        let mut a = mass + implicit.damping * dt + implicit.stiffness * (dt * dt);
+        // Free (no coupling: the terms are zero), only friction is implicit; the sums
+        // with zero terms are skipped, the result is the same.
+        let free = implicit.damping == Mat7::zeros() && implicit.stiffness == Mat7::zeros();
+        let mut a = if free {
+            *mass
+        } else {
+            mass + implicit.damping * dt + implicit.stiffness * (dt * dt)
+        };
         for i in 0..N {
             a[(i, i)] += dt * self.params.friction[i];
         }
-        let rhs = mass * self.dq + tau_net * dt + implicit.damping * self.dq * dt;
+        let rhs = if free {
+            mass * self.dq + tau_net * dt
+        } else {
+            mass * self.dq + tau_net * dt + implicit.damping * self.dq * dt
+        };
         match a.cholesky() {
             Some(ch) => {
                 self.dq = ch.solve(&rhs);

@@ -52,30 +52,38 @@ pub fn base_inertial_torque(model: &Model, data: &Data, motion: &BaseMotion, dq:
     let a = r0t * Vector3::new(motion.accel[0], motion.accel[1], 0.0);
     let (w, alpha) = (motion.yaw_rate, motion.yaw_accel);
     let d0 = r0t * (data.arm_base_pose.translation.vector - data.base_pose.translation.vector);
+    // O(N) instead of the columns of every J_i: with W_i = sum_{j<=i} axis_j dq_j and U_i =
+    // sum_{j<=i} (p_j x axis_j) dq_j, v_i = J_i dq = W_i x c_i + U_i; and tau_j = sum_{i>=j}
+    // (axis_j x (c_i - p_j)) . F_i = axis_j . (N_j - p_j x F_j) with the suffix sums N_j =
+    // sum_{i>=j} c_i x F_i, F_j = sum_{i>=j} F_i (the same sums in another order).
+    let wz = z * w;
+    let za = z * alpha;
+    let mut f = [Vector3::zeros(); N];
+    let mut cs = [Vector3::zeros(); N];
     let mut axes = [Vector3::zeros(); N];
-    for (j, ax) in axes.iter_mut().enumerate() {
-        *ax = data.link_rot[j] * model.joint_axes[j].into_inner();
-    }
-    let mut jc = [Vector3::zeros(); N];
+    let (mut ww, mut uu) = (Vector3::zeros(), Vector3::zeros());
     for i in 0..N {
+        let ax = data.link_rot[i] * model.joint_axes[i].into_inner();
+        let p = data.link_pos[i];
+        axes[i] = ax;
+        ww += ax * dq[i];
+        uu += p.cross(&ax) * dq[i];
         let b = &model.inertias[i];
         if b.mass == 0.0 {
             continue;
         }
-        let c = data.link_pos[i] + data.link_rot[i] * b.com;
-        // Columns of the centre-of-mass Jacobian J_i (used twice: v_i and J_i^T F_i).
-        let mut v = Vector3::zeros();
-        for j in 0..=i {
-            jc[j] = axes[j].cross(&(c - data.link_pos[j]));
-            v += jc[j] * dq[j];
-        }
+        let c = p + data.link_rot[i] * b.com;
+        let v = ww.cross(&c) + uu;
         let r = d0 + c;
-        let wz = z * w;
-        let acc = a + (z * alpha).cross(&r) + wz.cross(&wz.cross(&r)) + wz.cross(&v) * 2.0;
-        let f = acc * -b.mass;
-        for j in 0..=i {
-            tau[j] += jc[j].dot(&f);
-        }
+        let acc = a + za.cross(&r) + wz.cross(&wz.cross(&r)) + wz.cross(&v) * 2.0;
+        f[i] = acc * -b.mass;
+        cs[i] = c;
+    }
+    let (mut nn, mut ff) = (Vector3::zeros(), Vector3::zeros());
+    for j in (0..N).rev() {
+        nn += cs[j].cross(&f[j]);
+        ff += f[j];
+        tau[j] = axes[j].dot(&(nn - data.link_pos[j].cross(&ff)));
     }
     tau
 }
