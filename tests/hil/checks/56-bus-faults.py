@@ -66,6 +66,10 @@ def events(after):
     return [e for e in rec.decoded("MOCA_EVENT", event) if e.utime * 1e-6 >= after]
 
 
+def cansend(frame):
+    subprocess.run(["cansend", IFACE, frame], check=True)
+
+
 def resume(tag, after):
     """MOCA_RESUME acknowledging the last MOCA_STATUS fault_flags; True once moca says resumed."""
     st = statuses(after)
