@@ -41,6 +41,9 @@ Asserted:
           into a log of their own and put through `moca plot`: sigma_min/sigma_max drops after
           the transition into the opening by more than 0.01 and at least twice as much in CLM
           as in MLM (moca_tools::demo::fig7_drop_holds).
+  the paper's 1.312 m: the true base (MOCA_SIM_TRUTH) travels 1.312 +- 0.01 m in the paper
+          run's locomotion phase (path length sampled every 100 ms, as `moca demo door`).
+Printed: Fig. 7's handle force (max |F| at the grasp during the opening, ground truth).
 Printed, not asserted: claim 5's omega half (it does not hold in-process either: README,
 `moca demo door`, bridge/tests/demo_door.rs), and the normal door's Fig. 7 figures.
 The paper variant must open the door (moca run exit 0); the others may end with the mission
@@ -316,6 +319,48 @@ def truth_fig5(log_path):
     return out
 
 
+def truth_by_phase(log_path):
+    """Per run of the log (a run = the sim's clock restarting), the sim's ground truth samples
+    by the mission phase of the bridge at that arm time (the last MOCA_STATUS whose robot_utime
+    is at or before the sample's sim time): [{phase: [truth, ...]}]."""
+    import bisect
+    import lcm
+    hil.lcm_types(tmp)
+    from moca import wholebody_status
+    runs, last_ut = [], None
+    for ev in lcm.EventLog(log_path, "r"):
+        if ev.channel == "MOCA_STATUS" and runs:
+            try:
+                st = wholebody_status.decode(ev.data)
+            except Exception:  # noqa: BLE001 - another type on the channel: not ours
+                continue
+            if st.robot_utime > 0:
+                runs[-1]["status"][st.robot_utime] = st.phase
+        elif ev.channel == "MOCA_SIM_TRUTH":
+            tr = hil.truth_decode(ev.data)
+            if last_ut is None or tr["utime"] < last_ut:
+                runs.append({"truth": [], "status": {}})
+            last_ut = tr["utime"]
+            runs[-1]["truth"].append(tr)
+    out = []
+    for r in runs:
+        ts = sorted(r["status"])
+        by = {}
+        for tr in r["truth"]:
+            k = bisect.bisect_right(ts, tr["utime"])
+            if k:
+                by.setdefault(r["status"][ts[k - 1]], []).append(tr)
+        out.append(by)
+    return out
+
+
+def path_length(samples):
+    """The base's (x, y) path over samples (every 10th: 100 ms at TRUTH_HZ = 100, as `moca demo`
+    measures base_travel_m: the wheel ripple's random walk is not travel), the last included."""
+    pts = [x["base_pose"][:2] for x in samples[::TRUTH_HZ // 10]] + [samples[-1]["base_pose"][:2]]
+    return sum(((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5 for a, b in zip(pts, pts[1:]))
+
+
 MODE_NAMES = {0: "clm", 1: "locomotion", 2: "manipulation", 3: "mlm"}
 f5 = truth_fig5(log_path)
 print("claim 3 on the ground truth, per run:", [(w, None if x is None else (MODE_NAMES[x[0]], round(x[1] * 1e3, 4)))
@@ -336,6 +381,21 @@ if fails:
 def fmt(v, f="{:.4f}"):
     return "-" if v is None else f.format(v)
 
+
+# The paper's 1.312 m (issue 13): the true base's travel in the paper run's locomotion phase.
+travel = None
+if "paper" in wanted:
+    tp = truth_by_phase(log_path)
+    k = wanted.index("paper")
+    loco = tp[k].get(1, []) if k < len(tp) else []  # PHASE_LOCOMOTION
+    travel = path_length(loco) if len(loco) > 10 else None
+    print(f"locomotion (paper run): the true base travelled {fmt(travel, '{:.3f}')} m (the paper: 1.312 m)")
+# Fig. 7's handle force: the largest |force| the grasp carried during the opening, by the truth.
+f7_force = {}
+if fig7_runs:
+    for name, by in zip(fig7_runs, truth_by_phase(os.path.join(tmp, "fig7.lcmlog"))):
+        fs = [sum(x * x for x in tr["contact_wrench"][:3]) ** 0.5 for tr in by.get(3, [])]  # PHASE_DOOR_OPENING
+        f7_force[name] = max(fs) if fs else None
 
 print("\nThe paper's comparisons over the wires (moca plot of the recorded MOCA_STATUS):")
 print("| claim | figure | Locomotion / Manipulation | CLM | MLM | holds? |")
@@ -381,10 +441,15 @@ if c7 is not None:
           f"sigma_min/sigma_max, of omega after the transition | - | {fmt(hm['clm'])}, {fmt(ho['clm'])} | "
           f"{fmt(hm['mlm'])}, {fmt(ho['mlm'])} | manipulability {'yes' if ok7 else 'NO'}; "
           f"omega {'yes' if ok7o else 'no'} (not asserted) |")
+    print(f"| 5, the handle force | max |F| at the grasp during the opening (N, ground truth) | - | "
+          f"{fmt(f7_force.get('fig7-clm'), '{:.1f}')} | {fmt(f7_force.get('fig7-mlm'), '{:.1f}')} | (printed) |")
 print()
 chk = hil.Checker("checks/53-comparisons.py")
 if fig7_runs:
     chk.check(ok7, "claim 5: in Fig. 7's configuration sigma_min/sigma_max drops markedly in CLM, not in MLM", case="claim5")
+if "paper" in wanted:
+    chk.check(travel is not None and abs(travel - 1.312) <= 0.01,
+              f"locomotion: the true base travelled 1.312 +- 0.01 m ({fmt(travel, '{:.3f}')} m)", case="travel")
 chk.check(ok2, "claim 2: the arm joints move least in Locomotion mode (joints 2, 4, 6 and the sum)", case="claim2")
 chk.check(ok3, "claim 3: the true hand's tracking noise is least in Manipulation mode", case="claim3")
 chk.check(ok4, "claim 4: MLM keeps both indices higher than Manipulation mode", case="claim4")
