@@ -90,6 +90,9 @@ impl DriveIdentitySection {
 #[derive(Debug, Clone, PartialEq, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DrivesSection {
+    // For every drive: [`DriveIdentitySection`]'s fields, written out again because serde's
+    // `flatten` cannot be combined with `deny_unknown_fields` (a misspelt key must stay an
+    // error naming it); [`Self::identities`] puts them back into one.
     pub vendor_id: Option<u32>,
     pub product_code: Option<u32>,
     pub revision: Option<u32>,
