@@ -9,7 +9,8 @@ use moca_core::tick::{ArmState, CoreEvent, TickOutput};
 use moca_tools::demo::arm_state;
 use protocol::lcm::moca::WholebodyStatus as W;
 
-use core_common::Rig;
+use core_common::{door_core_unstarted, Rig};
+use sim::world::ArmCommand;
 
 impl Rig {
     /// One 1 ms tick (both clocks advance); `status` false: no arm status arrives.
@@ -303,4 +304,62 @@ fn a_stop_mid_locomotion_then_a_resume_completes_the_mission() {
     println!("resume mid-locomotion: mission complete, door at {door:.1} deg, lowest joint 2 {q2_min:.3} rad");
     assert!(done, "the mission completes after the resume");
     assert!(door > 41.0, "the door opened to {door:.1} deg");
+}
+
+/// A refused start-up (`moca run`'s `refuse_start`: a drive failed its configuration, or an
+/// active cause refused `Core::start`): the core, never started, latches the stop from idle,
+/// and an arm that is moving gets joint damping and then the hold on every status, never
+/// silence; the base a quick stop with zero targets.
+#[test]
+fn a_refused_start_damps_then_holds_the_arm_without_ever_running() {
+    let (core, world, input) = door_core_unstarted();
+    let mut r = Rig {
+        core,
+        world,
+        input,
+        wheels: [0.0; 4],
+        wall_us: 0,
+        robot_us: 0,
+    };
+    // The arm moving when the start is refused: 20 ms of 5 Nm on joints 1 and 4.
+    let push = ArmCommand {
+        tau: [5.0, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0],
+    };
+    for _ in 0..20 {
+        r.world.step(&push, &[0.0; 4], 1e-3).unwrap();
+    }
+    let speed = |r: &Rig| {
+        r.world
+            .arm_status()
+            .dq
+            .iter()
+            .map(|v| v.abs())
+            .fold(0.0, f64::max)
+    };
+    let v0 = speed(&r);
+    r.core.refuse_start(0, "test (start-up refused)");
+    let first = r.tick(true);
+    assert!(matches!(
+        fault_of(&first),
+        Some(FaultKind::StopRequested {
+            by: "test (start-up refused)"
+        })
+    ));
+    let mut held_at = None;
+    for k in 0..3000 {
+        let out = r.tick(true);
+        assert!(out.arm_active && out.quick_stop, "tick {k}");
+        assert_eq!(out.wheel_targets, [0.0; 4]);
+        assert_eq!(out.telemetry.run_state, W::RUN_STOPPED);
+        if out.arm_held && held_at.is_none() {
+            held_at = Some(k);
+        }
+    }
+    println!(
+        "refused start: {v0:.3} rad/s when refused, held after {held_at:?} ms, {:.2e} rad/s at 3 s",
+        speed(&r)
+    );
+    assert!(v0 > 0.05, "the arm was moving: {v0}");
+    assert!(held_at.is_some(), "the hold came");
+    assert!(speed(&r) < 0.05);
 }

@@ -397,6 +397,15 @@ impl<E: InputPin, O: OutputPin> Core<E, O> {
         self.safety.start(now_us)
     }
 
+    /// A refused start-up (a drive that failed its configuration, an active cause that
+    /// refuses [`Self::start`]): the stop latched from idle, named by `by`, so that an arm
+    /// already answered while starting gets the controlled stop on each status (joint damping,
+    /// then the hold) instead of silence; the enable output stays low.
+    pub fn refuse_start(&mut self, now_us: u64, by: &'static str) {
+        self.safety
+            .report(crate::safety::FaultKind::StopRequested { by }, now_us);
+    }
+
     /// Whether a resume acknowledging `ack` (`WholebodyStatus::FAULT_*` bits) covers the
     /// latched fault (the tick checks it again when the resume arrives there).
     pub fn check_acknowledge(&self, ack: i32) -> Result<(), crate::safety::ResumeError> {

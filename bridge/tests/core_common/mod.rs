@@ -9,10 +9,17 @@ use sim::scenario::Scenario;
 use sim::world::{ArmCommand, World, WorldParams};
 
 pub fn door_core() -> (Core<NoPin, NoPin>, World, TickInput) {
+    let (mut core, world, input) = door_core_unstarted();
+    core.start(0).expect("start");
+    (core, world, input)
+}
+
+/// [`door_core`] before `Core::start`.
+pub fn door_core_unstarted() -> (Core<NoPin, NoPin>, World, TickInput) {
     let cfg = demo_config();
     let model = cfg.load_model().expect("model");
     let world = World::new(model.clone(), &Scenario::door().world()).expect("world");
-    let mut core = Core::new(
+    let core = Core::new(
         &cfg.core_params(),
         model.clone(),
         cfg.controller_config(moca_config::Mode::default()),
@@ -22,7 +29,6 @@ pub fn door_core() -> (Core<NoPin, NoPin>, World, TickInput) {
         [0.0; 3],
     )
     .expect("core");
-    core.start(0).expect("start");
     (core, world, TickInput::new(cfg.base.node_ids.as_array()))
 }
 

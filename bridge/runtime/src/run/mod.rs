@@ -722,8 +722,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 }
                 Err(e) => {
                     let exit = Exit::new(2, format_args!("cannot start: {e}"));
-                    self.finish(exit.clone());
-                    return Some(exit);
+                    return self.refuse_start(now, exit);
                 }
             }
         } else if let Some((node, f)) = self.base.as_ref().and_then(|(_, m)| m.first_fault()) {
@@ -744,23 +743,24 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
     }
 
     /// A refused start-up. Once the arm has been answered (the start-up's damping), moca does
-    /// not fall silent on it: the core starts with the stop latched, so the arm is damped and
-    /// then held as at any stop, the drives (never enabled) are told to stay disabled, and the
-    /// exit follows the hold ([`Self::finish_when_stopped`]). Without an arm status there is
-    /// nothing to answer: the exit is at once.
+    /// not fall silent on it: the core latches the stop from idle ([`Core::refuse_start`],
+    /// whatever refused the start: a drive's fault, an active cause such as the e-stop), so the
+    /// arm is damped and then held as at any stop, the drives (never enabled) are told to stay
+    /// disabled, and the exit follows the hold ([`Self::finish_when_stopped`]). Without an arm
+    /// status there is nothing to answer: the exit is at once.
     fn refuse_start(&mut self, now: u64, exit: Exit) -> Option<Exit> {
-        if self.seen_status && self.core.start(now).is_ok() {
-            self.event(
-                Event::SEVERITY_FAULT,
-                0,
-                format_args!("moca run: start-up refused: {}", exit.reason),
-            );
-            self.input.stop = Some("moca run (start-up refused)");
-            self.enter_stopping(now, exit);
-            return None;
+        if !self.seen_status {
+            self.finish(exit.clone());
+            return Some(exit);
         }
-        self.finish(exit.clone());
-        Some(exit)
+        self.event(
+            Event::SEVERITY_FAULT,
+            0,
+            format_args!("moca run: start-up refused: {}", exit.reason),
+        );
+        self.core.refuse_start(now, "moca run (start-up refused)");
+        self.enter_stopping(now, exit);
+        None
     }
 
     /// Run the core on this tick's input.
