@@ -222,21 +222,10 @@ if fails:
     sys.exit(1)
 
 
-def truth_fig5(log_path):
-    """Claim 3 on the sim's ground truth: per run (a run = the sim's clock restarting), the
-    reach phase: MOCA_STATUS phase REACH_GRASP from REACH_TRANSITION_S after its first sample
-    (and mode_from = mode_to) until the grasp command (MOCA_GRIPPER_CMD; the grasp phase that
-    follows holds still) or the stage's end, on the arm's clock; error = true end-effector position (MOCA_SIM_TRUTH, at sim time T) - the bridge's
-    target on the same clock: MOCA_STATUS robot_utime is the arm's (here the sim's) time of the
-    status a sample answered, and the target computed for the status at T - 1 ms (whose command
-    moved the arm to T) is interpolated linearly between the two samples around it, as `moca
-    demo door` pairs them in-process. High-passed per axis by subtracting a centred 0.5 s moving
-    average in sim time, RMS of the residual's length. Pairing by arrival order instead (the
-    last MOCA_STATUS logged before the truth) adds the receive jitter x the target's speed:
-    0.1-0.2 mm in user-mode-linux, the size of what is measured. The base's wheel slip moves
-    the hand without the encoders seeing it: the bridge's own estimate (moca plot's figure)
-    misses that part."""
-    import bisect
+def log_runs(log_path):
+    """The recorded runs of an LCM log (a run = the sim's clock restarting, MOCA_SIM_TRUTH's
+    utime going back): per run the ground truth samples ("truth"), the MOCA_STATUS messages
+    with an arm time ("status", decoded), the grasp commands' utimes ("grasp_utime")."""
     import lcm
     hil.lcm_types(tmp)
     from moca import wholebody_status
@@ -263,6 +252,26 @@ def truth_fig5(log_path):
                 runs.append({"truth": [], "status": [], "grasp_utime": []})
             last_ut = tr["utime"]
             runs[-1]["truth"].append(tr)
+    return runs
+
+
+def truth_fig5(log_path):
+    """Claim 3 on the sim's ground truth: per run (a run = the sim's clock restarting), the
+    reach phase: MOCA_STATUS phase REACH_GRASP from REACH_TRANSITION_S after its first sample
+    (and mode_from = mode_to) until the grasp command (MOCA_GRIPPER_CMD; the grasp phase that
+    follows holds still) or the stage's end, on the arm's clock; error = true end-effector position (MOCA_SIM_TRUTH, at sim time T) - the bridge's
+    target on the same clock: MOCA_STATUS robot_utime is the arm's (here the sim's) time of the
+    status a sample answered, and the target computed for the status at T - 1 ms (whose command
+    moved the arm to T) is interpolated linearly between the two samples around it, as `moca
+    demo door` pairs them in-process. High-passed per axis by subtracting a centred 0.5 s moving
+    average in sim time, RMS of the residual's length. Pairing by arrival order instead (the
+    last MOCA_STATUS logged before the truth) adds the receive jitter x the target's speed:
+    0.1-0.2 mm in user-mode-linux, the size of what is measured. The base's wheel slip moves
+    the hand without the encoders seeing it: the bridge's own estimate (moca plot's figure)
+    misses that part."""
+    import bisect
+    runs = log_runs(log_path)  # makes the lcm-gen types importable
+    from moca import wholebody_status
     out = []
     for r in runs:
         # One sample per arm time (the ticks without a fresh status repeat the last one).
@@ -320,36 +329,19 @@ def truth_fig5(log_path):
 
 
 def truth_by_phase(log_path):
-    """Per run of the log (a run = the sim's clock restarting), the sim's ground truth samples
-    by the mission phase of the bridge at that arm time (the last MOCA_STATUS whose robot_utime
-    is at or before the sample's sim time): [{phase: [truth, ...]}]."""
+    """Per run of the log ([`log_runs`]), the sim's ground truth samples by the mission phase
+    of the bridge at that arm time (the last MOCA_STATUS whose robot_utime is at or before the
+    sample's sim time): [{phase: [truth, ...]}]."""
     import bisect
-    import lcm
-    hil.lcm_types(tmp)
-    from moca import wholebody_status
-    runs, last_ut = [], None
-    for ev in lcm.EventLog(log_path, "r"):
-        if ev.channel == "MOCA_STATUS" and runs:
-            try:
-                st = wholebody_status.decode(ev.data)
-            except Exception:  # noqa: BLE001 - another type on the channel: not ours
-                continue
-            if st.robot_utime > 0:
-                runs[-1]["status"][st.robot_utime] = st.phase
-        elif ev.channel == "MOCA_SIM_TRUTH":
-            tr = hil.truth_decode(ev.data)
-            if last_ut is None or tr["utime"] < last_ut:
-                runs.append({"truth": [], "status": {}})
-            last_ut = tr["utime"]
-            runs[-1]["truth"].append(tr)
     out = []
-    for r in runs:
-        ts = sorted(r["status"])
+    for r in log_runs(log_path):
+        phase = {st.robot_utime: st.phase for st in r["status"]}
+        ts = sorted(phase)
         by = {}
         for tr in r["truth"]:
             k = bisect.bisect_right(ts, tr["utime"])
             if k:
-                by.setdefault(r["status"][ts[k - 1]], []).append(tr)
+                by.setdefault(phase[ts[k - 1]], []).append(tr)
         out.append(by)
     return out
 
