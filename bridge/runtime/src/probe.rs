@@ -578,15 +578,7 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
             node,
             what: "invalid node-id".into(),
         })?;
-        let (index, subindex) = match req {
-            SdoRequest::Download {
-                index, subindex, ..
-            }
-            | SdoRequest::Upload { index, subindex }
-            | SdoRequest::Abort {
-                index, subindex, ..
-            } => (index, subindex),
-        };
+        let (index, subindex) = req.index();
         let obj = format!("0x{index:04X}:{subindex:02X}");
         for _try in 0..=self.cfg.sdo_retries {
             self.send(Message::SdoRequest { node: n, sdo: req })?;
@@ -595,16 +587,7 @@ impl<'a, B: BaseBus, C: Clock, P: FnMut(Duration)> Probe<'a, B, C, P> {
             while answer.is_none() && self.clock.now_us() < deadline {
                 self.pump(&mut |m| {
                     if let Message::SdoResponse { node: from, sdo } = m {
-                        let (i, s) = match sdo {
-                            SdoResponse::Upload {
-                                index, subindex, ..
-                            }
-                            | SdoResponse::Download { index, subindex }
-                            | SdoResponse::Abort {
-                                index, subindex, ..
-                            } => (index, subindex),
-                        };
-                        if from == n && i == index && s == subindex {
+                        if from == n && sdo.index() == (index, subindex) {
                             answer = Some(sdo);
                         }
                     }
