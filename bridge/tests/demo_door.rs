@@ -101,7 +101,7 @@ fn top_singular_ratio(q: &[f64; 7]) -> f64 {
         x[3 + i] = q[i];
     }
     update(&model, &mut d, &x, &Vector10::zeros());
-    let jt = d.jacobian_arm.fixed_rows::<3>(0).into_owned();
+    let jt = d.arm.jacobian_arm.fixed_rows::<3>(0).into_owned();
     let mut s: Vec<f64> = jt
         .svd(false, false)
         .singular_values

@@ -80,7 +80,7 @@ fn lost_direction(model: &Model, q: &Vector10) -> (f64, Vector6<f64>) {
 
 fn sigma_min(model: &Model, d: &mut Data, q: &Vector10) -> f64 {
     model_update(model, d, q, &Vector10::zeros());
-    d.jacobian_arm.svd(false, false).singular_values.min()
+    d.arm.jacobian_arm.svd(false, false).singular_values.min()
 }
 
 /// `t` moved by the twist-coordinate offset `u` (translation, then rotation vector, world).

@@ -5,7 +5,8 @@
 //! - criterion groups for the same calls.
 //!
 //! Run: `cargo bench -p controller --bench tick` (add `-- --quick` for a short run,
-//! or `-- percentiles` to print only part 1).
+//! or `-- percentiles` to print only part 1, or `-- ticks MODE N` to run N ticks of one
+//! mode and nothing else, e.g. under `valgrind --tool=callgrind`).
 use controller::controller::{Controller, ControllerConfig, ControllerInput};
 use controller::damping::{
     double_diagonalization, double_diagonalization_warm, GeometricMeanDamping,
@@ -120,7 +121,7 @@ fn percentiles() {
         });
     }
     let j = fx.data.jacobian;
-    let mr = fx.data.mass_arm;
+    let mr = fx.data.arm.mass_arm;
     let mv = Vector3::new(40.0, 40.0, 8.0);
     let p = ModeParams::table2(Mode::Mlm);
     let f = Vector6::new(10.0, -5.0, 3.0, 1.0, 0.5, -0.2);
@@ -205,7 +206,7 @@ fn percentiles() {
         v = d.v;
         black_box(d);
     });
-    let jt = fx.data.jacobian_arm.fixed_rows::<3>(0).into_owned();
+    let jt = fx.data.arm.jacobian_arm.fixed_rows::<3>(0).into_owned();
     sample("manipulability (closed form)", n, || {
         black_box(manipulability(black_box(&jt)));
     });
@@ -226,7 +227,7 @@ fn percentiles() {
             |q| arm_translational_jacobian(model, q),
         ));
     });
-    let ja = fx.data.jacobian_arm;
+    let ja = fx.data.arm.jacobian_arm;
     sample("base manip. gradient (33), analytic", n, || {
         black_box(base_manipulability_gradient_analytic(
             black_box(&ja),
@@ -254,7 +255,7 @@ fn criterion_benches(c: &mut Criterion) {
         });
     }
     let j = fx.data.jacobian;
-    let mr = fx.data.mass_arm;
+    let mr = fx.data.arm.mass_arm;
     let mv = Vector3::new(40.0, 40.0, 8.0);
     let p = ModeParams::table2(Mode::Mlm);
     let f = Vector6::new(10.0, -5.0, 3.0, 1.0, 0.5, -0.2);
@@ -292,7 +293,34 @@ fn criterion_benches(c: &mut Criterion) {
     g.finish();
 }
 
+/// `ticks MODE N` (MODE a mode's name or `transition`): N ticks of one mode and nothing
+/// else, for an instruction-count profile (`valgrind --tool=callgrind`).
+fn ticks_only(mode: &str, n: usize) {
+    let mut fx = fixture();
+    let (m, from) = match mode {
+        "transition" => (Mode::Manipulation, Some(Mode::Locomotion)),
+        s => (
+            Mode::from_name(s).expect("a mode's name or 'transition'"),
+            None,
+        ),
+    };
+    let mut t = tick_closure(&mut fx, m, from);
+    for _ in 0..n {
+        t();
+    }
+}
+
 fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(i) = args.iter().position(|a| a == "ticks") {
+        let mode = args.get(i + 1).map(String::as_str).unwrap_or("mlm");
+        let n = args
+            .get(i + 2)
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(10_000);
+        ticks_only(mode, n);
+        return;
+    }
     let only_percentiles = std::env::args().any(|a| a == "percentiles");
     percentiles();
     if only_percentiles {

@@ -107,7 +107,7 @@ impl Odometry {
 
     /// Integrate a constant base-frame twist over `dt` exactly (SE(2) exponential).
     pub fn integrate(&mut self, twist_base: &Vector3<f64>, dt: f64) {
-        if !(dt.is_finite() && dt > 0.0 && twist_base.iter().all(|x| x.is_finite())) {
+        if !(dt.is_finite() && dt > 0.0 && twist_base.as_slice().iter().all(|x| x.is_finite())) {
             return;
         }
         let th = twist_base.z * dt;
@@ -142,7 +142,7 @@ pub fn external_wrench(
     damping: f64,
     gain: f64,
 ) -> Vector6<f64> {
-    if gain == 0.0 || tau_ext.iter().all(|x| *x == 0.0) {
+    if gain == 0.0 || tau_ext.as_slice().iter().all(|x| *x == 0.0) {
         return Vector6::zeros();
     }
     // (J_r^T)^+ tau = (J_r J_r^T + d^2 I)^-1 J_r tau: one solve, no explicit inverse.

@@ -374,6 +374,9 @@ pub struct Controller {
     k: Matrix6<f64>,
     d: Matrix6<f64>,
     damping_v: Option<Matrix6<f64>>,
+    /// The geometric-mean design's eigenvectors of the tick before (with `damping_v`, the
+    /// extrapolated warm start of [`GeometricMeanDamping::design_tracked`]).
+    damping_v2: Option<Matrix6<f64>>,
     /// The geometric-mean damping design when all xi_i are equal (Table III); else None
     /// and the double diagonalization runs.
     damping_gm: Option<GeometricMeanDamping>,
@@ -400,6 +403,7 @@ impl Controller {
             k,
             d,
             damping_v: None,
+            damping_v2: None,
             damping_gm: GeometricMeanDamping::new(&k, &config.xi),
             ws: WbcWorkspace::new(config.singularity),
             blend,
@@ -438,6 +442,7 @@ impl Controller {
     pub fn reset_from(&mut self, mode: Mode, tau: &Vector7) {
         self.prev_tau = *tau;
         self.damping_v = None;
+        self.damping_v2 = None;
         self.admittance.reset();
         self.blend = ModeBlend::new(mode);
         self.blend.steepness = self.config.sigmoid_steepness;
@@ -447,24 +452,29 @@ impl Controller {
         if !(dt.is_finite() && dt > 0.0) {
             return Err(InputError::BadPeriod);
         }
-        if let Some(index) = input.q.iter().position(|x| !x.is_finite()) {
+        if let Some(index) = input.q.as_slice().iter().position(|x| !x.is_finite()) {
             return Err(InputError::NonFiniteQ { index });
         }
-        if let Some(index) = input.dq.iter().position(|x| !x.is_finite()) {
+        if let Some(index) = input.dq.as_slice().iter().position(|x| !x.is_finite()) {
             return Err(InputError::NonFiniteDq { index });
         }
-        if let Some(index) = input.tau_ext.iter().position(|x| !x.is_finite()) {
+        if let Some(index) = input.tau_ext.as_slice().iter().position(|x| !x.is_finite()) {
             return Err(InputError::NonFiniteTauExt { index });
         }
         let t = &input.target;
         let qn = t.rotation.coords.norm();
-        if !t.translation.vector.iter().all(|x| x.is_finite())
-            || !t.rotation.coords.iter().all(|x| x.is_finite())
+        if !t
+            .translation
+            .vector
+            .as_slice()
+            .iter()
+            .all(|x| x.is_finite())
+            || !t.rotation.coords.as_slice().iter().all(|x| x.is_finite())
             || (qn - 1.0).abs() > 1e-6
         {
             return Err(InputError::BadTarget);
         }
-        if !input.target_twist.iter().all(|x| x.is_finite()) {
+        if !input.target_twist.as_slice().iter().all(|x| x.is_finite()) {
             return Err(InputError::NonFiniteTargetTwist);
         }
         if !(0.0..=1.0).contains(&input.stiffness_scale) {
@@ -516,7 +526,7 @@ impl Controller {
         let grad_base = if n.manipulability_gain != 0.0 {
             // Analytic; (33)'s central differences where Manip bends sharply.
             match base_manipulability_gradient_analytic_and_manip(
-                &data.jacobian_arm,
+                &data.arm.jacobian_arm,
                 &self.ws.jr,
                 &r,
                 n.pinv_damping,
@@ -540,8 +550,9 @@ impl Controller {
         };
         let grad_w = joint_limit_index_gradient(&q_r, &model.q_min, &model.q_max);
         let t0 = make_tau0(n, &grad_base, &grad_w, &data.dq);
-        let manip = manip
-            .unwrap_or_else(|| manipulability(&data.jacobian_arm.fixed_rows::<3>(0).into_owned()));
+        let manip = manip.unwrap_or_else(|| {
+            manipulability(&data.arm.jacobian_arm.fixed_rows::<3>(0).into_owned())
+        });
         let omega = joint_limit_index(&q_r, &model.q_min, &model.q_max);
         (t0, manip, omega)
     }
@@ -585,7 +596,7 @@ impl Controller {
         // Model (without g_r: the tick never reads it, FCI compensates gravity).
         update_without_gravity_reusing(model, data, &input.q, &input.dq, arm);
         let m_v = self.config.admittance.m_v;
-        if let Err(e) = self.ws.prepare(&data.jacobian, &m_v, &data.mass_arm) {
+        if let Err(e) = self.ws.prepare(&data.jacobian, &m_v, &data.arm.mass_arm) {
             return self.stop(yaw, dt, Status::Fault(e));
         }
 
@@ -593,14 +604,20 @@ impl Controller {
         let mut damping_fallback = false;
         // Warm-started from last tick's eigenvectors. Common xi: one SPD square root
         // (geometric-mean form, same D); else, or if that fails, the double diagonalization.
-        let fast = self
-            .damping_gm
-            .as_ref()
-            .and_then(|g| g.design(&self.ws.lambda, self.damping_v.as_ref()).ok());
+        let fast = self.damping_gm.as_ref().and_then(|g| {
+            g.design_tracked(
+                &self.ws.lambda,
+                self.damping_v.as_ref(),
+                self.damping_v2.as_ref(),
+            )
+            .ok()
+        });
         if let Some(design) = fast {
             self.d = design.d;
+            self.damping_v2 = self.damping_v;
             self.damping_v = Some(design.v);
         } else {
+            self.damping_v2 = None;
             let v_prev = if self.damping_gm.is_some() {
                 None // the fast path's eigenvectors are of another matrix
             } else {
@@ -659,14 +676,14 @@ impl Controller {
             }
         }
         let tau = tau_task + tau_null;
-        if !tau.iter().all(|x| x.is_finite()) {
+        if !tau.as_slice().iter().all(|x| x.is_finite()) {
             return self.stop(yaw, dt, Status::Fault(WbcError::Singular));
         }
 
         // Arm command.
         let mut tau_r: Vector7 = tau.fixed_rows::<7>(3).into_owned();
         if self.config.coriolis_compensation {
-            tau_r += data.coriolis_arm;
+            tau_r += data.arm.coriolis_arm;
         }
         let (tau_arm, hit_t, hit_r) =
             limit_arm_torque(&self.prev_tau, &tau_r, &self.config.arm_limits, dt);
@@ -726,12 +743,20 @@ impl Controller {
     ) -> Result<Evaluation, WbcError> {
         let (q, dq, mode) = (&req.q, &req.dq, req.mode);
         let (target, tau0) = (req.target.as_ref(), req.tau0.as_ref());
-        if !q.iter().chain(dq.iter()).all(|x| x.is_finite()) {
+        if !q
+            .as_slice()
+            .iter()
+            .chain(dq.as_slice().iter())
+            .all(|x| x.is_finite())
+        {
             return Err(WbcError::Singular);
         }
         model_update(model, data, q, dq);
-        self.ws
-            .prepare(&data.jacobian, &self.config.admittance.m_v, &data.mass_arm)?;
+        self.ws.prepare(
+            &data.jacobian,
+            &self.config.admittance.m_v,
+            &data.arm.mass_arm,
+        )?;
         let wrench = match target {
             Some(t) => {
                 if let Ok(dd) = double_diagonalization(&self.ws.lambda, &self.k, &self.config.xi) {
@@ -763,5 +788,5 @@ impl Controller {
 
 /// M = blockdiag(M_v, M_r) for telemetry and inspection (10x10).
 pub fn whole_body_mass(m_v: &Vector3<f64>, data: &Data) -> nalgebra::SMatrix<f64, 10, 10> {
-    crate::wbc::mass_matrix(m_v, &data.mass_arm)
+    crate::wbc::mass_matrix(m_v, &data.arm.mass_arm)
 }

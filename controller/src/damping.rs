@@ -148,11 +148,11 @@ pub fn symmetric_eigen<const N: usize>(
     a: &SMatrix<f64, N, N>,
     v0: Option<&SMatrix<f64, N, N>>,
 ) -> Option<(SVector<f64, N>, SMatrix<f64, N, N>)> {
-    if !a.iter().all(|x| x.is_finite()) {
+    if !a.as_slice().iter().all(|x| x.is_finite()) {
         return None;
     }
     let (mut a, mut v) = match v0 {
-        Some(v0) if v0.iter().all(|x| x.is_finite()) => (v0.transpose() * a * v0, *v0),
+        Some(v0) if v0.as_slice().iter().all(|x| x.is_finite()) => (v0.transpose() * a * v0, *v0),
         _ => (*a, SMatrix::<f64, N, N>::identity()),
     };
     for _ in 0..MAX_JACOBI_SWEEPS {
@@ -254,6 +254,12 @@ const SQRT_REL_TOL: f64 = 1e-15;
 /// collapses or is not finite.
 fn orthonormalize6(v: &Matrix6<f64>) -> Option<Matrix6<f64>> {
     let mut v = *v;
+    orthonormalize6_mut(&mut v).then_some(v)
+}
+
+/// [`orthonormalize6`] in place; `false` where it is `None` (`v` then partly written).
+#[inline]
+fn orthonormalize6_mut(v: &mut Matrix6<f64>) -> bool {
     for j in 0..6 {
         for i in 0..j {
             let mut d = 0.0;
@@ -269,14 +275,14 @@ fn orthonormalize6(v: &Matrix6<f64>) -> Option<Matrix6<f64>> {
             n2 += v[(k, j)] * v[(k, j)];
         }
         if !(n2 > 0.25 && n2.is_finite()) {
-            return None;
+            return false;
         }
         let inv = 1.0 / crate::wbc::fm::sqrt(n2);
         for k in 0..6 {
             v[(k, j)] *= inv;
         }
     }
-    Some(v)
+    true
 }
 
 /// Principal square root S = V diag(sqrt w) V^T of a symmetric positive definite 6x6 M by
@@ -292,16 +298,39 @@ pub fn spd_sqrt6(
     m: &Matrix6<f64>,
     v0: Option<&Matrix6<f64>>,
 ) -> Option<(Matrix6<f64>, Matrix6<f64>)> {
-    if !m.iter().all(|x| x.is_finite()) {
+    if !m.as_slice().iter().all(|x| x.is_finite()) {
         return None;
     }
-    let (mut a, mut v) = match v0.and_then(orthonormalize6) {
-        Some(v0) => {
-            let a = v0.transpose() * m * v0;
-            ((a + a.transpose()) * 0.5, v0)
-        }
+    let (a, v) = match v0.and_then(orthonormalize6) {
+        Some(v0) => (congruence(m, &v0), v0),
         None => ((m + m.transpose()) * 0.5, Matrix6::identity()),
     };
+    spd_sqrt6_sweeps(a, v)
+}
+
+/// V^T M V of a symmetric M: T = M V, then the upper triangle of V^T T (dots of
+/// contiguous columns), mirrored (symmetric by construction; 342 multiply-adds instead of
+/// 432 and a symmetrisation).
+#[inline]
+fn congruence(m: &Matrix6<f64>, v: &Matrix6<f64>) -> Matrix6<f64> {
+    let t = m * v;
+    let mut a = Matrix6::zeros();
+    for j in 0..6 {
+        let tj = t.column(j);
+        for i in 0..=j {
+            let x = v.column(i).dot(&tj);
+            a[(i, j)] = x;
+            a[(j, i)] = x;
+        }
+    }
+    a
+}
+
+/// [`spd_sqrt6`] from A = V^T M V (symmetric) and the orthonormal V.
+fn spd_sqrt6_sweeps(
+    mut a: Matrix6<f64>,
+    mut v: Matrix6<f64>,
+) -> Option<(Matrix6<f64>, Matrix6<f64>)> {
     let mut converged = false;
     let mut second_order = false;
     for _ in 0..MAX_JACOBI_SWEEPS {
@@ -379,8 +408,126 @@ pub fn spd_sqrt6(
     }
     let r = v * sa * v.transpose();
     let r = (r + r.transpose()) * 0.5;
-    if r.iter().all(|x| x.is_finite()) {
+    if r.as_slice().iter().all(|x| x.is_finite()) {
         Some((r, v))
+    } else {
+        None
+    }
+}
+
+/// Relative size |E| / w_min of the off-diagonal rest up to which the third-order series of
+/// [`spd_sqrt6_tracked`] is used (as the second order of [`spd_sqrt6`]).
+const SERIES_MAX_REL_OFF: f64 = 1e-3;
+
+/// [`spd_sqrt6`] for a square root tracked from tick to tick: the warm start is extrapolated
+/// from the last two ticks' eigenvector estimates, V0 = orth(2 V_1 - V_2) (`v1` the last,
+/// `v2` the one before; `v1` alone when `v2` is None or the extrapolation collapses),
+/// which on a smooth trajectory leaves an off-diagonal rest O(h^2) instead of O(h) (the
+/// tick bench's 1 kHz trajectory: |E| / w_min 0.14 -> 4e-4, median). When that rest is
+/// within [`SERIES_MAX_REL_OFF`] of the smallest eigenvalue the square root is the series
+/// S = diag(s) + F + G + H in the basis V0, exact to fourth order in E (F, G as in
+/// [`spd_sqrt6`]; H solves diag(s) H + H diag(s) = -(F G + G F); the residual of S^2 = A is
+/// F H + H F + G^2 + ..., |.| <= 5 |F|^4 / sigma^2 (1 + 1e-3), sigma = 2 s_min, so S is
+/// off by at most 5 |E|^4 / (128 s_min^7): kept below [`SQRT_REL_TOL`] s_max with a factor
+/// 2 of margin, the same tolerance as [`spd_sqrt6`]), with no Jacobi sweep; the
+/// eigenvectors for the next tick are V0 (I + Omega), Omega_ij = E_ij / (w_j - w_i) (first
+/// order; orthonormalised by the next call; a pair of close eigenvalues, |E_ij| > 0.1
+/// |w_j - w_i|, is left unrotated). Otherwise Jacobi sweeps as [`spd_sqrt6`], from V0.
+/// Returns (S, the next tick's V); `None` as [`spd_sqrt6`].
+pub fn spd_sqrt6_tracked(
+    m: &Matrix6<f64>,
+    v1: Option<&Matrix6<f64>>,
+    v2: Option<&Matrix6<f64>>,
+) -> Option<(Matrix6<f64>, Matrix6<f64>)> {
+    if !m.as_slice().iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    let mut v0 = Matrix6::zeros();
+    let ok = match (v1, v2) {
+        (Some(v1), Some(v2)) => {
+            v0 = v1 * 2.0 - v2;
+            orthonormalize6_mut(&mut v0) || {
+                v0 = *v1;
+                orthonormalize6_mut(&mut v0)
+            }
+        }
+        (Some(v1), None) => {
+            v0 = *v1;
+            orthonormalize6_mut(&mut v0)
+        }
+        _ => false,
+    };
+    if !ok {
+        return spd_sqrt6_sweeps((m + m.transpose()) * 0.5, Matrix6::identity());
+    }
+    let a = congruence(m, &v0);
+    let (off, _) = off_and_diag(&a);
+    let (mut w_min, mut w_max) = (f64::INFINITY, 0.0f64);
+    for i in 0..6 {
+        w_min = w_min.min(a[(i, i)]);
+        w_max = w_max.max(a[(i, i)]);
+    }
+    let e = crate::wbc::fm::sqrt(2.0 * off);
+    let series = w_min > 0.0
+        && w_min.is_finite()
+        && w_max.is_finite()
+        && e <= SERIES_MAX_REL_OFF * w_min
+        && {
+            let (s_min, s_max) = (crate::wbc::fm::sqrt(w_min), crate::wbc::fm::sqrt(w_max));
+            let s_min2 = s_min * s_min;
+            let e2 = e * e;
+            e2 * e2 <= 12.8 * SQRT_REL_TOL * s_max * s_min2 * s_min2 * s_min2 * s_min
+        };
+    if !series {
+        return spd_sqrt6_sweeps(a, v0);
+    }
+    let mut s = Vector6::zeros();
+    for i in 0..6 {
+        s[i] = crate::wbc::fm::sqrt(a[(i, i)]);
+    }
+    // 1 / (s_i + s_j), shared by F, G and H (21 divisions instead of 87).
+    let mut rs = Matrix6::zeros();
+    for i in 0..6 {
+        for j in i..6 {
+            let r = 1.0 / (s[i] + s[j]);
+            rs[(i, j)] = r;
+            rs[(j, i)] = r;
+        }
+    }
+    let mut f = Matrix6::zeros();
+    let mut omega = Matrix6::identity();
+    for i in 0..6 {
+        for j in (i + 1)..6 {
+            let aij = a[(i, j)];
+            let x = aij * rs[(i, j)];
+            f[(i, j)] = x;
+            f[(j, i)] = x;
+            let gap = a[(j, j)] - a[(i, i)];
+            if aij.abs() <= 0.1 * gap.abs() {
+                let o = aij / gap;
+                omega[(i, j)] = o;
+                omega[(j, i)] = -o;
+            }
+        }
+    }
+    let f2 = f * f;
+    let mut g = Matrix6::zeros();
+    for i in 0..6 {
+        for j in 0..6 {
+            g[(i, j)] = -0.5 * (f2[(i, j)] + f2[(j, i)]) * rs[(i, j)];
+        }
+    }
+    let p = f * g;
+    let mut sa = f + g;
+    for i in 0..6 {
+        sa[(i, i)] += s[i];
+        for j in 0..6 {
+            sa[(i, j)] -= (p[(i, j)] + p[(j, i)]) * rs[(i, j)];
+        }
+    }
+    let r = congruence(&sa, &v0.transpose());
+    if r.as_slice().iter().all(|x| x.is_finite()) {
+        Some((r, v0 * omega))
     } else {
         None
     }
@@ -409,7 +556,9 @@ pub struct GeometricMeanDamping {
 pub struct GeometricMeanDesign {
     /// D = 2 xi Lambda # K.
     pub d: Matrix6<f64>,
-    /// Eigenvectors of K^{-1/2} Lambda K^{-1/2}, for the next warm start.
+    /// Eigenvectors of K^{-1/2} Lambda K^{-1/2}, for the next warm start (from
+    /// [`GeometricMeanDamping::design_tracked`]'s series: an estimate, orthonormal to first
+    /// order; every warm start is orthonormalised before use).
     pub v: Matrix6<f64>,
 }
 
@@ -446,6 +595,29 @@ impl GeometricMeanDamping {
         lambda: &Matrix6<f64>,
         v_prev: Option<&Matrix6<f64>>,
     ) -> Result<GeometricMeanDesign, DampingError> {
+        self.design_with(lambda, |m| spd_sqrt6(m, v_prev))
+    }
+
+    /// [`GeometricMeanDamping::design`] for a Lambda tracked from tick to tick: the square
+    /// root by [`spd_sqrt6_tracked`] from the last two designs' `v` (`v_prev` the last,
+    /// `v_prev2` the one before). The same D to the same tolerance; on a smooth trajectory
+    /// no Jacobi sweep.
+    #[inline]
+    pub fn design_tracked(
+        &self,
+        lambda: &Matrix6<f64>,
+        v_prev: Option<&Matrix6<f64>>,
+        v_prev2: Option<&Matrix6<f64>>,
+    ) -> Result<GeometricMeanDesign, DampingError> {
+        self.design_with(lambda, |m| spd_sqrt6_tracked(m, v_prev, v_prev2))
+    }
+
+    #[inline]
+    fn design_with(
+        &self,
+        lambda: &Matrix6<f64>,
+        sqrt: impl FnOnce(&Matrix6<f64>) -> Option<(Matrix6<f64>, Matrix6<f64>)>,
+    ) -> Result<GeometricMeanDesign, DampingError> {
         let sym = (lambda + lambda.transpose()) * 0.5;
         let m = match &self.k_half_diag {
             Some(h) => Matrix6::from_fn(|i, j| sym[(i, j)] / (h[i] * h[j])),
@@ -455,7 +627,7 @@ impl GeometricMeanDamping {
             }
         };
         // M is SPD iff Lambda is; a failure is Lambda's (or non-convergence).
-        let (s, v) = spd_sqrt6(&m, v_prev).ok_or(DampingError::InertiaNotPositiveDefinite)?;
+        let (s, v) = sqrt(&m).ok_or(DampingError::InertiaNotPositiveDefinite)?;
         let d = match &self.k_half_diag {
             Some(h) => Matrix6::from_fn(|i, j| self.two_xi * (h[i] * h[j]) * s[(i, j)]),
             None => {

@@ -23,20 +23,35 @@ pub struct Data {
     pub arm_base_pose: Isometry3<f64>,
     /// TCP in the world.
     pub ee_pose: Isometry3<f64>,
-    /// TCP in the arm's base frame (link0).
-    pub ee_pose_arm: Isometry3<f64>,
     /// Whole-body Jacobian J_wb at the TCP, world frame, rows (v, w), columns (x, y, yaw, q1..q7).
     pub jacobian: SMatrix<f64, 6, NQ>,
-    /// The arm's Jacobian at the TCP, expressed in link0 (used for manipulability).
-    pub jacobian_arm: SMatrix<f64, 6, NA>,
     /// TCP twist in the world, `jacobian * dq`.
     pub ee_twist: SVector<f64, 6>,
+    /// Gravity torques g_r (world gravity, flat base). Outside [`ArmData`] although it
+    /// depends on q_r only: the tick's update leaves it as it was
+    /// ([`update_without_gravity`](crate::kinematics::update_without_gravity)), and so
+    /// does the reusing update.
+    pub gravity_arm: SVector<f64, NA>,
+    /// Everything that depends on the arm's angles and rates (q_r, dq_r) only, in link0.
+    pub arm: ArmData,
+}
+
+/// The part of [`Data`] that depends on the arm's state (q_r, dq_r) only, all in the
+/// arm's base frame (link0): a workspace updated at the same arm state holds the same
+/// values bit for bit whatever the base, and
+/// [`update_without_gravity_reusing`](crate::kinematics::update_without_gravity_reusing)
+/// copies it whole. A field added here is copied with it; a field that depends on the
+/// base (a world pose, J_wb) belongs in [`Data`].
+#[derive(Clone, Copy, Debug)]
+pub struct ArmData {
+    /// TCP in the arm's base frame (link0).
+    pub ee_pose_arm: Isometry3<f64>,
+    /// The arm's Jacobian at the TCP, expressed in link0 (used for manipulability).
+    pub jacobian_arm: SMatrix<f64, 6, NA>,
     /// Arm joint-space inertia M_r (CRBA, fixed arm base).
     pub mass_arm: SMatrix<f64, NA, NA>,
     /// C_r(q_r, dq_r) dq_r (RNEA without gravity, zero acceleration).
     pub coriolis_arm: SVector<f64, NA>,
-    /// Gravity torques g_r (world gravity, flat base).
-    pub gravity_arm: SVector<f64, NA>,
     /// Rotation of link i (i = 1..7 at index i-1) in link0.
     pub link_rot: [Matrix3<f64>; NA],
     /// Origin of link i in link0.
@@ -64,22 +79,24 @@ impl Data {
             base_pose: Isometry3::identity(),
             arm_base_pose: Isometry3::identity(),
             ee_pose: Isometry3::identity(),
-            ee_pose_arm: Isometry3::identity(),
             jacobian: SMatrix::zeros(),
-            jacobian_arm: SMatrix::zeros(),
             ee_twist: SVector::zeros(),
-            mass_arm: SMatrix::zeros(),
-            coriolis_arm: SVector::zeros(),
             gravity_arm: SVector::zeros(),
-            link_rot: [Matrix3::identity(); NA],
-            link_pos: [z3; NA],
-            tcp_rot_arm: Matrix3::identity(),
-            tcp_pos_arm: z3,
-            s_w: [z3; NA],
-            s_v: [z3; NA],
-            body_m: [0.0; NA],
-            body_h: [z3; NA],
-            body_i: [Matrix3::zeros(); NA],
+            arm: ArmData {
+                ee_pose_arm: Isometry3::identity(),
+                jacobian_arm: SMatrix::zeros(),
+                mass_arm: SMatrix::zeros(),
+                coriolis_arm: SVector::zeros(),
+                link_rot: [Matrix3::identity(); NA],
+                link_pos: [z3; NA],
+                tcp_rot_arm: Matrix3::identity(),
+                tcp_pos_arm: z3,
+                s_w: [z3; NA],
+                s_v: [z3; NA],
+                body_m: [0.0; NA],
+                body_h: [z3; NA],
+                body_i: [Matrix3::zeros(); NA],
+            },
         }
     }
 }

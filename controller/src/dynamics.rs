@@ -32,21 +32,21 @@ fn inertia_times(
     (i * w + h.cross(v), v * m + w.cross(h))
 }
 
-/// M_r (CRBA): fills `data.mass_arm`, symmetric.
+/// M_r (CRBA): fills `data.arm.mass_arm`, symmetric.
 pub fn crba(model: &Model, data: &mut Data) {
     let _ = model;
     let mut cm = 0.0;
     let mut ch = Vector3::zeros();
     let mut ci = Matrix3::zeros();
     for j in (0..NA).rev() {
-        cm += data.body_m[j];
-        ch += data.body_h[j];
-        ci += data.body_i[j];
-        let (n, f) = inertia_times(cm, &ch, &ci, &data.s_w[j], &data.s_v[j]);
+        cm += data.arm.body_m[j];
+        ch += data.arm.body_h[j];
+        ci += data.arm.body_i[j];
+        let (n, f) = inertia_times(cm, &ch, &ci, &data.arm.s_w[j], &data.arm.s_v[j]);
         for i in 0..=j {
-            let mij = data.s_w[i].dot(&n) + data.s_v[i].dot(&f);
-            data.mass_arm[(i, j)] = mij;
-            data.mass_arm[(j, i)] = mij;
+            let mij = data.arm.s_w[i].dot(&n) + data.arm.s_v[i].dot(&f);
+            data.arm.mass_arm[(i, j)] = mij;
+            data.arm.mass_arm[(j, i)] = mij;
         }
     }
 }
@@ -61,13 +61,13 @@ fn rnea(data: &Data, dqr: &[f64; NA], a0: &Vector3<f64>) -> SVector<f64, NA> {
     let mut fn_ = [Vector3::zeros(); NA];
     let mut ff = [Vector3::zeros(); NA];
     for i in 0..NA {
-        let (sw, sv) = (&data.s_w[i], &data.s_v[i]);
+        let (sw, sv) = (&data.arm.s_w[i], &data.arm.s_v[i]);
         w += sw * dqr[i];
         v += sv * dqr[i];
         // a += (v x_m S) dq
         aw += w.cross(sw) * dqr[i];
         av += (w.cross(sv) + v.cross(sw)) * dqr[i];
-        let (m, h, ii) = (data.body_m[i], &data.body_h[i], &data.body_i[i]);
+        let (m, h, ii) = (data.arm.body_m[i], &data.arm.body_h[i], &data.arm.body_i[i]);
         let (ia_n, ia_f) = inertia_times(m, h, ii, &aw, &av);
         let (iv_n, iv_f) = inertia_times(m, h, ii, &w, &v);
         // f = I a + v x* (I v)
@@ -80,17 +80,17 @@ fn rnea(data: &Data, dqr: &[f64; NA], a0: &Vector3<f64>) -> SVector<f64, NA> {
     for i in (0..NA).rev() {
         cn += fn_[i];
         cf += ff[i];
-        tau[i] = data.s_w[i].dot(&cn) + data.s_v[i].dot(&cf);
+        tau[i] = data.arm.s_w[i].dot(&cn) + data.arm.s_v[i].dot(&cf);
     }
     tau
 }
 
-/// C_r(q_r, dq_r) dq_r (RNEA, no gravity, zero acceleration): fills `data.coriolis_arm`.
+/// C_r(q_r, dq_r) dq_r (RNEA, no gravity, zero acceleration): fills `data.arm.coriolis_arm`.
 /// Uses the arm part of `dq` = (dx, dy, dyaw, dq1..dq7); the base velocity is not part of M_r's dynamics.
 pub fn rnea_coriolis(model: &Model, data: &mut Data, dq: &SVector<f64, NQ>) {
     let _ = model;
     let dqr = [dq[3], dq[4], dq[5], dq[6], dq[7], dq[8], dq[9]];
-    data.coriolis_arm = rnea(data, &dqr, &Vector3::zeros());
+    data.arm.coriolis_arm = rnea(data, &dqr, &Vector3::zeros());
 }
 
 /// g_r (RNEA at rest with the base accelerating against gravity): fills `data.gravity_arm`.
@@ -106,9 +106,9 @@ pub fn rnea_gravity(model: &Model, data: &mut Data) {
     let mut cm = 0.0;
     let mut ch = Vector3::zeros();
     for i in (0..NA).rev() {
-        cm += data.body_m[i];
-        ch += data.body_h[i];
-        data.gravity_arm[i] = data.s_w[i].dot(&ch.cross(&a0)) + data.s_v[i].dot(&(a0 * cm));
+        cm += data.arm.body_m[i];
+        ch += data.arm.body_h[i];
+        data.gravity_arm[i] = data.arm.s_w[i].dot(&ch.cross(&a0)) + data.arm.s_v[i].dot(&(a0 * cm));
     }
 }
 

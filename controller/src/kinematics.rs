@@ -24,7 +24,7 @@ use crate::model::{Model, NA, NQ};
 // (so the dependency runs kinematics -> dynamics -> data/chain only); their public
 // paths stay here.
 pub use crate::chain::base_pose;
-pub use crate::data::Data;
+pub use crate::data::{ArmData, Data};
 
 #[inline(always)]
 fn arm_angles(q: &SVector<f64, NQ>) -> [f64; NA] {
@@ -44,24 +44,24 @@ fn iso_from(r: &Matrix3<f64>, p: &Vector3<f64>) -> Isometry3<f64> {
 pub fn forward_kinematics(model: &Model, data: &mut Data, q: &SVector<f64, NQ>) {
     data.q = *q;
     let qr = arm_angles(q);
-    arm_chain(model, &qr, &mut data.link_rot, &mut data.link_pos);
+    arm_chain(model, &qr, &mut data.arm.link_rot, &mut data.arm.link_pos);
     for i in 0..NA {
-        let r = &data.link_rot[i];
-        let p = data.link_pos[i];
+        let r = &data.arm.link_rot[i];
+        let p = data.arm.link_pos[i];
         let w = r * model.joint_axes[i].into_inner();
-        data.s_w[i] = w;
-        data.s_v[i] = p.cross(&w);
+        data.arm.s_w[i] = w;
+        data.arm.s_v[i] = p.cross(&w);
         let b = &model.inertias[i];
         let c = p + r * b.com;
-        data.body_m[i] = b.mass;
-        data.body_h[i] = c * b.mass;
-        data.body_i[i] = r * b.inertia_com * r.transpose()
+        data.arm.body_m[i] = b.mass;
+        data.arm.body_h[i] = c * b.mass;
+        data.arm.body_i[i] = r * b.inertia_com * r.transpose()
             + (Matrix3::identity() * c.norm_squared() - c * c.transpose()) * b.mass;
     }
-    let r7 = data.link_rot[NA - 1];
-    data.tcp_rot_arm = r7 * model.tcp_rot;
-    data.tcp_pos_arm = data.link_pos[NA - 1] + r7 * model.tcp.translation.vector;
-    data.ee_pose_arm = iso_from(&data.tcp_rot_arm, &data.tcp_pos_arm);
+    let r7 = data.arm.link_rot[NA - 1];
+    data.arm.tcp_rot_arm = r7 * model.tcp_rot;
+    data.arm.tcp_pos_arm = data.arm.link_pos[NA - 1] + r7 * model.tcp.translation.vector;
+    data.arm.ee_pose_arm = iso_from(&data.arm.tcp_rot_arm, &data.arm.tcp_pos_arm);
     place_in_world(model, data, q);
 }
 
@@ -70,24 +70,30 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &SVector<f64, NQ>) 
 fn place_in_world(model: &Model, data: &mut Data, q: &SVector<f64, NQ>) {
     data.base_pose = base_pose(q[0], q[1], q[2]);
     data.arm_base_pose = data.base_pose * model.mount;
-    data.ee_pose = data.arm_base_pose * data.ee_pose_arm;
+    data.ee_pose = data.arm_base_pose * data.arm.ee_pose_arm;
 }
 
 /// The Jacobians at the TCP (`jacobian_arm` in link0, `jacobian` = J_wb in the world)
 /// from the last [`forward_kinematics`].
 pub fn compute_jacobian(model: &Model, data: &mut Data) {
     let _ = model;
-    let pt = data.tcp_pos_arm;
+    let pt = data.arm.tcp_pos_arm;
     let rw = data
         .arm_base_pose
         .rotation
         .to_rotation_matrix()
         .into_inner();
     for i in 0..NA {
-        let w = data.s_w[i];
-        let v = w.cross(&(pt - data.link_pos[i]));
-        data.jacobian_arm.fixed_view_mut::<3, 1>(0, i).copy_from(&v);
-        data.jacobian_arm.fixed_view_mut::<3, 1>(3, i).copy_from(&w);
+        let w = data.arm.s_w[i];
+        let v = w.cross(&(pt - data.arm.link_pos[i]));
+        data.arm
+            .jacobian_arm
+            .fixed_view_mut::<3, 1>(0, i)
+            .copy_from(&v);
+        data.arm
+            .jacobian_arm
+            .fixed_view_mut::<3, 1>(3, i)
+            .copy_from(&w);
         data.jacobian
             .fixed_view_mut::<3, 1>(0, 3 + i)
             .copy_from(&(rw * v));
@@ -140,7 +146,8 @@ pub fn same_arm_state(data: &Data, q: &SVector<f64, NQ>, dq: &SVector<f64, NQ>) 
 /// [`update_without_gravity`] reusing the arm's part of another workspace `arm` that was
 /// updated at the same arm angles and rates (bit for bit, [`same_arm_state`]; the base may
 /// differ), e.g. a simulator's model of the same arm at the state it reports: the frames in
-/// link0, J_r, M_r and C_r dq_r depend on (q_r, dq_r) only, so they are copied and only the
+/// link0, J_r, M_r and C_r dq_r depend on (q_r, dq_r) only, so [`Data::arm`] ([`ArmData`])
+/// is copied whole and only the
 /// base-dependent part (world poses, J_wb, the TCP twist) is computed. The result is the
 /// same, bit for bit, as [`update_without_gravity`]'s (`gravity_arm` is left as it was). With
 /// `arm` None or at another arm state it is [`update_without_gravity`]. Returns whether
@@ -157,18 +164,7 @@ pub fn update_without_gravity_reusing(
         return false;
     };
     data.q = *q;
-    data.link_rot = src.link_rot;
-    data.link_pos = src.link_pos;
-    data.s_w = src.s_w;
-    data.s_v = src.s_v;
-    data.body_m = src.body_m;
-    data.body_h = src.body_h;
-    data.body_i = src.body_i;
-    data.tcp_rot_arm = src.tcp_rot_arm;
-    data.tcp_pos_arm = src.tcp_pos_arm;
-    data.ee_pose_arm = src.ee_pose_arm;
-    data.mass_arm = src.mass_arm;
-    data.coriolis_arm = src.coriolis_arm;
+    data.arm = src.arm;
     place_in_world(model, data, q);
     compute_jacobian(model, data);
     data.dq = *dq;

@@ -120,9 +120,12 @@ pub enum WbcError {
 /// Split J into (J_v, J_r).
 #[inline]
 pub fn split_jacobian(j: &Matrix6x10) -> (Matrix6x3, Matrix6x7) {
+    // Column-major: J_v and J_r are the first 18 and the last 42 entries (a slice copy,
+    // not nalgebra's element-by-element iterator of a view).
+    let s = j.as_slice();
     (
-        j.fixed_columns::<3>(0).into_owned(),
-        j.fixed_columns::<7>(3).into_owned(),
+        Matrix6x3::from_column_slice(&s[..18]),
+        Matrix6x7::from_column_slice(&s[18..]),
     )
 }
 
@@ -145,7 +148,7 @@ fn inverse6(m: &Matrix6<f64>) -> Option<Matrix6<f64>> {
 }
 
 fn check_base(m_v: &Vector3<f64>) -> Result<(), WbcError> {
-    if m_v.iter().all(|&x| x.is_finite() && x > 0.0) {
+    if m_v.as_slice().iter().all(|&x| x.is_finite() && x > 0.0) {
         Ok(())
     } else {
         Err(WbcError::BaseInertiaNotPositive)
@@ -154,8 +157,9 @@ fn check_base(m_v: &Vector3<f64>) -> Result<(), WbcError> {
 
 fn check_weights(s_v: &Vector3<f64>, s_r: &Vector7) -> Result<(), WbcError> {
     if s_v
+        .as_slice()
         .iter()
-        .chain(s_r.iter())
+        .chain(s_r.as_slice().iter())
         .all(|&x| x.is_finite() && x > 0.0)
     {
         Ok(())
@@ -371,6 +375,19 @@ pub fn ldlt<const N: usize>(
 ) -> Option<(SMatrix<f64, N, N>, SVector<f64, N>)> {
     let mut l = SMatrix::<f64, N, N>::identity();
     let mut d = SVector::<f64, N>::zeros();
+    ldlt_into(a, &mut l, &mut d).then_some((l, d))
+}
+
+/// [`ldlt`] into `l` and `d` in place (no copy of the factors out; the control path's
+/// factorisations). `false` where [`ldlt`] is `None` (then `l` and `d` are partly written).
+#[inline]
+pub fn ldlt_into<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    l: &mut SMatrix<f64, N, N>,
+    d: &mut SVector<f64, N>,
+) -> bool {
+    l.fill_with_identity();
+    d.fill(0.0);
     let mut ld = SVector::<f64, N>::zeros();
     for j in 0..N {
         let mut dj = a[(j, j)];
@@ -379,7 +396,7 @@ pub fn ldlt<const N: usize>(
             dj -= l[(j, k)] * ld[k];
         }
         if !(dj > 0.0 && dj.is_finite()) {
-            return None;
+            return false;
         }
         d[j] = dj;
         let inv = 1.0 / dj;
@@ -391,7 +408,7 @@ pub fn ldlt<const N: usize>(
             l[(i, j)] = s * inv;
         }
     }
-    Some((l, d))
+    true
 }
 
 /// Solves L D L^T x = b in place (factors of [`ldlt`]).
@@ -585,6 +602,15 @@ pub struct WbcWorkspace {
     pub null_pivot_ratio: f64,
     /// Singularity handling.
     pub config: SingularityConfig,
+    /// Whether this tick's `prepare` factorised Lambda^-1 (`li_l`, `li_d`; its pivot ratio is
+    /// `lambda_pivot_ratio`): the weighted matrices of (15) and (20) for uniform weights 1 or 1/2
+    /// (Table II's CLM and Locomotion, and (20) in MLM) are Lambda^-1 times that weight,
+    /// bit for bit, and reuse it ([`WbcWorkspace::weighted_factor`]).
+    lambda_inv_ldlt: bool,
+    /// That LDL^T's unit lower factor L.
+    li_l: Matrix6<f64>,
+    /// That LDL^T's pivots D.
+    li_d: Vector6<f64>,
 }
 
 impl Default for WbcWorkspace {
@@ -672,6 +698,9 @@ impl WbcWorkspace {
             task_pivot_ratio: 1.0,
             null_pivot_ratio: 1.0,
             config,
+            lambda_inv_ldlt: false,
+            li_l: Matrix6::identity(),
+            li_d: Vector6::repeat(1.0),
         }
     }
 
@@ -683,14 +712,15 @@ impl WbcWorkspace {
         m_v: &Vector3<f64>,
         m_r: &Matrix7,
     ) -> Result<(), WbcError> {
+        self.lambda_inv_ldlt = false;
         check_base(m_v)?;
         let (jv, jr) = split_jacobian(j);
         self.jv = jv;
         self.jr = jr;
         self.m_v = *m_v;
-        let (mr_l, mr_d) = ldlt(m_r).ok_or(WbcError::ArmInertiaNotPositiveDefinite)?;
-        self.mr_l = mr_l;
-        self.mr_d = mr_d;
+        if !ldlt_into(m_r, &mut self.mr_l, &mut self.mr_d) {
+            return Err(WbcError::ArmInertiaNotPositiveDefinite);
+        }
         // X^T = M_r^-1 J_r^T by the factor (no explicit M_r^-1).
         let mut xt = jr.transpose();
         ldlt_solve_columns_mut(&self.mr_l, &self.mr_d, &mut xt);
@@ -699,20 +729,23 @@ impl WbcWorkspace {
         // Symmetrise against round-off.
         self.a_r = (a_r + a_r.transpose()) * 0.5;
         let mut l_inv = self.a_r;
+        // The same operations as `weighted_factor`'s for d_v = d_r = 1 (so that its matrix
+        // for those weights is this one, bit for bit).
         for k in 0..3 {
             let c = jv.column(k);
-            l_inv += (c * c.transpose()) / m_v[k];
+            l_inv += (c * c.transpose()) * (1.0 / m_v[k]);
         }
         self.lambda_inv = l_inv;
-        if !self.lambda_inv.iter().all(|x| x.is_finite()) {
+        if !self.lambda_inv.as_slice().iter().all(|x| x.is_finite()) {
             return Err(WbcError::Singular);
         }
         // Unit-normalised pivot ratio from the LDL^T of Lambda^-1 (rank loss shows as a
         // vanishing pivot); the pivots of D^-1/2 A D^-1/2 are d_i / A_ii.
-        let fac = ldlt(&self.lambda_inv);
-        let ratio = match &fac {
-            Some((_, d)) => ldlt_pivot_ratio(d, &self.lambda_inv),
-            None => 0.0,
+        let ok = ldlt_into(&self.lambda_inv, &mut self.li_l, &mut self.li_d);
+        let ratio = if ok {
+            ldlt_pivot_ratio(&self.li_d, &self.lambda_inv)
+        } else {
+            0.0
         };
         self.pivot_ratio = 1.0;
         self.damping = 0.0;
@@ -720,12 +753,14 @@ impl WbcWorkspace {
         self.lambda_pivot_ratio = ratio;
         self.task_pivot_ratio = 1.0;
         self.null_pivot_ratio = 1.0;
+        self.lambda_inv_ldlt = ok;
         let mu2 = self.note(ratio);
-        let (l, d) = match fac {
-            Some(f) if mu2 == 0.0 => f,
-            _ => ldlt(&damp6(&self.lambda_inv, mu2)).ok_or(WbcError::Singular)?,
-        };
-        self.lambda = ldlt_inverse(&l, &d);
+        if ok && mu2 == 0.0 {
+            self.lambda = ldlt_inverse(&self.li_l, &self.li_d);
+        } else {
+            let (l, d) = ldlt(&damp6(&self.lambda_inv, mu2)).ok_or(WbcError::Singular)?;
+            self.lambda = ldlt_inverse(&l, &d);
+        }
         Ok(())
     }
 
@@ -771,22 +806,47 @@ impl WbcWorkspace {
     /// is built from the prepared J_r M_r^-1 J_r^T and one LDL^T both measures it (its
     /// pivots d_i / A_ii are the Cholesky pivots of A_n, as for Lambda^-1) and, when it is
     /// regular, solves with it. Otherwise, and for a damped matrix, an LU as before.
+    ///
+    /// Uniform weights w = 1 or 1/2 (d_v = d_r = w; Table II's (15) and (20) in CLM and
+    /// Locomotion, (20) in MLM): the matrix is w Lambda^-1 bit for bit (the same operations
+    /// as `prepare`'s, and a scaling by a power of two is exact, barring subnormal entries),
+    /// so its LDL^T is prepare's with the pivots scaled by w (the same L and pivot ratio,
+    /// exactly) and is reused when regular instead of built and factorised again.
     fn weighted_factor(&mut self, d_v: &Vector3<f64>, d_r: &Vector7) -> (Factor6, f64) {
-        if d_r.iter().all(|&x| x == d_r[0]) {
+        let w = d_r[0];
+        if (w == 1.0 || w == 0.5)
+            && d_r
+                .as_slice()
+                .iter()
+                .chain(d_v.as_slice().iter())
+                .all(|&x| x == w)
+        {
+            let ratio = self.lambda_pivot_ratio;
+            if self.lambda_inv_ldlt && ratio >= self.config.threshold {
+                // Regular (ratio >= threshold): note notes no damping (mu^2 = 0).
+                let _ = self.note(ratio);
+                return (Factor6::Ldlt(self.li_l, self.li_d * w), ratio);
+            }
+        }
+        self.weighted_factor_built(d_v, d_r)
+    }
+
+    /// [`WbcWorkspace::weighted_factor`] without the reuse: the matrix built and factorised.
+    fn weighted_factor_built(&mut self, d_v: &Vector3<f64>, d_r: &Vector7) -> (Factor6, f64) {
+        if d_r.as_slice().iter().all(|&x| x == d_r[0]) {
             let mut a = self.a_r * d_r[0];
             for k in 0..3 {
                 let c = self.jv.column(k);
                 a += (c * c.transpose()) * (d_v[k] / self.m_v[k]);
             }
-            let fac = ldlt(&a);
-            let ratio = match &fac {
-                Some((_, d)) => ldlt_pivot_ratio(d, &a),
-                None => 0.0,
-            };
+            let (mut l, mut d) = (Matrix6::identity(), Vector6::zeros());
+            let ok = ldlt_into(&a, &mut l, &mut d);
+            let ratio = if ok { ldlt_pivot_ratio(&d, &a) } else { 0.0 };
             let mu2 = self.note(ratio);
-            return match fac {
-                Some((l, d)) if mu2 == 0.0 => (Factor6::Ldlt(l, d), ratio),
-                _ => (Factor6::Lu(LU::new(damp6(&a, mu2))), ratio),
+            return if ok && mu2 == 0.0 {
+                (Factor6::Ldlt(l, d), ratio)
+            } else {
+                (Factor6::Lu(LU::new(damp6(&a, mu2))), ratio)
             };
         }
         let a = self.weighted(d_v, d_r);
@@ -829,7 +889,7 @@ impl WbcWorkspace {
             .solve(&(self.lambda_inv * f_c))
             .ok_or(WbcError::Singular)?;
         let tau = self.weighted_torque(s_v, s_r, &y);
-        if tau.iter().all(|x| x.is_finite()) {
+        if tau.as_slice().iter().all(|x| x.is_finite()) {
             Ok(tau)
         } else {
             Err(WbcError::Singular)
@@ -863,7 +923,12 @@ impl WbcWorkspace {
             .ok_or(WbcError::Singular)?;
         let tau = self.weighted_torque(s_v, s_r, &y0);
         let ext = (self.jv.transpose() * y1).component_div(s_v);
-        if tau.iter().chain(ext.iter()).all(|x| x.is_finite()) {
+        if tau
+            .as_slice()
+            .iter()
+            .chain(ext.as_slice().iter())
+            .all(|x| x.is_finite())
+        {
             Ok((tau, ext))
         } else {
             Err(WbcError::Singular)
@@ -905,7 +970,7 @@ impl WbcWorkspace {
         for k in 0..7 {
             tau[3 + k] -= cr[k] * tr[k];
         }
-        if tau.iter().all(|x| x.is_finite()) {
+        if tau.as_slice().iter().all(|x| x.is_finite()) {
             Ok(tau)
         } else {
             Err(WbcError::Singular)
@@ -931,5 +996,41 @@ impl WbcWorkspace {
         let mut ur: Vector7 = v.fixed_rows::<7>(3).into_owned();
         ldlt_solve_mut(&self.mr_l, &self.mr_d, &mut ur);
         self.lambda * (self.jv * uv + self.jr * ur)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The reused factor of Lambda^-1 for uniform weights 1 and 1/2 solves bit for bit as the
+    /// factor of the weighted matrix built and factorised, with the same pivot ratio.
+    #[test]
+    fn reused_lambda_inv_factor_is_the_built_one_bit_for_bit() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for case in 0..200 {
+            let j = Matrix6x10::from_fn(|_, _| rnd());
+            let a = Matrix7::from_fn(|_, _| rnd());
+            let m_r = a * a.transpose() + Matrix7::identity() * 0.1;
+            let m_v = Vector3::new(40.0 + rnd(), 40.0 + rnd(), 8.0 + rnd());
+            let mut ws = WbcWorkspace::default();
+            ws.prepare(&j, &m_v, &m_r).unwrap();
+            let b = Vector6::from_fn(|_, _| rnd());
+            for w in [1.0, 0.5] {
+                let (fa, ra) = ws.weighted_factor(&Vector3::repeat(w), &Vector7::repeat(w));
+                let (fb, rb) = ws.weighted_factor_built(&Vector3::repeat(w), &Vector7::repeat(w));
+                assert_eq!(ra.to_bits(), rb.to_bits(), "case {case}, w {w}");
+                let (xa, xb) = (fa.solve(&b).unwrap(), fb.solve(&b).unwrap());
+                for i in 0..6 {
+                    assert_eq!(xa[i].to_bits(), xb[i].to_bits(), "case {case}, w {w}");
+                }
+            }
+        }
     }
 }

@@ -64,6 +64,6 @@ fn update_does_not_allocate() {
     }
     let after = ALLOCS.load(Ordering::SeqCst);
     ON.with(|c| c.set(false));
-    assert!(acc.is_finite() && data.mass_arm[(0, 0)] > 0.0);
+    assert!(acc.is_finite() && data.arm.mass_arm[(0, 0)] > 0.0);
     assert_eq!(after - before, 0, "allocations during 10 000 ticks");
 }

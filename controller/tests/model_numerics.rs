@@ -79,9 +79,11 @@ fn jacobian_matches_finite_differences_of_fk() {
             fd.fixed_view_mut::<3, 1>(0, k).copy_from(&v);
             fd.fixed_view_mut::<3, 1>(3, k).copy_from(&w);
             if k >= 3 {
-                let v = (dp.ee_pose_arm.translation.vector - dm.ee_pose_arm.translation.vector)
+                let v = (dp.arm.ee_pose_arm.translation.vector
+                    - dm.arm.ee_pose_arm.translation.vector)
                     / (2.0 * h);
-                let w = (dp.ee_pose_arm.rotation * dm.ee_pose_arm.rotation.inverse()).scaled_axis()
+                let w = (dp.arm.ee_pose_arm.rotation * dm.arm.ee_pose_arm.rotation.inverse())
+                    .scaled_axis()
                     / (2.0 * h);
                 fd_arm.fixed_view_mut::<3, 1>(0, k - 3).copy_from(&v);
                 fd_arm.fixed_view_mut::<3, 1>(3, k - 3).copy_from(&w);
@@ -90,7 +92,7 @@ fn jacobian_matches_finite_differences_of_fk() {
         let e = (d.jacobian - fd)
             .abs()
             .max()
-            .max((d.jacobian_arm - fd_arm).abs().max());
+            .max((d.arm.jacobian_arm - fd_arm).abs().max());
         assert!(
             e < 1e-7,
             "Jacobian vs finite differences: {e:e}\n{}\n{}",
@@ -141,7 +143,7 @@ fn ee_twist_is_jacobian_times_dq_and_matches_pose_rate() {
         assert!((d.ee_twist.fixed_rows::<3>(0) - v).norm() < 1e-6);
         assert!((d.ee_twist.fixed_rows::<3>(3) - w).norm() < 1e-6);
         // base pose and TCP pose compose consistently
-        let p = d.base_pose * m.mount * d.ee_pose_arm;
+        let p = d.base_pose * m.mount * d.arm.ee_pose_arm;
         assert!((p.translation.vector - d.ee_pose.translation.vector).norm() < 1e-12);
         assert!((d.base_pose.translation.vector - Vector3::new(q[0], q[1], 0.0)).norm() < 1e-15);
         let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), q[2]);
@@ -157,7 +159,7 @@ fn mass_matrix_symmetric_positive_definite() {
     for _ in 0..1000 {
         let q = random_q(&m, &mut r);
         update(&m, &mut d, &q, &Q::zeros());
-        let mm = d.mass_arm;
+        let mm = d.arm.mass_arm;
         assert!((mm - mm.transpose()).abs().max() < 1e-15);
         let eig = mm.symmetric_eigenvalues();
         assert!(eig.min() > 1e-4, "min eigenvalue {}", eig.min());
@@ -188,19 +190,19 @@ fn mass_matrix_matches_kinetic_energy_of_bodies() {
         let mut two_t = 0.0;
         for i in 0..7 {
             let b = &m.inertias[i];
-            let cp = dp.link_pos[i] + dp.link_rot[i] * b.com;
-            let cm = dm.link_pos[i] + dm.link_rot[i] * b.com;
+            let cp = dp.arm.link_pos[i] + dp.arm.link_rot[i] * b.com;
+            let cm = dm.arm.link_pos[i] + dm.arm.link_rot[i] * b.com;
             let vc = (cp - cm) / (2.0 * h);
             // quaternions: Rotation3's axis-angle (acos of the trace) is imprecise for tiny angles
-            let rp = UnitQuaternion::from_matrix(&dp.link_rot[i]);
-            let rm = UnitQuaternion::from_matrix(&dm.link_rot[i]);
+            let rp = UnitQuaternion::from_matrix(&dp.arm.link_rot[i]);
+            let rm = UnitQuaternion::from_matrix(&dm.arm.link_rot[i]);
             let w = (rp * rm.inverse()).scaled_axis() / (2.0 * h);
-            let ri = d.link_rot[i];
+            let ri = d.arm.link_rot[i];
             let ic = ri * b.inertia_com * ri.transpose();
             two_t += b.mass * vc.norm_squared() + w.dot(&(ic * w));
         }
         let dqr = SVector::<f64, 7>::from_column_slice(&dq.as_slice()[3..]);
-        let e = (dqr.dot(&(d.mass_arm * dqr)) - two_t).abs();
+        let e = (dqr.dot(&(d.arm.mass_arm * dqr)) - two_t).abs();
         assert!(e < 1e-6 * two_t.max(1.0), "2T mismatch {e:e}");
     }
 }
@@ -225,7 +227,7 @@ fn coriolis_matches_christoffel_symbols_of_mass_matrix() {
             e[3 + k] = h;
             update(&m, &mut dp, &(q + e), &Q::zeros());
             update(&m, &mut dm, &(q - e), &Q::zeros());
-            *dmk = (dp.mass_arm - dm.mass_arm) / (2.0 * h);
+            *dmk = (dp.arm.mass_arm - dm.arm.mass_arm) / (2.0 * h);
         }
         // (C dq)_i = sum_jk Gamma_ijk dq_j dq_k, Gamma_ijk = 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i)
         let v = &dq.as_slice()[3..];
@@ -238,11 +240,11 @@ fn coriolis_matches_christoffel_symbols_of_mass_matrix() {
                 }
             }
         }
-        let e = (d.coriolis_arm - c).abs().max();
+        let e = (d.arm.coriolis_arm - c).abs().max();
         assert!(
             e < 1e-6,
             "C dq vs Christoffel: {e:e}\n{}\n{}",
-            d.coriolis_arm,
+            d.arm.coriolis_arm,
             c
         );
         worst = worst.max(e);
@@ -251,7 +253,7 @@ fn coriolis_matches_christoffel_symbols_of_mass_matrix() {
         dq2[0] += 1.0;
         dq2[2] -= 0.5;
         update(&m, &mut dp, &q, &dq2);
-        assert_eq!(dp.coriolis_arm, d.coriolis_arm);
+        assert_eq!(dp.arm.coriolis_arm, d.arm.coriolis_arm);
     }
     eprintln!("worst |C dq - Christoffel| = {worst:e}");
 }
@@ -284,7 +286,7 @@ fn gravity_matches_finite_differences_of_potential_energy() {
         update(&m, &mut d2, &q2, &Q::zeros());
         assert!((d2.gravity_arm - d.gravity_arm).abs().max() < 1e-12);
         // coriolis is zero at rest
-        assert_eq!(d.coriolis_arm, SVector::<f64, 7>::zeros());
+        assert_eq!(d.arm.coriolis_arm, SVector::<f64, 7>::zeros());
     }
     // At q = 0 joint 1 carries no gravity torque (vertical axis).
     update(&m, &mut d, &Q::zeros(), &Q::zeros());
@@ -299,7 +301,7 @@ fn non_finite_input_does_not_panic() {
     q[5] = f64::NAN;
     q[0] = f64::INFINITY;
     update(&m, &mut d, &q, &Q::repeat(f64::NAN));
-    assert!(d.mass_arm.iter().any(|v| v.is_nan()));
+    assert!(d.arm.mass_arm.iter().any(|v| v.is_nan()));
 }
 
 #[test]

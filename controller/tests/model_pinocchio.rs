@@ -48,15 +48,17 @@ fn check(model: &Model) {
         update(model, &mut data, &q, &dq);
         let d = [
             max_abs_diff(
-                data.ee_pose_arm.translation.vector.as_slice(),
+                data.arm.ee_pose_arm.translation.vector.as_slice(),
                 &vecf(&s["tcp_pos_arm"]),
             ),
-            (data.ee_pose_arm.rotation.to_rotation_matrix().matrix() - mat(&s["tcp_rot_arm"]))
+            (data.arm.ee_pose_arm.rotation.to_rotation_matrix().matrix() - mat(&s["tcp_rot_arm"]))
                 .abs()
                 .max(),
-            (data.jacobian_arm - mat(&s["jacobian_arm"])).abs().max(),
-            (data.mass_arm - mat(&s["mass"])).abs().max(),
-            max_abs_diff(data.coriolis_arm.as_slice(), &vecf(&s["coriolis"])),
+            (data.arm.jacobian_arm - mat(&s["jacobian_arm"]))
+                .abs()
+                .max(),
+            (data.arm.mass_arm - mat(&s["mass"])).abs().max(),
+            max_abs_diff(data.arm.coriolis_arm.as_slice(), &vecf(&s["coriolis"])),
             max_abs_diff(data.gravity_arm.as_slice(), &vecf(&s["gravity"])),
             max_abs_diff(
                 data.ee_pose.translation.vector.as_slice(),
@@ -94,7 +96,7 @@ fn check(model: &Model) {
         // The allocation-free translational Jacobian equals the first rows of jacobian_arm.
         let qr = SVector::<f64, 7>::from_column_slice(&q.as_slice()[3..]);
         let jt = arm_translational_jacobian(model, &qr);
-        assert!((jt - data.jacobian_arm.fixed_rows::<3>(0)).abs().max() < 1e-14);
+        assert!((jt - data.arm.jacobian_arm.fixed_rows::<3>(0)).abs().max() < 1e-14);
     }
     eprintln!("worst differences to Pinocchio: {worst:?}");
 }

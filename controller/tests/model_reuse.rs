@@ -25,16 +25,16 @@ fn assert_same(a: &Data, b: &Data) {
     assert_eq!(a.base_pose, b.base_pose);
     assert_eq!(a.arm_base_pose, b.arm_base_pose);
     assert_eq!(a.ee_pose, b.ee_pose);
-    assert_eq!(a.ee_pose_arm, b.ee_pose_arm);
+    assert_eq!(a.arm.ee_pose_arm, b.arm.ee_pose_arm);
     assert_eq!(a.jacobian, b.jacobian);
-    assert_eq!(a.jacobian_arm, b.jacobian_arm);
+    assert_eq!(a.arm.jacobian_arm, b.arm.jacobian_arm);
     assert_eq!(a.ee_twist, b.ee_twist);
-    assert_eq!(a.mass_arm, b.mass_arm);
-    assert_eq!(a.coriolis_arm, b.coriolis_arm);
-    assert_eq!(a.link_rot, b.link_rot);
-    assert_eq!(a.link_pos, b.link_pos);
-    assert_eq!(a.tcp_rot_arm, b.tcp_rot_arm);
-    assert_eq!(a.tcp_pos_arm, b.tcp_pos_arm);
+    assert_eq!(a.arm.mass_arm, b.arm.mass_arm);
+    assert_eq!(a.arm.coriolis_arm, b.arm.coriolis_arm);
+    assert_eq!(a.arm.link_rot, b.arm.link_rot);
+    assert_eq!(a.arm.link_pos, b.arm.link_pos);
+    assert_eq!(a.arm.tcp_rot_arm, b.arm.tcp_rot_arm);
+    assert_eq!(a.arm.tcp_pos_arm, b.arm.tcp_pos_arm);
 }
 
 #[test]

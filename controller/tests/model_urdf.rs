@@ -113,15 +113,17 @@ fn flange_at_zero_configuration() {
     let m = parsed();
     let mut d = Data::new(&m);
     forward_kinematics(&m, &mut d, &SVector::zeros());
-    let flange_pos = d.link_pos[6] + d.link_rot[6] * m.flange.translation.vector;
-    let flange_rot = d.link_rot[6] * m.flange.rotation.to_rotation_matrix().into_inner();
+    let flange_pos = d.arm.link_pos[6] + d.arm.link_rot[6] * m.flange.translation.vector;
+    let flange_rot = d.arm.link_rot[6] * m.flange.rotation.to_rotation_matrix().into_inner();
     assert!(
         (flange_pos - Vector3::new(0.088, 0.0, 0.926)).norm() < 1e-12,
         "{flange_pos}"
     );
     assert!((flange_rot.column(2) - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12);
     // TCP 0.12 m further along the flange z (down); in the world the root link at the origin.
-    assert!((d.ee_pose_arm.translation.vector - Vector3::new(0.088, 0.0, 0.806)).norm() < 1e-12);
+    assert!(
+        (d.arm.ee_pose_arm.translation.vector - Vector3::new(0.088, 0.0, 0.806)).norm() < 1e-12
+    );
     assert!((d.ee_pose.translation.vector - Vector3::new(0.288, 0.0, 1.256)).norm() < 1e-12);
 }
 

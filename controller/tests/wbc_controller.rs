@@ -71,7 +71,12 @@ fn telemetry_satisfies_the_constraints_in_every_mode_and_transition() {
             continue;
         }
         n += 1;
-        let jb = j_bar(&data.jacobian, &c.config().admittance.m_v, &data.mass_arm).unwrap();
+        let jb = j_bar(
+            &data.jacobian,
+            &c.config().admittance.m_v,
+            &data.arm.mass_arm,
+        )
+        .unwrap();
         let et = (jb.transpose() * t.tau_task - t.f_c).norm() / t.f_c.norm();
         let en = (jb.transpose() * t.tau_null).norm() / (jb.norm() * t.tau_null.norm().max(1e-300));
         worst = (worst.0.max(et), worst.1.max(en));
@@ -194,11 +199,11 @@ fn closed_loop_reaches_the_target_and_manipulation_keeps_the_base_still() {
             out = c.update(&model, &mut data, &input, dt);
             assert_eq!(out.status, Status::Ok);
             // Plant: gravity-compensated arm, M_r ddq = tau_arm - C dq; base tracks its reference.
-            let m = data.mass_arm;
+            let m = data.arm.mass_arm;
             let ddq = m
                 .cholesky()
                 .unwrap()
-                .solve(&(out.tau_arm - data.coriolis_arm));
+                .solve(&(out.tau_arm - data.arm.coriolis_arm));
             for i in 0..7 {
                 dq[3 + i] += ddq[i] * dt;
             }
@@ -392,9 +397,14 @@ fn evaluate_matches_the_reference_forms() {
         let ev = c.evaluate(&model, &mut data, &req).unwrap();
         let p = c.config().modes.get(mode);
         let mv = c.config().admittance.m_v;
-        let pg =
-            weighted_projector_general(&data.jacobian, &mv, &data.mass_arm, &p.s_v_null, &p.s_r)
-                .unwrap();
+        let pg = weighted_projector_general(
+            &data.jacobian,
+            &mv,
+            &data.arm.mass_arm,
+            &p.s_v_null,
+            &p.s_r,
+        )
+        .unwrap();
         assert!((ev.projector - pg).norm() < 1e-9 * pg.norm());
         assert_eq!(ev.tau0, tau0);
         let tn = tau_null(&pg, &p.k_n, &tau0);

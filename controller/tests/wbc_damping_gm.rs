@@ -193,6 +193,65 @@ fn warm_design_along_drifting_lambda_equals_double_diagonalization() {
     assert!(worst_dd < 1e-9, "{worst_dd}");
 }
 
+/// Tracked (the tick's path: the warm start extrapolated from the last two designs, the
+/// series instead of Jacobi sweeps when the rest is small) along smooth Lambda(t) =
+/// U(t) diag(e(t)) U(t)^T sampled at 1 kHz, with a random jump now and then and the
+/// square root's own tests: the same D as a cold start (1e-10) and the known answer.
+#[test]
+fn tracked_design_along_smooth_lambda_equals_cold_and_the_known_answer() {
+    let mut rng = Rng::new(1604);
+    let (mut worst_cold, mut worst_known) = (0.0f64, 0.0f64);
+    for run in 0..24 {
+        let k = random_k(&mut rng, run);
+        let xi = Vector6::repeat(XI);
+        let gm = GeometricMeanDamping::new(&k, &xi).unwrap();
+        // Lambda(t) = exp-ish rotation: U0 R(t) with R(t) from a fixed skew generator.
+        let u0 = random_rotation(&mut rng);
+        let g = Matrix6::from_fn(|_, _| rng.range(-1.0, 1.0));
+        let g = (g - g.transpose()) * rng.log_range(0.1, 3.0);
+        let e0 = Vector6::from_fn(|_, _| rng.log_range(1e-2, 1e2));
+        let (mut v1, mut v2): (Option<Matrix6<f64>>, Option<Matrix6<f64>>) = (None, None);
+        let mut u = u0;
+        for step in 0..400 {
+            let t = step as f64 * 1e-3;
+            // One Cayley step of the generator per tick (orthogonal to round-off).
+            let h = g * 0.5e-3;
+            let step_rot =
+                (Matrix6::identity() - h).try_inverse().unwrap() * (Matrix6::identity() + h);
+            u = step_rot * u;
+            if step % 150 == 149 {
+                u = random_rotation(&mut rng);
+            }
+            let e = e0.map(|x| x * (1.0 + 0.3 * (3.0 * t).sin()));
+            let m = u * Matrix6::from_diagonal(&e) * u.transpose();
+            let m = (m + m.transpose()) * 0.5;
+            let kh = if run % 4 < 2 {
+                Matrix6::from_diagonal(&k.diagonal().map(f64::sqrt))
+            } else {
+                let (w, q) = controller::damping::symmetric_eigen6(&k).unwrap();
+                q * Matrix6::from_diagonal(&w.map(f64::sqrt)) * q.transpose()
+            };
+            let lam = kh * m * kh;
+            let lam = (lam + lam.transpose()) * 0.5;
+            let known = kh
+                * u
+                * Matrix6::from_diagonal(&e.map(f64::sqrt))
+                * u.transpose()
+                * kh
+                * (2.0 * XI);
+            let tracked = gm.design_tracked(&lam, v1.as_ref(), v2.as_ref()).unwrap();
+            let cold = gm.design(&lam, None).unwrap();
+            worst_cold = worst_cold.max(rel_err(&tracked.d, &cold.d));
+            worst_known = worst_known.max(rel_err(&tracked.d, &known));
+            v2 = v1;
+            v1 = Some(tracked.v);
+        }
+    }
+    eprintln!("worst tracked: vs cold {worst_cold:.2e}, vs known {worst_known:.2e}");
+    assert!(worst_cold < 1e-10, "{worst_cold}");
+    assert!(worst_known < 1e-10, "{worst_known}");
+}
+
 #[test]
 fn square_root_squares_back_and_survives_a_bad_warm_start() {
     let mut rng = Rng::new(1603);

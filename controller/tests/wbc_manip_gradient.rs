@@ -71,7 +71,7 @@ fn manipulability_gradient_matches_central_differences() {
         let q = random_q(&mut rng, &model);
         model_update(&model, &mut data, &q, &Vector10::zeros());
         let qr = arm_part(&q);
-        let Some(g) = manipulability_gradient(&data.jacobian_arm, 0.0) else {
+        let Some(g) = manipulability_gradient(&data.arm.jacobian_arm, 0.0) else {
             declined += 1;
             continue;
         };
@@ -106,11 +106,13 @@ fn base_gradient_matches_the_difference_version() {
         let jr = world_arm_jacobian(&data);
         let r = data.ee_pose.translation.vector - data.base_pose.translation.vector;
         let mu = if i % 2 == 0 { 1e-3 } else { 0.0 };
-        let Some(ga) = base_manipulability_gradient_analytic(&data.jacobian_arm, &jr, &r, mu, 0.0)
+        let Some(ga) =
+            base_manipulability_gradient_analytic(&data.arm.jacobian_arm, &jr, &r, mu, 0.0)
         else {
             continue;
         };
-        let wide = manipulability_gradient(&data.jacobian_arm, ANALYTIC_GRADIENT_MIN_GAP).is_some();
+        let wide =
+            manipulability_gradient(&data.arm.jacobian_arm, ANALYTIC_GRADIENT_MIN_GAP).is_some();
         let fd = |step: f64| {
             base_manipulability_gradient(&arm_part(&q), &jr, &r, step, mu, |x| {
                 arm_translational_jacobian(&model, x)
@@ -164,7 +166,7 @@ fn tick_uses_the_gradient() {
         let jr = world_arm_jacobian(&data);
         let r = data.ee_pose.translation.vector - data.base_pose.translation.vector;
         let ga = base_manipulability_gradient_analytic(
-            &data.jacobian_arm,
+            &data.arm.jacobian_arm,
             &jr,
             &r,
             cfg.nullspace.pinv_damping,

@@ -36,7 +36,7 @@ fn potential(model: &Model, q: &[f64; 7]) -> f64 {
     let mut v = 0.0;
     for i in 0..7 {
         let inert = &model.inertias[i];
-        let c = p0 + r0 * (d.link_pos[i] + d.link_rot[i] * inert.com);
+        let c = p0 + r0 * (d.arm.link_pos[i] + d.arm.link_rot[i] * inert.com);
         v += inert.mass * GRAVITY * c.z;
     }
     v
@@ -44,7 +44,7 @@ fn potential(model: &Model, q: &[f64; 7]) -> f64 {
 
 fn kinetic(w: &World) -> f64 {
     let dq = SVector::<f64, 7>::from_column_slice(&w.arm_status().dq);
-    0.5 * (dq.transpose() * w.data().mass_arm * dq)[(0, 0)]
+    0.5 * (dq.transpose() * w.data().arm.mass_arm * dq)[(0, 0)]
 }
 
 #[test]
@@ -163,7 +163,7 @@ fn friction_dissipates() {
 #[test]
 fn a_torque_from_rest_accelerates_by_m_inverse_tau() {
     let mut w = world(frictionless(Q0));
-    let m = w.data().mass_arm;
+    let m = w.data().arm.mass_arm;
     let tau = [2.0, -3.0, 1.5, 2.5, 0.5, -0.4, 0.3];
     w.step(&ArmCommand { tau }, &[0.0; 4], DT).unwrap();
     let s = w.arm_status();

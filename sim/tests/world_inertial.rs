@@ -57,7 +57,8 @@ fn centrifugal_potential(model: &Model, base: [f64; 3], q: &[f64; 7], w: f64) ->
     let mut v = 0.0;
     for i in 0..7 {
         let b = &model.inertias[i];
-        let c = d.arm_base_pose * nalgebra::Point3::from(d.link_pos[i] + d.link_rot[i] * b.com);
+        let c =
+            d.arm_base_pose * nalgebra::Point3::from(d.arm.link_pos[i] + d.arm.link_rot[i] * b.com);
         let rho2 = (c.x - base[0]).powi(2) + (c.y - base[1]).powi(2);
         v -= 0.5 * w * w * b.mass * rho2;
     }
@@ -136,12 +137,12 @@ fn an_accelerating_base_swings_the_unpowered_arm_back() {
         let mut sc = Scenario::with_arm(a);
         sc.base.wheels.accel_limit = 1e3;
         let mut w = World::new(Model::moca_default(), &sc.world()).unwrap();
-        let x0 = w.data().ee_pose_arm.translation.vector.x;
+        let x0 = w.data().arm.ee_pose_arm.translation.vector.x;
         for _ in 0..100 {
             w.step(&ArmCommand::default(), &[5.0; 4], 1e-3).unwrap();
         }
         (
-            w.data().ee_pose_arm.translation.vector.x - x0,
+            w.data().arm.ee_pose_arm.translation.vector.x - x0,
             w.ground_truth().base_pose.x,
         )
     };

@@ -63,8 +63,8 @@ pub fn base_inertial_torque(model: &Model, data: &Data, motion: &BaseMotion, dq:
     let mut axes = [Vector3::zeros(); N];
     let (mut ww, mut uu) = (Vector3::zeros(), Vector3::zeros());
     for i in 0..N {
-        let ax = data.link_rot[i] * model.joint_axes[i].into_inner();
-        let p = data.link_pos[i];
+        let ax = data.arm.link_rot[i] * model.joint_axes[i].into_inner();
+        let p = data.arm.link_pos[i];
         axes[i] = ax;
         ww += ax * dq[i];
         uu += p.cross(&ax) * dq[i];
@@ -72,7 +72,7 @@ pub fn base_inertial_torque(model: &Model, data: &Data, motion: &BaseMotion, dq:
         if b.mass == 0.0 {
             continue;
         }
-        let c = p + data.link_rot[i] * b.com;
+        let c = p + data.arm.link_rot[i] * b.com;
         let v = ww.cross(&c) + uu;
         let r = d0 + c;
         let acc = a + za.cross(&r) + wz.cross(&wz.cross(&r)) + wz.cross(&v) * 2.0;
@@ -83,7 +83,7 @@ pub fn base_inertial_torque(model: &Model, data: &Data, motion: &BaseMotion, dq:
     for j in (0..N).rev() {
         nn += cs[j].cross(&f[j]);
         ff += f[j];
-        tau[j] = axes[j].dot(&(nn - data.link_pos[j].cross(&ff)));
+        tau[j] = axes[j].dot(&(nn - data.arm.link_pos[j].cross(&ff)));
     }
     tau
 }

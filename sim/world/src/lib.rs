@@ -535,7 +535,7 @@ impl World {
             let g = self.data.gravity_arm;
             match tau {
                 Some(tau) => {
-                    let mut tau_net = tau + tau_ext - self.data.coriolis_arm;
+                    let mut tau_net = tau + tau_ext - self.data.arm.coriolis_arm;
                     if self.arm.params.base_inertial_effects {
                         tau_net += inertial::base_inertial_torque(
                             &self.model,
@@ -557,7 +557,7 @@ impl World {
                     } else {
                         ImplicitTerms::default()
                     };
-                    let mass = self.data.mass_arm;
+                    let mass = self.data.arm.mass_arm;
                     if !self.arm.integrate(&mass, &tau_net, &implicit, h) {
                         // M + dt(...) not positive definite: cannot happen for a valid
                         // model; hold the arm rather than integrate garbage.
