@@ -337,6 +337,107 @@ fn main() {
             c.status_refused()
         );
     }
+    // Where the loop's time goes (issue 16), stage by stage over the same ticks, ns.
+    let sg = &st.stages;
+    println!("  stages of a status tick (ns, 100 ns bins; p50 / p99 / max over the run, start-up included):");
+    let mut p50_sum = 0;
+    for (name, h) in [
+        (
+            "receive (lcm_handle: recvfrom, dispatch, gate, decode)",
+            &sg.receive,
+        ),
+        ("read (stop requests, base, resume, start)", &sg.read),
+        ("tick (Core::tick)", &sg.tick),
+        ("write (encode, lcm_publish: sendto)", &sg.write),
+    ] {
+        p50_sum += h.quantile_ns(0.5);
+        println!(
+            "    {name:56} {:>7} / {:>7} / {:>8} over {}",
+            h.quantile_ns(0.5),
+            h.quantile_ns(0.99),
+            h.max_ns(),
+            h.count()
+        );
+    }
+    println!(
+        "    sum of the medians {:.1} us (the loop's figure above spans read + tick + write, in 10 us bins)",
+        p50_sum as f64 * 1e-3
+    );
+    // The publish alone, with and without a subscriber on the port, in this run: how much of
+    // `write` is the kernel delivering a loopback multicast to the sockets that joined it.
+    {
+        let cmd = PandaCommand::torque(1, &[0.0; 7]);
+        let mut b = vec![0u8; PandaCommand::MAX_ENCODED_LEN];
+        let ch = Channel::new("LATENCY_BENCH_PUBLISH").unwrap();
+        let mut time_publish = |url: &str, listeners: usize| {
+            let lcm = Lcm::new(url).unwrap();
+            // liblcm joins the group when a receive descriptor is first asked for.
+            let mut subs: Vec<Lcm> = (0..listeners).map(|_| Lcm::new(url).unwrap()).collect();
+            for s in &subs {
+                let _ = s.fileno();
+            }
+            let mut v: Vec<u64> = Vec::with_capacity(20_000);
+            for _ in 0..20_000 {
+                let t = Instant::now();
+                lcm.publish_message(&ch, &cmd, &mut b).unwrap();
+                v.push(t.elapsed().as_nanos() as u64);
+                // Keep the listeners' buffers from filling (dropped messages cost less).
+                if v.len().is_multiple_of(64) {
+                    for s in subs.iter_mut() {
+                        while s.handle_timeout(Duration::ZERO).unwrap_or(false) {}
+                    }
+                }
+            }
+            drop(subs);
+            (pct(&mut v, 0.5), pct(&mut v, 0.99))
+        };
+        let free = format!("udpm://239.255.76.68:{}?ttl=0", port + 100);
+        let (a50, a99) = time_publish(&free, 0);
+        let (b50, b99) = time_publish(&free, 2);
+        // The same with a thread blocked in ppoll on a joined socket, as the arm's driver
+        // waits for the command: each sendto then also wakes that thread.
+        let waiting = Arc::new(AtomicBool::new(true));
+        let waiter = {
+            let (w, u) = (waiting.clone(), free.clone());
+            std::thread::spawn(move || {
+                let mut l = Lcm::new(&u).unwrap();
+                let fd = l.fileno();
+                while w.load(Ordering::Relaxed) {
+                    let mut fds = [libc::pollfd {
+                        fd,
+                        events: libc::POLLIN,
+                        revents: 0,
+                    }];
+                    let ts = libc::timespec {
+                        tv_sec: 0,
+                        tv_nsec: 10_000_000,
+                    };
+                    // SAFETY: one valid pollfd and timespec.
+                    if unsafe { libc::ppoll(fds.as_mut_ptr(), 1, &ts, core::ptr::null()) } > 0 {
+                        let _ = l.handle();
+                    }
+                }
+            })
+        };
+        std::thread::sleep(Duration::from_millis(20));
+        let (c50, c99) = {
+            let lcm = Lcm::new(&free).unwrap();
+            let mut v: Vec<u64> = Vec::with_capacity(20_000);
+            for _ in 0..20_000 {
+                let t = Instant::now();
+                lcm.publish_message(&ch, &cmd, &mut b).unwrap();
+                v.push(t.elapsed().as_nanos() as u64);
+                // Let the waiter go back to sleep, as between two ticks.
+                std::thread::sleep(Duration::from_micros(200));
+            }
+            (pct(&mut v, 0.5), pct(&mut v, 0.99))
+        };
+        waiting.store(false, Ordering::Relaxed);
+        let _ = waiter.join();
+        println!(
+            "  lcm_publish of a PANDA_COMMAND alone (20 000 each): the publisher only on the group p50 {a50} ns, p99 {a99} ns; with two more sockets joined (the bridge and the arm, as in the loop) p50 {b50} ns, p99 {b99} ns; with a thread asleep in ppoll on a joined socket, woken by each publish p50 {c50} ns, p99 {c99} ns"
+        );
+    }
     for f in &faults {
         println!("  {f}");
     }

@@ -78,6 +78,16 @@ fn starts_and_answers_every_status_in_the_same_tick() {
     );
     assert!(!e.iter().any(|(s, _)| *s == Event::SEVERITY_FAULT), "{e:?}");
     assert!(lp.stats().late == 0);
+    // The latency path's stages (issue 16): one sample of each loop stage per status tick, the
+    // tick's own time nonzero; the fake link measures no receive.
+    let sg = &lp.stats().stages;
+    let n = lp.stats().status_ticks;
+    assert_eq!(
+        (sg.read.count(), sg.tick.count(), sg.write.count()),
+        (n, n, n)
+    );
+    assert_eq!(sg.receive.count(), 0);
+    assert!(sg.tick.quantile_ns(0.5) > 0 && sg.tick.max_ns() >= sg.tick.quantile_ns(0.99));
 }
 
 #[test]

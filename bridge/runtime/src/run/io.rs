@@ -167,6 +167,12 @@ pub trait ArmLink {
     fn send_gripper(&mut self, utime: i64, gripper: Gripper) -> Result<(), LinkError>;
     /// What arrived so far.
     fn counters(&self) -> LinkCounters;
+    /// How long the last [`wait`](Self::wait) spent handling what arrived, ns, from the moment
+    /// it found input waiting to its return (not the waiting itself); `None` where the link
+    /// does not measure it (the fakes).
+    fn receive_ns(&self) -> Option<u64> {
+        None
+    }
 }
 
 /// One thing read from the bus.

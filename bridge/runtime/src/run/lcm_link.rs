@@ -297,6 +297,8 @@ pub struct LcmArm {
     gripper: Channel,
     buf: [u8; PandaCommand::MAX_ENCODED_LEN],
     gbuf: [u8; GripperCommand::MAX_ENCODED_LEN],
+    /// The last wait's handling time, ns ([`ArmLink::receive_ns`]).
+    receive_ns: Option<u64>,
 }
 
 impl LcmArm {
@@ -412,6 +414,7 @@ impl LcmArm {
             shared,
             buf: [0; PandaCommand::MAX_ENCODED_LEN],
             gbuf: [0; GripperCommand::MAX_ENCODED_LEN],
+            receive_ns: None,
         })
     }
 
@@ -470,10 +473,13 @@ impl ArmLink for LcmArm {
     fn wait(&mut self, timeout: Duration, inbox: &mut Inbox) -> Result<bool, LinkError> {
         let deadline = Instant::now() + timeout;
         let mut handled = 0;
+        // When this wait found input waiting (for receive_ns).
+        let mut ready_at: Option<Instant> = None;
         self.drain_operator()?;
         loop {
             // Everything already waiting first (a status may be in since the last tick).
             while handled < MAX_MESSAGES_PER_WAIT && self.readable(Duration::ZERO)? {
+                ready_at.get_or_insert_with(Instant::now);
                 self.handle_one()?;
                 handled += 1;
             }
@@ -487,6 +493,7 @@ impl ArmLink for LcmArm {
                 break;
             }
             if self.readable(left)? {
+                ready_at.get_or_insert_with(Instant::now);
                 self.handle_one()?;
                 handled += 1;
             }
@@ -512,7 +519,16 @@ impl ArmLink for LcmArm {
             inbox.resume = got.resume;
         }
         inbox.status_conflict |= got.status_conflict;
+        drop(s);
+        self.receive_ns = ready_at.map(|t| {
+            u64::try_from(Instant::now().saturating_duration_since(t).as_nanos())
+                .unwrap_or(u64::MAX)
+        });
         Ok(inbox.status.is_some())
+    }
+
+    fn receive_ns(&self) -> Option<u64> {
+        self.receive_ns
     }
 
     fn send_torque(&mut self, utime: i64, tau: &[f64; 7]) -> Result<(), LinkError> {

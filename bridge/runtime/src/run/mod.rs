@@ -33,7 +33,7 @@ pub mod service;
 use core::fmt::Write as _;
 use std::sync::atomic::{AtomicI32, AtomicI64, AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use embedded_hal::digital::{InputPin, OutputPin};
 use protocol::can::cia402::Statusword;
@@ -193,42 +193,36 @@ pub struct LoopShared {
     pub emcy_warnings: AtomicU64,
 }
 
-/// Latency histogram, 10 µs bins up to 10 ms (allocation-free).
+/// 1000 bins of `W` units each (the last takes the rest), a count and the exact maximum: the
+/// one histogram behind [`Latency`] (µs) and [`NsHistogram`] (ns). Fixed size: recording
+/// allocates nothing.
 #[derive(Debug, Clone)]
-pub struct Latency {
+struct Bins<const W: u64> {
     bins: [u32; 1000],
     n: u64,
-    max_us: u64,
+    max: u64,
 }
 
-impl Default for Latency {
+impl<const W: u64> Default for Bins<W> {
     fn default() -> Self {
-        Latency {
+        Bins {
             bins: [0; 1000],
             n: 0,
-            max_us: 0,
+            max: 0,
         }
     }
 }
 
-impl Latency {
-    /// Record one sample.
-    pub fn record(&mut self, us: u64) {
-        let i = ((us / 10) as usize).min(self.bins.len() - 1);
+impl<const W: u64> Bins<W> {
+    fn record(&mut self, v: u64) {
+        let i = ((v / W) as usize).min(self.bins.len() - 1);
         self.bins[i] = self.bins[i].saturating_add(1);
         self.n += 1;
-        self.max_us = self.max_us.max(us);
+        self.max = self.max.max(v);
     }
-    /// Samples.
-    pub fn count(&self) -> u64 {
-        self.n
-    }
-    /// Largest sample, µs.
-    pub fn max_us(&self) -> u64 {
-        self.max_us
-    }
-    /// The `p`-quantile (0..1), µs (upper edge of its bin).
-    pub fn quantile_us(&self, p: f64) -> u64 {
+    /// The `p`-quantile (0..1): the upper edge of its bin; in the last bin, which has no
+    /// upper edge, the maximum.
+    fn quantile(&self, p: f64) -> u64 {
         if self.n == 0 {
             return 0;
         }
@@ -237,11 +231,80 @@ impl Latency {
         for (i, &b) in self.bins.iter().enumerate() {
             acc += b as u64;
             if acc >= want {
-                return ((i as u64 + 1) * 10).min(self.max_us.max(1));
+                if i + 1 == self.bins.len() {
+                    return self.max;
+                }
+                return ((i as u64 + 1) * W).min(self.max.max(1));
             }
         }
-        self.max_us
+        self.max
     }
+}
+
+/// Latency histogram, 10 µs bins up to 10 ms (allocation-free).
+#[derive(Debug, Clone, Default)]
+pub struct Latency(Bins<10>);
+
+impl Latency {
+    /// Record one sample.
+    pub fn record(&mut self, us: u64) {
+        self.0.record(us);
+    }
+    /// Samples.
+    pub fn count(&self) -> u64 {
+        self.0.n
+    }
+    /// Largest sample, µs.
+    pub fn max_us(&self) -> u64 {
+        self.0.max
+    }
+    /// The `p`-quantile (0..1), µs (upper edge of its bin; in the last bin, the maximum).
+    pub fn quantile_us(&self, p: f64) -> u64 {
+        self.0.quantile(p)
+    }
+}
+
+/// A histogram of durations in 100 ns bins up to 100 µs (the last bin takes the rest, and a
+/// quantile that falls in it reads the exact maximum), for [`Stages`] (allocation-free).
+#[derive(Debug, Clone, Default)]
+pub struct NsHistogram(Bins<100>);
+
+impl NsHistogram {
+    /// Record one duration.
+    pub fn record(&mut self, d: Duration) {
+        self.0
+            .record(u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
+    }
+    /// Samples.
+    pub fn count(&self) -> u64 {
+        self.0.n
+    }
+    /// Largest sample, ns.
+    pub fn max_ns(&self) -> u64 {
+        self.0.max
+    }
+    /// The `p`-quantile (0..1), ns (upper edge of its bin; in the last bin, the maximum).
+    pub fn quantile_ns(&self, p: f64) -> u64 {
+        self.0.quantile(p)
+    }
+}
+
+/// Where a status tick's time goes, stage by stage (issue 16's latency path), on every tick
+/// that answered a status. [`LoopStats::latency`] spans `read + tick + write`; `receive` comes
+/// before it (the status is handled before the loop's clock is read).
+#[derive(Debug, Clone, Default)]
+pub struct Stages {
+    /// The arm link's own handling of the status, [`ArmLink::receive_ns`] (over LCM: from the
+    /// descriptor found readable to the status in the inbox: liblcm's recvfrom and dispatch,
+    /// the gate and the decode); empty for a link that does not measure it.
+    pub receive: NsHistogram,
+    /// From the status taken to the core's tick: stop requests, the base's frames, resume, start.
+    pub read: NsHistogram,
+    /// The core's tick ([`Core::tick`]).
+    pub tick: NsHistogram,
+    /// The torque command encoded and published ([`ArmLink::send_torque`]; over LCM the
+    /// sendto, in which the kernel delivers a loopback multicast to every local subscriber).
+    pub write: NsHistogram,
 }
 
 /// What the loop counted.
@@ -257,6 +320,9 @@ pub struct LoopStats {
     pub late: u64,
     /// Status received -> command sent, µs.
     pub latency: Latency,
+    /// The same path stage by stage, ns (boxed: its 16 KB of bins off the stack, allocated
+    /// once with the loop, never on a tick).
+    pub stages: Box<Stages>,
     /// CAN error frames seen, plus failed reads.
     pub can_errors: u64,
     /// CAN error frames seen (bus-off included).
@@ -540,6 +606,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         }
         // 1. Wait for the arm and read it.
         let (got, now) = self.wait_for_input();
+        let t_read = Instant::now();
         let resume = self.read_arm(got);
         self.read_stop_requests(now);
         // 2. Read the base.
@@ -557,10 +624,22 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             }
         }
         // 3. The core.
+        let t_tick = Instant::now();
         let out = self.tick(now);
         // 4. Write: the arm first, then the base, the telemetry and the events.
+        let t_write = Instant::now();
         let wall = self.clock.wall_us();
         self.write_arm(&out, got, now, wall);
+        if got {
+            let t_end = Instant::now();
+            let st = &mut *self.stats.stages;
+            if let Some(ns) = self.arm.receive_ns() {
+                st.receive.record(Duration::from_nanos(ns));
+            }
+            st.read.record(t_tick.saturating_duration_since(t_read));
+            st.tick.record(t_write.saturating_duration_since(t_tick));
+            st.write.record(t_end.saturating_duration_since(t_write));
+        }
         self.write_base(&out, now);
         // The link's counters, read once a tick (a copy under its mutex).
         let counters = self.arm.counters();
@@ -1604,6 +1683,27 @@ fn frame_bits(len: usize) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::throttled;
+
+    #[test]
+    fn ns_histogram_quantiles_are_bin_edges_and_the_tail_keeps_its_maximum() {
+        use super::NsHistogram;
+        use std::time::Duration;
+        let mut h = NsHistogram::default();
+        assert_eq!(h.quantile_ns(0.5), 0);
+        for ns in [50, 150, 250, 350] {
+            h.record(Duration::from_nanos(ns));
+        }
+        // Upper edges of the 100 ns bins: 50 -> 100, 150 -> 200 ...
+        assert_eq!(h.quantile_ns(0.5), 200);
+        assert_eq!(h.quantile_ns(0.75), 300);
+        assert_eq!(h.quantile_ns(1.0), 350);
+        // Beyond the last bin (100 us): counted in it, the maximum exact.
+        h.record(Duration::from_millis(5));
+        assert_eq!(h.count(), 5);
+        assert_eq!(h.max_ns(), 5_000_000);
+        assert_eq!(h.quantile_ns(1.0), 5_000_000);
+        assert_eq!(h.quantile_ns(0.8), 400);
+    }
 
     #[test]
     fn a_counter_is_reported_at_once_then_once_a_second() {
