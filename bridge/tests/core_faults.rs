@@ -47,14 +47,6 @@ fn a_stop_damps_the_arm_to_rest_then_holds_it_and_quick_stops_the_base() {
         moving > 0.1,
         "the base drives in the locomotion phase: {moving}"
     );
-    let speed = |r: &Rig| {
-        r.world
-            .arm_status()
-            .dq
-            .iter()
-            .map(|v| v.abs())
-            .fold(0.0, f64::max)
-    };
     r.input.stop = Some("test");
     let out = r.tick(true);
     r.input.stop = None;
@@ -83,7 +75,7 @@ fn a_stop_damps_the_arm_to_rest_then_holds_it_and_quick_stops_the_base() {
             assert!((a - b).abs() <= 1.0 + 1e-9, "tick {n} joint {i}");
         }
         prev = out.tau;
-        if still_at.is_none() && speed(&r) < 0.05 {
+        if still_at.is_none() && r.arm_speed() < 0.05 {
             still_at = Some(n);
         }
         if out.arm_held {
@@ -313,14 +305,7 @@ fn a_stop_mid_locomotion_then_a_resume_completes_the_mission() {
 #[test]
 fn a_refused_start_damps_then_holds_the_arm_without_ever_running() {
     let (core, world, input) = door_core_unstarted();
-    let mut r = Rig {
-        core,
-        world,
-        input,
-        wheels: [0.0; 4],
-        wall_us: 0,
-        robot_us: 0,
-    };
+    let mut r = Rig::from_parts(core, world, input);
     // The arm moving when the start is refused: 20 ms of 5 Nm on joints 1 and 4.
     let push = ArmCommand {
         tau: [5.0, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0],
@@ -328,15 +313,7 @@ fn a_refused_start_damps_then_holds_the_arm_without_ever_running() {
     for _ in 0..20 {
         r.world.step(&push, &[0.0; 4], 1e-3).unwrap();
     }
-    let speed = |r: &Rig| {
-        r.world
-            .arm_status()
-            .dq
-            .iter()
-            .map(|v| v.abs())
-            .fold(0.0, f64::max)
-    };
-    let v0 = speed(&r);
+    let v0 = r.arm_speed();
     r.core.refuse_start(0, "test (start-up refused)");
     let first = r.tick(true);
     assert!(matches!(
@@ -357,9 +334,9 @@ fn a_refused_start_damps_then_holds_the_arm_without_ever_running() {
     }
     println!(
         "refused start: {v0:.3} rad/s when refused, held after {held_at:?} ms, {:.2e} rad/s at 3 s",
-        speed(&r)
+        r.arm_speed()
     );
     assert!(v0 > 0.05, "the arm was moving: {v0}");
     assert!(held_at.is_some(), "the hold came");
-    assert!(speed(&r) < 0.05);
+    assert!(r.arm_speed() < 0.05);
 }

@@ -46,6 +46,11 @@ pub struct Rig {
 impl Rig {
     pub fn new() -> Rig {
         let (core, world, input) = door_core();
+        Rig::from_parts(core, world, input)
+    }
+
+    /// A rig around a core, a world and an input made elsewhere (e.g. a core never started).
+    pub fn from_parts(core: Core<NoPin, NoPin>, world: World, input: TickInput) -> Rig {
         Rig {
             core,
             world,
@@ -54,6 +59,16 @@ impl Rig {
             wall_us: 0,
             robot_us: 0,
         }
+    }
+
+    /// The true arm's fastest joint, rad/s.
+    pub fn arm_speed(&self) -> f64 {
+        self.world
+            .arm_status()
+            .dq
+            .iter()
+            .map(|v| v.abs())
+            .fold(0.0, f64::max)
     }
 
     /// Takes a tick's output as the robot would: the wheel targets when the base is due,
