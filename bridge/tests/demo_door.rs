@@ -315,7 +315,10 @@ fn claim_2_arm_joints_move_least_in_locomotion_mode() {
     // ones the forward motion bends) 0.292 / 0.226 / 0.138 rad against CLM 1.034 / 1.148 /
     // 0.182 and MLM 1.470 / 1.836 / 0.342. Joints 1, 3, 5, 7 move 4-21 mrad in every mode,
     // jitter from the wheels' ripple: their order is this seed's draw (seed 3 reverses joints
-    // 1, 5 and 7 by at most 1 mrad), so those four hold for the shipped run, not as a law.
+    // 1, 5 and 7 by at most 1 mrad; over seeds 1-8 they hold in 6, 5, 6 and 4, with no noise
+    // joints 1 and 5 move more in Locomotion than in CLM by 0.6 and 0.2 mrad:
+    // `cargo run --release -p moca-tools --example fig4_joints`), so those four hold for the
+    // shipped run, not as a law.
     let (l, c, m) = (&r["locomotion"], &r["clm"], &r["mlm"]);
     for (j, ((l, c), m)) in l.iter().zip(c).zip(m).enumerate() {
         assert!(
@@ -389,7 +392,14 @@ fn claim_5_manipulability_drops_in_clm_not_in_mlm_under_interaction_force() {
             joints 2 and 4 toward mid-range: omega rises, -0.0180 -> -0.0098. Only 18 or 20 x \
             the shipped closer and hinge damping (68-75 N at the handle) give CLM twice MLM's \
             drop, by the base wandering at the arc's end (joint 1 near its limit; 14, 16 and \
-            22 x fault or fail the mission), not after the grasp: not the paper's mechanism"]
+            22 x fault or fail the mission), not after the grasp: not the paper's mechanism. \
+            Nor does another grasp posture give it (STANDOFF=0.2, 0.35, 0.45 m: the door that \
+            much farther, joint 4 at -2.27, -1.84, -1.63 rad at the grasp): while the catch \
+            holds, CLM's omega still rises at 0.2 (-0.0137 -> -0.0093) and barely moves at 0.35 \
+            and 0.45, while MLM's base closes in 0.16-0.21 m to raise sigma_min/sigma_max and \
+            MLM's omega falls (-0.0104 -> -0.0157 at 0.35): the base's gradient (33) seeks a \
+            bent elbow, omega (34) mid-range, so no grasp makes both fall in CLM and neither in \
+            MLM"]
 fn claim_5_joint_limit_index_drops_in_clm_not_in_mlm_under_interaction_force() {
     let (a, b) = (
         cmp("fig7_drop_joint_limit_index", "clm"),

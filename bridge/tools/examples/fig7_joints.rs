@@ -16,7 +16,10 @@
 //!
 //! Environment (all optional): `CATCH`, `LOAD` (factors on the shipped door, default the
 //! FIG7 constants), `EWG` (external-wrench gain, default FIG7_EXTERNAL_WRENCH_GAIN),
-//! `SCENARIO`, `MISSION` (files; default the shipped door scenario and mission).
+//! `SCENARIO`, `MISSION` (files; default the shipped door scenario and mission),
+//! `STANDOFF` (m, default 0: the door, its handle and the reach's world-frame waypoints moved
+//! this far along +x, so the base parks as far again from the handle and the arm grasps more
+//! stretched; the grasp posture claim 5 depends on).
 use moca_config::Mode;
 use moca_tools::demo::{
     demo_config, fig7_experiment, run_mission, MissionVariant, RunOptions, Sample, FIG7_CATCH,
@@ -30,6 +33,51 @@ fn env(k: &str, d: f64) -> f64 {
         .unwrap_or(d)
 }
 
+/// `mission` with its door, its handle and the world-frame waypoints of its reach moved `dx`
+/// along +x (toml_edit: the file's comments and layout stay).
+fn shift_door(mission: &str, dx: f64) -> Result<String, Box<dyn std::error::Error>> {
+    let mut doc: toml_edit::DocumentMut = mission.parse()?;
+    let bump = |v: &mut toml_edit::Value| -> Result<(), String> {
+        let a = v.as_array_mut().ok_or("not an array")?;
+        let x = a.get(0).and_then(|x| x.as_float()).ok_or("no x")?;
+        a.replace(0, x + dx);
+        Ok(())
+    };
+    for key in ["hinge", "handle"] {
+        let v = doc["door"][key]
+            .as_value_mut()
+            .ok_or_else(|| format!("mission: [door] {key} missing"))?;
+        bump(v).map_err(|e| format!("mission: [door] {key}: {e}"))?;
+    }
+    let phases = doc["phase"]
+        .as_array_of_tables_mut()
+        .ok_or("mission: no [[phase]]")?;
+    for p in phases.iter_mut() {
+        let world = p
+            .get("motion")
+            .and_then(|m| m.get("frame"))
+            .and_then(|f| f.as_str())
+            == Some("world");
+        if !world {
+            continue;
+        }
+        let Some(wps) = p
+            .get_mut("motion")
+            .and_then(|m| m.as_inline_table_mut())
+            .and_then(|m| m.get_mut("waypoints"))
+            .and_then(|w| w.as_array_mut())
+        else {
+            continue;
+        };
+        for w in wps.iter_mut() {
+            if let Some(pos) = w.as_inline_table_mut().and_then(|t| t.get_mut("position")) {
+                bump(pos).map_err(|e| format!("mission: a waypoint's position: {e}"))?;
+            }
+        }
+    }
+    Ok(doc.to_string())
+}
+
 fn round(v: &[f64; 7], scale: f64) -> [f64; 7] {
     v.map(|x| (x * scale).round() / scale)
 }
@@ -41,9 +89,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Ok(p) => std::fs::read_to_string(p)?,
         Err(_) => moca_config::mission::DOOR_MISSION.to_string(),
     };
-    let sc = match std::env::var("SCENARIO") {
+    let mut sc = match std::env::var("SCENARIO") {
         Ok(p) => moca_scenario::Scenario::from_file(std::path::Path::new(&p))?,
         Err(_) => moca_scenario::Scenario::door(),
+    };
+    let standoff = env("STANDOFF", 0.0);
+    let mission = if standoff != 0.0 {
+        sc.door.hinge[0] += standoff;
+        shift_door(&mission, standoff)?
+    } else {
+        mission
     };
     // Fig. 7's experiment as `moca demo door` runs it, then the factors asked for.
     let (mut cfg, mut sc) = fig7_experiment(&cfg0, &sc);
