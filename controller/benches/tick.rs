@@ -12,11 +12,12 @@ use controller::damping::{
     double_diagonalization, double_diagonalization_warm, GeometricMeanDamping,
 };
 use controller::impedance::default_stiffness;
-use controller::kinematics::{arm_translational_jacobian, update as model_update, Data};
+use controller::kinematics::{arm_translational_jacobian, update as model_update, ArmAngles, Data};
 use controller::model::Model;
 use controller::modes::{Mode, ModeParams};
 use controller::nullspace::{
-    base_manipulability_gradient, base_manipulability_gradient_analytic, manipulability,
+    base_manipulability_gradient, base_manipulability_gradient_analytic,
+    base_manipulability_gradient_at_offsets, manipulability,
 };
 use controller::wbc::{
     tau_task_block, tau_task_general, weighted_projector_block, weighted_projector_general,
@@ -225,6 +226,16 @@ fn percentiles() {
             1e-4,
             1e-3,
             |q| arm_translational_jacobian(model, q),
+        ));
+    });
+    sample("base manip. gradient (33), offset Jacobians", n, || {
+        let angles = ArmAngles::new(black_box(&qr));
+        black_box(base_manipulability_gradient_at_offsets(
+            &jr,
+            &r,
+            1e-4,
+            1e-3,
+            |d| angles.translational_jacobian_at_offset(model, d),
         ));
     });
     let ja = fx.data.arm.jacobian_arm;

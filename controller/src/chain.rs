@@ -9,10 +9,10 @@ use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 
 use crate::model::{Model, NA};
 
-/// Rotation of joint i's frame in its parent's frame at angle `qi`: origin rotation times the joint rotation.
+/// Rotation of joint i's frame in its parent's frame at the angle whose sine is `s` and cosine
+/// `c`: origin rotation times the joint rotation.
 #[inline(always)]
-fn joint_rot(model: &Model, i: usize, qi: f64) -> Matrix3<f64> {
-    let (s, c) = qi.sin_cos();
+fn joint_rot_sc(model: &Model, i: usize, s: f64, c: f64) -> Matrix3<f64> {
     let a = &model.origin_rot[i];
     if model.axis_z[i] {
         // a * Rz(q), by columns.
@@ -33,12 +33,24 @@ pub(crate) fn arm_chain(
     rot: &mut [Matrix3<f64>; NA],
     pos: &mut [Vector3<f64>; NA],
 ) {
+    let sc: [(f64, f64); NA] = core::array::from_fn(|i| q_r[i].sin_cos());
+    arm_chain_sc(model, &sc, rot, pos);
+}
+
+/// [`arm_chain`] from the joint angles' sines and cosines `sc[i] = (sin q_i, cos q_i)`.
+#[inline(always)]
+pub(crate) fn arm_chain_sc(
+    model: &Model,
+    sc: &[(f64, f64); NA],
+    rot: &mut [Matrix3<f64>; NA],
+    pos: &mut [Vector3<f64>; NA],
+) {
     let mut r_prev = Matrix3::identity();
     let mut p_prev = Vector3::zeros();
     for i in 0..NA {
         let t = &model.joint_origins[i].translation.vector;
         let p = p_prev + r_prev * t;
-        let r = r_prev * joint_rot(model, i, q_r[i]);
+        let r = r_prev * joint_rot_sc(model, i, sc[i].0, sc[i].1);
         rot[i] = r;
         pos[i] = p;
         r_prev = r;

@@ -31,14 +31,12 @@ use crate::damping::{
     double_diagonalization, double_diagonalization_warm, DampingError, GeometricMeanDamping, XI,
 };
 use crate::impedance::{pose_error, stiffness, K_ROT, K_TRA};
-use crate::kinematics::{
-    arm_translational_jacobian, update as model_update, update_without_gravity_reusing, Data,
-};
+use crate::kinematics::{update as model_update, update_without_gravity_reusing, ArmAngles, Data};
 use crate::limits::{limit_arm_torque, ArmLimits, BaseLimits, LimitFlags};
 use crate::model::Model;
 use crate::modes::{Mode, ModeBlend, ModeParamError, ModeTable, DEFAULT_STEEPNESS};
 use crate::nullspace::{
-    base_manipulability_gradient, base_manipulability_gradient_analytic_and_manip,
+    base_manipulability_gradient_analytic_and_manip, base_manipulability_gradient_at_offsets,
     joint_limit_index, joint_limit_index_gradient, manipulability, tau0 as make_tau0,
     NullspaceConfig, ANALYTIC_GRADIENT_MIN_GAP,
 };
@@ -536,14 +534,16 @@ impl Controller {
                     manip = Some(m);
                     g
                 }
-                None => base_manipulability_gradient(
-                    &q_r,
-                    &self.ws.jr,
-                    &r,
-                    n.step,
-                    n.pinv_damping,
-                    |q| arm_translational_jacobian(model, q),
-                ),
+                None => {
+                    let angles = ArmAngles::new(&q_r);
+                    base_manipulability_gradient_at_offsets(
+                        &self.ws.jr,
+                        &r,
+                        n.step,
+                        n.pinv_damping,
+                        |d| angles.translational_jacobian_at_offset(model, d),
+                    )
+                }
             }
         } else {
             Vector3::zeros()

@@ -16,7 +16,7 @@ use nalgebra::{
     Isometry3, Matrix3, Rotation3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3,
 };
 
-use crate::chain::arm_chain;
+use crate::chain::{arm_chain, arm_chain_sc};
 use crate::dynamics::{crba, rnea_coriolis, rnea_gravity};
 use crate::model::{Model, NA, NQ};
 
@@ -179,6 +179,66 @@ pub fn arm_translational_jacobian(model: &Model, q_r: &SVector<f64, NA>) -> SMat
     let mut pos = [Vector3::zeros(); NA];
     let qr: [f64; NA] = (*q_r).into();
     arm_chain(model, &qr, &mut rot, &mut pos);
+    translational_jacobian_of_chain(model, &rot, &pos)
+}
+
+/// Below this |offset| (rad) [`ArmAngles::translational_jacobian_at_offset`] takes the
+/// offset's sine and cosine from their series: the first term left out, |d|^7 / 5040 or
+/// d^6 / 720, is below 2e-21, under a rounding of the result.
+const SMALL_OFFSET: f64 = 1e-3;
+
+/// The arm angles q_r with their sines and cosines, for many translational Jacobians at
+/// small offsets from q_r ((33)'s central differences: six a tick where the analytic
+/// gradient declines): sin and cos of q_r + d by the angle-addition formulas, the offset's
+/// own from a short series, instead of 7 `sin_cos` for each Jacobian. The same Jacobian as
+/// [`arm_translational_jacobian`] at q_r + d up to a few roundings (the tests: <= 1e-15).
+#[derive(Debug, Clone, Copy)]
+pub struct ArmAngles {
+    sc: [(f64, f64); NA],
+}
+
+impl ArmAngles {
+    /// sin and cos of each of `q_r`.
+    pub fn new(q_r: &SVector<f64, NA>) -> Self {
+        ArmAngles {
+            sc: core::array::from_fn(|i| q_r[i].sin_cos()),
+        }
+    }
+
+    /// [`arm_translational_jacobian`] at q_r + `d`.
+    pub fn translational_jacobian_at_offset(
+        &self,
+        model: &Model,
+        d: &SVector<f64, NA>,
+    ) -> SMatrix<f64, 3, NA> {
+        let sc: [(f64, f64); NA] = core::array::from_fn(|i| {
+            let (s0, c0) = self.sc[i];
+            let x = d[i];
+            let (sd, cd) = if x.abs() < SMALL_OFFSET {
+                let x2 = x * x;
+                (
+                    x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0)),
+                    1.0 - x2 / 2.0 * (1.0 - x2 / 12.0),
+                )
+            } else {
+                x.sin_cos()
+            };
+            (s0 * cd + c0 * sd, c0 * cd - s0 * sd)
+        });
+        let mut rot = [Matrix3::identity(); NA];
+        let mut pos = [Vector3::zeros(); NA];
+        arm_chain_sc(model, &sc, &mut rot, &mut pos);
+        translational_jacobian_of_chain(model, &rot, &pos)
+    }
+}
+
+/// The translational Jacobian at the TCP from the chain's rotations and origins.
+#[inline(always)]
+fn translational_jacobian_of_chain(
+    model: &Model,
+    rot: &[Matrix3<f64>; NA],
+    pos: &[Vector3<f64>; NA],
+) -> SMatrix<f64, 3, NA> {
     let pt = pos[NA - 1] + rot[NA - 1] * model.tcp.translation.vector;
     let mut j = SMatrix::<f64, 3, NA>::zeros();
     for i in 0..NA {

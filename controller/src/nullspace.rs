@@ -11,7 +11,7 @@
 //!   practice against nullspace drift). It is added to tau_0 before the gain K_n, so the
 //!   effective damping is K_n d_n; default d_n = 0.02 s on the arm joints (2 Nm s/rad at
 //!   K_n = 100) and 0 on the base (the admittance has its own D_v).
-use crate::wbc::{damped_pinv_6x7, Matrix3x7, Matrix6x7, Vector10, Vector7};
+use crate::wbc::{Matrix3x7, Matrix6x7, Vector10, Vector7};
 use nalgebra::{Vector3, Vector6, SVD};
 
 /// omega(q_r) = -1/(2n) sum ((q_i - qbar_i) / (q_max,i - q_min,i))^2, n = 7 (34).
@@ -117,8 +117,28 @@ pub fn base_manipulability_gradient<F>(
 where
     F: FnMut(&Vector7) -> Matrix3x7,
 {
+    // q_r + (-d) is q_r - d bit for bit: the same differences as taking q_r -+ d.
+    base_manipulability_gradient_at_offsets(j_r, r_mr, step, pinv_damping, |d| jt_of(&(q_r + d)))
+}
+
+/// [`base_manipulability_gradient`] with `jt_at(d)` the translational arm Jacobian at
+/// q_r + d for the offsets d = +-Delta q_r,k (the controller's: from q_r's sines and
+/// cosines, [`crate::kinematics::ArmAngles`]).
+pub fn base_manipulability_gradient_at_offsets<F>(
+    j_r: &Matrix6x7,
+    r_mr: &Vector3<f64>,
+    step: f64,
+    pinv_damping: f64,
+    mut jt_at: F,
+) -> Vector3<f64>
+where
+    F: FnMut(&Vector7) -> Matrix3x7,
+{
     let mut g = Vector3::zeros();
-    let Some(pinv) = damped_pinv_6x7(j_r, pinv_damping) else {
+    // The damped J_r^+ t = J_r^T (J_r J_r^T + mu^2 I)^-1 t: one LDL^T and a solve per
+    // direction, not the explicit inverse (0.2 us less); none where Cholesky would fail.
+    let a = j_r * j_r.transpose() + nalgebra::Matrix6::identity() * (pinv_damping * pinv_damping);
+    let Some((l, dl)) = crate::wbc::ldlt(&a) else {
         return g;
     };
     if !(step.is_finite() && step > 0.0) {
@@ -137,9 +157,10 @@ where
         let lin = dqm.fixed_rows::<3>(0) - s * dqm.fixed_rows::<3>(3);
         t.fixed_rows_mut::<3>(0).copy_from(&lin);
         t.fixed_rows_mut::<3>(3).copy_from(&dqm.fixed_rows::<3>(3));
-        let dq_r = -(pinv * t);
-        let mp = manipulability(&jt_of(&(q_r + dq_r)));
-        let mm = manipulability(&jt_of(&(q_r - dq_r)));
+        crate::wbc::ldlt_solve_mut(&l, &dl, &mut t);
+        let dq_r = -(j_r.transpose() * t);
+        let mp = manipulability(&jt_at(&dq_r));
+        let mm = manipulability(&jt_at(&-dq_r));
         g[k] = (mp - mm) / (2.0 * step);
     }
     g

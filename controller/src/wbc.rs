@@ -358,14 +358,6 @@ pub fn weighted_projector_manipulation_limit(j: &Matrix6x10, m_r: &Matrix7) -> O
 // (Sec. III-D, end), Locomotion runs as CLM with a higher nullspace gain (Table II), and
 // no function is provided for (26)-(27).
 
-/// Damped least-squares pseudo-inverse J^+ = J^T (J J^T + damping^2 I)^-1 of a 6x7 matrix
-/// (damping = 0 gives the Moore-Penrose inverse of a full-rank J). `None` if singular.
-pub fn damped_pinv_6x7(j: &Matrix6x7, damping: f64) -> Option<SMatrix<f64, 7, 6>> {
-    let a = j * j.transpose() + Matrix6::identity() * (damping * damping);
-    let c = Cholesky::new(a)?;
-    Some(j.transpose() * c.inverse())
-}
-
 /// LDL^T = A of a symmetric NxN matrix (its lower triangle is read): the unit lower
 /// factor L and the pivots D (= the squared diagonal of the Cholesky factor, without its
 /// square roots). `None` unless every pivot is positive and finite, i.e. exactly when

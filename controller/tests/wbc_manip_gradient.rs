@@ -11,7 +11,7 @@
 //! - degenerate inputs are declined (the caller then uses differences).
 mod wbc_common;
 use controller::controller::{Controller, ControllerConfig, ControllerInput};
-use controller::kinematics::{arm_translational_jacobian, update as model_update, Data};
+use controller::kinematics::{arm_translational_jacobian, update as model_update, ArmAngles, Data};
 use controller::model::Model;
 use controller::modes::Mode;
 use controller::nullspace::*;
@@ -141,9 +141,34 @@ fn base_gradient_matches_the_difference_version() {
     assert!(worst_ratio < 1.0, "{worst_ratio}");
 }
 
+/// The controller's translational Jacobians at small offsets (sines and cosines by angle
+/// addition, `ArmAngles`) against `arm_translational_jacobian` at q + d: offsets from 1e-8
+/// to 1 rad, on both sides of the series' 1e-3 threshold, within a few roundings.
+#[test]
+fn offset_jacobians_match_the_direct_ones() {
+    let model = Model::moca_default();
+    let mut rng = Rng::new(1614);
+    let mut worst = 0.0f64;
+    for n in 0..2000 {
+        let q = arm_part(&random_q(&mut rng, &model));
+        let angles = ArmAngles::new(&q);
+        let scale = [1e-8, 1e-6, 1e-4, 9.9e-4, 1.01e-3, 1e-2, 0.3, 1.0][n % 8];
+        let mut d = Vector7::zeros();
+        for i in 0..7 {
+            d[i] = rng.range(-scale, scale);
+        }
+        let direct = arm_translational_jacobian(&model, &(q + d));
+        let via = angles.translational_jacobian_at_offset(&model, &d);
+        worst = worst.max((direct - via).amax());
+    }
+    eprintln!("offset Jacobian vs direct: worst |difference| {worst:.1e} (entries up to ~1 m)");
+    assert!(worst < 2e-15, "{worst}");
+}
+
 /// The tick's tau_0 base part is g_m times the analytic gradient at the tick's state where
-/// the eigenvalue gaps allow it, else (33)'s differences (bit for bit: the base joint
-/// damping is 0).
+/// the eigenvalue gaps allow it (bit for bit: the base joint damping is 0), else (33)'s
+/// differences: those from the offset Jacobians, so within their roundings of the
+/// reference `base_manipulability_gradient` (|Manip| <= 1 rounded ~1e-16, over 2 step).
 #[test]
 fn tick_uses_the_gradient() {
     let model = Model::moca_default();
@@ -151,8 +176,8 @@ fn tick_uses_the_gradient() {
     let cfg = ControllerConfig::default();
     let mut c = Controller::new(&model, cfg).unwrap();
     let mut rng = Rng::new(1613);
-    let mut worst = 0.0f64;
-    for _ in 0..200 {
+    let (mut worst, mut worst_fd, mut n_fd) = (0.0f64, 0.0f64, 0);
+    for _ in 0..400 {
         let q = random_q(&mut rng, &model);
         c.reset(Mode::Mlm);
         model_update(&model, &mut data, &q, &Vector10::zeros());
@@ -165,32 +190,43 @@ fn tick_uses_the_gradient() {
         );
         let jr = world_arm_jacobian(&data);
         let r = data.ee_pose.translation.vector - data.base_pose.translation.vector;
-        let ga = base_manipulability_gradient_analytic(
+        let analytic = base_manipulability_gradient_analytic(
             &data.arm.jacobian_arm,
             &jr,
             &r,
             cfg.nullspace.pinv_damping,
             ANALYTIC_GRADIENT_MIN_GAP,
-        )
-        .unwrap_or_else(|| {
-            base_manipulability_gradient(
-                &arm_part(&q),
-                &jr,
-                &r,
-                cfg.nullspace.step,
-                cfg.nullspace.pinv_damping,
-                |x| arm_translational_jacobian(&model, x),
-            )
-        }) * cfg.nullspace.manipulability_gain;
+        );
         let got = Vector3::new(
             out.telemetry.tau0[0],
             out.telemetry.tau0[1],
             out.telemetry.tau0[2],
         );
-        worst = worst.max((got - ga).amax());
+        match analytic {
+            Some(ga) => {
+                worst = worst.max((got - ga * cfg.nullspace.manipulability_gain).amax());
+            }
+            None => {
+                let fd = base_manipulability_gradient(
+                    &arm_part(&q),
+                    &jr,
+                    &r,
+                    cfg.nullspace.step,
+                    cfg.nullspace.pinv_damping,
+                    |x| arm_translational_jacobian(&model, x),
+                ) * cfg.nullspace.manipulability_gain;
+                worst_fd = worst_fd.max((got - fd).amax());
+                n_fd += 1;
+            }
+        }
     }
-    eprintln!("tick tau_0 base part vs the analytic gradient: {worst:.1e}");
+    eprintln!(
+        "tick tau_0 base part vs the analytic gradient: {worst:.1e}; vs (33)'s reference \
+         differences on the {n_fd} states where the analytic one declines: {worst_fd:.1e}"
+    );
     assert!(worst == 0.0, "{worst}");
+    assert!(n_fd > 0, "no state took the differences");
+    assert!(worst_fd < 1e-9, "{worst_fd}");
 }
 
 #[test]
