@@ -1,6 +1,13 @@
 //! Telemetry from the control thread to a publisher thread through a
-//! lock-free single-producer single-consumer queue (`heapless::spsc`), so the
+//! wait-free single-producer single-consumer ring buffer (`rtrb`), so the
 //! control thread never waits on, and never allocates for, telemetry.
+//!
+//! Why `rtrb` and not `heapless::spsc` (which this was): heapless's `Queue` holds its
+//! slots inline, so `Box::new(Queue::new())` builds the 827 KB queue of 1024
+//! MOCA_STATUS samples on the caller's stack before moving it to the heap (always in a
+//! debug build, and in release wherever the move is not elided): it overflowed 1.5 MB
+//! test threads, and each channel was leaked to get its `'static` ends. `rtrb` allocates
+//! its slots on the heap once, in `RingBuffer::new`, and frees them with the last end.
 //!
 //! When the publisher falls behind the queue fills up and the control thread
 //! drops the sample (counted in [`TelemetryProducer::dropped`]); it never
@@ -11,32 +18,31 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use heapless::spsc::{Consumer, Producer, Queue};
 use protocol::lcm::moca::WholebodyStatus;
+use rtrb::{Consumer, Producer, RingBuffer};
 
-/// Queue slots (a power of two; heapless keeps one slot free: 1023 usable).
-pub const QUEUE_LEN: usize = 1024;
+/// Samples the queue holds (1.024 s of ticks at 1 kHz) before the control thread drops.
+pub const QUEUE_CAPACITY: usize = 1024;
 
 /// One tick's figures: the MOCA_STATUS message.
 pub type TelemetrySample = WholebodyStatus;
 
 /// The control thread's end.
-pub struct TelemetryProducer<T: 'static = TelemetrySample> {
-    inner: Producer<'static, T, QUEUE_LEN>,
+pub struct TelemetryProducer<T = TelemetrySample> {
+    inner: Producer<T>,
     dropped: Arc<AtomicU64>,
 }
 
 /// The publisher thread's end.
-pub struct TelemetryConsumer<T: 'static = TelemetrySample> {
-    inner: Consumer<'static, T, QUEUE_LEN>,
+pub struct TelemetryConsumer<T = TelemetrySample> {
+    inner: Consumer<T>,
     dropped: Arc<AtomicU64>,
 }
 
-/// Make a queue (allocated once, at start-up, and never freed: the two ends
-/// live as long as the process's threads).
+/// Make a queue of [`QUEUE_CAPACITY`] samples (allocated once, on the heap, at
+/// start-up; freed when both ends are dropped).
 pub fn channel<T>() -> (TelemetryProducer<T>, TelemetryConsumer<T>) {
-    let queue: &'static mut Queue<T, QUEUE_LEN> = Box::leak(Box::new(Queue::new()));
-    let (p, c) = queue.split();
+    let (p, c) = RingBuffer::new(QUEUE_CAPACITY);
     let dropped = Arc::new(AtomicU64::new(0));
     (
         TelemetryProducer {
@@ -50,7 +56,7 @@ pub fn channel<T>() -> (TelemetryProducer<T>, TelemetryConsumer<T>) {
 impl<T> TelemetryProducer<T> {
     /// Enqueue without waiting; a full queue drops the sample and returns false.
     pub fn push(&mut self, sample: T) -> bool {
-        match self.inner.enqueue(sample) {
+        match self.inner.push(sample) {
             Ok(()) => true,
             Err(_) => {
                 self.dropped.fetch_add(1, Ordering::Relaxed);
@@ -68,17 +74,17 @@ impl<T> TelemetryProducer<T> {
 impl<T> TelemetryConsumer<T> {
     /// The oldest sample, if any.
     pub fn pop(&mut self) -> Option<T> {
-        self.inner.dequeue()
+        self.inner.pop().ok()
     }
 
     /// Samples waiting.
     pub fn len(&self) -> usize {
-        self.inner.len()
+        self.inner.slots()
     }
 
     /// No sample waiting.
     pub fn is_empty(&self) -> bool {
-        self.inner.len() == 0
+        self.inner.is_empty()
     }
 
     /// Samples the producer dropped so far.
@@ -183,7 +189,7 @@ mod tests {
     #[test]
     fn a_full_queue_drops_and_counts_instead_of_blocking() {
         let (mut p, mut c) = channel::<u64>();
-        let cap = QUEUE_LEN - 1;
+        let cap = QUEUE_CAPACITY;
         for i in 0..cap as u64 {
             assert!(p.push(i));
         }
