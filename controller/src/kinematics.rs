@@ -191,7 +191,8 @@ const SMALL_OFFSET: f64 = 1e-3;
 /// small offsets from q_r ((33)'s central differences: six a tick where the analytic
 /// gradient declines): sin and cos of q_r + d by the angle-addition formulas, the offset's
 /// own from a short series, instead of 7 `sin_cos` for each Jacobian. The same Jacobian as
-/// [`arm_translational_jacobian`] at q_r + d up to a few roundings (the tests: <= 1e-15).
+/// [`arm_translational_jacobian`] at q_r + d up to a few roundings (worst 5.6e-16 m over
+/// offsets of 1e-8..1 rad in `tests/wbc_manip_gradient.rs`, which asserts < 2e-15).
 #[derive(Debug, Clone, Copy)]
 pub struct ArmAngles {
     sc: [(f64, f64); NA],
