@@ -12,6 +12,8 @@
 //! going through a general rigid-body library (none in Rust is no_std and
 //! allocation-free for this).
 
+#[allow(unused_imports)] // sin_cos in no_std builds (libm through simba), as in `chain`
+use nalgebra::ComplexField;
 use nalgebra::{
     Isometry3, Matrix3, Rotation3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3,
 };
