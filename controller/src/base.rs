@@ -107,7 +107,7 @@ impl Odometry {
 
     /// Integrate a constant base-frame twist over `dt` exactly (SE(2) exponential).
     pub fn integrate(&mut self, twist_base: &Vector3<f64>, dt: f64) {
-        if !(dt.is_finite() && dt > 0.0 && twist_base.as_slice().iter().all(|x| x.is_finite())) {
+        if !(dt.is_finite() && dt > 0.0 && crate::all_finite(twist_base.as_slice())) {
             return;
         }
         let th = twist_base.z * dt;

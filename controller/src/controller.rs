@@ -461,18 +461,13 @@ impl Controller {
         }
         let t = &input.target;
         let qn = t.rotation.coords.norm();
-        if !t
-            .translation
-            .vector
-            .as_slice()
-            .iter()
-            .all(|x| x.is_finite())
-            || !t.rotation.coords.as_slice().iter().all(|x| x.is_finite())
+        if !crate::all_finite(t.translation.vector.as_slice())
+            || !crate::all_finite(t.rotation.coords.as_slice())
             || (qn - 1.0).abs() > 1e-6
         {
             return Err(InputError::BadTarget);
         }
-        if !input.target_twist.as_slice().iter().all(|x| x.is_finite()) {
+        if !crate::all_finite(input.target_twist.as_slice()) {
             return Err(InputError::NonFiniteTargetTwist);
         }
         if !(0.0..=1.0).contains(&input.stiffness_scale) {
@@ -676,7 +671,7 @@ impl Controller {
             }
         }
         let tau = tau_task + tau_null;
-        if !tau.as_slice().iter().all(|x| x.is_finite()) {
+        if !crate::all_finite(tau.as_slice()) {
             return self.stop(yaw, dt, Status::Fault(WbcError::Singular));
         }
 
@@ -743,12 +738,7 @@ impl Controller {
     ) -> Result<Evaluation, WbcError> {
         let (q, dq, mode) = (&req.q, &req.dq, req.mode);
         let (target, tau0) = (req.target.as_ref(), req.tau0.as_ref());
-        if !q
-            .as_slice()
-            .iter()
-            .chain(dq.as_slice().iter())
-            .all(|x| x.is_finite())
-        {
+        if !(crate::all_finite(q.as_slice()) && crate::all_finite(dq.as_slice())) {
             return Err(WbcError::Singular);
         }
         model_update(model, data, q, dq);

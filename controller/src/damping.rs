@@ -148,11 +148,11 @@ pub fn symmetric_eigen<const N: usize>(
     a: &SMatrix<f64, N, N>,
     v0: Option<&SMatrix<f64, N, N>>,
 ) -> Option<(SVector<f64, N>, SMatrix<f64, N, N>)> {
-    if !a.as_slice().iter().all(|x| x.is_finite()) {
+    if !crate::all_finite(a.as_slice()) {
         return None;
     }
     let (mut a, mut v) = match v0 {
-        Some(v0) if v0.as_slice().iter().all(|x| x.is_finite()) => (v0.transpose() * a * v0, *v0),
+        Some(v0) if crate::all_finite(v0.as_slice()) => (v0.transpose() * a * v0, *v0),
         _ => (*a, SMatrix::<f64, N, N>::identity()),
     };
     for _ in 0..MAX_JACOBI_SWEEPS {
@@ -298,7 +298,7 @@ pub fn spd_sqrt6(
     m: &Matrix6<f64>,
     v0: Option<&Matrix6<f64>>,
 ) -> Option<(Matrix6<f64>, Matrix6<f64>)> {
-    if !m.as_slice().iter().all(|x| x.is_finite()) {
+    if !crate::all_finite(m.as_slice()) {
         return None;
     }
     let (a, v) = match v0.and_then(orthonormalize6) {
@@ -408,7 +408,7 @@ fn spd_sqrt6_sweeps(
     }
     let r = v * sa * v.transpose();
     let r = (r + r.transpose()) * 0.5;
-    if r.as_slice().iter().all(|x| x.is_finite()) {
+    if crate::all_finite(r.as_slice()) {
         Some((r, v))
     } else {
         None
@@ -439,7 +439,7 @@ pub fn spd_sqrt6_tracked(
     v1: Option<&Matrix6<f64>>,
     v2: Option<&Matrix6<f64>>,
 ) -> Option<(Matrix6<f64>, Matrix6<f64>)> {
-    if !m.as_slice().iter().all(|x| x.is_finite()) {
+    if !crate::all_finite(m.as_slice()) {
         return None;
     }
     let mut v0 = Matrix6::zeros();
@@ -526,7 +526,7 @@ pub fn spd_sqrt6_tracked(
         }
     }
     let r = congruence(&sa, &v0.transpose());
-    if r.as_slice().iter().all(|x| x.is_finite()) {
+    if crate::all_finite(r.as_slice()) {
         Some((r, v0 * omega))
     } else {
         None

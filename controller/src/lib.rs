@@ -23,3 +23,10 @@ pub mod modes;
 pub mod nullspace;
 pub mod stop;
 pub mod wbc;
+
+/// Whether every value is finite (over a matrix's `as_slice()`: a slice loop, not
+/// nalgebra's element iterator of a view).
+#[inline]
+pub(crate) fn all_finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}

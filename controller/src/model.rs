@@ -369,11 +369,6 @@ fn source_label(s: &'static str) -> Source {
     }
 }
 
-/// Whether every value is finite.
-fn finite(v: &[f64]) -> bool {
-    v.iter().all(|x| x.is_finite())
-}
-
 /// A `BadConfig` error for the [`ModelConfig`] field `field`.
 fn bad_config(file: &Source, field: &'static str, reason: &'static str) -> ModelError {
     ModelError::BadConfig {
@@ -549,10 +544,10 @@ impl Model {
                 [r, pi, y]
             }
         };
-        if !finite(&xyz) {
+        if !crate::all_finite(&xyz) {
             return Err(bad_config(file, "mount_xyz", "not finite"));
         }
-        if !finite(&rpy) {
+        if !crate::all_finite(&rpy) {
             return Err(bad_config(file, "mount_rpy", "not finite"));
         }
         // Keep the exact original rotation when only the translation is overridden.
@@ -583,14 +578,16 @@ impl Model {
             return Err(bad_config(file, "payload_mass", "must be finite and >= 0"));
         }
         let com = match cfg.payload_com {
-            Some(c) if !finite(&c) => return Err(bad_config(file, "payload_com", "not finite")),
+            Some(c) if !crate::all_finite(&c) => {
+                return Err(bad_config(file, "payload_com", "not finite"))
+            }
             Some(c) => Vector3::new(c[0], c[1], c[2]),
             None => old.com,
         };
         let inertia_com = match cfg.payload_inertia {
             Some(i) => {
                 let m = Inertia::from_urdf(1.0, [0.0; 3], i).inertia_com;
-                if !finite(&i) || (mass > 0.0 && m.cholesky().is_none()) {
+                if !crate::all_finite(&i) || (mass > 0.0 && m.cholesky().is_none()) {
                     return Err(bad_config(
                         file,
                         "payload_inertia",
@@ -620,7 +617,7 @@ impl Model {
         file: &Source,
     ) -> Result<(), ModelError> {
         if let Some(t) = cfg.tcp_offset {
-            if !finite(&t) {
+            if !crate::all_finite(&t) {
                 return Err(bad_config(file, "tcp_offset", "not finite"));
             }
             let rel_rot = flange.rotation.inverse() * p.tcp.rotation;

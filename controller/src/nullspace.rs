@@ -259,7 +259,7 @@ pub fn manipulability_and_gradient(j_arm: &Matrix6x7, min_gap: f64) -> Option<(V
     let u_hi = symmetric3_eigenvector(&a, hi)?;
     // d lambda = 2 dlam(u); dManip = Manip/2 (d lo / lo - d hi / hi).
     let g = (dlam(&u_lo) / lo - dlam(&u_hi) / hi) * manip;
-    if g.as_slice().iter().all(|x| x.is_finite()) {
+    if crate::all_finite(g.as_slice()) {
         Some((g, manip))
     } else {
         None

@@ -728,7 +728,7 @@ impl WbcWorkspace {
             l_inv += (c * c.transpose()) * (1.0 / m_v[k]);
         }
         self.lambda_inv = l_inv;
-        if !self.lambda_inv.as_slice().iter().all(|x| x.is_finite()) {
+        if !crate::all_finite(self.lambda_inv.as_slice()) {
             return Err(WbcError::Singular);
         }
         // Unit-normalised pivot ratio from the LDL^T of Lambda^-1 (rank loss shows as a
@@ -881,7 +881,7 @@ impl WbcWorkspace {
             .solve(&(self.lambda_inv * f_c))
             .ok_or(WbcError::Singular)?;
         let tau = self.weighted_torque(s_v, s_r, &y);
-        if tau.as_slice().iter().all(|x| x.is_finite()) {
+        if crate::all_finite(tau.as_slice()) {
             Ok(tau)
         } else {
             Err(WbcError::Singular)
@@ -915,12 +915,7 @@ impl WbcWorkspace {
             .ok_or(WbcError::Singular)?;
         let tau = self.weighted_torque(s_v, s_r, &y0);
         let ext = (self.jv.transpose() * y1).component_div(s_v);
-        if tau
-            .as_slice()
-            .iter()
-            .chain(ext.as_slice().iter())
-            .all(|x| x.is_finite())
-        {
+        if crate::all_finite(tau.as_slice()) && crate::all_finite(ext.as_slice()) {
             Ok((tau, ext))
         } else {
             Err(WbcError::Singular)
@@ -962,7 +957,7 @@ impl WbcWorkspace {
         for k in 0..7 {
             tau[3 + k] -= cr[k] * tr[k];
         }
-        if tau.as_slice().iter().all(|x| x.is_finite()) {
+        if crate::all_finite(tau.as_slice()) {
             Ok(tau)
         } else {
             Err(WbcError::Singular)
