@@ -78,13 +78,14 @@ fn place_in_world(model: &Model, data: &mut Data, q: &SVector<f64, NQ>) {
 /// The Jacobians at the TCP (`jacobian_arm` in link0, `jacobian` = J_wb in the world)
 /// from the last [`forward_kinematics`].
 pub fn compute_jacobian(model: &Model, data: &mut Data) {
-    let _ = model;
+    arm_jacobian(data);
+    world_jacobian(model, data);
+}
+
+/// `jacobian_arm`, the arm's Jacobian at the TCP in link0: it depends on the arm's angles
+/// only (a part of [`ArmData`], taken whole by the reusing update).
+fn arm_jacobian(data: &mut Data) {
     let pt = data.arm.tcp_pos_arm;
-    let rw = data
-        .arm_base_pose
-        .rotation
-        .to_rotation_matrix()
-        .into_inner();
     for i in 0..NA {
         let w = data.arm.s_w[i];
         let v = w.cross(&(pt - data.arm.link_pos[i]));
@@ -96,6 +97,22 @@ pub fn compute_jacobian(model: &Model, data: &mut Data) {
             .jacobian_arm
             .fixed_view_mut::<3, 1>(3, i)
             .copy_from(&w);
+    }
+}
+
+/// J_wb in the world from `jacobian_arm` and the base pose: its arm columns are
+/// `jacobian_arm`'s turned by link0's rotation in the world (the same products as before
+/// the split, bit for bit), its base columns x, y, yaw.
+fn world_jacobian(model: &Model, data: &mut Data) {
+    let _ = model;
+    let rw = data
+        .arm_base_pose
+        .rotation
+        .to_rotation_matrix()
+        .into_inner();
+    for i in 0..NA {
+        let v: Vector3<f64> = data.arm.jacobian_arm.fixed_view::<3, 1>(0, i).into_owned();
+        let w: Vector3<f64> = data.arm.jacobian_arm.fixed_view::<3, 1>(3, i).into_owned();
         data.jacobian
             .fixed_view_mut::<3, 1>(0, 3 + i)
             .copy_from(&(rw * v));
@@ -168,7 +185,7 @@ pub fn update_without_gravity_reusing(
     data.q = *q;
     data.arm = src.arm;
     place_in_world(model, data, q);
-    compute_jacobian(model, data);
+    world_jacobian(model, data);
     data.dq = *dq;
     data.ee_twist = data.jacobian * dq;
     true
