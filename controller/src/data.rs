@@ -69,6 +69,20 @@ pub struct ArmData {
     pub(crate) body_i: [Matrix3<f64>; NA],
 }
 
+impl ArmData {
+    /// The joints' axes in link0 (S_w, the angular part of the motion subspaces at link0's
+    /// origin), from the last model update.
+    pub fn joint_axes(&self) -> &[Vector3<f64>; NA] {
+        &self.s_w
+    }
+
+    /// p_i x axis_i in link0 (S_v, the linear part of the motion subspaces at link0's
+    /// origin; p_i the origin of link i), from the last model update.
+    pub fn joint_axis_moments(&self) -> &[Vector3<f64>; NA] {
+        &self.s_v
+    }
+}
+
 impl Data {
     /// A workspace for `model` (all zeros until the first [`update`](crate::kinematics::update)).
     pub fn new(_model: &Model) -> Data {

@@ -60,14 +60,14 @@ pub fn base_inertial_torque(model: &Model, data: &Data, motion: &BaseMotion, dq:
     let za = z * alpha;
     let mut f = [Vector3::zeros(); N];
     let mut cs = [Vector3::zeros(); N];
-    let mut axes = [Vector3::zeros(); N];
     let (mut ww, mut uu) = (Vector3::zeros(), Vector3::zeros());
     for i in 0..N {
-        let ax = data.arm.link_rot[i] * model.joint_axes[i].into_inner();
+        // The joint's axis and p x axis in link0 are the model update's S_w and S_v
+        // (`ArmData::joint_axes`, `joint_axis_moments`): the same products, bit for bit.
+        let ax = data.arm.joint_axes()[i];
         let p = data.arm.link_pos[i];
-        axes[i] = ax;
         ww += ax * dq[i];
-        uu += p.cross(&ax) * dq[i];
+        uu += data.arm.joint_axis_moments()[i] * dq[i];
         let b = &model.inertias[i];
         if b.mass == 0.0 {
             continue;
@@ -83,7 +83,7 @@ pub fn base_inertial_torque(model: &Model, data: &Data, motion: &BaseMotion, dq:
     for j in (0..N).rev() {
         nn += cs[j].cross(&f[j]);
         ff += f[j];
-        tau[j] = axes[j].dot(&(nn - data.arm.link_pos[j].cross(&ff)));
+        tau[j] = data.arm.joint_axes()[j].dot(&(nn - data.arm.link_pos[j].cross(&ff)));
     }
     tau
 }
