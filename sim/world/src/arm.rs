@@ -349,6 +349,49 @@ pub struct Arm {
     pub(crate) success: SuccessRate,
 }
 
+/// x with A x = b for a symmetric positive definite A (its lower triangle read), by
+/// Cholesky: `None` where a pivot is zero, negative or NaN. The operations of nalgebra
+/// 0.33's `a.cholesky()?.solve(&b)`, in its order (column-wise axpy factorisation, forward
+/// substitution by columns, back substitution by dot products summed from zero), so the
+/// result is the same bit for bit (`moca demo door --out`: identical files); written out
+/// for the fixed size because nalgebra's loops run over dynamic views, about half the
+/// world's step time in this factorisation (issue 16).
+fn cholesky_solve(mut a: Mat7, mut b: Vec7) -> Option<Vec7> {
+    for j in 0..N {
+        for k in 0..j {
+            let factor = -a[(j, k)];
+            for i in j..N {
+                a[(i, j)] += factor * a[(i, k)];
+            }
+        }
+        let diag = a[(j, j)];
+        // nalgebra: zero, or no real square root (negative, NaN).
+        if diag.is_nan() || diag <= 0.0 {
+            return None;
+        }
+        let denom = diag.sqrt();
+        a[(j, j)] = denom;
+        for i in (j + 1)..N {
+            a[(i, j)] /= denom;
+        }
+    }
+    for i in 0..N {
+        let coeff = b[i] / a[(i, i)];
+        b[i] = coeff;
+        for k in (i + 1)..N {
+            b[k] += -coeff * a[(k, i)];
+        }
+    }
+    for i in (0..N).rev() {
+        let mut dot = 0.0;
+        for k in (i + 1)..N {
+            dot += a[(k, i)] * b[k];
+        }
+        b[i] = (b[i] - dot) / a[(i, i)];
+    }
+    Some(b)
+}
+
 impl Arm {
     /// An arm at `q`, `dq`, idle.
     pub fn new(params: ArmParams, q: Vec7, dq: Vec7) -> Self {
@@ -444,7 +487,10 @@ impl Arm {
     ) -> bool {
         // Free (no coupling: the terms are zero), only friction is implicit; the sums
         // with zero terms are skipped, the result is the same.
-        let free = implicit.damping == Mat7::zeros() && implicit.stiffness == Mat7::zeros();
+        // (Over the slices: nalgebra's matrix == walks an element iterator, measured at a third
+        // of this function's time.)
+        let zero = |m: &Mat7| m.as_slice().iter().all(|&x| x == 0.0);
+        let free = zero(&implicit.damping) && zero(&implicit.stiffness);
         let mut a = if free {
             *mass
         } else {
@@ -458,9 +504,9 @@ impl Arm {
         } else {
             mass * self.dq + tau_net * dt + implicit.damping * self.dq * dt
         };
-        match a.cholesky() {
-            Some(ch) => {
-                self.dq = ch.solve(&rhs);
+        match cholesky_solve(a, rhs) {
+            Some(dq) => {
+                self.dq = dq;
                 self.q += self.dq * dt;
                 true
             }
@@ -566,6 +612,35 @@ impl Arm {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The written-out solve is nalgebra's `cholesky().solve()` bit for bit on random SPD
+    /// matrices of condition up to ~1e8 (the world's M + dt D + dt^2 K), and refuses what
+    /// nalgebra refuses (indefinite, zero pivot, NaN).
+    #[test]
+    fn cholesky_solve_is_nalgebras_bit_for_bit() {
+        let mut rng = crate::rng::Rng::seed_from_u64(7);
+        for n in 0..2000 {
+            let g = Mat7::from_fn(|_, _| rng.normal());
+            let scale = 10f64.powf(8.0 * rng.uniform());
+            let a = g * g.transpose() + Mat7::from_diagonal_element(1.0 / scale);
+            let b = Vec7::from_fn(|_, _| rng.normal());
+            let want = a.cholesky().map(|c| c.solve(&b)).expect("SPD");
+            let got = cholesky_solve(a, b).expect("SPD");
+            for i in 0..N {
+                assert_eq!(got[i].to_bits(), want[i].to_bits(), "matrix {n}, row {i}");
+            }
+        }
+        let mut indefinite = Mat7::identity();
+        indefinite[(3, 3)] = -1.0;
+        let mut zero = Mat7::identity();
+        zero[(6, 6)] = 0.0;
+        let mut nan = Mat7::identity();
+        nan[(2, 0)] = f64::NAN;
+        for m in [indefinite, zero, nan] {
+            assert!(m.cholesky().is_none());
+            assert!(cholesky_solve(m, Vec7::repeat(1.0)).is_none());
+        }
+    }
 
     #[test]
     fn success_rate_window() {
