@@ -155,13 +155,29 @@ fn check_base(m_v: &Vector3<f64>) -> Result<(), WbcError> {
     }
 }
 
+/// Column `k` of a 6-row matrix, as a slice of its column-major storage.
+#[inline(always)]
+fn column6<const C: usize>(m: &SMatrix<f64, 6, C>, k: usize) -> &[f64] {
+    &m.as_slice()[6 * k..6 * k + 6]
+}
+
+/// a += (c r^T) s entry by entry, (c_i r_j) s: the roundings of nalgebra's
+/// `(c * r.transpose()) * s` (one product an entry, then the scaling), without its two
+/// temporary matrices. `c` and `r` hold 6 entries.
+#[inline(always)]
+fn add_scaled_outer(a: &mut Matrix6<f64>, c: &[f64], r: &[f64], s: f64) {
+    for j in 0..6 {
+        for i in 0..6 {
+            a[(i, j)] += (c[i] * r[j]) * s;
+        }
+    }
+}
+
 fn check_weights(s_v: &Vector3<f64>, s_r: &Vector7) -> Result<(), WbcError> {
-    if s_v
-        .as_slice()
-        .iter()
-        .chain(s_r.as_slice().iter())
-        .all(|&x| x.is_finite() && x > 0.0)
-    {
+    // Two slices rather than a chained iterator: the chain's `all` was measured at ~160
+    // instructions a call (callgrind, the door mission), the two loops at a fraction.
+    let positive = |v: &[f64]| v.iter().all(|&x| x.is_finite() && x > 0.0);
+    if positive(s_v.as_slice()) && positive(s_r.as_slice()) {
         Ok(())
     } else {
         Err(WbcError::WeightNotPositive)
@@ -724,8 +740,8 @@ impl WbcWorkspace {
         // The same operations as `weighted_factor`'s for d_v = d_r = 1 (so that its matrix
         // for those weights is this one, bit for bit).
         for k in 0..3 {
-            let c = jv.column(k);
-            l_inv += (c * c.transpose()) * (1.0 / m_v[k]);
+            let c = column6(&jv, k);
+            add_scaled_outer(&mut l_inv, c, c, 1.0 / m_v[k]);
         }
         self.lambda_inv = l_inv;
         if !crate::all_finite(self.lambda_inv.as_slice()) {
@@ -783,11 +799,11 @@ impl WbcWorkspace {
     fn weighted(&self, d_v: &Vector3<f64>, d_r: &Vector7) -> Matrix6<f64> {
         let mut a = Matrix6::zeros();
         for k in 0..3 {
-            let c = self.jv.column(k);
-            a += (c * c.transpose()) * (d_v[k] / self.m_v[k]);
+            let c = column6(&self.jv, k);
+            add_scaled_outer(&mut a, c, c, d_v[k] / self.m_v[k]);
         }
         for k in 0..7 {
-            a += (self.x.column(k) * self.jr.column(k).transpose()) * d_r[k];
+            add_scaled_outer(&mut a, column6(&self.x, k), column6(&self.jr, k), d_r[k]);
         }
         a
     }
@@ -806,13 +822,8 @@ impl WbcWorkspace {
     /// exactly) and is reused when regular instead of built and factorised again.
     fn weighted_factor(&mut self, d_v: &Vector3<f64>, d_r: &Vector7) -> (Factor6, f64) {
         let w = d_r[0];
-        if (w == 1.0 || w == 0.5)
-            && d_r
-                .as_slice()
-                .iter()
-                .chain(d_v.as_slice().iter())
-                .all(|&x| x == w)
-        {
+        let all_w = |v: &[f64]| v.iter().all(|&x| x == w);
+        if (w == 1.0 || w == 0.5) && all_w(d_r.as_slice()) && all_w(d_v.as_slice()) {
             let ratio = self.lambda_pivot_ratio;
             if self.lambda_inv_ldlt && ratio >= self.config.threshold {
                 // Regular (ratio >= threshold): note notes no damping (mu^2 = 0).
@@ -828,8 +839,8 @@ impl WbcWorkspace {
         if d_r.as_slice().iter().all(|&x| x == d_r[0]) {
             let mut a = self.a_r * d_r[0];
             for k in 0..3 {
-                let c = self.jv.column(k);
-                a += (c * c.transpose()) * (d_v[k] / self.m_v[k]);
+                let c = column6(&self.jv, k);
+                add_scaled_outer(&mut a, c, c, d_v[k] / self.m_v[k]);
             }
             let (mut l, mut d) = (Matrix6::identity(), Vector6::zeros());
             let ok = ldlt_into(&a, &mut l, &mut d);
