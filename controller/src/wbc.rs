@@ -388,58 +388,72 @@ pub fn ldlt<const N: usize>(
 
 /// [`ldlt`] into `l` and `d` in place (no copy of the factors out; the control path's
 /// factorisations). `false` where [`ldlt`] is `None` (then `l` and `d` are partly written).
+///
+/// Over the matrices' column-major arrays (`m.data.0[j][i]` = m(i, j)) rather than
+/// nalgebra's checked `(i, j)` indexing: the loops' bounds are then the arrays' own and the
+/// compiler drops the checks and unrolls (the 6x6 factorisation measured at ~660
+/// instructions before, callgrind); the operations and their order are unchanged, so the
+/// factors are bit for bit the same.
 #[inline]
 pub fn ldlt_into<const N: usize>(
     a: &SMatrix<f64, N, N>,
     l: &mut SMatrix<f64, N, N>,
     d: &mut SVector<f64, N>,
 ) -> bool {
-    l.fill_with_identity();
-    d.fill(0.0);
-    let mut ld = SVector::<f64, N>::zeros();
+    let a = &a.data.0;
+    let lc = &mut l.data.0;
+    let dd = &mut d.data.0[0];
+    for (j, col) in lc.iter_mut().enumerate() {
+        for (i, x) in col.iter_mut().enumerate() {
+            *x = if i == j { 1.0 } else { 0.0 };
+        }
+    }
+    dd.fill(0.0);
+    let mut ld = [0.0f64; N];
     for j in 0..N {
-        let mut dj = a[(j, j)];
+        let mut dj = a[j][j];
         for k in 0..j {
-            ld[k] = l[(j, k)] * d[k];
-            dj -= l[(j, k)] * ld[k];
+            ld[k] = lc[k][j] * dd[k];
+            dj -= lc[k][j] * ld[k];
         }
         if !(dj > 0.0 && dj.is_finite()) {
             return false;
         }
-        d[j] = dj;
+        dd[j] = dj;
         let inv = 1.0 / dj;
         for i in (j + 1)..N {
-            let mut s = a[(i, j)];
+            let mut s = a[j][i];
             for k in 0..j {
-                s -= l[(i, k)] * ld[k];
+                s -= lc[k][i] * ld[k];
             }
-            l[(i, j)] = s * inv;
+            lc[j][i] = s * inv;
         }
     }
     true
 }
 
-/// Solves L D L^T x = b in place (factors of [`ldlt`]).
+/// Solves L D L^T x = b in place (factors of [`ldlt`]); over the arrays as [`ldlt_into`].
 #[inline]
 pub fn ldlt_solve_mut<const N: usize>(
     l: &SMatrix<f64, N, N>,
     d: &SVector<f64, N>,
     b: &mut SVector<f64, N>,
 ) {
+    let (lc, dd, b) = (&l.data.0, &d.data.0[0], &mut b.data.0[0]);
     for i in 0..N {
         let mut s = b[i];
         for k in 0..i {
-            s -= l[(i, k)] * b[k];
+            s -= lc[k][i] * b[k];
         }
         b[i] = s;
     }
     for i in 0..N {
-        b[i] /= d[i];
+        b[i] /= dd[i];
     }
     for i in (0..N).rev() {
         let mut s = b[i];
         for k in (i + 1)..N {
-            s -= l[(k, i)] * b[k];
+            s -= lc[i][k] * b[k];
         }
         b[i] = s;
     }
@@ -461,16 +475,19 @@ pub fn ldlt_solve_columns_mut<const N: usize, const C: usize>(
     d: &SVector<f64, N>,
     b: &mut SMatrix<f64, N, C>,
 ) {
-    // Row-major copy: row i holds entry i of every right-hand side, contiguous.
+    // Row-major copy: row i holds entry i of every right-hand side, contiguous. (Over the
+    // arrays as in `ldlt_into`: the same operations, without the index checks.)
+    let (lc, dd) = (&l.data.0, &d.data.0[0]);
+    let bc = &mut b.data.0;
     let mut x = [[0.0f64; C]; N];
-    for (i, row) in x.iter_mut().enumerate() {
-        for (c, v) in row.iter_mut().enumerate() {
-            *v = b[(i, c)];
+    for (c, col) in bc.iter().enumerate() {
+        for (i, v) in col.iter().enumerate() {
+            x[i][c] = *v;
         }
     }
     for i in 0..N {
         for k in 0..i {
-            let lik = l[(i, k)];
+            let lik = lc[k][i];
             let xk = x[k];
             for c in 0..C {
                 x[i][c] -= lik * xk[c];
@@ -478,23 +495,23 @@ pub fn ldlt_solve_columns_mut<const N: usize, const C: usize>(
         }
     }
     for i in 0..N {
-        let di = d[i];
+        let di = dd[i];
         for v in x[i].iter_mut() {
             *v /= di;
         }
     }
     for i in (0..N).rev() {
         for k in (i + 1)..N {
-            let lki = l[(k, i)];
+            let lki = lc[i][k];
             let xk = x[k];
             for c in 0..C {
                 x[i][c] -= lki * xk[c];
             }
         }
     }
-    for (i, row) in x.iter().enumerate() {
-        for (c, v) in row.iter().enumerate() {
-            b[(i, c)] = *v;
+    for (c, col) in bc.iter_mut().enumerate() {
+        for (i, v) in col.iter_mut().enumerate() {
+            *v = x[i][c];
         }
     }
 }
