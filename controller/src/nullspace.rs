@@ -294,10 +294,24 @@ pub fn base_manipulability_gradient_analytic_and_manip(
 ) -> Option<(Vector3<f64>, f64)> {
     let (grad, manip) = manipulability_and_gradient(j_arm, min_gap)?;
     let mut g = Vector3::zeros();
-    let a = j_r * j_r.transpose() + nalgebra::Matrix6::identity() * (pinv_damping * pinv_damping);
-    let Some((l, d)) = crate::wbc::ldlt(&a) else {
+    // J_r J_r^T + mu^2 I, its lower triangle only (all the LDL^T reads): the entries summed
+    // over the columns in order, as nalgebra's product sums them.
+    let mu2 = pinv_damping * pinv_damping;
+    let mut a = nalgebra::Matrix6::<f64>::zeros();
+    let jc = &j_r.data.0;
+    for j in 0..6 {
+        for i in j..6 {
+            let mut x = 0.0;
+            for col in jc.iter() {
+                x += col[i] * col[j];
+            }
+            a[(i, j)] = if i == j { x + mu2 } else { x };
+        }
+    }
+    let (mut l, mut d) = (nalgebra::Matrix6::identity(), Vector6::zeros());
+    if !crate::wbc::ldlt_into(&a, &mut l, &mut d) {
         return Some((g, manip));
-    };
+    }
     let mut z = j_r * grad;
     crate::wbc::ldlt_solve_mut(&l, &d, &mut z);
     let s = skew(r_mr);

@@ -460,9 +460,42 @@ pub fn ldlt_solve_mut<const N: usize>(
 }
 
 /// (L D L^T)^-1, symmetrised.
+///
+/// [`ldlt_solve_columns_mut`] on the identity, with the forward substitution's products
+/// by the identity's zeros left out: row i's entries right of the diagonal stay 0 (0 minus
+/// a product with 0), so only columns c <= k take row k's update; the operations that do
+/// change an entry are the same, in the same order, bit for bit.
 fn ldlt_inverse(l: &Matrix6<f64>, d: &Vector6<f64>) -> Matrix6<f64> {
-    let mut inv = Matrix6::identity();
-    ldlt_solve_columns_mut(l, d, &mut inv);
+    let (lc, dd) = (&l.data.0, &d.data.0[0]);
+    let mut x = [[0.0f64; 6]; 6];
+    for (i, row) in x.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    for i in 0..6 {
+        for k in 0..i {
+            let lik = lc[k][i];
+            let xk = x[k];
+            for c in 0..=k {
+                x[i][c] -= lik * xk[c];
+            }
+        }
+    }
+    for i in 0..6 {
+        let di = dd[i];
+        for v in x[i].iter_mut() {
+            *v /= di;
+        }
+    }
+    for i in (0..6).rev() {
+        for k in (i + 1)..6 {
+            let lki = lc[i][k];
+            let xk = x[k];
+            for c in 0..6 {
+                x[i][c] -= lki * xk[c];
+            }
+        }
+    }
+    let inv = Matrix6::from_fn(|i, c| x[i][c]);
     (inv + inv.transpose()) * 0.5
 }
 
@@ -1045,6 +1078,32 @@ mod tests {
                 for i in 0..6 {
                     assert_eq!(xa[i].to_bits(), xb[i].to_bits(), "case {case}, w {w}");
                 }
+            }
+        }
+    }
+
+    /// The inverse that skips the identity's zeros is the full solve on the identity, bit
+    /// for bit, from well to badly conditioned SPD matrices.
+    #[test]
+    fn ldlt_inverse_is_the_solve_on_the_identity_bit_for_bit() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for case in 0..500 {
+            let g = Matrix6::from_fn(|_, _| rnd());
+            let eps = 10f64.powi(-(case % 9));
+            let a = g * g.transpose() + Matrix6::identity() * eps;
+            let (l, d) = ldlt(&a).expect("SPD");
+            let mut full = Matrix6::identity();
+            ldlt_solve_columns_mut(&l, &d, &mut full);
+            let want = (full + full.transpose()) * 0.5;
+            let got = ldlt_inverse(&l, &d);
+            for (x, y) in got.iter().zip(want.iter()) {
+                assert_eq!(x.to_bits(), y.to_bits(), "case {case}");
             }
         }
     }
