@@ -45,7 +45,10 @@ fn main() {
         v.sort_by(|a, b| a.total_cmp(b));
     }
     let (w, c) = (wall_rtf[runs / 2], cpu_rtf[runs / 2]);
-    println!("door mission in-process: {sim_s:.3} s simulated (30 k ticks), {runs} timed runs");
+    println!(
+        "door mission in-process: {sim_s:.3} s simulated ({:.1} k ticks of 1 ms), {runs} timed runs",
+        sim_s
+    );
     println!(
         "real-time factor (wall): median {w:.1}x, min {:.1}x, max {:.1}x (target >= 50x)",
         wall_rtf[0],
