@@ -1051,17 +1051,21 @@ impl WbcWorkspace {
 mod tests {
     use super::*;
 
-    /// The reused factor of Lambda^-1 for uniform weights 1 and 1/2 solves bit for bit as the
-    /// factor of the weighted matrix built and factorised, with the same pivot ratio.
-    #[test]
-    fn reused_lambda_inv_factor_is_the_built_one_bit_for_bit() {
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut rnd = || {
+    /// Uniform numbers in [-1, 1) from a xorshift64 generator seeded by `seed`.
+    fn uniform_pm1(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
             seed ^= seed << 13;
             seed ^= seed >> 7;
             seed ^= seed << 17;
             (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        }
+    }
+
+    /// The reused factor of Lambda^-1 for uniform weights 1 and 1/2 solves bit for bit as the
+    /// factor of the weighted matrix built and factorised, with the same pivot ratio.
+    #[test]
+    fn reused_lambda_inv_factor_is_the_built_one_bit_for_bit() {
+        let mut rnd = uniform_pm1(0x2545_f491_4f6c_dd1d);
         for case in 0..200 {
             let j = Matrix6x10::from_fn(|_, _| rnd());
             let a = Matrix7::from_fn(|_, _| rnd());
@@ -1086,13 +1090,7 @@ mod tests {
     /// for bit, from well to badly conditioned SPD matrices.
     #[test]
     fn ldlt_inverse_is_the_solve_on_the_identity_bit_for_bit() {
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut rnd = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rnd = uniform_pm1(0x9e37_79b9_7f4a_7c15);
         for case in 0..500 {
             let g = Matrix6::from_fn(|_, _| rnd());
             let eps = 10f64.powi(-(case % 9));
