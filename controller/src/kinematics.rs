@@ -78,8 +78,9 @@ fn place_in_world(model: &Model, data: &mut Data, q: &SVector<f64, NQ>) {
 /// The Jacobians at the TCP (`jacobian_arm` in link0, `jacobian` = J_wb in the world)
 /// from the last [`forward_kinematics`].
 pub fn compute_jacobian(model: &Model, data: &mut Data) {
+    let _ = model;
     arm_jacobian(data);
-    world_jacobian(model, data);
+    world_jacobian(data);
 }
 
 /// `jacobian_arm`, the arm's Jacobian at the TCP in link0: it depends on the arm's angles
@@ -103,8 +104,7 @@ fn arm_jacobian(data: &mut Data) {
 /// J_wb in the world from `jacobian_arm` and the base pose: its arm columns are
 /// `jacobian_arm`'s turned by link0's rotation in the world (the same products as before
 /// the split, bit for bit), its base columns x, y, yaw.
-fn world_jacobian(model: &Model, data: &mut Data) {
-    let _ = model;
+fn world_jacobian(data: &mut Data) {
     let rw = data
         .arm_base_pose
         .rotation
@@ -185,7 +185,7 @@ pub fn update_without_gravity_reusing(
     data.q = *q;
     data.arm = src.arm;
     place_in_world(model, data, q);
-    world_jacobian(model, data);
+    world_jacobian(data);
     data.dq = *dq;
     data.ee_twist = data.jacobian * dq;
     true
