@@ -583,25 +583,20 @@ fn pivot_ratio(a: &Matrix6<f64>, pivot: impl Fn(usize) -> f64) -> f64 {
     }
 }
 
-/// A factorised weighted 6x6 matrix of (15) or (20).
-enum Factor6 {
-    /// Symmetric and regular: L D L^T.
-    Ldlt(Matrix6<f64>, Vector6<f64>),
-    /// General (S_r not a multiple of I) or damped.
-    Lu(LU<f64, nalgebra::Const<6>, nalgebra::Const<6>>),
-}
-
-impl Factor6 {
-    fn solve(&self, b: &Vector6<f64>) -> Option<Vector6<f64>> {
-        match self {
-            Factor6::Ldlt(l, d) => {
-                let mut x = *b;
-                ldlt_solve_mut(l, d, &mut x);
-                Some(x)
-            }
-            Factor6::Lu(lu) => lu.solve(b),
-        }
-    }
+/// Which factor of a weighted 6x6 matrix of (15) or (20) [`WbcWorkspace::weighted_factor`]
+/// left in the workspace for the solves that follow it.
+///
+/// The factor stays in the workspace instead of being returned: returned by value (an
+/// enum of the LU and the L D L^T, ~400 bytes) it was copied 8-10 times a transition tick
+/// (memcpy, ~660 instructions of 26.9k; callgrind, tick bench).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum FactorKind {
+    /// `prepare`'s L D L^T of Lambda^-1 with the pivots scaled by the uniform weight.
+    LambdaInv(f64),
+    /// Symmetric and regular: L D L^T (`fac_l`, `fac_d`).
+    Ldlt,
+    /// General (S_r not a multiple of I) or damped: LU (`fac_lu`).
+    Lu,
 }
 
 /// Singularity handling of [`WbcWorkspace`] (see the module documentation).
@@ -675,6 +670,14 @@ pub struct WbcWorkspace {
     li_l: Matrix6<f64>,
     /// That LDL^T's pivots D.
     li_d: Vector6<f64>,
+    /// The factor of the last weighted matrix of (15) or (20) ([`FactorKind`]).
+    fac_kind: FactorKind,
+    /// Its unit lower factor L when [`FactorKind::Ldlt`].
+    fac_l: Matrix6<f64>,
+    /// Its pivots D when [`FactorKind::Ldlt`].
+    fac_d: Vector6<f64>,
+    /// Its LU when [`FactorKind::Lu`].
+    fac_lu: LU<f64, nalgebra::Const<6>, nalgebra::Const<6>>,
 }
 
 impl Default for WbcWorkspace {
@@ -765,6 +768,10 @@ impl WbcWorkspace {
             lambda_inv_ldlt: false,
             li_l: Matrix6::identity(),
             li_d: Vector6::repeat(1.0),
+            fac_kind: FactorKind::Ldlt,
+            fac_l: Matrix6::identity(),
+            fac_d: Vector6::repeat(1.0),
+            fac_lu: LU::new(Matrix6::identity()),
         }
     }
 
@@ -865,18 +872,19 @@ impl WbcWorkspace {
     }
 
     /// The weighted matrix J_v M_v^-1 D_v J_v^T + J_r M_r^-1 D_r J_r^T, measured, damped
-    /// as its own pivot ratio asks, factorised; also returns the ratio. When D_r is a
-    /// multiple of I (Table II: S_r = I) the matrix is symmetric positive semi-definite: it
-    /// is built from the prepared J_r M_r^-1 J_r^T and one LDL^T both measures it (its
-    /// pivots d_i / A_ii are the Cholesky pivots of A_n, as for Lambda^-1) and, when it is
-    /// regular, solves with it. Otherwise, and for a damped matrix, an LU as before.
+    /// as its own pivot ratio asks, factorised into the workspace (for
+    /// [`WbcWorkspace::solve_factor`]); returns the ratio. When D_r is a multiple of I
+    /// (Table II: S_r = I) the matrix is symmetric positive semi-definite: it is built from
+    /// the prepared J_r M_r^-1 J_r^T and one LDL^T both measures it (its pivots d_i / A_ii
+    /// are the Cholesky pivots of A_n, as for Lambda^-1) and, when it is regular, solves
+    /// with it. Otherwise, and for a damped matrix, an LU as before.
     ///
     /// Uniform weights w = 1 or 1/2 (d_v = d_r = w; Table II's (15) and (20) in CLM and
     /// Locomotion, (20) in MLM): the matrix is w Lambda^-1 bit for bit (the same operations
     /// as `prepare`'s, and a scaling by a power of two is exact, barring subnormal entries),
     /// so its LDL^T is prepare's with the pivots scaled by w (the same L and pivot ratio,
     /// exactly) and is reused when regular instead of built and factorised again.
-    fn weighted_factor(&mut self, d_v: &Vector3<f64>, d_r: &Vector7) -> (Factor6, f64) {
+    fn weighted_factor(&mut self, d_v: &Vector3<f64>, d_r: &Vector7) -> f64 {
         let w = d_r[0];
         let all_w = |v: &[f64]| v.iter().all(|&x| x == w);
         if (w == 1.0 || w == 0.5) && all_w(d_r.as_slice()) && all_w(d_v.as_slice()) {
@@ -884,42 +892,61 @@ impl WbcWorkspace {
             if self.lambda_inv_ldlt && ratio >= self.config.threshold {
                 // Regular (ratio >= threshold): note notes no damping (mu^2 = 0).
                 let _ = self.note(ratio);
-                return (Factor6::Ldlt(self.li_l, self.li_d * w), ratio);
+                self.fac_kind = FactorKind::LambdaInv(w);
+                return ratio;
             }
         }
         self.weighted_factor_built(d_v, d_r)
     }
 
     /// [`WbcWorkspace::weighted_factor`] without the reuse: the matrix built and factorised.
-    fn weighted_factor_built(&mut self, d_v: &Vector3<f64>, d_r: &Vector7) -> (Factor6, f64) {
+    fn weighted_factor_built(&mut self, d_v: &Vector3<f64>, d_r: &Vector7) -> f64 {
         if d_r.as_slice().iter().all(|&x| x == d_r[0]) {
             let mut a = self.a_r * d_r[0];
             for k in 0..3 {
                 let c = column6(&self.jv, k);
                 add_scaled_outer(&mut a, c, c, d_v[k] / self.m_v[k]);
             }
-            let (mut l, mut d) = (Matrix6::identity(), Vector6::zeros());
-            let ok = ldlt_into(&a, &mut l, &mut d);
-            let ratio = if ok { ldlt_pivot_ratio(&d, &a) } else { 0.0 };
-            let mu2 = self.note(ratio);
-            return if ok && mu2 == 0.0 {
-                (Factor6::Ldlt(l, d), ratio)
+            let ok = ldlt_into(&a, &mut self.fac_l, &mut self.fac_d);
+            let ratio = if ok {
+                ldlt_pivot_ratio(&self.fac_d, &a)
             } else {
-                (Factor6::Lu(LU::new(damp6(&a, mu2))), ratio)
+                0.0
             };
+            let mu2 = self.note(ratio);
+            if ok && mu2 == 0.0 {
+                self.fac_kind = FactorKind::Ldlt;
+            } else {
+                self.fac_lu = LU::new(damp6(&a, mu2));
+                self.fac_kind = FactorKind::Lu;
+            }
+            return ratio;
         }
         let a = self.weighted(d_v, d_r);
         let (a, ratio) = self.measured(&a);
-        (Factor6::Lu(LU::new(a)), ratio)
+        self.fac_lu = LU::new(a);
+        self.fac_kind = FactorKind::Lu;
+        ratio
+    }
+
+    /// Solves with the factor the last [`WbcWorkspace::weighted_factor`] left.
+    fn solve_factor(&self, b: &Vector6<f64>) -> Option<Vector6<f64>> {
+        let mut x = *b;
+        match self.fac_kind {
+            FactorKind::LambdaInv(w) => ldlt_solve_mut(&self.li_l, &(self.li_d * w), &mut x),
+            FactorKind::Ldlt => ldlt_solve_mut(&self.fac_l, &self.fac_d, &mut x),
+            FactorKind::Lu => return self.fac_lu.solve(b),
+        }
+        Some(x)
     }
 
     /// Lambda_wv^-1 + Lambda_wr^-1 of (15) for the task weights, measured, damped as its
-    /// own pivot ratio asks, factorised.
-    fn task_lu(&mut self, s_v: &Vector3<f64>, s_r: &Vector7) -> Result<Factor6, WbcError> {
+    /// own pivot ratio asks, factorised into the workspace.
+    fn task_lu(&mut self, s_v: &Vector3<f64>, s_r: &Vector7) -> Result<(), WbcError> {
         check_weights(s_v, s_r)?;
-        let (f, ratio) = self.weighted_factor(&s_v.map(|x| 1.0 / x), &s_r.map(|x| 1.0 / x));
+        let ratio = self.weighted_factor(&s_v.map(|x| 1.0 / x), &s_r.map(|x| 1.0 / x));
         self.task_pivot_ratio = self.task_pivot_ratio.min(ratio);
-        Ok(f)
+        Ok(())
     }
 
     /// S^-1 J^T y: the weighted torque of (15) from y = (...)^-1 Lambda^-1 F.
@@ -943,9 +970,9 @@ impl WbcWorkspace {
         s_r: &Vector7,
         f_c: &Vector6<f64>,
     ) -> Result<Vector10, WbcError> {
-        let lu = self.task_lu(s_v, s_r)?;
-        let y = lu
-            .solve(&(self.lambda_inv * f_c))
+        self.task_lu(s_v, s_r)?;
+        let y = self
+            .solve_factor(&(self.lambda_inv * f_c))
             .ok_or(WbcError::Singular)?;
         let tau = self.weighted_torque(s_v, s_r, &y);
         if crate::all_finite(tau.as_slice()) {
@@ -973,12 +1000,12 @@ impl WbcWorkspace {
         f_c: &Vector6<f64>,
         f_ext: &Vector6<f64>,
     ) -> Result<(Vector10, Vector3<f64>), WbcError> {
-        let lu = self.task_lu(s_v, s_r)?;
-        let y0 = lu
-            .solve(&(self.lambda_inv * f_c))
+        self.task_lu(s_v, s_r)?;
+        let y0 = self
+            .solve_factor(&(self.lambda_inv * f_c))
             .ok_or(WbcError::Singular)?;
-        let y1 = lu
-            .solve(&(self.lambda_inv * f_ext))
+        let y1 = self
+            .solve_factor(&(self.lambda_inv * f_ext))
             .ok_or(WbcError::Singular)?;
         let tau = self.weighted_torque(s_v, s_r, &y0);
         let ext = (self.jv.transpose() * y1).component_div(s_v);
@@ -1001,7 +1028,7 @@ impl WbcWorkspace {
         check_weights(s_v, s_r)?;
         let cv = s_v.map(|x| fm::sqrt(x) / (1.0 + x));
         let cr = s_r.map(|x| fm::sqrt(x) / (1.0 + x));
-        let (lu, ratio) = self.weighted_factor(&cv, &cr);
+        let ratio = self.weighted_factor(&cv, &cr);
         self.null_pivot_ratio = self.null_pivot_ratio.min(ratio);
         let mut u = k_n.component_mul(tau0);
         for k in 0..3 {
@@ -1014,7 +1041,7 @@ impl WbcWorkspace {
         let mut ur: Vector7 = u.fixed_rows::<7>(3).into_owned();
         ldlt_solve_mut(&self.mr_l, &self.mr_d, &mut ur);
         let w = self.jv * uv + self.jr * ur;
-        let z = lu.solve(&w).ok_or(WbcError::Singular)?;
+        let z = self.solve_factor(&w).ok_or(WbcError::Singular)?;
         let tv = self.jv.transpose() * z;
         let tr = self.jr.transpose() * z;
         let mut tau = u;
@@ -1081,10 +1108,13 @@ mod tests {
             ws.prepare(&j, &m_v, &m_r).unwrap();
             let b = Vector6::from_fn(|_, _| rnd());
             for w in [1.0, 0.5] {
-                let (fa, ra) = ws.weighted_factor(&Vector3::repeat(w), &Vector7::repeat(w));
-                let (fb, rb) = ws.weighted_factor_built(&Vector3::repeat(w), &Vector7::repeat(w));
+                let ra = ws.weighted_factor(&Vector3::repeat(w), &Vector7::repeat(w));
+                assert_eq!(ws.fac_kind, FactorKind::LambdaInv(w), "case {case}, w {w}");
+                let xa = ws.solve_factor(&b).unwrap();
+                let rb = ws.weighted_factor_built(&Vector3::repeat(w), &Vector7::repeat(w));
+                assert_eq!(ws.fac_kind, FactorKind::Ldlt, "case {case}, w {w}");
+                let xb = ws.solve_factor(&b).unwrap();
                 assert_eq!(ra.to_bits(), rb.to_bits(), "case {case}, w {w}");
-                let (xa, xb) = (fa.solve(&b).unwrap(), fb.solve(&b).unwrap());
                 for i in 0..6 {
                     assert_eq!(xa[i].to_bits(), xb[i].to_bits(), "case {case}, w {w}");
                 }
