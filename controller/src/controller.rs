@@ -365,16 +365,85 @@ pub struct Evaluation {
     pub singular: bool,
 }
 
+/// The last two damping designs' eigenvectors (6x6) and a slot for the next, in place: the
+/// warm starts of [`GeometricMeanDamping::design_tracked_into`]. Rotating the roles instead of
+/// moving `Option<Matrix6>`s saves three 6x6 copies a tick (memcpy, callgrind, tick bench).
+#[derive(Debug, Clone)]
+struct EigenHistory {
+    v: [Matrix6<f64>; 3],
+    /// `v[phase]` is the last, `v[(phase + 1) % 3]` the one before, the third the next.
+    phase: usize,
+    /// How many of the last and the one before are valid (0, 1 or 2).
+    len: u8,
+}
+
+impl Default for EigenHistory {
+    fn default() -> Self {
+        Self {
+            v: [Matrix6::zeros(); 3],
+            phase: 0,
+            len: 0,
+        }
+    }
+}
+
+impl EigenHistory {
+    fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// The last design's eigenvectors.
+    fn last(&self) -> Option<&Matrix6<f64>> {
+        (self.len >= 1).then_some(&self.v[self.phase])
+    }
+
+    /// (the last, the one before, the slot for the next).
+    fn roles(
+        &mut self,
+    ) -> (
+        Option<&Matrix6<f64>>,
+        Option<&Matrix6<f64>>,
+        &mut Matrix6<f64>,
+    ) {
+        let len = self.len;
+        let [a, b, c] = &mut self.v;
+        let (v1, v2, out) = match self.phase {
+            0 => (&*a, &*b, c),
+            1 => (&*b, &*c, a),
+            _ => (&*c, &*a, b),
+        };
+        ((len >= 1).then_some(v1), (len >= 2).then_some(v2), out)
+    }
+
+    /// The slot for the next, written, becomes the last; the last becomes the one before.
+    fn rotate(&mut self) {
+        self.phase = (self.phase + 2) % 3;
+        self.len = (self.len + 1).min(2);
+    }
+
+    /// `v` is the last, and there is none before.
+    fn set_only(&mut self, v: &Matrix6<f64>) {
+        self.v[self.phase] = *v;
+        self.len = 1;
+    }
+
+    /// The one before is dropped (the last stays).
+    fn forget_before(&mut self) {
+        self.len = self.len.min(1);
+    }
+}
+
 /// The controller with all its state, preallocated.
 #[derive(Debug, Clone)]
 pub struct Controller {
     config: ControllerConfig,
     k: Matrix6<f64>,
     d: Matrix6<f64>,
-    damping_v: Option<Matrix6<f64>>,
-    /// The geometric-mean design's eigenvectors of the tick before (with `damping_v`, the
-    /// extrapolated warm start of [`GeometricMeanDamping::design_tracked`]).
-    damping_v2: Option<Matrix6<f64>>,
+    /// The damping design's eigenvectors: the last tick's (the warm start), the geometric-mean
+    /// design's of the tick before (with the last, the extrapolated warm start of
+    /// [`GeometricMeanDamping::design_tracked`]) and the slot the next design writes. The
+    /// roles rotate over the three ([`EigenHistory`]); nothing is copied.
+    damping_v: EigenHistory,
     /// The geometric-mean damping design when all xi_i are equal (Table III); else None
     /// and the double diagonalization runs.
     damping_gm: Option<GeometricMeanDamping>,
@@ -400,8 +469,7 @@ impl Controller {
             config,
             k,
             d,
-            damping_v: None,
-            damping_v2: None,
+            damping_v: EigenHistory::default(),
             damping_gm: GeometricMeanDamping::new(&k, &config.xi),
             ws: WbcWorkspace::new(config.singularity),
             blend,
@@ -439,8 +507,7 @@ impl Controller {
     /// the torque-rate limit ramps from it, so a resume does not jump.
     pub fn reset_from(&mut self, mode: Mode, tau: &Vector7) {
         self.prev_tau = *tau;
-        self.damping_v = None;
-        self.damping_v2 = None;
+        self.damping_v.clear();
         self.admittance.reset();
         self.blend = ModeBlend::new(mode);
         self.blend.steepness = self.config.sigmoid_steepness;
@@ -599,33 +666,30 @@ impl Controller {
         let mut damping_fallback = false;
         // Warm-started from last tick's eigenvectors. Common xi: one SPD square root
         // (geometric-mean form, same D); else, or if that fails, the double diagonalization.
-        let fast = self.damping_gm.as_ref().and_then(|g| {
-            g.design_tracked(
-                &self.ws.lambda,
-                self.damping_v.as_ref(),
-                self.damping_v2.as_ref(),
-            )
-            .ok()
+        let fast = self.damping_gm.as_ref().is_some_and(|g| {
+            let (v1, v2, out) = self.damping_v.roles();
+            g.design_tracked_into(&self.ws.lambda, v1, v2, &mut self.d, out)
+                .is_ok()
         });
-        if let Some(design) = fast {
-            self.d = design.d;
-            self.damping_v2 = self.damping_v;
-            self.damping_v = Some(design.v);
+        if fast {
+            self.damping_v.rotate();
         } else {
-            self.damping_v2 = None;
             let v_prev = if self.damping_gm.is_some() {
                 None // the fast path's eigenvectors are of another matrix
             } else {
-                self.damping_v.as_ref()
+                self.damping_v.last()
             };
             match double_diagonalization_warm(&self.ws.lambda, &self.k, &self.config.xi, v_prev) {
                 Ok(design) => {
                     self.d = design.d;
-                    self.damping_v = Some(design.v);
+                    self.damping_v.set_only(&design.v);
                 }
                 Err(DampingError::InertiaNotPositiveDefinite)
                 | Err(DampingError::StiffnessNotPositiveDefinite)
-                | Err(DampingError::BadDampingRatio) => damping_fallback = true,
+                | Err(DampingError::BadDampingRatio) => {
+                    damping_fallback = true;
+                    self.damping_v.forget_before();
+                }
             }
         }
         let e = pose_error(&data.ee_pose, &input.target);
@@ -779,4 +843,36 @@ impl Controller {
 /// M = blockdiag(M_v, M_r) for telemetry and inspection (10x10).
 pub fn whole_body_mass(m_v: &Vector3<f64>, data: &Data) -> nalgebra::SMatrix<f64, 10, 10> {
     crate::wbc::mass_matrix(m_v, &data.arm.mass_arm)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The history's roles after pushes, a reset and a fallback are those of the two
+    /// `Option<Matrix6>` it replaced (the last, the one before), over several rotations.
+    #[test]
+    fn eigen_history_keeps_the_last_two_designs() {
+        let mut h = EigenHistory::default();
+        let mut want: (Option<Matrix6<f64>>, Option<Matrix6<f64>>) = (None, None);
+        for k in 0..10 {
+            let (v1, v2, out) = h.roles();
+            assert_eq!((v1.copied(), v2.copied()), want, "push {k}");
+            *out = Matrix6::repeat(k as f64);
+            h.rotate();
+            want = (Some(Matrix6::repeat(k as f64)), want.0);
+            assert_eq!(h.last().copied(), want.0, "push {k}");
+            if k == 4 {
+                h.forget_before();
+                want.1 = None;
+            }
+            if k == 6 {
+                h.set_only(&Matrix6::repeat(-1.0));
+                want = (Some(Matrix6::repeat(-1.0)), None);
+            }
+        }
+        h.clear();
+        let (v1, v2, _) = h.roles();
+        assert!(v1.is_none() && v2.is_none());
+    }
 }

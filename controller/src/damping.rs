@@ -439,8 +439,34 @@ pub fn spd_sqrt6_tracked(
     v1: Option<&Matrix6<f64>>,
     v2: Option<&Matrix6<f64>>,
 ) -> Option<(Matrix6<f64>, Matrix6<f64>)> {
+    let (mut s, mut v) = (Matrix6::zeros(), Matrix6::zeros());
+    spd_sqrt6_tracked_into(m, v1, v2, &mut s, &mut v).then_some((s, v))
+}
+
+/// [`spd_sqrt6_tracked`] into `s_out` (S) and `v_out` (the next tick's V), which are
+/// written only when it succeeds (returns true): the tick's damping keeps its matrices in
+/// place instead of returning them through an `Option` of a tuple (two 6x6 copies a tick).
+pub fn spd_sqrt6_tracked_into(
+    m: &Matrix6<f64>,
+    v1: Option<&Matrix6<f64>>,
+    v2: Option<&Matrix6<f64>>,
+    s_out: &mut Matrix6<f64>,
+    v_out: &mut Matrix6<f64>,
+) -> bool {
+    let put = |r: Option<(Matrix6<f64>, Matrix6<f64>)>,
+               s_out: &mut Matrix6<f64>,
+               v_out: &mut Matrix6<f64>| {
+        match r {
+            Some((s, v)) => {
+                *s_out = s;
+                *v_out = v;
+                true
+            }
+            None => false,
+        }
+    };
     if !crate::all_finite(m.as_slice()) {
-        return None;
+        return false;
     }
     let mut v0 = Matrix6::zeros();
     let ok = match (v1, v2) {
@@ -458,7 +484,8 @@ pub fn spd_sqrt6_tracked(
         _ => false,
     };
     if !ok {
-        return spd_sqrt6_sweeps((m + m.transpose()) * 0.5, Matrix6::identity());
+        let r = spd_sqrt6_sweeps((m + m.transpose()) * 0.5, Matrix6::identity());
+        return put(r, s_out, v_out);
     }
     let a = congruence(m, &v0);
     let (off, _) = off_and_diag(&a);
@@ -479,7 +506,7 @@ pub fn spd_sqrt6_tracked(
             e2 * e2 <= 12.8 * SQRT_REL_TOL * s_max * s_min2 * s_min2 * s_min2 * s_min
         };
     if !series {
-        return spd_sqrt6_sweeps(a, v0);
+        return put(spd_sqrt6_sweeps(a, v0), s_out, v_out);
     }
     let mut s = Vector6::zeros();
     for i in 0..6 {
@@ -527,9 +554,11 @@ pub fn spd_sqrt6_tracked(
     }
     let r = congruence(&sa, &v0.transpose());
     if crate::all_finite(r.as_slice()) {
-        Some((r, v0 * omega))
+        *s_out = r;
+        *v_out = v0 * omega;
+        true
     } else {
-        None
+        false
     }
 }
 
@@ -609,7 +638,55 @@ impl GeometricMeanDamping {
         v_prev: Option<&Matrix6<f64>>,
         v_prev2: Option<&Matrix6<f64>>,
     ) -> Result<GeometricMeanDesign, DampingError> {
-        self.design_with(lambda, |m| spd_sqrt6_tracked(m, v_prev, v_prev2))
+        let (mut d, mut v) = (Matrix6::zeros(), Matrix6::zeros());
+        self.design_tracked_into(lambda, v_prev, v_prev2, &mut d, &mut v)?;
+        Ok(GeometricMeanDesign { d, v })
+    }
+
+    /// [`GeometricMeanDamping::design_tracked`] into `d` and `v` (the tick's own matrices,
+    /// without the copies of a returned design), which are written only when it succeeds.
+    /// `v` must not be `v_prev` or `v_prev2` (the borrows say so).
+    pub fn design_tracked_into(
+        &self,
+        lambda: &Matrix6<f64>,
+        v_prev: Option<&Matrix6<f64>>,
+        v_prev2: Option<&Matrix6<f64>>,
+        d: &mut Matrix6<f64>,
+        v: &mut Matrix6<f64>,
+    ) -> Result<(), DampingError> {
+        let m = self.whitened(lambda);
+        let mut s = Matrix6::zeros();
+        // M is SPD iff Lambda is; a failure is Lambda's (or non-convergence).
+        if !spd_sqrt6_tracked_into(&m, v_prev, v_prev2, &mut s, v) {
+            return Err(DampingError::InertiaNotPositiveDefinite);
+        }
+        self.colored(&s, d);
+        Ok(())
+    }
+
+    /// K^{-1/2} Lambda K^{-1/2} (symmetrised), whose square root the design takes.
+    #[inline]
+    fn whitened(&self, lambda: &Matrix6<f64>) -> Matrix6<f64> {
+        let sym = (lambda + lambda.transpose()) * 0.5;
+        match &self.k_half_diag {
+            Some(h) => Matrix6::from_fn(|i, j| sym[(i, j)] / (h[i] * h[j])),
+            None => {
+                let m = self.k_inv_half * sym * self.k_inv_half;
+                (m + m.transpose()) * 0.5
+            }
+        }
+    }
+
+    /// D = 2 xi K^{1/2} S K^{1/2} (symmetrised) from the square root S, into `d`.
+    #[inline]
+    fn colored(&self, s: &Matrix6<f64>, d: &mut Matrix6<f64>) {
+        *d = match &self.k_half_diag {
+            Some(h) => Matrix6::from_fn(|i, j| self.two_xi * (h[i] * h[j]) * s[(i, j)]),
+            None => {
+                let d = self.k_half * s * self.k_half * self.two_xi;
+                (d + d.transpose()) * 0.5
+            }
+        };
     }
 
     #[inline]
@@ -618,23 +695,11 @@ impl GeometricMeanDamping {
         lambda: &Matrix6<f64>,
         sqrt: impl FnOnce(&Matrix6<f64>) -> Option<(Matrix6<f64>, Matrix6<f64>)>,
     ) -> Result<GeometricMeanDesign, DampingError> {
-        let sym = (lambda + lambda.transpose()) * 0.5;
-        let m = match &self.k_half_diag {
-            Some(h) => Matrix6::from_fn(|i, j| sym[(i, j)] / (h[i] * h[j])),
-            None => {
-                let m = self.k_inv_half * sym * self.k_inv_half;
-                (m + m.transpose()) * 0.5
-            }
-        };
+        let m = self.whitened(lambda);
         // M is SPD iff Lambda is; a failure is Lambda's (or non-convergence).
         let (s, v) = sqrt(&m).ok_or(DampingError::InertiaNotPositiveDefinite)?;
-        let d = match &self.k_half_diag {
-            Some(h) => Matrix6::from_fn(|i, j| self.two_xi * (h[i] * h[j]) * s[(i, j)]),
-            None => {
-                let d = self.k_half * s * self.k_half * self.two_xi;
-                (d + d.transpose()) * 0.5
-            }
-        };
+        let mut d = Matrix6::zeros();
+        self.colored(&s, &mut d);
         Ok(GeometricMeanDesign { d, v })
     }
 }
