@@ -147,10 +147,13 @@ fn inverse6(m: &Matrix6<f64>) -> Option<Matrix6<f64>> {
     m.try_inverse()
 }
 
-/// Whether every value is finite and positive (a slice loop: a chained iterator's `all`
-/// was measured at ~160 instructions a call, callgrind, the door mission).
+/// Whether every value is finite and positive: 0 < x < inf (NaN fails both). A slice loop
+/// (a chained iterator's `all` was measured at ~160 instructions a call, callgrind, the door
+/// mission), without the early exit of `all` and its two branches a value: 40-80 fewer
+/// instructions a tick (five checks in a transition; callgrind, tick bench).
 fn all_positive(v: &[f64]) -> bool {
-    v.iter().all(|&x| x.is_finite() && x > 0.0)
+    v.iter()
+        .fold(true, |ok, &x| ok & (x > 0.0) & (x < f64::INFINITY))
 }
 
 fn check_base(m_v: &Vector3<f64>) -> Result<(), WbcError> {
@@ -1092,6 +1095,42 @@ mod tests {
             seed ^= seed << 17;
             (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
         }
+    }
+
+    /// A weight or a base mass that is zero, negative, infinite or NaN, in any position, is
+    /// refused with its error; positive finite ones (down to the smallest subnormal) pass.
+    #[test]
+    fn weights_and_base_masses_must_be_positive_and_finite() {
+        let j = Matrix6x10::from_fn(|i, k| if i == k || i + 4 == k { 1.0 } else { 0.1 });
+        let m_r = Matrix7::identity() * 2.0;
+        let f = Vector6::repeat(1.0);
+        for bad in [0.0, -0.0, -1.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            for k in 0..10 {
+                let mut ws = WbcWorkspace::default();
+                let mut m_v = Vector3::repeat(40.0);
+                if k < 3 {
+                    m_v[k] = bad;
+                    let e = ws.prepare(&j, &m_v, &m_r);
+                    assert_eq!(e, Err(WbcError::BaseInertiaNotPositive), "m_v[{k}] = {bad}");
+                    m_v[k] = 40.0;
+                }
+                ws.prepare(&j, &m_v, &m_r).unwrap();
+                let (mut s_v, mut s_r) = (Vector3::repeat(1.0), Vector7::repeat(1.0));
+                if k < 3 {
+                    s_v[k] = bad;
+                } else {
+                    s_r[k - 3] = bad;
+                }
+                let e = ws.tau_task(&s_v, &s_r, &f);
+                assert_eq!(e, Err(WbcError::WeightNotPositive), "weight {k} = {bad}");
+                let t0 = Vector10::repeat(1.0);
+                let e = ws.tau_null(&s_v, &s_r, &t0, &t0);
+                assert_eq!(e, Err(WbcError::WeightNotPositive), "weight {k} = {bad}");
+            }
+        }
+        assert!(check_base(&Vector3::repeat(f64::MIN_POSITIVE)).is_ok());
+        let tiny = Vector3::repeat(f64::from_bits(1));
+        assert!(check_weights(&tiny, &Vector7::repeat(f64::MAX)).is_ok());
     }
 
     /// The reused factor of Lambda^-1 for uniform weights 1 and 1/2 solves bit for bit as the
