@@ -943,6 +943,25 @@ impl WbcWorkspace {
         Some(x)
     }
 
+    /// [`WbcWorkspace::solve_factor`] for two right-hand sides at once: the L D L^T's two
+    /// substitutions run side by side (each column by the same operations as alone, bit for
+    /// bit, [`ldlt_solve_columns_mut`]), so their two dependency chains overlap; an LU solves
+    /// them one after the other.
+    fn solve_factor2(
+        &self,
+        b0: &Vector6<f64>,
+        b1: &Vector6<f64>,
+    ) -> Option<(Vector6<f64>, Vector6<f64>)> {
+        let (l, d) = match self.fac_kind {
+            FactorKind::LambdaInv(w) => (&self.li_l, self.li_d * w),
+            FactorKind::Ldlt => (&self.fac_l, self.fac_d),
+            FactorKind::Lu => return Some((self.fac_lu.solve(b0)?, self.fac_lu.solve(b1)?)),
+        };
+        let mut x = nalgebra::Matrix6x2::from_columns(&[*b0, *b1]);
+        ldlt_solve_columns_mut(l, &d, &mut x);
+        Some((x.column(0).into_owned(), x.column(1).into_owned()))
+    }
+
     /// Lambda_wv^-1 + Lambda_wr^-1 of (15) for the task weights, measured, damped as its
     /// own pivot ratio asks, factorised into the workspace.
     fn task_lu(&mut self, s_v: &Vector3<f64>, s_r: &Vector7) -> Result<(), WbcError> {
@@ -1004,11 +1023,8 @@ impl WbcWorkspace {
         f_ext: &Vector6<f64>,
     ) -> Result<(Vector10, Vector3<f64>), WbcError> {
         self.task_lu(s_v, s_r)?;
-        let y0 = self
-            .solve_factor(&(self.lambda_inv * f_c))
-            .ok_or(WbcError::Singular)?;
-        let y1 = self
-            .solve_factor(&(self.lambda_inv * f_ext))
+        let (y0, y1) = self
+            .solve_factor2(&(self.lambda_inv * f_c), &(self.lambda_inv * f_ext))
             .ok_or(WbcError::Singular)?;
         let tau = self.weighted_torque(s_v, s_r, &y0);
         let ext = (self.jv.transpose() * y1).component_div(s_v);
@@ -1159,6 +1175,43 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The two-column solve is the one-column solve on each, bit for bit, for each kind of
+    /// factor (Lambda^-1's reused, a built L D L^T, an LU for non-uniform arm weights).
+    #[test]
+    fn two_column_solve_is_the_one_column_solve_bit_for_bit() {
+        let mut rnd = uniform_pm1(0xbb67_ae85_84ca_a73b);
+        let mut kinds = [0usize; 3];
+        for case in 0..300 {
+            let j = Matrix6x10::from_fn(|_, _| rnd());
+            let a = Matrix7::from_fn(|_, _| rnd());
+            let m_r = a * a.transpose() + Matrix7::identity() * 0.1;
+            let m_v = Vector3::new(40.0 + rnd(), 40.0 + rnd(), 8.0 + rnd());
+            let mut ws = WbcWorkspace::default();
+            ws.prepare(&j, &m_v, &m_r).unwrap();
+            let (b0, b1) = (
+                Vector6::from_fn(|_, _| rnd()),
+                Vector6::from_fn(|_, _| rnd()),
+            );
+            let d_r = match case % 3 {
+                0 => Vector7::repeat(1.0),
+                1 => Vector7::repeat(0.3),
+                _ => Vector7::from_fn(|i, _| 0.5 + 0.1 * i as f64),
+            };
+            let _ = ws.weighted_factor(&Vector3::repeat(d_r[0]), &d_r);
+            kinds[match ws.fac_kind {
+                FactorKind::LambdaInv(_) => 0,
+                FactorKind::Ldlt => 1,
+                FactorKind::Lu => 2,
+            }] += 1;
+            let (x0, x1) = ws.solve_factor2(&b0, &b1).unwrap();
+            let (y0, y1) = (ws.solve_factor(&b0).unwrap(), ws.solve_factor(&b1).unwrap());
+            for (x, y) in x0.iter().chain(x1.iter()).zip(y0.iter().chain(y1.iter())) {
+                assert_eq!(x.to_bits(), y.to_bits(), "case {case}, {:?}", ws.fac_kind);
+            }
+        }
+        assert!(kinds.iter().all(|&n| n > 50), "{kinds:?}");
     }
 
     /// The inverse that skips the identity's zeros is the full solve on the identity, bit
