@@ -34,13 +34,13 @@ use crate::impedance::{pose_error, stiffness, K_ROT, K_TRA};
 use crate::kinematics::{update as model_update, update_without_gravity_reusing, ArmAngles, Data};
 use crate::limits::{limit_arm_torque, ArmLimits, BaseLimits, LimitFlags};
 use crate::model::Model;
-use crate::modes::{Mode, ModeBlend, ModeParamError, ModeTable, DEFAULT_STEEPNESS};
+use crate::modes::{Mode, ModeBlend, ModeParamError, ModeTable, DEFAULT_STEEPNESS, N_MODES};
 use crate::nullspace::{
     base_manipulability_gradient_analytic_and_manip, base_manipulability_gradient_at_offsets,
     joint_limit_index, joint_limit_index_gradient, manipulability, tau0 as make_tau0,
     NullspaceConfig, ANALYTIC_GRADIENT_MIN_GAP,
 };
-use crate::wbc::{SingularityConfig, Vector10, Vector7, WbcError, WbcWorkspace};
+use crate::wbc::{SingularityConfig, Vector10, Vector7, WbcError, WbcWorkspace, Weights};
 use nalgebra::{Isometry3, Matrix6, Vector3, Vector4, Vector6};
 
 /// Every gain, weight and limit of the controller. `Default` = the paper (Tables II, III)
@@ -448,6 +448,10 @@ pub struct Controller {
     /// and the double diagonalization runs.
     damping_gm: Option<GeometricMeanDamping>,
     ws: WbcWorkspace,
+    /// Each mode's (task, nullspace) weights of (15) and (20), built once from `config.modes`
+    /// (indexed by [`Mode::index`]); an `Err` stops the tick in that mode as the per-tick check
+    /// did.
+    weights: [Result<(Weights, Weights), WbcError>; N_MODES],
     blend: ModeBlend,
     admittance: BaseAdmittance,
     prev_tau: Vector7,
@@ -472,6 +476,13 @@ impl Controller {
             damping_v: EigenHistory::default(),
             damping_gm: GeometricMeanDamping::new(&k, &config.xi),
             ws: WbcWorkspace::new(config.singularity),
+            weights: Mode::ALL.map(|m| {
+                let p = config.modes.get(m);
+                Ok((
+                    Weights::new(&p.s_v_task, &p.s_r)?,
+                    Weights::new(&p.s_v_null, &p.s_r)?,
+                ))
+            }),
             blend,
             admittance: BaseAdmittance::new(),
             prev_tau: Vector7::zeros(),
@@ -711,20 +722,28 @@ impl Controller {
             self.config.external_wrench_damping,
             self.config.external_wrench_gain,
         );
+        let (wb_task, wb_null) = match self.weights[b.index()] {
+            Ok(w) => w,
+            Err(e) => return self.stop(yaw, dt, Status::Fault(e)),
+        };
         let (mut tau_task, mut tau_v_ext, mut tau_null) = match (
             self.ws
-                .tau_task_with_external(&pb.s_v_task, &pb.s_r, &f_c, &f_ext),
-            self.ws.tau_null(&pb.s_v_null, &pb.s_r, &pb.k_n, &t0),
+                .tau_task_with_external_weighted(&wb_task, &f_c, &f_ext),
+            self.ws.tau_null_weighted(&wb_null, &pb.k_n, &t0),
         ) {
             (Ok((t, x)), Ok(n)) => (t, x, n),
             (Err(e), _) | (_, Err(e)) => return self.stop(yaw, dt, Status::Fault(e)),
         };
         if a != b && s < 1.0 {
             let pa = *self.config.modes.get(a);
+            let (wa_task, wa_null) = match self.weights[a.index()] {
+                Ok(w) => w,
+                Err(e) => return self.stop(yaw, dt, Status::Fault(e)),
+            };
             match (
                 self.ws
-                    .tau_task_with_external(&pa.s_v_task, &pa.s_r, &f_c, &f_ext),
-                self.ws.tau_null(&pa.s_v_null, &pa.s_r, &pa.k_n, &t0),
+                    .tau_task_with_external_weighted(&wa_task, &f_c, &f_ext),
+                self.ws.tau_null_weighted(&wa_null, &pa.k_n, &t0),
             ) {
                 (Ok((t, x)), Ok(n)) => {
                     tau_task = t * (1.0 - s) + tau_task * s;

@@ -381,3 +381,18 @@ impl ModeBlend {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `Mode::ALL` is in index order: tables built by mapping over it (the controller's
+    /// per-mode weights, `NAMES`) are indexed by `Mode::index`.
+    #[test]
+    fn all_is_in_index_order() {
+        for (i, m) in Mode::ALL.into_iter().enumerate() {
+            assert_eq!(m.index(), i, "{m:?}");
+            assert_eq!(Mode::NAMES[i], m.name());
+        }
+    }
+}

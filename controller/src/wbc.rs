@@ -190,6 +190,42 @@ fn check_weights(s_v: &Vector3<f64>, s_r: &Vector7) -> Result<(), WbcError> {
     }
 }
 
+/// A pair of weights (S_v, S_r) of (15) or (20), checked, with what the block forms derive
+/// from them: 1/S (the weighted matrix of (15)), sqrt(S)/(1+S) and 1+S (of (20)). A mode's
+/// weights are constant, so the controller builds these once per mode
+/// ([`Weights::new`]) instead of each tick (20 divisions, 10 square roots and two checks a
+/// mode a tick); the values are those of the same operations, bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Weights {
+    /// S_v (x, y, yaw).
+    pub s_v: Vector3<f64>,
+    /// S_r (the arm's joints).
+    pub s_r: Vector7,
+    inv_v: Vector3<f64>,
+    inv_r: Vector7,
+    c_v: Vector3<f64>,
+    c_r: Vector7,
+    one_plus_v: Vector3<f64>,
+    one_plus_r: Vector7,
+}
+
+impl Weights {
+    /// `Err(WeightNotPositive)` unless every weight is positive and finite.
+    pub fn new(s_v: &Vector3<f64>, s_r: &Vector7) -> Result<Self, WbcError> {
+        check_weights(s_v, s_r)?;
+        Ok(Self {
+            s_v: *s_v,
+            s_r: *s_r,
+            inv_v: s_v.map(|x| 1.0 / x),
+            inv_r: s_r.map(|x| 1.0 / x),
+            c_v: s_v.map(|x| fm::sqrt(x) / (1.0 + x)),
+            c_r: s_r.map(|x| fm::sqrt(x) / (1.0 + x)),
+            one_plus_v: s_v.map(|x| 1.0 + x),
+            one_plus_r: s_r.map(|x| 1.0 + x),
+        })
+    }
+}
+
 fn diag10(s_v: &Vector3<f64>, s_r: &Vector7) -> Vector10 {
     let mut s = Vector10::zeros();
     s.fixed_rows_mut::<3>(0).copy_from(s_v);
@@ -964,11 +1000,9 @@ impl WbcWorkspace {
 
     /// Lambda_wv^-1 + Lambda_wr^-1 of (15) for the task weights, measured, damped as its
     /// own pivot ratio asks, factorised into the workspace.
-    fn task_lu(&mut self, s_v: &Vector3<f64>, s_r: &Vector7) -> Result<(), WbcError> {
-        check_weights(s_v, s_r)?;
-        let ratio = self.weighted_factor(&s_v.map(|x| 1.0 / x), &s_r.map(|x| 1.0 / x));
+    fn task_lu(&mut self, w: &Weights) {
+        let ratio = self.weighted_factor(&w.inv_v, &w.inv_r);
         self.task_pivot_ratio = self.task_pivot_ratio.min(ratio);
-        Ok(())
     }
 
     /// S^-1 J^T y: the weighted torque of (15) from y = (...)^-1 Lambda^-1 F.
@@ -992,7 +1026,8 @@ impl WbcWorkspace {
         s_r: &Vector7,
         f_c: &Vector6<f64>,
     ) -> Result<Vector10, WbcError> {
-        self.task_lu(s_v, s_r)?;
+        let w = Weights::new(s_v, s_r)?;
+        self.task_lu(&w);
         let y = self
             .solve_factor(&(self.lambda_inv * f_c))
             .ok_or(WbcError::Singular)?;
@@ -1022,12 +1057,22 @@ impl WbcWorkspace {
         f_c: &Vector6<f64>,
         f_ext: &Vector6<f64>,
     ) -> Result<(Vector10, Vector3<f64>), WbcError> {
-        self.task_lu(s_v, s_r)?;
+        self.tau_task_with_external_weighted(&Weights::new(s_v, s_r)?, f_c, f_ext)
+    }
+
+    /// [`WbcWorkspace::tau_task_with_external`] for weights built once ([`Weights`]).
+    pub fn tau_task_with_external_weighted(
+        &mut self,
+        w: &Weights,
+        f_c: &Vector6<f64>,
+        f_ext: &Vector6<f64>,
+    ) -> Result<(Vector10, Vector3<f64>), WbcError> {
+        self.task_lu(w);
         let (y0, y1) = self
             .solve_factor2(&(self.lambda_inv * f_c), &(self.lambda_inv * f_ext))
             .ok_or(WbcError::Singular)?;
-        let tau = self.weighted_torque(s_v, s_r, &y0);
-        let ext = (self.jv.transpose() * y1).component_div(s_v);
+        let tau = self.weighted_torque(&w.s_v, &w.s_r, &y0);
+        let ext = (self.jv.transpose() * y1).component_div(&w.s_v);
         if crate::all_finite(tau.as_slice()) && crate::all_finite(ext.as_slice()) {
             Ok((tau, ext))
         } else {
@@ -1044,17 +1089,25 @@ impl WbcWorkspace {
         k_n: &Vector10,
         tau0: &Vector10,
     ) -> Result<Vector10, WbcError> {
-        check_weights(s_v, s_r)?;
-        let cv = s_v.map(|x| fm::sqrt(x) / (1.0 + x));
-        let cr = s_r.map(|x| fm::sqrt(x) / (1.0 + x));
-        let ratio = self.weighted_factor(&cv, &cr);
+        self.tau_null_weighted(&Weights::new(s_v, s_r)?, k_n, tau0)
+    }
+
+    /// [`WbcWorkspace::tau_null`] for weights built once ([`Weights`]).
+    pub fn tau_null_weighted(
+        &mut self,
+        wt: &Weights,
+        k_n: &Vector10,
+        tau0: &Vector10,
+    ) -> Result<Vector10, WbcError> {
+        let (cv, cr) = (&wt.c_v, &wt.c_r);
+        let ratio = self.weighted_factor(cv, cr);
         self.null_pivot_ratio = self.null_pivot_ratio.min(ratio);
         let mut u = k_n.component_mul(tau0);
         for k in 0..3 {
-            u[k] /= 1.0 + s_v[k];
+            u[k] /= wt.one_plus_v[k];
         }
         for k in 0..7 {
-            u[3 + k] /= 1.0 + s_r[k];
+            u[3 + k] /= wt.one_plus_r[k];
         }
         let uv: Vector3<f64> = u.fixed_rows::<3>(0).component_div(&self.m_v);
         let mut ur: Vector7 = u.fixed_rows::<7>(3).into_owned();
