@@ -294,19 +294,21 @@ pub fn base_manipulability_gradient_analytic_and_manip(
 ) -> Option<(Vector3<f64>, f64)> {
     let (grad, manip) = manipulability_and_gradient(j_arm, min_gap)?;
     let mut g = Vector3::zeros();
-    // J_r J_r^T + mu^2 I, its lower triangle only (all the LDL^T reads): the entries summed
-    // over the columns in order, as nalgebra's product sums them.
+    // J_r J_r^T + mu^2 I: the entries summed over the columns in order from 0, as
+    // nalgebra's product sums them, as a sum of the columns' outer products (whole columns
+    // of fixed length, which vectorise; entry by entry over the lower triangle, the form
+    // before, took ~150 instructions more a tick, callgrind, tick bench).
     let mu2 = pinv_damping * pinv_damping;
     let mut a = nalgebra::Matrix6::<f64>::zeros();
-    let jc = &j_r.data.0;
-    for j in 0..6 {
-        for i in j..6 {
-            let mut x = 0.0;
-            for col in jc.iter() {
-                x += col[i] * col[j];
+    for col in j_r.data.0.iter() {
+        for (aj, &cj) in a.data.0.iter_mut().zip(col.iter()) {
+            for (x, &ci) in aj.iter_mut().zip(col.iter()) {
+                *x += ci * cj;
             }
-            a[(i, j)] = if i == j { x + mu2 } else { x };
         }
+    }
+    for i in 0..6 {
+        a[(i, i)] += mu2;
     }
     let (mut l, mut d) = (nalgebra::Matrix6::identity(), Vector6::zeros());
     if !crate::wbc::ldlt_into(&a, &mut l, &mut d) {
