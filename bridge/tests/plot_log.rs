@@ -403,7 +403,25 @@ fn recorded_by_lcm_logger_read_back_field_by_field_and_plotted() {
         }
         std::thread::sleep(Duration::from_micros(700));
     }
-    std::thread::sleep(Duration::from_millis(400));
+    // Let the logger catch up before it is stopped (it exits on SIGINT without draining
+    // its socket): until its file holds nine in ten of the messages sent (each event is
+    // its 737-byte message plus a header of 28 bytes and the channel's name) or stops
+    // growing for a second, at most 10 s. A fixed 0.4 s recorded none of 600 on a loaded
+    // 2-core machine.
+    let want = (sent.len() as u64 * 9 / 10) * (WholebodyStatus::MAX_ENCODED_LEN as u64 + 28);
+    let (t0, mut last, mut still) = (Instant::now(), 0u64, Instant::now());
+    while t0.elapsed() < Duration::from_secs(10) {
+        let len = std::fs::metadata(&log).map_or(0, |m| m.len());
+        if len >= want {
+            break;
+        }
+        if len != last {
+            (last, still) = (len, Instant::now());
+        } else if still.elapsed() > Duration::from_secs(1) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
     // SIGINT: the logger flushes and exits.
     unsafe { libc::kill(logger.0.id() as i32, libc::SIGINT) };
     let t0 = Instant::now();
