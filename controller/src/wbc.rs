@@ -1202,18 +1202,24 @@ mod tests {
         assert!(check_weights(&tiny, &Vector7::repeat(f64::MAX)).is_ok());
     }
 
+    /// A workspace prepared for a random J, an SPD M_r and base masses near MOCA's.
+    fn random_prepared(rnd: &mut impl FnMut() -> f64) -> WbcWorkspace {
+        let j = Matrix6x10::from_fn(|_, _| rnd());
+        let a = Matrix7::from_fn(|_, _| rnd());
+        let m_r = a * a.transpose() + Matrix7::identity() * 0.1;
+        let m_v = Vector3::new(40.0 + rnd(), 40.0 + rnd(), 8.0 + rnd());
+        let mut ws = WbcWorkspace::default();
+        ws.prepare(&j, &m_v, &m_r).unwrap();
+        ws
+    }
+
     /// The reused factor of Lambda^-1 for uniform weights 1 and 1/2 solves bit for bit as the
     /// factor of the weighted matrix built and factorised, with the same pivot ratio.
     #[test]
     fn reused_lambda_inv_factor_is_the_built_one_bit_for_bit() {
         let mut rnd = uniform_pm1(0x2545_f491_4f6c_dd1d);
         for case in 0..200 {
-            let j = Matrix6x10::from_fn(|_, _| rnd());
-            let a = Matrix7::from_fn(|_, _| rnd());
-            let m_r = a * a.transpose() + Matrix7::identity() * 0.1;
-            let m_v = Vector3::new(40.0 + rnd(), 40.0 + rnd(), 8.0 + rnd());
-            let mut ws = WbcWorkspace::default();
-            ws.prepare(&j, &m_v, &m_r).unwrap();
+            let mut ws = random_prepared(&mut rnd);
             let b = Vector6::from_fn(|_, _| rnd());
             for w in [1.0, 0.5] {
                 let ra = ws.weighted_factor(&Vector3::repeat(w), &Vector7::repeat(w));
@@ -1237,12 +1243,7 @@ mod tests {
         let mut rnd = uniform_pm1(0xbb67_ae85_84ca_a73b);
         let mut kinds = [0usize; 3];
         for case in 0..300 {
-            let j = Matrix6x10::from_fn(|_, _| rnd());
-            let a = Matrix7::from_fn(|_, _| rnd());
-            let m_r = a * a.transpose() + Matrix7::identity() * 0.1;
-            let m_v = Vector3::new(40.0 + rnd(), 40.0 + rnd(), 8.0 + rnd());
-            let mut ws = WbcWorkspace::default();
-            ws.prepare(&j, &m_v, &m_r).unwrap();
+            let mut ws = random_prepared(&mut rnd);
             let (b0, b1) = (
                 Vector6::from_fn(|_, _| rnd()),
                 Vector6::from_fn(|_, _| rnd()),
