@@ -713,7 +713,7 @@ impl Controller {
         // Mode blend.
         let s = self.blend.s();
         let (a, b) = (self.blend.from, self.blend.to);
-        let pb = *self.config.modes.get(b);
+        let pb = self.config.modes.get(b);
         // The environment's wrench at the TCP; its base share follows the weights (eq. 2's
         // tau_v^ext, see `tau_task_with_external`).
         let f_ext = external_wrench(
@@ -735,7 +735,7 @@ impl Controller {
             (Err(e), _) | (_, Err(e)) => return self.stop(yaw, dt, Status::Fault(e)),
         };
         if a != b && s < 1.0 {
-            let pa = *self.config.modes.get(a);
+            let pa = self.config.modes.get(a);
             let (wa_task, wa_null) = match self.weights[a.index()] {
                 Ok(w) => w,
                 Err(e) => return self.stop(yaw, dt, Status::Fault(e)),

@@ -968,14 +968,24 @@ impl WbcWorkspace {
         ratio
     }
 
+    /// The L D L^T the last [`WbcWorkspace::weighted_factor`] left (Lambda^-1's with its
+    /// pivots scaled, or a built one); `None` when it left an LU.
+    fn factor_ldlt(&self) -> Option<(&Matrix6<f64>, Vector6<f64>)> {
+        match self.fac_kind {
+            FactorKind::LambdaInv(w) => Some((&self.li_l, self.li_d * w)),
+            FactorKind::Ldlt => Some((&self.fac_l, self.fac_d)),
+            FactorKind::Lu => None,
+        }
+    }
+
     /// Solves with the factor the last [`WbcWorkspace::weighted_factor`] left.
     fn solve_factor(&self, b: &Vector6<f64>) -> Option<Vector6<f64>> {
+        let (l, d) = match self.factor_ldlt() {
+            Some(f) => f,
+            None => return self.fac_lu.solve(b),
+        };
         let mut x = *b;
-        match self.fac_kind {
-            FactorKind::LambdaInv(w) => ldlt_solve_mut(&self.li_l, &(self.li_d * w), &mut x),
-            FactorKind::Ldlt => ldlt_solve_mut(&self.fac_l, &self.fac_d, &mut x),
-            FactorKind::Lu => return self.fac_lu.solve(b),
-        }
+        ldlt_solve_mut(l, &d, &mut x);
         Some(x)
     }
 
@@ -988,10 +998,9 @@ impl WbcWorkspace {
         b0: &Vector6<f64>,
         b1: &Vector6<f64>,
     ) -> Option<(Vector6<f64>, Vector6<f64>)> {
-        let (l, d) = match self.fac_kind {
-            FactorKind::LambdaInv(w) => (&self.li_l, self.li_d * w),
-            FactorKind::Ldlt => (&self.fac_l, self.fac_d),
-            FactorKind::Lu => return Some((self.fac_lu.solve(b0)?, self.fac_lu.solve(b1)?)),
+        let (l, d) = match self.factor_ldlt() {
+            Some(f) => f,
+            None => return Some((self.fac_lu.solve(b0)?, self.fac_lu.solve(b1)?)),
         };
         let mut x = nalgebra::Matrix6x2::from_columns(&[*b0, *b1]);
         ldlt_solve_columns_mut(l, &d, &mut x);
