@@ -307,3 +307,30 @@ fn exit_after_mission_exits_nonzero_with_the_reason_on_a_fault() {
     assert_eq!(exit.code, 1);
     assert!(exit.reason.contains("no arm status"), "{}", exit.reason);
 }
+
+#[test]
+fn a_signal_before_the_wheels_turn_still_quick_stops_before_disabling() {
+    // The wheels read still at the stop (velocity actual 0: the base has not started, or
+    // moves slower than the standstill threshold), yet the drives are in operation enabled
+    // with a target: the quick stop must reach them before the disable (a regression: the
+    // disable used to replace the quick stop in the same cycle when the wheels read still).
+    let (mut lp, _ev, mut tel) = make_loop(true, RunOptions::default());
+    until_running(&mut lp, &mut tel);
+    let t0 = lp.clock().now_us();
+    lp.request_stop("SIGTERM");
+    let mut exit = None;
+    for _ in 0..5000 {
+        if let Some(e) = lp.step() {
+            exit = Some(e);
+            break;
+        }
+    }
+    assert_eq!(exit.expect("no exit after the stop").code, 0);
+    let bus = &lp.base_mut().unwrap().0;
+    for node in 1..=4u8 {
+        let cws = rpdo1_controlwords(bus, node, t0);
+        let q = cws.iter().position(|(_, cw)| is_quick_stop(*cw));
+        let d = cws.iter().position(|(_, cw)| *cw & 0x0002 == 0);
+        assert!(q.is_some() && d.is_some() && q < d, "node {node}: {cws:?}");
+    }
+}

@@ -145,6 +145,8 @@ pub enum Stage {
         since_us: u64,
         held_sent: u32,
         disabled_at_us: Option<u64>,
+        /// Base cycles sent while stopping, before the disable (the quick stop's cycles).
+        stop_cycles: u32,
         /// Base cycles sent since the drives were disabled.
         disable_cycles: u32,
         exit: Exit,
@@ -594,6 +596,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             since_us: now,
             held_sent: 0,
             disabled_at_us: None,
+            stop_cycles: 0,
             disable_cycles: 0,
             exit,
         };
@@ -910,12 +913,17 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
         if let Stage::Stopping {
             since_us,
             disabled_at_us,
+            stop_cycles,
             disable_cycles,
             ..
         } = &mut self.stage
         {
-            if disabled_at_us.is_some() && out.base_due {
-                *disable_cycles += 1;
+            if out.base_due {
+                if disabled_at_us.is_some() {
+                    *disable_cycles += 1;
+                } else {
+                    *stop_cycles += 1;
+                }
             }
             let mut counts: PerWheel<i32> = [0; N_DRIVES];
             for (c, d) in counts.iter_mut().zip(m.drives()) {
@@ -927,8 +935,15 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 .from_drive(&counts)
                 .iter()
                 .all(|w| w.abs() < 0.05);
+            // The quick stop goes out first, whatever the wheels read: a drive in operation
+            // enabled with a target is told to stop on its ramp before its power stage is
+            // switched off. Still counts only once two cycles of the quick stop went out (the
+            // drives' velocity after it has come back); a wheel slower than the threshold would
+            // otherwise be disabled in the very cycle that should carry the quick stop (seen in
+            // CI: a SIGTERM early in the mission gave controlword 0x0000 and no 0x0002).
             if disabled_at_us.is_none()
-                && (still || now.saturating_sub(*since_us) > self.opts.stop_timeout_us)
+                && ((still && *stop_cycles >= 2)
+                    || now.saturating_sub(*since_us) > self.opts.stop_timeout_us)
             {
                 m.disable();
                 *disabled_at_us = Some(now);
