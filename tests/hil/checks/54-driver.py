@@ -89,15 +89,19 @@ def case_burst():
         while time.time() < end and len(rec["PANDA_STATUS"]) < 200:
             time.sleep(0.05)
         check(len(rec["PANDA_STATUS"]) >= 200, f"burst: the fake driver publishes statuses ({len(rec['PANDA_STATUS'])})")
-        # 50 ms of answers: each new status answered with its own utime (as the bridge does).
-        t_end = time.time() + 0.05
-        answered, last_u = 0, None
-        while time.time() < t_end:
+        # 50 ms of answers by the arm's clock: each new status answered with its own utime (as
+        # the bridge does) until the statuses' utime has advanced 50 ms. By the arm's clock, not
+        # the wall's: in user-mode-linux the realtime sim can publish only 4 statuses in 50 ms
+        # of wall time (CI: 563 ticks/s with stalls), too few for a burst. A wall cap of 5 s.
+        t_end = time.time() + 5.0
+        answered, last_u, first_u = 0, None, None
+        while time.time() < t_end and (first_u is None or last_u < first_u + 50_000):
             st = rec["PANDA_STATUS"]
             if st:
                 m = lcmt_panda_status.decode(st[-1][1])
                 if m.utime != last_u:
                     last_u = m.utime
+                    first_u = m.utime if first_u is None else first_u
                     c = lcmt_panda_command()
                     c.utime = m.utime
                     c.control_mode_expected = lcmt_panda_status.CONTROL_MODE_TORQUE
@@ -108,7 +112,7 @@ def case_burst():
                     rec.publish("PANDA_COMMAND", c.encode())
                     answered += 1
             time.sleep(0.0005)
-        check(answered >= 5, f"burst: {answered} commands of 2 Nm on joint 1 in 50 ms")
+        check(answered >= 5, f"burst: {answered} commands of 2 Nm on joint 1 over {(last_u - first_u) / 1e3 if answered else 0:.0f} ms of arm time")
         burst_end_utime = last_u
         time.sleep(3.0)
         after = status_list(rec, burst_end_utime)
