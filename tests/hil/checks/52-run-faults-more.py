@@ -21,7 +21,8 @@ driving) and checks on a candump trace, on the LCM traffic and on the bridge's l
   0.25 s, plus python-can frames on random 11-bit ids of other node-ids, 29-bit ids and remote
   frames; the achieved rates are printed) -> the bridge
   keeps running without a fault or a quick stop, RPDO1s and torque commands keep coming (gaps
-  below FLOOD_GAP_MS), telemetry RUNNING; the unknown frames are counted (summary);
+  below FLOOD_GAP_MS), telemetry RUNNING; the frames on unknown identifiers are counted (summary
+  can_unknown_frames, against the trace's frames on function codes the product does not use);
 - lcm-junk: empty, short, random, truncated and wrong-fingerprint messages on MOCA_MODE_CMD,
   MOCA_TARGET_CMD, MOCA_GRIPPER_CMD, MOCA_STOP and MOCA_RESUME -> the bridge keeps running, no
   stop, the mission keeps leading (the status phase never turns MANUAL), each message counted
@@ -485,8 +486,15 @@ if "flood" in CASES:
         print("flood: summary", sm)
         uk = next((sm[k] for k in ("can_unknown_frames", "unknown_frames") if k in sm), None)
         # The bridge classifies standard-id data frames; extended-id and remote frames it drops
-        # unclassified (run/io.rs BusRx::Ignored), so they are not in its count.
-        n_std = n_eff = n_rtr = 0
+        # unclassified (run/io.rs BusRx::Ignored), so they are not in its count. Nor are frames
+        # on the function codes the product uses (EMCY, TPDO1/2, RPDO1, SDO, heartbeat) for
+        # other node-ids: Message::classify parses them as those messages (a payload of the
+        # wrong length as malformed, MOCA_STATUS can_rx_malformed), and the master ignores
+        # another node's traffic. Counting those too made this check fail as if the socket
+        # lost frames (the known failure it was listed as until 2026-12-24: the bridge
+        # counted 4966 where the trace had 4856 frames on unused function codes).
+        used_fn = {0x080, 0x180, 0x200, 0x280, 0x580, 0x600, 0x700}
+        n_std = n_eff = n_rtr = n_other = 0
         for line in open(s.dump.path):
             m = re.match(r"\((\d+\.\d+)\)\s+\S+\s+([0-9A-Fa-f]+)#(R?)", line)
             if not m or not t_a <= float(m.group(1)) <= t_b + 1.0:
@@ -496,9 +504,14 @@ if "flood" in CASES:
                 n_eff += 1
             elif m.group(3):
                 n_rtr += 1
-            elif (cid & 0x7F) not in (0, 1, 2, 3, 4):
+            elif (cid & 0x7F) in (0, 1, 2, 3, 4):
+                pass
+            elif (cid & 0x780) in used_fn:
+                n_other += 1
+            else:
                 n_std += 1
-        print(f"flood: on the trace {n_std} standard-id data frames of unknown ids, {n_eff} extended, {n_rtr} remote")
+        print(f"flood: on the trace {n_std} standard-id data frames of unknown ids, {n_other} on the product's"
+              f" function codes for other nodes, {n_eff} extended, {n_rtr} remote")
         # every unknown frame on the trace (standard and extended ids, remote frames) counted,
         # give or take the frames of the last tick before the exit
         # (candump in UML drops frames under the flood: the trace is a lower bound, what was
