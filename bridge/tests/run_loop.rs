@@ -334,3 +334,34 @@ fn a_signal_before_the_wheels_turn_still_quick_stops_before_disabling() {
         assert!(q.is_some() && d.is_some() && q < d, "node {node}: {cws:?}");
     }
 }
+
+#[test]
+fn frames_the_kernel_dropped_are_logged_and_shared() {
+    let (mut lp, mut ev, mut tel) = make_loop(true, RunOptions::default());
+    until_running(&mut lp, &mut tel);
+    lp.base_mut().unwrap().0.rx_dropped = Some(0);
+    for _ in 0..100 {
+        lp.step();
+    }
+    let quiet = events(&mut ev);
+    assert!(
+        !quiet.iter().any(|(_, r)| r.contains("dropped")),
+        "{quiet:?}"
+    );
+    lp.base_mut().unwrap().0.rx_dropped = Some(37);
+    for _ in 0..100 {
+        lp.step();
+    }
+    let e = events(&mut ev);
+    assert!(
+        e.iter().any(|(s, r)| *s == Event::SEVERITY_WARNING
+            && r.contains("the kernel dropped 37 received frames")),
+        "{e:?}"
+    );
+    assert_eq!(
+        lp.shared()
+            .can_rx_dropped
+            .load(std::sync::atomic::Ordering::Relaxed),
+        37
+    );
+}

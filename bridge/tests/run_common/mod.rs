@@ -170,6 +170,8 @@ pub struct FakeBus {
     down_read_reported: bool,
     /// Frames the loop received (the drives' side), while `record`.
     pub rx_trace: Vec<Traced>,
+    /// The kernel's receive drop count this bus reports (`None`: it cannot tell).
+    pub rx_dropped: Option<u64>,
 }
 
 impl FakeBus {
@@ -198,6 +200,7 @@ impl FakeBus {
             link_down: None,
             down_read_reported: false,
             rx_trace: Vec::with_capacity(400_000),
+            rx_dropped: None,
         }
     }
     /// Deliver `rx` on a coming read (after what is already waiting).
@@ -228,6 +231,9 @@ impl FakeBus {
 }
 
 impl BaseBus for FakeBus {
+    fn rx_dropped(&self) -> Option<u64> {
+        self.rx_dropped
+    }
     fn recv(&mut self) -> Result<Option<BusRx>, LinkError> {
         fake(|| {
             if let Some(c) = self.inject_error.take() {

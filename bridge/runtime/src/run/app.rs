@@ -338,6 +338,7 @@ fn setup_and_run(cfg: &Config, args: &RunArgs) -> Result<u8, String> {
         can_frames_sent = st.can_frames_sent,
         can_frames_received = st.can_frames_received,
         can_unknown_frames = lp.shared().unknown_frames.load(Ordering::Relaxed),
+        can_rx_dropped = lp.shared().can_rx_dropped.load(Ordering::Relaxed),
         events_dropped = st.events_dropped,
         "moca run: summary"
     );

@@ -1,10 +1,14 @@
 //! [`BaseBus`] over SocketCAN (the socketcan crate): a raw socket, non-blocking, with every
 //! error class enabled (`CAN_RAW_ERR_FILTER`), so the controller's error states arrive as error
 //! frames the loop classifies ([`moca_core::can_errors`]); a down or removed interface is
-//! [`LinkError::CanLinkDown`].
+//! [`LinkError::CanLinkDown`]. With `SO_RXQ_OVFL` the kernel reports how many received frames
+//! it dropped because the socket's receive queue was full ([`BaseBus::rx_dropped`]): frames
+//! lost before the loop could read them (a stalled tick under bus load) are counted, not silent.
 
 use protocol::can::frame::{raw_from_frame, raw_to_frame};
 use protocol::can::message::RawFrame;
+use std::os::fd::AsRawFd;
+
 use socketcan::{CanFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions};
 
 use moca_core::can_errors::ErrorFrame;
@@ -15,6 +19,60 @@ use super::io::{BaseBus, BusRx, LinkError};
 pub struct SocketCanBus {
     sock: CanSocket,
     iface: String,
+    /// `SO_RXQ_OVFL` is on: every frame read carries the kernel's drop count.
+    overflow_counted: bool,
+    /// The kernel's count of frames dropped on this socket (the last one reported).
+    dropped: u32,
+}
+
+/// Aligned room for the control messages of one `recvmsg`: `SO_RXQ_OVFL`'s u32 (`CMSG_SPACE(4)`
+/// = 24 bytes on 64-bit Linux), with headroom for a timestamp should one be enabled.
+#[repr(C, align(8))]
+struct CmsgBuf([u8; 64]);
+
+/// One classic CAN frame by `recvmsg`, with the drop count of `SO_RXQ_OVFL` if the kernel sent
+/// it. Written here because socketcan 3.6 reads frames with `read` (no control messages) and
+/// parses only timestamps in its own `recvmsg`; the drop count needs the control message.
+fn recv_counting_drops(fd: libc::c_int) -> std::io::Result<(libc::can_frame, Option<u32>)> {
+    // SAFETY: can_frame is plain old data; all-zero bytes are a valid value.
+    let mut frame: libc::can_frame = unsafe { core::mem::zeroed() };
+    let mut ctrl = CmsgBuf([0; 64]);
+    let mut iov = libc::iovec {
+        iov_base: (&mut frame as *mut libc::can_frame).cast(),
+        iov_len: core::mem::size_of::<libc::can_frame>(),
+    };
+    // SAFETY: msghdr is plain old data; the fields that matter are set below.
+    let mut msg: libc::msghdr = unsafe { core::mem::zeroed() };
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = ctrl.0.as_mut_ptr().cast();
+    msg.msg_controllen = ctrl.0.len() as _;
+    // SAFETY: msg points at iov (one buffer of the frame's size) and ctrl, both live for the
+    // call; recvmsg writes at most their lengths.
+    let n = unsafe { libc::recvmsg(fd, &mut msg, libc::MSG_DONTWAIT) };
+    if n < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    if n as usize != core::mem::size_of::<libc::can_frame>() {
+        // a short frame (a classic raw socket returns whole frames): no allocation here
+        return Err(std::io::ErrorKind::InvalidData.into());
+    }
+    let mut dropped = None;
+    // SAFETY: the CMSG_* macros walk the control buffer recvmsg filled, within
+    // msg_controllen; CMSG_DATA of an SO_RXQ_OVFL message holds a u32 (read unaligned).
+    unsafe {
+        let mut c = libc::CMSG_FIRSTHDR(&msg);
+        while !c.is_null() {
+            if (*c).cmsg_level == libc::SOL_SOCKET
+                && (*c).cmsg_type == libc::SO_RXQ_OVFL
+                && (*c).cmsg_len as usize >= libc::CMSG_LEN(4) as usize
+            {
+                dropped = Some(core::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<u32>()));
+            }
+            c = libc::CMSG_NXTHDR(&msg, c);
+        }
+    }
+    Ok((frame, dropped))
 }
 
 impl SocketCanBus {
@@ -30,9 +88,15 @@ impl SocketCanBus {
             .map_err(|e| LinkError::Can(format!("{iface}: non-blocking: {e}")))?;
         sock.set_error_filter_accept_all()
             .map_err(|e| LinkError::Can(format!("{iface}: error frames: {e}")))?;
+        // Best effort: a kernel without it (before 2.6.33) still runs, uncounted.
+        let overflow_counted = sock
+            .set_socket_option(libc::SOL_SOCKET, libc::SO_RXQ_OVFL, &(1 as libc::c_int))
+            .is_ok();
         Ok(SocketCanBus {
             sock,
             iface: iface.to_string(),
+            overflow_counted,
+            dropped: 0,
         })
     }
 
@@ -52,7 +116,17 @@ impl SocketCanBus {
 
 impl BaseBus for SocketCanBus {
     fn recv(&mut self) -> Result<Option<BusRx>, LinkError> {
-        match self.sock.read_frame() {
+        let read = if self.overflow_counted {
+            recv_counting_drops(self.sock.as_raw_fd()).map(|(f, dropped)| {
+                if let Some(d) = dropped {
+                    self.dropped = d;
+                }
+                CanFrame::from(f)
+            })
+        } else {
+            self.sock.read_frame()
+        };
+        match read {
             Ok(CanFrame::Error(e)) => {
                 let mut data = [0u8; 8];
                 let d = e.data();
@@ -74,6 +148,10 @@ impl BaseBus for SocketCanBus {
                 format!("{}: read: {e}", self.iface)
             })),
         }
+    }
+
+    fn rx_dropped(&self) -> Option<u64> {
+        self.overflow_counted.then_some(u64::from(self.dropped))
     }
 
     fn send(&mut self, frame: &RawFrame) -> Result<(), LinkError> {

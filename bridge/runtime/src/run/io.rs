@@ -196,6 +196,12 @@ pub trait BaseBus {
     fn recv(&mut self) -> Result<Option<BusRx>, LinkError>;
     /// Send a frame without waiting (a full transmit queue is an error, counted by the caller).
     fn send(&mut self, frame: &RawFrame) -> Result<(), LinkError>;
+    /// Received frames the kernel dropped so far (its receive queue was full), if the bus can
+    /// tell (SocketCAN's `SO_RXQ_OVFL`: the kernel stamps each frame with the count when it
+    /// queues it, so the count arrives with the first frame queued after the drops).
+    fn rx_dropped(&self) -> Option<u64> {
+        None
+    }
 }
 
 /// Monotonic and wall clocks (a fake in the tests).

@@ -182,6 +182,8 @@ pub struct LoopShared {
     pub limit_hits: AtomicU64,
     pub can_errors: AtomicU64,
     pub unknown_frames: AtomicU64,
+    /// Received CAN frames the kernel dropped (the socket's receive queue full; `SO_RXQ_OVFL`).
+    pub can_rx_dropped: AtomicU64,
     /// Largest drive heartbeat age, µs (-1: no base).
     pub heartbeat_age_us: AtomicI64,
     /// Measured CAN bus load over the last second, per mille (0: no base).
@@ -371,6 +373,8 @@ pub struct RunLoop<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> 
     refused_reported: u64,
     commands_refused_reported: u64,
     unknown_reported: u64,
+    /// The kernel's CAN receive drops already reported.
+    dropped_reported: u64,
     /// When each drive's last heartbeat arrived (None: never), control clock µs.
     heartbeat_at_us: PerWheel<Option<u64>>,
     /// The bus load over the last second.
@@ -447,6 +451,7 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             refused_reported: 0,
             commands_refused_reported: 0,
             unknown_reported: 0,
+            dropped_reported: 0,
             heartbeat_at_us: [None; N_DRIVES],
             bus_load: BusLoadMeter::new(1_000_000),
             bits_metered: 0,
@@ -1353,6 +1358,22 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
                 ),
             );
         }
+        // Frames lost before the loop read them: the drives' TPDOs, heartbeats and EMCYs may be
+        // among them (the watchdogs still hold: a lost heartbeat is a late one).
+        let dropped = self
+            .base
+            .as_ref()
+            .and_then(|(b, _)| b.rx_dropped())
+            .unwrap_or(0);
+        if let Some(new) = throttled(ticks, dropped, &mut self.dropped_reported) {
+            self.event(
+                Event::SEVERITY_WARNING,
+                0,
+                format_args!(
+                    "CAN: the kernel dropped {dropped} received frames ({new} since the last report): the socket's receive queue was full (a stalled tick under bus load?)"
+                ),
+            );
+        }
     }
 
     /// The bus members of the status (issue 7): measured load, error frames, malformed frames,
@@ -1422,9 +1443,11 @@ impl<A: ArmLink, B: BaseBus, C: Clock, E: InputPin, O: OutputPin> RunLoop<A, B, 
             Ordering::Relaxed,
         );
         match &self.base {
-            Some((_, m)) => {
+            Some((b, m)) => {
                 s.unknown_frames
                     .store(m.unknown_frames(), Ordering::Relaxed);
+                s.can_rx_dropped
+                    .store(b.rx_dropped().unwrap_or(0), Ordering::Relaxed);
                 // A drive never heard from counts from the start of the loop.
                 let age = self
                     .heartbeat_at_us
