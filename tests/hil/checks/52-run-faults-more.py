@@ -520,6 +520,12 @@ if "flood" in CASES:
         check(uk is not None and 0.9 * n_std <= uk <= n_sent,
               f"flood: the bridge counts the unknown standard-id frames (summary can_unknown_frames={uk}; on the"
               f" trace {n_std}, sent {n_sent} in all)", case="flood-count")
+        # Frames the kernel dropped from the bridge's socket (SO_RXQ_OVFL): with the default
+        # receive buffer 175, 208 and 163 of them under this flood in UML; with the bridge's
+        # 1 MiB (SocketCanBus::open) 0 and 0.
+        dropped = sm.get("can_rx_dropped")
+        check(dropped is not None and int(dropped) == 0,
+              f"flood: no received frame dropped by the kernel (summary can_rx_dropped={dropped})")
         logged = re.findall(r"CAN: .*frames with ids[^\n]*", s.moca.text())
         check(logged, f"flood: the unknown frames are logged while running: {logged[:1]}", case="flood-count")
     end(s)

@@ -15,6 +15,23 @@ use moca_core::can_errors::ErrorFrame;
 
 use super::io::{BaseBus, BusRx, LinkError};
 
+/// The receive buffer asked for (the kernel doubles it for its bookkeeping). The default
+/// (net.core.rmem_default, 208 KiB) holds about 200 CAN frames, as each costs its skb's
+/// truesize (~1 KiB), not 16 bytes: a tick that stalls while the bus is busy overflows it.
+pub const RECEIVE_BUFFER_BYTES: libc::c_int = 1 << 20;
+
+/// SO_RCVBUFFORCE (CAP_NET_ADMIN: moca runs as root on the robot PC, for SCHED_FIFO), else
+/// SO_RCVBUF, which the kernel caps at net.core.rmem_max. Best effort: the socket works with
+/// the default buffer, only with less slack.
+fn set_receive_buffer(sock: &CanSocket, bytes: libc::c_int) {
+    if sock
+        .set_socket_option(libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, &bytes)
+        .is_err()
+    {
+        let _ = sock.set_socket_option(libc::SOL_SOCKET, libc::SO_RCVBUF, &bytes);
+    }
+}
+
 /// The drives' bus.
 pub struct SocketCanBus {
     sock: CanSocket,
@@ -88,6 +105,7 @@ impl SocketCanBus {
             .map_err(|e| LinkError::Can(format!("{iface}: non-blocking: {e}")))?;
         sock.set_error_filter_accept_all()
             .map_err(|e| LinkError::Can(format!("{iface}: error frames: {e}")))?;
+        set_receive_buffer(&sock, RECEIVE_BUFFER_BYTES);
         // Best effort: a kernel without it (before 2.6.33) still runs, uncounted.
         let overflow_counted = sock
             .set_socket_option(libc::SOL_SOCKET, libc::SO_RXQ_OVFL, &(1 as libc::c_int))
