@@ -508,3 +508,52 @@ fn recorded_by_lcm_logger_read_back_field_by_field_and_plotted() {
     println!("{stdout}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn fig6_means_leave_out_the_statuses_of_a_stopped_core() {
+    // Run 1 the paper (MLM opens the door), run 2 opens in Manipulation and a guard stops it
+    // 250 ticks into the opening: its last 150 statuses report a stopped core (zeros for both
+    // indices, as the bridge sends them). Fig. 6's means are over the running statuses only.
+    let dir = tmp("stopped");
+    let log = dir.join("runs.lcmlog");
+    let mut w = LogWriter::new(Vec::new());
+    let mut t = 1_700_000_000_000_000i64;
+    for k in 0..1500 {
+        let s = status(k, 500, [1, 2, 3], 0);
+        w.write_event(t, "MOCA_STATUS", &encode(&s)).unwrap();
+        t += 1000;
+    }
+    t += 2_000_000; // a new run after a gap
+    for k in 0..1200 {
+        let mut s = status(k, 400, [0, 0, 2], 1_000_000);
+        if k >= 1050 {
+            s.run_state = WholebodyStatus::RUN_FAULT;
+            s.fault_flags = 1024;
+            s.manipulability = 0.0;
+            s.joint_limit_index = 0.0;
+        }
+        w.write_event(t, "MOCA_STATUS", &encode(&s)).unwrap();
+        t += 1000;
+    }
+    std::fs::write(&log, w.finish().unwrap()).unwrap();
+    let out = dir.join("out");
+    let (o, _) = moca_plot(&log, &out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let c: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("comparisons.json")).unwrap())
+            .unwrap();
+    let mean = |f: fn(&WholebodyStatus) -> f64| {
+        (800..1050)
+            .map(|k| f(&status(k, 400, [0, 0, 2], 0)))
+            .sum::<f64>()
+            / 250.0
+    };
+    for (key, want) in [
+        ("fig6_mean_manipulability", mean(|s| s.manipulability)),
+        ("fig6_mean_joint_limit_index", mean(|s| s.joint_limit_index)),
+    ] {
+        let got = c[key]["manipulation"].as_f64().unwrap();
+        assert!((got - want).abs() < 1e-12, "{key}: {got} vs {want}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -805,22 +805,35 @@ fn plot_comparisons(
             let t = rel(seg);
             let a: Vec<f64> = seg.iter().map(|s| s.manipulability).collect();
             let b: Vec<f64> = seg.iter().map(|s| s.joint_limit_index).collect();
+            // The figures' numbers come only from statuses of a running, fault-free core: a
+            // stopped one reports zeros for both indices. A mission that a guard stops in the
+            // opening (Manipulation mode runs the arm into a joint limit) records the zeros of
+            // the stop until it exits, and they pulled the mean of omega towards 0 (HIL 53,
+            // 2026-12-24: -0.0169 with 275 stopped statuses, -0.0219 over the running ones).
+            let ran = |s: &WholebodyStatus| {
+                s.run_state == WholebodyStatus::RUN_RUNNING && s.fault_flags == 0
+            };
+            let running = |v: &[f64]| -> Vec<f64> {
+                seg.iter()
+                    .zip(v)
+                    .filter(|(s, _)| ran(s))
+                    .map(|(_, x)| *x)
+                    .collect()
+            };
+            let (ra, rb) = (running(&a), running(&b));
             let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
             let min = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
             if fig == Figure::Fig6 {
-                c.fig6_mean_manipulability.insert(m.name().into(), mean(&a));
+                c.fig6_mean_manipulability
+                    .insert(m.name().into(), mean(&ra));
                 c.fig6_mean_joint_limit_index
-                    .insert(m.name().into(), mean(&b));
+                    .insert(m.name().into(), mean(&rb));
             } else {
-                c.fig7_min_manipulability.insert(m.name().into(), min(&a));
+                c.fig7_min_manipulability.insert(m.name().into(), min(&ra));
                 c.fig7_min_joint_limit_index
-                    .insert(m.name().into(), min(&b));
+                    .insert(m.name().into(), min(&rb));
                 // Claim 5 as the paper reads it: the drop below the value where the
                 // transition into the opening has ended (the first sample outside a blend).
-                // Only statuses of a running, fault-free core: a stopped one reports zeros.
-                let ran = |s: &WholebodyStatus| {
-                    s.run_state == WholebodyStatus::RUN_RUNNING && s.fault_flags == 0
-                };
                 if let Some(i0) = seg.iter().position(|s| s.mode_from == s.mode_to && ran(s)) {
                     let after = |v: &[f64]| {
                         seg[i0..]
