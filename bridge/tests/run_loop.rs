@@ -6,7 +6,7 @@
 mod run_common;
 
 use moca_core::canopen_master::Request;
-use moca_runtime::run::{Clock, RunOptions, Stage};
+use moca_runtime::run::{Clock, Exit, RunOptions, Stage};
 use protocol::can::cob;
 use protocol::lcm::moca::Event;
 use run_common::*;
@@ -38,6 +38,21 @@ fn rpdo1_target(bus: &FakeBus, node: u8, from_us: u64) -> Vec<(u64, i32)> {
 /// Quick stop in CiA 402: bit 2 (quick stop, active low) cleared with bit 1 set: 0x0002.
 fn is_quick_stop(cw: u16) -> bool {
     cw & 0x0006 == 0x0002
+}
+
+/// Steps the loop until it exits (at most 5000 ticks).
+fn step_until_exit(lp: &mut TestLoop) -> Option<Exit> {
+    (0..5000).find_map(|_| lp.step())
+}
+
+/// Every drive got the quick stop, then disable voltage (controlword 0x0000), after `t0`.
+fn assert_quick_stop_then_disable(bus: &FakeBus, t0: u64) {
+    for node in 1..=4u8 {
+        let cws = rpdo1_controlwords(bus, node, t0);
+        let q = cws.iter().position(|(_, cw)| is_quick_stop(*cw));
+        let d = cws.iter().position(|(_, cw)| *cw & 0x0002 == 0);
+        assert!(q.is_some() && d.is_some() && q < d, "node {node}: {cws:?}");
+    }
 }
 
 #[test]
@@ -241,13 +256,7 @@ fn a_signal_mid_motion_is_a_controlled_stop() {
     let t0 = lp.clock().now_us();
     let tau0 = lp.arm().sent.last().unwrap().tau;
     lp.request_stop("SIGTERM");
-    let mut exit = None;
-    for _ in 0..5000 {
-        if let Some(e) = lp.step() {
-            exit = Some(e);
-            break;
-        }
-    }
+    let exit = step_until_exit(&mut lp);
     let exit = exit.expect("no exit after the stop");
     assert_eq!(exit.code, 0, "{exit:?}");
     assert!(exit.reason.contains("SIGTERM"));
@@ -269,13 +278,7 @@ fn a_signal_mid_motion_is_a_controlled_stop() {
     let zeros = after.iter().rev().take_while(|s| s.tau == [0.0; 7]).count();
     assert!(zeros >= 10, "{zeros} hold commands (zero here) at the end");
     // The base: quick stop, then disable voltage (controlword 0x0000) before exit.
-    let bus = &lp.base_mut().unwrap().0;
-    for node in 1..=4u8 {
-        let cws = rpdo1_controlwords(bus, node, t0);
-        let q = cws.iter().position(|(_, cw)| is_quick_stop(*cw));
-        let d = cws.iter().position(|(_, cw)| *cw & 0x0002 == 0);
-        assert!(q.is_some() && d.is_some() && q < d, "node {node}: {cws:?}");
-    }
+    assert_quick_stop_then_disable(&lp.base_mut().unwrap().0, t0);
     assert!(matches!(lp.stage(), Stage::Done(_)));
     let e = events(&mut ev);
     assert!(
@@ -318,21 +321,9 @@ fn a_signal_before_the_wheels_turn_still_quick_stops_before_disabling() {
     until_running(&mut lp, &mut tel);
     let t0 = lp.clock().now_us();
     lp.request_stop("SIGTERM");
-    let mut exit = None;
-    for _ in 0..5000 {
-        if let Some(e) = lp.step() {
-            exit = Some(e);
-            break;
-        }
-    }
+    let exit = step_until_exit(&mut lp);
     assert_eq!(exit.expect("no exit after the stop").code, 0);
-    let bus = &lp.base_mut().unwrap().0;
-    for node in 1..=4u8 {
-        let cws = rpdo1_controlwords(bus, node, t0);
-        let q = cws.iter().position(|(_, cw)| is_quick_stop(*cw));
-        let d = cws.iter().position(|(_, cw)| *cw & 0x0002 == 0);
-        assert!(q.is_some() && d.is_some() && q < d, "node {node}: {cws:?}");
-    }
+    assert_quick_stop_then_disable(&lp.base_mut().unwrap().0, t0);
 }
 
 #[test]
