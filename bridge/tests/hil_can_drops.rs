@@ -6,22 +6,10 @@
 //! Runs only under `tests/hil/hil-run` (`MOCA_HIL=1`, `HIL_IFACE`); without it, it says that
 //! it skips. `scripts/test-all hil` builds it on the host and runs it inside the guest.
 
-use std::io::Write;
-
 use moca_runtime::run::can_bus::SocketCanBus;
 use moca_runtime::run::{BaseBus, BusRx};
+use moca_tests::hil_iface;
 use socketcan::{CanFrame, CanSocket, EmbeddedFrame, Socket, StandardId};
-
-fn hil_iface(test: &str) -> Option<String> {
-    if std::env::var("MOCA_HIL").as_deref() != Ok("1") {
-        let _ = writeln!(
-            std::io::stderr(),
-            "SKIPPED {test}: MOCA_HIL is not 1 (run under tests/hil/hil-run, which provides vcan0)"
-        );
-        return None;
-    }
-    Some(std::env::var("HIL_IFACE").unwrap_or_else(|_| "vcan0".to_owned()))
-}
 
 #[test]
 fn frames_dropped_on_a_full_receive_queue_are_counted() {

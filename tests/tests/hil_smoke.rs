@@ -9,7 +9,6 @@
 //! Inside user-mode-linux, run the prebuilt binary (see tests/hil/README.md):
 //! `scripts/test-all hil` does that for every `tests/tests/hil_*.rs`.
 
-use std::io::Write;
 use std::time::Duration;
 
 use socketcan::{
@@ -21,23 +20,7 @@ use socketcan::{
 /// inside UML the guest can stall for ~0.1 s on a busy host.
 const RX_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// The interface to test on, or `None` (after saying why) when not under the runner.
-fn hil_iface(test: &str) -> Option<String> {
-    if std::env::var("MOCA_HIL").as_deref() != Ok("1") {
-        // Direct write to fd 2: visible even when libtest captures output.
-        let _ = writeln!(
-            std::io::stderr(),
-            "SKIPPED {test}: MOCA_HIL is not 1 (run under tests/hil/hil-run, which provides vcan0)"
-        );
-        return None;
-    }
-    let iface = std::env::var("HIL_IFACE").unwrap_or_else(|_| "vcan0".to_owned());
-    assert!(
-        std::path::Path::new("/sys/class/net").join(&iface).exists(),
-        "MOCA_HIL=1 but interface {iface} does not exist: is the runner broken?"
-    );
-    Some(iface)
-}
+use moca_tests::hil_iface;
 
 fn open(iface: &str) -> CanSocket {
     let s = CanSocket::open(iface).unwrap_or_else(|e| panic!("open CAN socket on {iface}: {e}"));
