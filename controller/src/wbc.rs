@@ -630,7 +630,8 @@ fn pivot_ratio(a: &Matrix6<f64>, pivot: impl Fn(usize) -> f64) -> f64 {
 /// (memcpy, ~660 instructions of 26.9k; callgrind, tick bench).
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum FactorKind {
-    /// `prepare`'s L D L^T of Lambda^-1 with the pivots scaled by the uniform weight.
+    /// `prepare`'s L D L^T of Lambda^-1 with the pivots scaled by the uniform weight; it
+    /// solves by `prepare`'s explicit Lambda ([`WbcWorkspace::solve_factor`]).
     LambdaInv(f64),
     /// Symmetric and regular: L D L^T (`fac_l`, `fac_d`).
     Ldlt,
@@ -922,7 +923,9 @@ impl WbcWorkspace {
     /// Locomotion, (20) in MLM): the matrix is w Lambda^-1 bit for bit (the same operations
     /// as `prepare`'s, and a scaling by a power of two is exact, barring subnormal entries),
     /// so its LDL^T is prepare's with the pivots scaled by w (the same L and pivot ratio,
-    /// exactly) and is reused when regular instead of built and factorised again.
+    /// exactly) and is reused when regular instead of built and factorised again; its solves
+    /// are products with `prepare`'s Lambda, and (15) with it is J^T F
+    /// ([`WbcWorkspace::tau_task_with_external_weighted`]).
     fn weighted_factor(&mut self, d_v: &Vector3<f64>, d_r: &Vector7) -> f64 {
         let w = d_r[0];
         let all_w = |v: &[f64]| v.iter().all(|&x| x == w);
@@ -979,7 +982,18 @@ impl WbcWorkspace {
     }
 
     /// Solves with the factor the last [`WbcWorkspace::weighted_factor`] left.
+    ///
+    /// The reused factor of w Lambda^-1 ([`FactorKind::LambdaInv`]) solves by the explicit
+    /// Lambda that `prepare` inverted from the same L D L^T, undamped (the reuse requires a
+    /// regular Lambda^-1): (w Lambda^-1)^-1 b = Lambda b / w, and w = 1 or 1/2 makes the
+    /// division exact. A matrix-vector product is 36 independent products where the two
+    /// substitutions are two chains of dependent subtractions with a division between them;
+    /// the result is the same to round-off (the tests' tolerances; the two differ by a few
+    /// ulps of cond(Lambda) |x|).
     fn solve_factor(&self, b: &Vector6<f64>) -> Option<Vector6<f64>> {
+        if let FactorKind::LambdaInv(w) = self.fac_kind {
+            return Some(self.lambda * b / w);
+        }
         let (l, d) = match self.factor_ldlt() {
             Some(f) => f,
             None => return self.fac_lu.solve(b),
@@ -998,6 +1012,9 @@ impl WbcWorkspace {
         b0: &Vector6<f64>,
         b1: &Vector6<f64>,
     ) -> Option<(Vector6<f64>, Vector6<f64>)> {
+        if let FactorKind::LambdaInv(_) = self.fac_kind {
+            return Some((self.solve_factor(b0)?, self.solve_factor(b1)?));
+        }
         let (l, d) = match self.factor_ldlt() {
             Some(f) => f,
             None => return Some((self.fac_lu.solve(b0)?, self.fac_lu.solve(b1)?)),
@@ -1012,6 +1029,16 @@ impl WbcWorkspace {
     fn task_lu(&mut self, w: &Weights) {
         let ratio = self.weighted_factor(&w.inv_v, &w.inv_r);
         self.task_pivot_ratio = self.task_pivot_ratio.min(ratio);
+    }
+
+    /// J^T y = (J_v^T y, J_r^T y).
+    fn jv_jr_transpose_mul(&self, y: &Vector6<f64>) -> Vector10 {
+        let mut tau = Vector10::zeros();
+        tau.fixed_rows_mut::<3>(0)
+            .copy_from(&(self.jv.transpose() * y));
+        tau.fixed_rows_mut::<7>(3)
+            .copy_from(&(self.jr.transpose() * y));
+        tau
     }
 
     /// S^-1 J^T y: the weighted torque of (15) from y = (...)^-1 Lambda^-1 F.
@@ -1077,6 +1104,19 @@ impl WbcWorkspace {
         f_ext: &Vector6<f64>,
     ) -> Result<(Vector10, Vector3<f64>), WbcError> {
         self.task_lu(w);
+        if let FactorKind::LambdaInv(_) = self.fac_kind {
+            // Uniform weights S = s I with a regular Lambda^-1 (the only case that reuses
+            // its factor): (15) is S^-1 J^T (Lambda^-1 / s)^-1 Lambda^-1 F = J^T F exactly,
+            // and the base's share of F_ext is J_v^T F_ext (CLM, Locomotion: Table II's
+            // weights 1), so neither solve is needed.
+            let tau = self.jv_jr_transpose_mul(f_c);
+            let ext = self.jv.transpose() * f_ext;
+            return if crate::all_finite(tau.as_slice()) && crate::all_finite(ext.as_slice()) {
+                Ok((tau, ext))
+            } else {
+                Err(WbcError::Singular)
+            };
+        }
         let (y0, y1) = self
             .solve_factor2(&(self.lambda_inv * f_c), &(self.lambda_inv * f_ext))
             .ok_or(WbcError::Singular)?;
@@ -1119,9 +1159,10 @@ impl WbcWorkspace {
             u[3 + k] /= wt.one_plus_r[k];
         }
         let uv: Vector3<f64> = u.fixed_rows::<3>(0).component_div(&self.m_v);
-        let mut ur: Vector7 = u.fixed_rows::<7>(3).into_owned();
-        ldlt_solve_mut(&self.mr_l, &self.mr_d, &mut ur);
-        let w = self.jv * uv + self.jr * ur;
+        let ur: Vector7 = u.fixed_rows::<7>(3).into_owned();
+        // J_r M_r^-1 u_r = X u_r: `prepare`'s X, a product instead of a 7x7 solve's two
+        // chains of dependent subtractions (the same to round-off).
+        let w = self.jv * uv + self.x * ur;
         let z = self.solve_factor(&w).ok_or(WbcError::Singular)?;
         let tv = self.jv.transpose() * z;
         let tr = self.jr.transpose() * z;
@@ -1222,11 +1263,13 @@ mod tests {
         ws
     }
 
-    /// The reused factor of Lambda^-1 for uniform weights 1 and 1/2 solves bit for bit as the
-    /// factor of the weighted matrix built and factorised, with the same pivot ratio.
+    /// The reused factor of Lambda^-1 for uniform weights 1 and 1/2 has the built factor's
+    /// pivot ratio bit for bit, and solves (by the explicit Lambda) as the factor of the
+    /// weighted matrix built and factorised does, to round-off.
     #[test]
-    fn reused_lambda_inv_factor_is_the_built_one_bit_for_bit() {
+    fn reused_lambda_inv_factor_solves_as_the_built_one() {
         let mut rnd = uniform_pm1(0x2545_f491_4f6c_dd1d);
+        let mut worst = 0.0f64;
         for case in 0..200 {
             let mut ws = random_prepared(&mut rnd);
             let b = Vector6::from_fn(|_, _| rnd());
@@ -1238,11 +1281,16 @@ mod tests {
                 assert_eq!(ws.fac_kind, FactorKind::Ldlt, "case {case}, w {w}");
                 let xb = ws.solve_factor(&b).unwrap();
                 assert_eq!(ra.to_bits(), rb.to_bits(), "case {case}, w {w}");
-                for i in 0..6 {
-                    assert_eq!(xa[i].to_bits(), xb[i].to_bits(), "case {case}, w {w}");
-                }
+                // Worst measured 3.3e-15 (pivot ratios down to 4e-3 in these cases).
+                let rel = (xa - xb).amax() / xb.amax();
+                worst = worst.max(rel);
+                assert!(rel < 1e-13, "case {case}, w {w}: {rel:e}");
             }
         }
+        assert!(
+            worst > 0.0,
+            "the two solves never differed: not a test of the product"
+        );
     }
 
     /// The two-column solve is the one-column solve on each, bit for bit, for each kind of
