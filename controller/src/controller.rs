@@ -713,7 +713,6 @@ impl Controller {
         // Mode blend.
         let s = self.blend.s();
         let (a, b) = (self.blend.from, self.blend.to);
-        let pb = self.config.modes.get(b);
         // The environment's wrench at the TCP; its base share follows the weights (eq. 2's
         // tau_v^ext, see `tau_task_with_external`).
         let f_ext = external_wrench(
@@ -722,35 +721,20 @@ impl Controller {
             self.config.external_wrench_damping,
             self.config.external_wrench_gain,
         );
-        let (wb_task, wb_null) = match self.weights[b.index()] {
-            Ok(w) => w,
-            Err(e) => return self.stop(yaw, dt, Status::Fault(e)),
-        };
-        let (mut tau_task, mut tau_v_ext, mut tau_null) = match (
-            self.ws
-                .tau_task_with_external_weighted(&wb_task, &f_c, &f_ext),
-            self.ws.tau_null_weighted(&wb_null, &pb.k_n, &t0),
-        ) {
-            (Ok((t, x)), Ok(n)) => (t, x, n),
-            (Err(e), _) | (_, Err(e)) => return self.stop(yaw, dt, Status::Fault(e)),
-        };
-        if a != b && s < 1.0 {
-            let pa = self.config.modes.get(a);
-            let (wa_task, wa_null) = match self.weights[a.index()] {
-                Ok(w) => w,
+        let modes = &self.config.modes;
+        let (mut tau_task, mut tau_v_ext, mut tau_null) =
+            match mode_torques(&mut self.ws, &self.weights, modes, b, &f_c, &f_ext, &t0) {
+                Ok(r) => r,
                 Err(e) => return self.stop(yaw, dt, Status::Fault(e)),
             };
-            match (
-                self.ws
-                    .tau_task_with_external_weighted(&wa_task, &f_c, &f_ext),
-                self.ws.tau_null_weighted(&wa_null, &pa.k_n, &t0),
-            ) {
-                (Ok((t, x)), Ok(n)) => {
+        if a != b && s < 1.0 {
+            match mode_torques(&mut self.ws, &self.weights, modes, a, &f_c, &f_ext, &t0) {
+                Ok((t, x, n)) => {
                     tau_task = t * (1.0 - s) + tau_task * s;
                     tau_v_ext = x * (1.0 - s) + tau_v_ext * s;
                     tau_null = n * (1.0 - s) + tau_null * s;
                 }
-                (Err(e), _) | (_, Err(e)) => return self.stop(yaw, dt, Status::Fault(e)),
+                Err(e) => return self.stop(yaw, dt, Status::Fault(e)),
             }
         }
         let tau = tau_task + tau_null;
@@ -857,6 +841,23 @@ impl Controller {
             singular: self.ws.singular,
         })
     }
+}
+
+/// One mode's (tau_task, tau_v_ext, tau_null) ([`WbcWorkspace::tau_task_and_null_weighted`])
+/// with its weights built once ([`Controller::new`]), borrowed in place (a copy of the
+/// pair is 640 bytes a mode a tick).
+#[allow(clippy::type_complexity)]
+fn mode_torques(
+    ws: &mut WbcWorkspace,
+    weights: &[Result<(Weights, Weights), WbcError>; N_MODES],
+    modes: &ModeTable,
+    mode: Mode,
+    f_c: &Vector6<f64>,
+    f_ext: &Vector6<f64>,
+    t0: &Vector10,
+) -> Result<(Vector10, Vector3<f64>, Vector10), WbcError> {
+    let (task, null) = weights[mode.index()].as_ref().map_err(|e| *e)?;
+    ws.tau_task_and_null_weighted(task, null, f_c, f_ext, &modes.get(mode).k_n, t0)
 }
 
 /// M = blockdiag(M_v, M_r) for telemetry and inspection (10x10).

@@ -474,6 +474,60 @@ pub fn ldlt_into<const N: usize>(
     true
 }
 
+/// [`ldlt_into`] of two matrices side by side: each by the same operations in the same
+/// order as alone (so the factors are bit for bit those of two calls), interleaved column
+/// by column, so that the two factorisations' chains of dependent divisions overlap. One
+/// matrix that is not positive definite does not stop the other: the results are
+/// [`ldlt_into`]'s, each matrix's own (a failed one's factor partly written, and garbage).
+#[inline]
+pub fn ldlt2_into<const N: usize>(
+    a0: &SMatrix<f64, N, N>,
+    a1: &SMatrix<f64, N, N>,
+    f0: (&mut SMatrix<f64, N, N>, &mut SVector<f64, N>),
+    f1: (&mut SMatrix<f64, N, N>, &mut SVector<f64, N>),
+) -> (bool, bool) {
+    let a = [&a0.data.0, &a1.data.0];
+    let (l0, d0) = f0;
+    let (l1, d1) = f1;
+    let lc = [&mut l0.data.0, &mut l1.data.0];
+    let dd = [&mut d0.data.0[0], &mut d1.data.0[0]];
+    for m in 0..2 {
+        for (j, col) in lc[m].iter_mut().enumerate() {
+            for (i, x) in col.iter_mut().enumerate() {
+                *x = if i == j { 1.0 } else { 0.0 };
+            }
+        }
+        dd[m].fill(0.0);
+    }
+    let mut ok = [true; 2];
+    let mut ld = [[0.0f64; N]; 2];
+    for j in 0..N {
+        let mut inv = [0.0f64; 2];
+        for m in 0..2 {
+            let mut dj = a[m][j][j];
+            for k in 0..j {
+                ld[m][k] = lc[m][k][j] * dd[m][k];
+                dj -= lc[m][k][j] * ld[m][k];
+            }
+            // A failed matrix's remaining columns are computed on regardless (finite
+            // arithmetic or NaN, no trap) and discarded by its `false`.
+            ok[m] &= dj > 0.0 && dj.is_finite();
+            dd[m][j] = dj;
+            inv[m] = 1.0 / dj;
+        }
+        for i in (j + 1)..N {
+            for m in 0..2 {
+                let mut s = a[m][j][i];
+                for k in 0..j {
+                    s -= lc[m][k][i] * ld[m][k];
+                }
+                lc[m][j][i] = s * inv[m];
+            }
+        }
+    }
+    (ok[0], ok[1])
+}
+
 /// Solves L D L^T x = b in place (factors of [`ldlt`]); over the arrays as [`ldlt_into`].
 #[inline]
 pub fn ldlt_solve_mut<const N: usize>(
@@ -633,10 +687,41 @@ enum FactorKind {
     /// `prepare`'s L D L^T of Lambda^-1 with the pivots scaled by the uniform weight; it
     /// solves by `prepare`'s explicit Lambda ([`WbcWorkspace::solve_factor`]).
     LambdaInv(f64),
-    /// Symmetric and regular: L D L^T (`fac_l`, `fac_d`).
+    /// Symmetric and regular: L D L^T ([`Factor`]'s `l`, `d`).
     Ldlt,
-    /// General (S_r not a multiple of I) or damped: LU (`fac_lu`).
+    /// General (S_r not a multiple of I) or damped: LU ([`Factor`]'s `lu`).
     Lu,
+}
+
+/// The factor of one weighted 6x6 matrix of (15) or (20), in place in the workspace.
+#[derive(Debug, Clone)]
+struct Factor {
+    kind: FactorKind,
+    /// Unit lower factor L when [`FactorKind::Ldlt`].
+    l: Matrix6<f64>,
+    /// Pivots D when [`FactorKind::Ldlt`].
+    d: Vector6<f64>,
+    /// The LU when [`FactorKind::Lu`].
+    lu: LU<f64, nalgebra::Const<6>, nalgebra::Const<6>>,
+}
+
+impl Factor {
+    fn new() -> Self {
+        Self {
+            kind: FactorKind::Ldlt,
+            l: Matrix6::identity(),
+            d: Vector6::repeat(1.0),
+            lu: LU::new(Matrix6::identity()),
+        }
+    }
+}
+
+/// Which of the workspace's two factors: the matrix of (15) or that of (20). Two, so that a
+/// mode's two can be factorised side by side ([`WbcWorkspace::tau_task_and_null_weighted`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Slot {
+    Task = 0,
+    Null = 1,
 }
 
 /// Singularity handling of [`WbcWorkspace`] (see the module documentation).
@@ -710,14 +795,8 @@ pub struct WbcWorkspace {
     li_l: Matrix6<f64>,
     /// That LDL^T's pivots D.
     li_d: Vector6<f64>,
-    /// The factor of the last weighted matrix of (15) or (20) ([`FactorKind`]).
-    fac_kind: FactorKind,
-    /// Its unit lower factor L when [`FactorKind::Ldlt`].
-    fac_l: Matrix6<f64>,
-    /// Its pivots D when [`FactorKind::Ldlt`].
-    fac_d: Vector6<f64>,
-    /// Its LU when [`FactorKind::Lu`].
-    fac_lu: LU<f64, nalgebra::Const<6>, nalgebra::Const<6>>,
+    /// The factors of the last weighted matrices of (15) and (20), by [`Slot`].
+    fac: [Factor; 2],
 }
 
 impl Default for WbcWorkspace {
@@ -808,10 +887,7 @@ impl WbcWorkspace {
             lambda_inv_ldlt: false,
             li_l: Matrix6::identity(),
             li_d: Vector6::repeat(1.0),
-            fac_kind: FactorKind::Ldlt,
-            fac_l: Matrix6::identity(),
-            fac_d: Vector6::repeat(1.0),
-            fac_lu: LU::new(Matrix6::identity()),
+            fac: [Factor::new(), Factor::new()],
         }
     }
 
@@ -926,62 +1002,114 @@ impl WbcWorkspace {
     /// exactly) and is reused when regular instead of built and factorised again; its solves
     /// are products with `prepare`'s Lambda, and (15) with it is J^T F
     /// ([`WbcWorkspace::tau_task_with_external_weighted`]).
-    fn weighted_factor(&mut self, d_v: &Vector3<f64>, d_r: &Vector7) -> f64 {
-        let w = d_r[0];
-        let all_w = |v: &[f64]| v.iter().all(|&x| x == w);
-        if (w == 1.0 || w == 0.5) && all_w(d_r.as_slice()) && all_w(d_v.as_slice()) {
+    fn weighted_factor(&mut self, slot: Slot, d_v: &Vector3<f64>, d_r: &Vector7) -> f64 {
+        if let Some(w) = self.reusable_weight(d_v, d_r) {
             let ratio = self.lambda_pivot_ratio;
-            if self.lambda_inv_ldlt && ratio >= self.config.threshold {
-                // Regular (ratio >= threshold): note notes no damping (mu^2 = 0).
-                let _ = self.note(ratio);
-                self.fac_kind = FactorKind::LambdaInv(w);
-                return ratio;
-            }
-        }
-        self.weighted_factor_built(d_v, d_r)
-    }
-
-    /// [`WbcWorkspace::weighted_factor`] without the reuse: the matrix built and factorised.
-    fn weighted_factor_built(&mut self, d_v: &Vector3<f64>, d_r: &Vector7) -> f64 {
-        if d_r.as_slice().iter().all(|&x| x == d_r[0]) {
-            let mut a = self.a_r * d_r[0];
-            for k in 0..3 {
-                let c = column6(&self.jv, k);
-                add_scaled_outer(&mut a, c, c, d_v[k] / self.m_v[k]);
-            }
-            let ok = ldlt_into(&a, &mut self.fac_l, &mut self.fac_d);
-            let ratio = if ok {
-                ldlt_pivot_ratio(&self.fac_d, &a)
-            } else {
-                0.0
-            };
-            let mu2 = self.note(ratio);
-            if ok && mu2 == 0.0 {
-                self.fac_kind = FactorKind::Ldlt;
-            } else {
-                self.fac_lu = LU::new(damp6(&a, mu2));
-                self.fac_kind = FactorKind::Lu;
-            }
+            // Regular (ratio >= threshold): note notes no damping (mu^2 = 0).
+            let _ = self.note(ratio);
+            self.fac[slot as usize].kind = FactorKind::LambdaInv(w);
             return ratio;
         }
-        let a = self.weighted(d_v, d_r);
-        let (a, ratio) = self.measured(&a);
-        self.fac_lu = LU::new(a);
-        self.fac_kind = FactorKind::Lu;
+        self.weighted_factor_built(slot, d_v, d_r)
+    }
+
+    /// The uniform weight w when the weighted matrix for (d_v, d_r) is w Lambda^-1 and reuses
+    /// its factor ([`WbcWorkspace::weighted_factor`]): w = 1 or 1/2 everywhere, and
+    /// Lambda^-1 factorised and regular.
+    fn reusable_weight(&self, d_v: &Vector3<f64>, d_r: &Vector7) -> Option<f64> {
+        let w = d_r[0];
+        let all_w = |v: &[f64]| v.iter().all(|&x| x == w);
+        ((w == 1.0 || w == 0.5)
+            && all_w(d_r.as_slice())
+            && all_w(d_v.as_slice())
+            && self.lambda_inv_ldlt
+            && self.lambda_pivot_ratio >= self.config.threshold)
+            .then_some(w)
+    }
+
+    /// The weighted matrix for a uniform arm weight d_r = d_r[0] I: d_r[0] J_r M_r^-1 J_r^T
+    /// (prepared) + J_v M_v^-1 D_v J_v^T.
+    fn weighted_uniform_arm(&self, d_v: &Vector3<f64>, d_r0: f64) -> Matrix6<f64> {
+        let mut a = self.a_r * d_r0;
+        for k in 0..3 {
+            let c = column6(&self.jv, k);
+            add_scaled_outer(&mut a, c, c, d_v[k] / self.m_v[k]);
+        }
+        a
+    }
+
+    /// The rest of [`WbcWorkspace::weighted_factor_built`] for a uniform arm weight once
+    /// `ldlt_into` has run on `a` into the slot's L and D (`ok`, its result): the ratio
+    /// noted, and the factor kept, or replaced by the LU of the damped matrix.
+    fn finish_uniform_arm(&mut self, slot: Slot, a: &Matrix6<f64>, ok: bool) -> f64 {
+        let ratio = if ok {
+            ldlt_pivot_ratio(&self.fac[slot as usize].d, a)
+        } else {
+            0.0
+        };
+        let mu2 = self.note(ratio);
+        let f = &mut self.fac[slot as usize];
+        if ok && mu2 == 0.0 {
+            f.kind = FactorKind::Ldlt;
+        } else {
+            f.lu = LU::new(damp6(a, mu2));
+            f.kind = FactorKind::Lu;
+        }
         ratio
     }
 
-    /// The L D L^T the last [`WbcWorkspace::weighted_factor`] left (Lambda^-1's with its
-    /// pivots scaled, or a built one); `None` when it left an LU.
-    fn factor_ldlt(&self) -> Option<(&Matrix6<f64>, Vector6<f64>)> {
-        match self.fac_kind {
-            FactorKind::LambdaInv(w) => Some((&self.li_l, self.li_d * w)),
-            FactorKind::Ldlt => Some((&self.fac_l, self.fac_d)),
-            FactorKind::Lu => None,
+    /// [`WbcWorkspace::weighted_factor`] without the reuse: the matrix built and factorised.
+    fn weighted_factor_built(&mut self, slot: Slot, d_v: &Vector3<f64>, d_r: &Vector7) -> f64 {
+        if d_r.as_slice().iter().all(|&x| x == d_r[0]) {
+            let a = self.weighted_uniform_arm(d_v, d_r[0]);
+            let f = &mut self.fac[slot as usize];
+            let ok = ldlt_into(&a, &mut f.l, &mut f.d);
+            return self.finish_uniform_arm(slot, &a, ok);
         }
+        let a = self.weighted(d_v, d_r);
+        let (a, ratio) = self.measured(&a);
+        let f = &mut self.fac[slot as usize];
+        f.lu = LU::new(a);
+        f.kind = FactorKind::Lu;
+        ratio
     }
 
-    /// Solves with the factor the last [`WbcWorkspace::weighted_factor`] left.
+    /// [`WbcWorkspace::weighted_factor`] for the matrices of (15) (`task`, into
+    /// [`Slot::Task`]) and (20) (`null`, into [`Slot::Null`]) of one mode: when both are
+    /// built with a uniform arm weight (Table II's Manipulation), their two L D L^T run side
+    /// by side ([`ldlt2_into`]: each by the same operations as alone, so the factors, ratios
+    /// and kinds are bit for bit those of two calls), so that their two chains of
+    /// dependent divisions overlap; otherwise one after the other. Returns the two ratios.
+    fn weighted_factors(
+        &mut self,
+        task: (&Vector3<f64>, &Vector7),
+        null: (&Vector3<f64>, &Vector7),
+    ) -> (f64, f64) {
+        let uniform = |d_r: &Vector7| d_r.as_slice().iter().all(|&x| x == d_r[0]);
+        let paired = uniform(task.1)
+            && uniform(null.1)
+            && self.reusable_weight(task.0, task.1).is_none()
+            && self.reusable_weight(null.0, null.1).is_none();
+        if !paired {
+            let rt = self.weighted_factor(Slot::Task, task.0, task.1);
+            let rn = self.weighted_factor(Slot::Null, null.0, null.1);
+            return (rt, rn);
+        }
+        let at = self.weighted_uniform_arm(task.0, task.1[0]);
+        let an = self.weighted_uniform_arm(null.0, null.1[0]);
+        let (ft, fnull) = self.fac.split_at_mut(1);
+        let (ok_t, ok_n) = ldlt2_into(
+            &at,
+            &an,
+            (&mut ft[0].l, &mut ft[0].d),
+            (&mut fnull[0].l, &mut fnull[0].d),
+        );
+        let rt = self.finish_uniform_arm(Slot::Task, &at, ok_t);
+        let rn = self.finish_uniform_arm(Slot::Null, &an, ok_n);
+        (rt, rn)
+    }
+
+    /// Solves with the factor the last [`WbcWorkspace::weighted_factor`] left in `slot`.
     ///
     /// The reused factor of w Lambda^-1 ([`FactorKind::LambdaInv`]) solves by the explicit
     /// Lambda that `prepare` inverted from the same L D L^T, undamped (the reuse requires a
@@ -990,44 +1118,42 @@ impl WbcWorkspace {
     /// substitutions are two chains of dependent subtractions with a division between them;
     /// the result is the same to round-off (the tests' tolerances; the two differ by a few
     /// ulps of cond(Lambda) |x|).
-    fn solve_factor(&self, b: &Vector6<f64>) -> Option<Vector6<f64>> {
-        if let FactorKind::LambdaInv(w) = self.fac_kind {
-            return Some(self.lambda * b / w);
+    fn solve_factor(&self, slot: Slot, b: &Vector6<f64>) -> Option<Vector6<f64>> {
+        let f = &self.fac[slot as usize];
+        match f.kind {
+            FactorKind::LambdaInv(w) => Some(self.lambda * b / w),
+            FactorKind::Ldlt => {
+                let mut x = *b;
+                ldlt_solve_mut(&f.l, &f.d, &mut x);
+                Some(x)
+            }
+            FactorKind::Lu => f.lu.solve(b),
         }
-        let (l, d) = match self.factor_ldlt() {
-            Some(f) => f,
-            None => return self.fac_lu.solve(b),
-        };
-        let mut x = *b;
-        ldlt_solve_mut(l, &d, &mut x);
-        Some(x)
     }
 
     /// [`WbcWorkspace::solve_factor`] for two right-hand sides at once: the L D L^T's two
     /// substitutions run side by side (each column by the same operations as alone, bit for
-    /// bit, [`ldlt_solve_columns_mut`]), so their two dependency chains overlap; an LU solves
-    /// them one after the other.
+    /// bit, [`ldlt_solve_columns_mut`]), so their two dependency chains overlap; an LU or
+    /// Lambda solves them one after the other.
     fn solve_factor2(
         &self,
+        slot: Slot,
         b0: &Vector6<f64>,
         b1: &Vector6<f64>,
     ) -> Option<(Vector6<f64>, Vector6<f64>)> {
-        if let FactorKind::LambdaInv(_) = self.fac_kind {
-            return Some((self.solve_factor(b0)?, self.solve_factor(b1)?));
+        let f = &self.fac[slot as usize];
+        if f.kind != FactorKind::Ldlt {
+            return Some((self.solve_factor(slot, b0)?, self.solve_factor(slot, b1)?));
         }
-        let (l, d) = match self.factor_ldlt() {
-            Some(f) => f,
-            None => return Some((self.fac_lu.solve(b0)?, self.fac_lu.solve(b1)?)),
-        };
         let mut x = nalgebra::Matrix6x2::from_columns(&[*b0, *b1]);
-        ldlt_solve_columns_mut(l, &d, &mut x);
+        ldlt_solve_columns_mut(&f.l, &f.d, &mut x);
         Some((x.column(0).into_owned(), x.column(1).into_owned()))
     }
 
     /// Lambda_wv^-1 + Lambda_wr^-1 of (15) for the task weights, measured, damped as its
     /// own pivot ratio asks, factorised into the workspace.
     fn task_lu(&mut self, w: &Weights) {
-        let ratio = self.weighted_factor(&w.inv_v, &w.inv_r);
+        let ratio = self.weighted_factor(Slot::Task, &w.inv_v, &w.inv_r);
         self.task_pivot_ratio = self.task_pivot_ratio.min(ratio);
     }
 
@@ -1065,7 +1191,7 @@ impl WbcWorkspace {
         let w = Weights::new(s_v, s_r)?;
         self.task_lu(&w);
         let y = self
-            .solve_factor(&(self.lambda_inv * f_c))
+            .solve_factor(Slot::Task, &(self.lambda_inv * f_c))
             .ok_or(WbcError::Singular)?;
         let tau = self.weighted_torque(s_v, s_r, &y);
         if crate::all_finite(tau.as_slice()) {
@@ -1104,24 +1230,35 @@ impl WbcWorkspace {
         f_ext: &Vector6<f64>,
     ) -> Result<(Vector10, Vector3<f64>), WbcError> {
         self.task_lu(w);
-        if let FactorKind::LambdaInv(_) = self.fac_kind {
+        self.task_solved(w, f_c, f_ext)
+    }
+
+    /// (15) and the external wrench's base share from the factor in [`Slot::Task`].
+    fn task_solved(
+        &self,
+        w: &Weights,
+        f_c: &Vector6<f64>,
+        f_ext: &Vector6<f64>,
+    ) -> Result<(Vector10, Vector3<f64>), WbcError> {
+        let (tau, ext) = if let FactorKind::LambdaInv(_) = self.fac[Slot::Task as usize].kind {
             // Uniform weights S = s I with a regular Lambda^-1 (the only case that reuses
             // its factor): (15) is S^-1 J^T (Lambda^-1 / s)^-1 Lambda^-1 F = J^T F exactly,
             // and the base's share of F_ext is J_v^T F_ext (CLM, Locomotion: Table II's
             // weights 1), so neither solve is needed.
-            let tau = self.jv_jr_transpose_mul(f_c);
-            let ext = self.jv.transpose() * f_ext;
-            return if crate::all_finite(tau.as_slice()) && crate::all_finite(ext.as_slice()) {
-                Ok((tau, ext))
-            } else {
-                Err(WbcError::Singular)
-            };
-        }
-        let (y0, y1) = self
-            .solve_factor2(&(self.lambda_inv * f_c), &(self.lambda_inv * f_ext))
-            .ok_or(WbcError::Singular)?;
-        let tau = self.weighted_torque(&w.s_v, &w.s_r, &y0);
-        let ext = (self.jv.transpose() * y1).component_div(&w.s_v);
+            (self.jv_jr_transpose_mul(f_c), self.jv.transpose() * f_ext)
+        } else {
+            let (y0, y1) = self
+                .solve_factor2(
+                    Slot::Task,
+                    &(self.lambda_inv * f_c),
+                    &(self.lambda_inv * f_ext),
+                )
+                .ok_or(WbcError::Singular)?;
+            (
+                self.weighted_torque(&w.s_v, &w.s_r, &y0),
+                (self.jv.transpose() * y1).component_div(&w.s_v),
+            )
+        };
         if crate::all_finite(tau.as_slice()) && crate::all_finite(ext.as_slice()) {
             Ok((tau, ext))
         } else {
@@ -1148,9 +1285,42 @@ impl WbcWorkspace {
         k_n: &Vector10,
         tau0: &Vector10,
     ) -> Result<Vector10, WbcError> {
-        let (cv, cr) = (&wt.c_v, &wt.c_r);
-        let ratio = self.weighted_factor(cv, cr);
+        let ratio = self.weighted_factor(Slot::Null, &wt.c_v, &wt.c_r);
         self.null_pivot_ratio = self.null_pivot_ratio.min(ratio);
+        self.null_solved(wt, k_n, tau0)
+    }
+
+    /// One mode's (15) with the external wrench's base share
+    /// ([`WbcWorkspace::tau_task_with_external_weighted`], `task` weights) and (20)
+    /// ([`WbcWorkspace::tau_null_weighted`], `null` weights): the same results bit for bit
+    /// as the two calls, with the two weighted matrices factorised side by side where both
+    /// are built ([`WbcWorkspace::weighted_factors`]). The tick's call.
+    #[allow(clippy::type_complexity)]
+    pub fn tau_task_and_null_weighted(
+        &mut self,
+        task: &Weights,
+        null: &Weights,
+        f_c: &Vector6<f64>,
+        f_ext: &Vector6<f64>,
+        k_n: &Vector10,
+        tau0: &Vector10,
+    ) -> Result<(Vector10, Vector3<f64>, Vector10), WbcError> {
+        let (rt, rn) = self.weighted_factors((&task.inv_v, &task.inv_r), (&null.c_v, &null.c_r));
+        self.task_pivot_ratio = self.task_pivot_ratio.min(rt);
+        self.null_pivot_ratio = self.null_pivot_ratio.min(rn);
+        let (tau_task, ext) = self.task_solved(task, f_c, f_ext)?;
+        let tau_null = self.null_solved(null, k_n, tau0)?;
+        Ok((tau_task, ext, tau_null))
+    }
+
+    /// (20) from the factor in [`Slot::Null`].
+    fn null_solved(
+        &self,
+        wt: &Weights,
+        k_n: &Vector10,
+        tau0: &Vector10,
+    ) -> Result<Vector10, WbcError> {
+        let (cv, cr) = (&wt.c_v, &wt.c_r);
         let mut u = k_n.component_mul(tau0);
         for k in 0..3 {
             u[k] /= wt.one_plus_v[k];
@@ -1163,7 +1333,9 @@ impl WbcWorkspace {
         // J_r M_r^-1 u_r = X u_r: `prepare`'s X, a product instead of a 7x7 solve's two
         // chains of dependent subtractions (the same to round-off).
         let w = self.jv * uv + self.x * ur;
-        let z = self.solve_factor(&w).ok_or(WbcError::Singular)?;
+        let z = self
+            .solve_factor(Slot::Null, &w)
+            .ok_or(WbcError::Singular)?;
         let tv = self.jv.transpose() * z;
         let tr = self.jr.transpose() * z;
         let mut tau = u;
@@ -1274,12 +1446,17 @@ mod tests {
             let mut ws = random_prepared(&mut rnd);
             let b = Vector6::from_fn(|_, _| rnd());
             for w in [1.0, 0.5] {
-                let ra = ws.weighted_factor(&Vector3::repeat(w), &Vector7::repeat(w));
-                assert_eq!(ws.fac_kind, FactorKind::LambdaInv(w), "case {case}, w {w}");
-                let xa = ws.solve_factor(&b).unwrap();
-                let rb = ws.weighted_factor_built(&Vector3::repeat(w), &Vector7::repeat(w));
-                assert_eq!(ws.fac_kind, FactorKind::Ldlt, "case {case}, w {w}");
-                let xb = ws.solve_factor(&b).unwrap();
+                let ra = ws.weighted_factor(Slot::Task, &Vector3::repeat(w), &Vector7::repeat(w));
+                assert_eq!(
+                    ws.fac[0].kind,
+                    FactorKind::LambdaInv(w),
+                    "case {case}, w {w}"
+                );
+                let xa = ws.solve_factor(Slot::Task, &b).unwrap();
+                let rb =
+                    ws.weighted_factor_built(Slot::Task, &Vector3::repeat(w), &Vector7::repeat(w));
+                assert_eq!(ws.fac[0].kind, FactorKind::Ldlt, "case {case}, w {w}");
+                let xb = ws.solve_factor(Slot::Task, &b).unwrap();
                 assert_eq!(ra.to_bits(), rb.to_bits(), "case {case}, w {w}");
                 // Worst measured 3.3e-15 (pivot ratios down to 4e-3 in these cases).
                 let rel = (xa - xb).amax() / xb.amax();
@@ -1310,16 +1487,24 @@ mod tests {
                 1 => Vector7::repeat(0.3),
                 _ => Vector7::from_fn(|i, _| 0.5 + 0.1 * i as f64),
             };
-            let _ = ws.weighted_factor(&Vector3::repeat(d_r[0]), &d_r);
-            kinds[match ws.fac_kind {
+            let _ = ws.weighted_factor(Slot::Task, &Vector3::repeat(d_r[0]), &d_r);
+            kinds[match ws.fac[0].kind {
                 FactorKind::LambdaInv(_) => 0,
                 FactorKind::Ldlt => 1,
                 FactorKind::Lu => 2,
             }] += 1;
-            let (x0, x1) = ws.solve_factor2(&b0, &b1).unwrap();
-            let (y0, y1) = (ws.solve_factor(&b0).unwrap(), ws.solve_factor(&b1).unwrap());
+            let (x0, x1) = ws.solve_factor2(Slot::Task, &b0, &b1).unwrap();
+            let (y0, y1) = (
+                ws.solve_factor(Slot::Task, &b0).unwrap(),
+                ws.solve_factor(Slot::Task, &b1).unwrap(),
+            );
             for (x, y) in x0.iter().chain(x1.iter()).zip(y0.iter().chain(y1.iter())) {
-                assert_eq!(x.to_bits(), y.to_bits(), "case {case}, {:?}", ws.fac_kind);
+                assert_eq!(
+                    x.to_bits(),
+                    y.to_bits(),
+                    "case {case}, {:?}",
+                    ws.fac[0].kind
+                );
             }
         }
         assert!(kinds.iter().all(|&n| n > 50), "{kinds:?}");
@@ -1343,5 +1528,130 @@ mod tests {
                 assert_eq!(x.to_bits(), y.to_bits(), "case {case}");
             }
         }
+    }
+
+    /// The paired factorisation is two single ones bit for bit, also when one or both
+    /// matrices are not positive definite (then each reports its own failure).
+    #[test]
+    fn paired_ldlt_is_two_single_ones_bit_for_bit() {
+        let mut rnd = uniform_pm1(0x3c6e_f372_fe94_f82b);
+        let mut failures = [0usize; 2];
+        for case in 0..600 {
+            let mut spd = |shift: f64| {
+                let g = Matrix6::from_fn(|_, _| rnd());
+                g * g.transpose() + Matrix6::identity() * shift
+            };
+            // Shifts below zero make some matrices indefinite.
+            let (a0, a1) = match case % 4 {
+                0 => (spd(1e-3), spd(1e-6)),
+                1 => (spd(-0.5), spd(1e-3)),
+                2 => (spd(1e-3), spd(-0.5)),
+                _ => (spd(-0.2), spd(-0.2)),
+            };
+            let (mut l0, mut d0, mut l1, mut d1) = (
+                Matrix6::zeros(),
+                Vector6::zeros(),
+                Matrix6::zeros(),
+                Vector6::zeros(),
+            );
+            let (ok0, ok1) = ldlt2_into(&a0, &a1, (&mut l0, &mut d0), (&mut l1, &mut d1));
+            for (a, ok, l, d, m) in [(a0, ok0, l0, d0, 0), (a1, ok1, l1, d1, 1)] {
+                let (mut ls, mut ds) = (Matrix6::zeros(), Vector6::zeros());
+                let single = ldlt_into(&a, &mut ls, &mut ds);
+                assert_eq!(ok, single, "case {case}, matrix {m}");
+                if ok {
+                    for (x, y) in l.iter().chain(d.iter()).zip(ls.iter().chain(ds.iter())) {
+                        assert_eq!(x.to_bits(), y.to_bits(), "case {case}, matrix {m}");
+                    }
+                } else {
+                    failures[m] += 1;
+                }
+            }
+        }
+        assert!(failures.iter().all(|&n| n > 50), "{failures:?}");
+    }
+
+    /// One mode's combined call is the two separate calls bit for bit (torques, the base
+    /// share, every pivot ratio, damping and the singular flag): Table II's four modes and
+    /// random positive weights, regular and (a high threshold) damped.
+    #[test]
+    fn combined_task_and_null_is_the_two_calls_bit_for_bit() {
+        let mut rnd = uniform_pm1(0xa54f_f53a_5f1d_36f1);
+        let mut paired = 0;
+        for case in 0..400 {
+            let ws0 = random_prepared(&mut rnd);
+            let (task, null, k_n) = if case % 2 == 0 {
+                let p = crate::modes::ModeParams::table2(crate::modes::Mode::ALL[case / 2 % 4]);
+                (
+                    Weights::new(&p.s_v_task, &p.s_r).unwrap(),
+                    Weights::new(&p.s_v_null, &p.s_r).unwrap(),
+                    p.k_n,
+                )
+            } else {
+                let mut pos = || 10f64.powf(3.0 * rnd());
+                let s_r = if case % 3 == 0 {
+                    Vector7::from_fn(|_, _| pos())
+                } else {
+                    Vector7::repeat(pos())
+                };
+                (
+                    Weights::new(&Vector3::from_fn(|_, _| pos()), &s_r).unwrap(),
+                    Weights::new(&Vector3::from_fn(|_, _| pos()), &s_r).unwrap(),
+                    Vector10::from_fn(|_, _| pos()),
+                )
+            };
+            let (f_c, f_ext, t0) = (
+                Vector6::from_fn(|_, _| rnd()),
+                Vector6::from_fn(|_, _| rnd()),
+                Vector10::from_fn(|_, _| rnd()),
+            );
+            for threshold in [1e-4, 0.5] {
+                let mut a = ws0.clone();
+                a.config.threshold = threshold;
+                let mut b = a.clone();
+                let got = a.tau_task_and_null_weighted(&task, &null, &f_c, &f_ext, &k_n, &t0);
+                let want = b
+                    .tau_task_with_external_weighted(&task, &f_c, &f_ext)
+                    .and_then(|(t, x)| Ok((t, x, b.tau_null_weighted(&null, &k_n, &t0)?)));
+                paired += usize::from(
+                    a.fac[0].kind != FactorKind::Lu
+                        && a.fac[1].kind != FactorKind::Lu
+                        && !matches!(a.fac[0].kind, FactorKind::LambdaInv(_))
+                        && !matches!(a.fac[1].kind, FactorKind::LambdaInv(_)),
+                );
+                let bits = |r: &Result<(Vector10, Vector3<f64>, Vector10), WbcError>| {
+                    r.as_ref()
+                        .map(|(t, x, n)| {
+                            t.iter()
+                                .chain(x.iter())
+                                .chain(n.iter())
+                                .map(|v| v.to_bits())
+                                .collect::<Vec<_>>()
+                        })
+                        .map_err(|e| *e)
+                };
+                assert_eq!(
+                    bits(&got),
+                    bits(&want),
+                    "case {case}, threshold {threshold}"
+                );
+                for (x, y) in [
+                    (a.pivot_ratio, b.pivot_ratio),
+                    (a.task_pivot_ratio, b.task_pivot_ratio),
+                    (a.null_pivot_ratio, b.null_pivot_ratio),
+                    (a.damping, b.damping),
+                ] {
+                    assert_eq!(
+                        x.to_bits(),
+                        y.to_bits(),
+                        "case {case}, threshold {threshold}"
+                    );
+                }
+                assert_eq!(a.singular, b.singular, "case {case}, threshold {threshold}");
+                assert_eq!(a.fac[0].kind, b.fac[0].kind, "case {case}");
+                assert_eq!(a.fac[1].kind, b.fac[1].kind, "case {case}");
+            }
+        }
+        assert!(paired > 100, "the paired factorisation ran {paired} times");
     }
 }
