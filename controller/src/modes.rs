@@ -274,9 +274,21 @@ pub fn sigmoid(u: f64, steepness: f64) -> f64 {
     } else {
         1e-6
     };
-    let l = |x: f64| 1.0 / (1.0 + fm::exp(-a * (x - 0.5)));
-    let (l0, l1) = (l(0.0), l(1.0));
-    ((l(u) - l0) / (l1 - l0)).clamp(0.0, 1.0)
+    // With l(x) = 1 / (1 + e^{-a (x - 1/2)}), p = e^{-a/2} and E = e^{-a (u - 1/2)}:
+    // (l(u) - l(0)) / (l(1) - l(0)) = (1 - E p) / ((1 + E) (1 - p)), two exponentials where
+    // the three l's took three. Evaluated for u >= 1/2 (E in [p, 1], no overflow for any
+    // steepness) and mirrored below, so s(1 - u) = 1 - s(u) holds by construction.
+    let half = |u: f64| {
+        let p = fm::exp(-0.5 * a);
+        let e = fm::exp(-a * (u - 0.5));
+        (1.0 - e * p) / ((1.0 + e) * (1.0 - p))
+    };
+    let s = if u >= 0.5 {
+        half(u)
+    } else {
+        1.0 - half(1.0 - u)
+    };
+    s.clamp(0.0, 1.0)
 }
 
 /// State of the mode blend: the active pair (from, to), the elapsed time and duration,
@@ -385,6 +397,35 @@ impl ModeBlend {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The two-exponential sigmoid is the normalised logistic it replaced (three l's), to
+    /// round-off, from the shallowest steepness the function accepts to one where e^{a/2}
+    /// overflows (the old form's l(0) is then 0, exactly).
+    #[test]
+    fn sigmoid_is_the_normalised_logistic() {
+        let reference = |u: f64, a: f64| {
+            let l = |x: f64| 1.0 / (1.0 + fm::exp(-a * (x - 0.5)));
+            ((l(u) - l(0.0)) / (l(1.0) - l(0.0))).clamp(0.0, 1.0)
+        };
+        let mut worst = 0.0f64;
+        for a in [1e-6, 1e-3, 0.1, 1.0, 5.0, 10.0, 30.0, 100.0, 1e3, 1e4] {
+            // Cancellation in l(1) - l(0) (and in 1 - p) costs the shallow ones digits.
+            let tol = if a < 0.1 { 1e-6 / a * 1e-9 } else { 1e-14 };
+            for k in 0..=1000 {
+                let u = k as f64 / 1000.0;
+                let (got, want) = (sigmoid(u, a), reference(u, a));
+                let err = (got - want).abs();
+                assert!(err <= tol.max(1e-14), "a {a}, u {u}: {got} vs {want}");
+                if a >= 0.1 {
+                    worst = worst.max(err);
+                }
+            }
+        }
+        assert!(
+            worst > 0.0,
+            "identical everywhere: the test compares nothing"
+        );
+    }
 
     /// `Mode::ALL` is in index order: tables built by mapping over it (the controller's
     /// per-mode weights, `NAMES`) are indexed by `Mode::index`.
