@@ -191,7 +191,7 @@ fn check_weights(s_v: &Vector3<f64>, s_r: &Vector7) -> Result<(), WbcError> {
 }
 
 /// A pair of weights (S_v, S_r) of (15) or (20), checked, with what the block forms derive
-/// from them: 1/S (the weighted matrix of (15)), sqrt(S)/(1+S) and 1+S (of (20)). A mode's
+/// from them: 1/S (the weighted matrix of (15)), sqrt(S)/(1+S) and 1/(1+S) (of (20)). A mode's
 /// weights are constant, so the controller builds these once per mode
 /// ([`Weights::new`]) instead of each tick (20 divisions, 10 square roots and two checks a
 /// mode a tick); the values are those of the same operations, bit for bit.
@@ -201,12 +201,41 @@ pub struct Weights {
     pub s_v: Vector3<f64>,
     /// S_r (the arm's joints).
     pub s_r: Vector7,
-    inv_v: Vector3<f64>,
-    inv_r: Vector7,
-    c_v: Vector3<f64>,
-    c_r: Vector7,
-    one_plus_v: Vector3<f64>,
-    one_plus_r: Vector7,
+    /// 1/S: the diagonal of (15)'s weighted matrix.
+    task: WeightedDiag,
+    /// sqrt(S)/(1+S): the diagonal of (20)'s.
+    null: WeightedDiag,
+    /// 1/(1+S) (I_S^-1 of (20)), multiplied by where the tick divided by 1+S: exact for
+    /// S = 1 (1/2), within an ulp otherwise; a product is off the chain a division is on.
+    inv_one_plus: Vector10,
+}
+
+/// The diagonal (D_v, D_r) of one weighted matrix J_v M_v^-1 D_v J_v^T + J_r M_r^-1 D_r
+/// J_r^T of (15) or (20), with what [`WbcWorkspace::weighted_factor`] decides by, found once
+/// with the mode's [`Weights`] instead of by comparing the ten entries a tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct WeightedDiag {
+    v: Vector3<f64>,
+    r: Vector7,
+    /// `Some(w)` when every entry is w = 1 or 1/2: the matrix is w Lambda^-1, bit for bit.
+    reusable: Option<f64>,
+    /// D_r is a multiple of I: the matrix is symmetric, and is built from J_r M_r^-1 J_r^T.
+    uniform_arm: bool,
+}
+
+impl WeightedDiag {
+    fn new(v: Vector3<f64>, r: Vector7) -> Self {
+        let w = r[0];
+        let all_w = |x: &[f64]| x.iter().all(|&y| y == w);
+        let uniform_arm = all_w(r.as_slice());
+        let reusable = ((w == 1.0 || w == 0.5) && uniform_arm && all_w(v.as_slice())).then_some(w);
+        Self {
+            v,
+            r,
+            reusable,
+            uniform_arm,
+        }
+    }
 }
 
 impl Weights {
@@ -216,12 +245,12 @@ impl Weights {
         Ok(Self {
             s_v: *s_v,
             s_r: *s_r,
-            inv_v: s_v.map(|x| 1.0 / x),
-            inv_r: s_r.map(|x| 1.0 / x),
-            c_v: s_v.map(|x| fm::sqrt(x) / (1.0 + x)),
-            c_r: s_r.map(|x| fm::sqrt(x) / (1.0 + x)),
-            one_plus_v: s_v.map(|x| 1.0 + x),
-            one_plus_r: s_r.map(|x| 1.0 + x),
+            task: WeightedDiag::new(s_v.map(|x| 1.0 / x), s_r.map(|x| 1.0 / x)),
+            null: WeightedDiag::new(
+                s_v.map(|x| fm::sqrt(x) / (1.0 + x)),
+                s_r.map(|x| fm::sqrt(x) / (1.0 + x)),
+            ),
+            inv_one_plus: diag10(s_v, s_r).map(|x| 1.0 / (1.0 + x)),
         })
     }
 }
@@ -1002,29 +1031,24 @@ impl WbcWorkspace {
     /// exactly) and is reused when regular instead of built and factorised again; its solves
     /// are products with `prepare`'s Lambda, and (15) with it is J^T F
     /// ([`WbcWorkspace::tau_task_with_external_weighted`]).
-    fn weighted_factor(&mut self, slot: Slot, d_v: &Vector3<f64>, d_r: &Vector7) -> f64 {
-        if let Some(w) = self.reusable_weight(d_v, d_r) {
+    fn weighted_factor(&mut self, slot: Slot, diag: &WeightedDiag) -> f64 {
+        if let Some(w) = self.reusable_weight(diag) {
             let ratio = self.lambda_pivot_ratio;
             // Regular (ratio >= threshold): note notes no damping (mu^2 = 0).
             let _ = self.note(ratio);
             self.fac[slot as usize].kind = FactorKind::LambdaInv(w);
             return ratio;
         }
-        self.weighted_factor_built(slot, d_v, d_r)
+        self.weighted_factor_built(slot, diag)
     }
 
-    /// The uniform weight w when the weighted matrix for (d_v, d_r) is w Lambda^-1 and reuses
-    /// its factor ([`WbcWorkspace::weighted_factor`]): w = 1 or 1/2 everywhere, and
-    /// Lambda^-1 factorised and regular.
-    fn reusable_weight(&self, d_v: &Vector3<f64>, d_r: &Vector7) -> Option<f64> {
-        let w = d_r[0];
-        let all_w = |v: &[f64]| v.iter().all(|&x| x == w);
-        ((w == 1.0 || w == 0.5)
-            && all_w(d_r.as_slice())
-            && all_w(d_v.as_slice())
-            && self.lambda_inv_ldlt
-            && self.lambda_pivot_ratio >= self.config.threshold)
-            .then_some(w)
+    /// The uniform weight w when the weighted matrix is w Lambda^-1 and reuses its factor
+    /// ([`WbcWorkspace::weighted_factor`]): w = 1 or 1/2 everywhere, and Lambda^-1
+    /// factorised and regular.
+    #[inline]
+    fn reusable_weight(&self, diag: &WeightedDiag) -> Option<f64> {
+        diag.reusable
+            .filter(|_| self.lambda_inv_ldlt && self.lambda_pivot_ratio >= self.config.threshold)
     }
 
     /// The weighted matrix for a uniform arm weight d_r = d_r[0] I: d_r[0] J_r M_r^-1 J_r^T
@@ -1059,14 +1083,14 @@ impl WbcWorkspace {
     }
 
     /// [`WbcWorkspace::weighted_factor`] without the reuse: the matrix built and factorised.
-    fn weighted_factor_built(&mut self, slot: Slot, d_v: &Vector3<f64>, d_r: &Vector7) -> f64 {
-        if d_r.as_slice().iter().all(|&x| x == d_r[0]) {
-            let a = self.weighted_uniform_arm(d_v, d_r[0]);
+    fn weighted_factor_built(&mut self, slot: Slot, diag: &WeightedDiag) -> f64 {
+        if diag.uniform_arm {
+            let a = self.weighted_uniform_arm(&diag.v, diag.r[0]);
             let f = &mut self.fac[slot as usize];
             let ok = ldlt_into(&a, &mut f.l, &mut f.d);
             return self.finish_uniform_arm(slot, &a, ok);
         }
-        let a = self.weighted(d_v, d_r);
+        let a = self.weighted(&diag.v, &diag.r);
         let (a, ratio) = self.measured(&a);
         let f = &mut self.fac[slot as usize];
         f.lu = LU::new(a);
@@ -1080,23 +1104,18 @@ impl WbcWorkspace {
     /// by side ([`ldlt2_into`]: each by the same operations as alone, so the factors, ratios
     /// and kinds are bit for bit those of two calls), so that their two chains of
     /// dependent divisions overlap; otherwise one after the other. Returns the two ratios.
-    fn weighted_factors(
-        &mut self,
-        task: (&Vector3<f64>, &Vector7),
-        null: (&Vector3<f64>, &Vector7),
-    ) -> (f64, f64) {
-        let uniform = |d_r: &Vector7| d_r.as_slice().iter().all(|&x| x == d_r[0]);
-        let paired = uniform(task.1)
-            && uniform(null.1)
-            && self.reusable_weight(task.0, task.1).is_none()
-            && self.reusable_weight(null.0, null.1).is_none();
+    fn weighted_factors(&mut self, task: &WeightedDiag, null: &WeightedDiag) -> (f64, f64) {
+        let paired = task.uniform_arm
+            && null.uniform_arm
+            && self.reusable_weight(task).is_none()
+            && self.reusable_weight(null).is_none();
         if !paired {
-            let rt = self.weighted_factor(Slot::Task, task.0, task.1);
-            let rn = self.weighted_factor(Slot::Null, null.0, null.1);
+            let rt = self.weighted_factor(Slot::Task, task);
+            let rn = self.weighted_factor(Slot::Null, null);
             return (rt, rn);
         }
-        let at = self.weighted_uniform_arm(task.0, task.1[0]);
-        let an = self.weighted_uniform_arm(null.0, null.1[0]);
+        let at = self.weighted_uniform_arm(&task.v, task.r[0]);
+        let an = self.weighted_uniform_arm(&null.v, null.r[0]);
         let (ft, fnull) = self.fac.split_at_mut(1);
         let (ok_t, ok_n) = ldlt2_into(
             &at,
@@ -1153,7 +1172,7 @@ impl WbcWorkspace {
     /// Lambda_wv^-1 + Lambda_wr^-1 of (15) for the task weights, measured, damped as its
     /// own pivot ratio asks, factorised into the workspace.
     fn task_lu(&mut self, w: &Weights) {
-        let ratio = self.weighted_factor(Slot::Task, &w.inv_v, &w.inv_r);
+        let ratio = self.weighted_factor(Slot::Task, &w.task);
         self.task_pivot_ratio = self.task_pivot_ratio.min(ratio);
     }
 
@@ -1285,7 +1304,7 @@ impl WbcWorkspace {
         k_n: &Vector10,
         tau0: &Vector10,
     ) -> Result<Vector10, WbcError> {
-        let ratio = self.weighted_factor(Slot::Null, &wt.c_v, &wt.c_r);
+        let ratio = self.weighted_factor(Slot::Null, &wt.null);
         self.null_pivot_ratio = self.null_pivot_ratio.min(ratio);
         self.null_solved(wt, k_n, tau0)
     }
@@ -1305,7 +1324,7 @@ impl WbcWorkspace {
         k_n: &Vector10,
         tau0: &Vector10,
     ) -> Result<(Vector10, Vector3<f64>, Vector10), WbcError> {
-        let (rt, rn) = self.weighted_factors((&task.inv_v, &task.inv_r), (&null.c_v, &null.c_r));
+        let (rt, rn) = self.weighted_factors(&task.task, &null.null);
         self.task_pivot_ratio = self.task_pivot_ratio.min(rt);
         self.null_pivot_ratio = self.null_pivot_ratio.min(rn);
         let (tau_task, ext) = self.task_solved(task, f_c, f_ext)?;
@@ -1320,14 +1339,8 @@ impl WbcWorkspace {
         k_n: &Vector10,
         tau0: &Vector10,
     ) -> Result<Vector10, WbcError> {
-        let (cv, cr) = (&wt.c_v, &wt.c_r);
-        let mut u = k_n.component_mul(tau0);
-        for k in 0..3 {
-            u[k] /= wt.one_plus_v[k];
-        }
-        for k in 0..7 {
-            u[3 + k] /= wt.one_plus_r[k];
-        }
+        let (cv, cr) = (&wt.null.v, &wt.null.r);
+        let u = k_n.component_mul(tau0).component_mul(&wt.inv_one_plus);
         let uv: Vector3<f64> = u.fixed_rows::<3>(0).component_div(&self.m_v);
         let ur: Vector7 = u.fixed_rows::<7>(3).into_owned();
         // J_r M_r^-1 u_r = X u_r: `prepare`'s X, a product instead of a 7x7 solve's two
@@ -1446,15 +1459,20 @@ mod tests {
             let mut ws = random_prepared(&mut rnd);
             let b = Vector6::from_fn(|_, _| rnd());
             for w in [1.0, 0.5] {
-                let ra = ws.weighted_factor(Slot::Task, &Vector3::repeat(w), &Vector7::repeat(w));
+                let ra = ws.weighted_factor(
+                    Slot::Task,
+                    &WeightedDiag::new(Vector3::repeat(w), Vector7::repeat(w)),
+                );
                 assert_eq!(
                     ws.fac[0].kind,
                     FactorKind::LambdaInv(w),
                     "case {case}, w {w}"
                 );
                 let xa = ws.solve_factor(Slot::Task, &b).unwrap();
-                let rb =
-                    ws.weighted_factor_built(Slot::Task, &Vector3::repeat(w), &Vector7::repeat(w));
+                let rb = ws.weighted_factor_built(
+                    Slot::Task,
+                    &WeightedDiag::new(Vector3::repeat(w), Vector7::repeat(w)),
+                );
                 assert_eq!(ws.fac[0].kind, FactorKind::Ldlt, "case {case}, w {w}");
                 let xb = ws.solve_factor(Slot::Task, &b).unwrap();
                 assert_eq!(ra.to_bits(), rb.to_bits(), "case {case}, w {w}");
@@ -1487,7 +1505,8 @@ mod tests {
                 1 => Vector7::repeat(0.3),
                 _ => Vector7::from_fn(|i, _| 0.5 + 0.1 * i as f64),
             };
-            let _ = ws.weighted_factor(Slot::Task, &Vector3::repeat(d_r[0]), &d_r);
+            let _ =
+                ws.weighted_factor(Slot::Task, &WeightedDiag::new(Vector3::repeat(d_r[0]), d_r));
             kinds[match ws.fac[0].kind {
                 FactorKind::LambdaInv(_) => 0,
                 FactorKind::Ldlt => 1,
