@@ -584,6 +584,65 @@ pub fn ldlt_solve_mut<const N: usize>(
     }
 }
 
+/// For M_r = L D L^T (7x7) and J_r (6x7): W = D^-1 Z with Z = L^-1 J_r^T (rows: entry i of
+/// the six columns), and Z^T W = J_r M_r^-1 J_r^T, its lower triangle computed and mirrored
+/// (exactly symmetric). Over the arrays as [`ldlt_into`].
+#[inline]
+fn arm_inverse_inertia_products(
+    l: &Matrix7,
+    d: &Vector7,
+    jr: &Matrix6x7,
+) -> ([[f64; 6]; 7], Matrix6<f64>) {
+    let (lc, dd, jc) = (&l.data.0, &d.data.0[0], &jr.data.0);
+    // Row i of J_r^T is column i of J_r.
+    let mut z = *jc;
+    for i in 0..7 {
+        for k in 0..i {
+            let lik = lc[k][i];
+            let zk = z[k];
+            for c in 0..6 {
+                z[i][c] -= lik * zk[c];
+            }
+        }
+    }
+    let mut w = z;
+    for i in 0..7 {
+        let di = dd[i];
+        for v in w[i].iter_mut() {
+            *v /= di;
+        }
+    }
+    // Column q of Z^T W: sum over i of z_i w_i[q] (z_i the row as a 6-vector).
+    let mut a = [[0.0f64; 6]; 6];
+    for (q, col) in a.iter_mut().enumerate() {
+        for i in 0..7 {
+            let wq = w[i][q];
+            for p in 0..6 {
+                col[p] += z[i][p] * wq;
+            }
+        }
+    }
+    let sym = Matrix6::from_fn(|p, q| if p >= q { a[q][p] } else { a[p][q] });
+    (w, sym)
+}
+
+/// X = (L^-T W)^T: the back substitution of [`ldlt_solve_columns_mut`] on the rows `w`
+/// (from [`arm_inverse_inertia_products`]), i.e. X = J_r M_r^-1 (6x7).
+#[inline]
+fn back_substituted(l: &Matrix7, mut w: [[f64; 6]; 7]) -> Matrix6x7 {
+    let lc = &l.data.0;
+    for i in (0..7).rev() {
+        for k in (i + 1)..7 {
+            let lki = lc[i][k];
+            let wk = w[k];
+            for c in 0..6 {
+                w[i][c] -= lki * wk[c];
+            }
+        }
+    }
+    Matrix6x7::from_fn(|c, i| w[i][c])
+}
+
 /// (L D L^T)^-1, symmetrised.
 ///
 /// [`ldlt_solve_columns_mut`] on the identity, with the forward substitution's products
@@ -937,13 +996,14 @@ impl WbcWorkspace {
         if !ldlt_into(m_r, &mut self.mr_l, &mut self.mr_d) {
             return Err(WbcError::ArmInertiaNotPositiveDefinite);
         }
-        // X^T = M_r^-1 J_r^T by the factor (no explicit M_r^-1).
-        let mut xt = jr.transpose();
-        ldlt_solve_columns_mut(&self.mr_l, &self.mr_d, &mut xt);
-        self.x = xt.transpose();
-        let a_r = self.x * jr.transpose();
-        // Symmetrise against round-off.
-        self.a_r = (a_r + a_r.transpose()) * 0.5;
+        // With M_r = L D L^T and Z = L^-1 J_r^T: J_r M_r^-1 J_r^T = Z^T D^-1 Z, and
+        // X^T = M_r^-1 J_r^T = L^-T D^-1 Z (no explicit M_r^-1). The product is taken from Z
+        // and W = D^-1 Z, so the back substitution for X (which only (20)'s solves use) is
+        // off the chain to Lambda, and its lower triangle mirrored makes it symmetric
+        // exactly, where X J_r^T needed symmetrising against round-off.
+        let (w, zw) = arm_inverse_inertia_products(&self.mr_l, &self.mr_d, &jr);
+        self.a_r = zw;
+        self.x = back_substituted(&self.mr_l, w);
         let mut l_inv = self.a_r;
         // The same operations as `weighted_factor`'s for d_v = d_r = 1 (so that its matrix
         // for those weights is this one, bit for bit).
@@ -1672,5 +1732,29 @@ mod tests {
             }
         }
         assert!(paired > 100, "the paired factorisation ran {paired} times");
+    }
+
+    /// J_r M_r^-1 J_r^T from Z and W is symmetric exactly and, with X from the back
+    /// substitution, agrees with the products of an explicit M_r^-1 (nalgebra's Cholesky
+    /// inverse) to round-off, from well to badly conditioned M_r.
+    #[test]
+    fn arm_inverse_inertia_products_match_the_explicit_inverse() {
+        let mut rnd = uniform_pm1(0x510e_527f_ade6_82d1);
+        for case in 0..300 {
+            let g = Matrix7::from_fn(|_, _| rnd());
+            let eps = 10f64.powi(-(case % 7));
+            let m_r = g * g.transpose() + Matrix7::identity() * eps;
+            let jr = Matrix6x7::from_fn(|_, _| rnd());
+            let (l, d) = ldlt(&m_r).expect("SPD");
+            let (w, a_r) = arm_inverse_inertia_products(&l, &d, &jr);
+            let x = back_substituted(&l, w);
+            let m_inv = Cholesky::new(m_r).expect("SPD").inverse();
+            let (x_ref, a_ref) = (jr * m_inv, jr * m_inv * jr.transpose());
+            assert_eq!(a_r, a_r.transpose(), "case {case}");
+            let cond = 1.0 / eps;
+            let tol = 1e-13 * cond.max(1.0);
+            assert!((a_r - a_ref).amax() <= tol * a_ref.amax(), "case {case}");
+            assert!((x - x_ref).amax() <= tol * x_ref.amax(), "case {case}");
+        }
     }
 }
