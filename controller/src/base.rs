@@ -58,13 +58,13 @@ impl Default for MecanumGeometry {
 
 /// Rotate a world-frame planar twist (vx, vy, wz) into the base frame at `yaw`.
 pub fn world_to_base(v: &Vector3<f64>, yaw: f64) -> Vector3<f64> {
-    let (s, c) = (fm::sin(yaw), fm::cos(yaw));
+    let (s, c) = crate::trig::sin_cos(yaw);
     Vector3::new(c * v.x + s * v.y, -s * v.x + c * v.y, v.z)
 }
 
 /// Rotate a base-frame planar twist into the world frame at `yaw`.
 pub fn base_to_world(v: &Vector3<f64>, yaw: f64) -> Vector3<f64> {
-    let (s, c) = (fm::sin(yaw), fm::cos(yaw));
+    let (s, c) = crate::trig::sin_cos(yaw);
     Vector3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
 }
 

@@ -33,7 +33,8 @@ pub(crate) fn arm_chain(
     rot: &mut [Matrix3<f64>; NA],
     pos: &mut [Vector3<f64>; NA],
 ) {
-    let sc: [(f64, f64); NA] = core::array::from_fn(|i| q_r[i].sin_cos());
+    // The seven at once (`crate::trig`: vectorised lanes where sin_cos was 7 scalar calls).
+    let sc: [(f64, f64); NA] = crate::trig::sin_cos_lanes(q_r);
     arm_chain_sc(model, &sc, rot, pos);
 }
 
@@ -60,8 +61,12 @@ pub(crate) fn arm_chain_sc(
 
 /// Root link pose in the world for base coordinates (x, y, yaw).
 pub fn base_pose(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
+    // The rotation about z by yaw: the unit quaternion (cos yaw/2, 0, 0, sin yaw/2), as
+    // nalgebra's from_axis_angle builds it, with the half angle's sine and cosine from
+    // `crate::trig` instead of the scalar sin_cos.
+    let (s, c) = crate::trig::sin_cos(yaw * 0.5);
     Isometry3::from_parts(
         Translation3::new(x, y, 0.0),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+        UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c, 0.0, 0.0, s)),
     )
 }

@@ -22,6 +22,7 @@ pub mod limits;
 pub mod modes;
 pub mod nullspace;
 pub mod stop;
+pub mod trig;
 pub mod wbc;
 
 /// Whether every value is finite (over a matrix's `as_slice()`: a slice loop, not
