@@ -489,6 +489,29 @@ pub fn spd_sqrt6_tracked(
     spd_sqrt6_tracked_into(m, v1, v2, &mut s, &mut v).then_some((s, v))
 }
 
+/// The series' second-order term G_ij = -(F^2)_ij / (s_i + s_j) (`rs` holds the
+/// 1 / (s_i + s_j)). F is symmetric, so F^2 is too, bit for bit ((F^2)_ij and (F^2)_ji sum
+/// the same products f_ik f_kj in the same order), and the old -((F^2)_ij + (F^2)_ji) / 2
+/// is -(F^2)_ij exactly: the lower triangle, mirrored, is the whole product (21 of its 36
+/// dot products).
+#[inline]
+fn series_g(f: &Matrix6<f64>, rs: &Matrix6<f64>) -> Matrix6<f64> {
+    let fc = &f.data.0;
+    let mut g = Matrix6::zeros();
+    for j in 0..6 {
+        for i in j..6 {
+            let mut x = 0.0;
+            for (k, col) in fc.iter().enumerate() {
+                x += col[i] * fc[j][k];
+            }
+            let v = -x * rs[(i, j)];
+            g[(i, j)] = v;
+            g[(j, i)] = v;
+        }
+    }
+    g
+}
+
 /// [`spd_sqrt6_tracked`] into `s_out` (S) and `v_out` (the next tick's V), which are
 /// written only when it succeeds (returns true): the tick's damping keeps its matrices in
 /// place instead of returning them through an `Option` of a tuple (two 6x6 copies a tick).
@@ -583,13 +606,7 @@ pub fn spd_sqrt6_tracked_into(
             }
         }
     }
-    let f2 = f * f;
-    let mut g = Matrix6::zeros();
-    for i in 0..6 {
-        for j in 0..6 {
-            g[(i, j)] = -0.5 * (f2[(i, j)] + f2[(j, i)]) * rs[(i, j)];
-        }
-    }
+    let g = series_g(&f, &rs);
     let p = f * g;
     let mut sa = f + g;
     for i in 0..6 {
@@ -620,8 +637,10 @@ pub struct GeometricMeanDamping {
     k_half: Matrix6<f64>,
     /// K^{-1/2}.
     k_inv_half: Matrix6<f64>,
-    /// diag(K)^{1/2} when K is diagonal (then the products are scalings).
-    k_half_diag: Option<Vector6<f64>>,
+    /// When K is diagonal (then the products are scalings): the matrices
+    /// 1 / (h_i h_j) and 2 xi h_i h_j of h = diag(K)^{1/2}, for [`Self::whitened`] and
+    /// [`Self::colored`] (built once: 36 divisions a tick became products).
+    k_half_diag: Option<(Matrix6<f64>, Matrix6<f64>)>,
     /// 2 xi.
     two_xi: f64,
 }
@@ -654,12 +673,19 @@ impl GeometricMeanDamping {
         let k_half = v * Matrix6::from_diagonal(&sq) * v.transpose();
         let k_inv_half = v * Matrix6::from_diagonal(&sq.map(|x| 1.0 / x)) * v.transpose();
         let is_diag = (0..6).all(|i| (0..6).all(|j| i == j || k[(i, j)] == 0.0));
-        let k_half_diag = is_diag.then(|| k.diagonal().map(crate::wbc::fm::sqrt));
+        let two_xi = 2.0 * x0;
+        let k_half_diag = is_diag.then(|| {
+            let h = k.diagonal().map(crate::wbc::fm::sqrt);
+            (
+                Matrix6::from_fn(|i, j| 1.0 / (h[i] * h[j])),
+                Matrix6::from_fn(|i, j| two_xi * (h[i] * h[j])),
+            )
+        });
         Some(Self {
             k_half: (k_half + k_half.transpose()) * 0.5,
             k_inv_half: (k_inv_half + k_inv_half.transpose()) * 0.5,
             k_half_diag,
-            two_xi: 2.0 * x0,
+            two_xi,
         })
     }
 
@@ -715,7 +741,7 @@ impl GeometricMeanDamping {
     fn whitened(&self, lambda: &Matrix6<f64>) -> Matrix6<f64> {
         let sym = (lambda + lambda.transpose()) * 0.5;
         match &self.k_half_diag {
-            Some(h) => Matrix6::from_fn(|i, j| sym[(i, j)] / (h[i] * h[j])),
+            Some((inv_hh, _)) => sym.component_mul(inv_hh),
             None => {
                 let m = self.k_inv_half * sym * self.k_inv_half;
                 (m + m.transpose()) * 0.5
@@ -727,7 +753,7 @@ impl GeometricMeanDamping {
     #[inline]
     fn colored(&self, s: &Matrix6<f64>, d: &mut Matrix6<f64>) {
         *d = match &self.k_half_diag {
-            Some(h) => Matrix6::from_fn(|i, j| self.two_xi * (h[i] * h[j]) * s[(i, j)]),
+            Some((_, two_xi_hh)) => s.component_mul(two_xi_hh),
             None => {
                 let d = self.k_half * s * self.k_half * self.two_xi;
                 (d + d.transpose()) * 0.5
@@ -801,5 +827,41 @@ mod tests {
             }
         }
         assert!(ok > 1000 && failed > 500, "ok {ok}, failed {failed}");
+    }
+}
+
+#[cfg(test)]
+mod series_tests {
+    use super::*;
+
+    /// [`series_g`] is the old -(F^2 + F^2^T)/2 / (s_i + s_j) with nalgebra's full product,
+    /// bit for bit, on random symmetric F with a zero diagonal (the series' F).
+    #[test]
+    fn series_g_is_the_full_product_form_bit_for_bit() {
+        let mut seed = 0x1f83_d9ab_fb41_bd6bu64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for case in 0..500 {
+            let f = {
+                let a = Matrix6::from_fn(|_, _| 1e-3 * rnd());
+                let mut s = a + a.transpose();
+                for i in 0..6 {
+                    s[(i, i)] = 0.0;
+                }
+                s
+            };
+            let rs = Matrix6::from_fn(|i, j| 1.0 / (2.0 + rnd().abs() + (i + j) as f64));
+            let rs = (rs + rs.transpose()) * 0.5;
+            let f2 = f * f;
+            let old = Matrix6::from_fn(|i, j| -0.5 * (f2[(i, j)] + f2[(j, i)]) * rs[(i, j)]);
+            let new = series_g(&f, &rs);
+            for (a, b) in old.iter().zip(new.iter()) {
+                assert_eq!(a.to_bits(), b.to_bits(), "case {case}");
+            }
+        }
     }
 }
