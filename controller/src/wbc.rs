@@ -172,12 +172,14 @@ fn column6<const C: usize>(m: &SMatrix<f64, 6, C>, k: usize) -> &[f64] {
 
 /// a += (c r^T) s entry by entry, (c_i r_j) s: the roundings of nalgebra's
 /// `(c * r.transpose()) * s` (one product an entry, then the scaling), without its two
-/// temporary matrices. `c` and `r` hold 6 entries.
+/// temporary matrices. `c` and `r` hold 6 entries (slices of other lengths are a
+/// caller's bug: the loops stop at the shorter). Over the column-major array, so that a
+/// column's six updates are one vector operation (the same operations, bit for bit).
 #[inline(always)]
 fn add_scaled_outer(a: &mut Matrix6<f64>, c: &[f64], r: &[f64], s: f64) {
-    for j in 0..6 {
-        for i in 0..6 {
-            a[(i, j)] += (c[i] * r[j]) * s;
+    for (col, &rj) in a.data.0.iter_mut().zip(r.iter()) {
+        for (x, &ci) in col.iter_mut().zip(c.iter()) {
+            *x += (ci * rj) * s;
         }
     }
 }
@@ -458,7 +460,7 @@ pub fn ldlt<const N: usize>(
 }
 
 /// [`ldlt`] into `l` and `d` in place (no copy of the factors out; the control path's
-/// factorisations). `false` where [`ldlt`] is `None` (then `l` and `d` are partly written).
+/// factorisations). `false` where [`ldlt`] is `None` (then `l` and `d` hold garbage).
 ///
 /// Over the matrices' column-major arrays (`m.data.0[j][i]` = m(i, j)) rather than
 /// nalgebra's checked `(i, j)` indexing: the loops' bounds are then the arrays' own and the
@@ -481,15 +483,17 @@ pub fn ldlt_into<const N: usize>(
     }
     dd.fill(0.0);
     let mut ld = [0.0f64; N];
+    // A failed pivot does not exit: the columns after it are computed on (finite arithmetic
+    // or NaN, no trap) and the result is false, as at the first failure. Without the exit
+    // the loop has no branch on the division chain.
+    let mut ok = true;
     for j in 0..N {
         let mut dj = a[j][j];
         for k in 0..j {
             ld[k] = lc[k][j] * dd[k];
             dj -= lc[k][j] * ld[k];
         }
-        if !(dj > 0.0 && dj.is_finite()) {
-            return false;
-        }
+        ok &= dj > 0.0 && dj.is_finite();
         dd[j] = dj;
         let inv = 1.0 / dj;
         for i in (j + 1)..N {
@@ -500,7 +504,7 @@ pub fn ldlt_into<const N: usize>(
             lc[j][i] = s * inv;
         }
     }
-    true
+    ok
 }
 
 /// [`ldlt_into`] of two matrices side by side: each by the same operations in the same
@@ -747,17 +751,17 @@ fn ldlt_pivot_ratio(d: &Vector6<f64>, a: &Matrix6<f64>) -> f64 {
 /// D^-1/2 A D^-1/2, D = diag(A), from either factorisation. 0 if a diagonal of A is not
 /// positive and finite.
 fn pivot_ratio(a: &Matrix6<f64>, pivot: impl Fn(usize) -> f64) -> f64 {
-    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    // Every diagonal checked, then one exit: branch-free over the six (a bad one's p is
+    // computed and thrown away), the same value as exiting at the first bad diagonal.
+    let (mut lo, mut hi, mut ok) = (f64::INFINITY, 0.0f64, true);
     for i in 0..6 {
         let ai = a[(i, i)];
-        if !(ai > 0.0 && ai.is_finite()) {
-            return 0.0;
-        }
+        ok &= ai > 0.0 && ai.is_finite();
         let p = pivot(i) / ai;
         lo = lo.min(p);
         hi = hi.max(p);
     }
-    if hi > 0.0 && lo.is_finite() {
+    if ok && hi > 0.0 && lo.is_finite() {
         lo / hi
     } else {
         0.0
