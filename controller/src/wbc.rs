@@ -1204,7 +1204,9 @@ impl WbcWorkspace {
     fn solve_factor(&self, slot: Slot, b: &Vector6<f64>) -> Option<Vector6<f64>> {
         let f = &self.fac[slot as usize];
         match f.kind {
-            FactorKind::LambdaInv(w) => Some(self.lambda * b / w),
+            // Times 1/w (1 or 2, exact) rather than divided by w: the same numbers, bit
+            // for bit, with a product instead of a division after the matrix product.
+            FactorKind::LambdaInv(w) => Some(self.lambda * b * (1.0 / w)),
             FactorKind::Ldlt => {
                 let mut x = *b;
                 ldlt_solve_mut(&f.l, &f.d, &mut x);
