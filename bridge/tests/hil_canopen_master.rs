@@ -3,14 +3,14 @@
 //! following, heartbeat loss. The bridge's loop is stood in for by a 1 ms loop here.
 //!
 //! Runs only under `tests/hil/hil-run` (`MOCA_HIL=1`, `HIL_IFACE`); otherwise it says that it skips.
-//! `tests/hil/hil-cargo-test -p bridge --test canopen_master_hil -- --nocapture`
+//! Named `hil_*` so that `scripts/test-all hil` builds and runs it with the other HIL test
+//! binaries; alone: `tests/hil/hil-cargo-test -p bridge --test hil_canopen_master -- --nocapture`
 
 use moca_core::canopen_master::{CanopenMaster, DriveFault, MasterConfig, MasterOut};
 use protocol::can::frame::{raw_from_frame, raw_to_frame};
 use protocol::can::NodeId;
 use sim::can_endpoint::CanEndpoint;
 use socketcan::{CanFrame, CanSocket, Socket};
-use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -29,14 +29,9 @@ fn send(sock: &CanSocket, out: MasterOut) {
 
 #[test]
 fn master_over_socketcan_against_virtual_drives() {
-    if std::env::var("MOCA_HIL").as_deref() != Ok("1") {
-        let _ = writeln!(
-            std::io::stderr(),
-            "SKIPPED master_over_socketcan_against_virtual_drives: MOCA_HIL is not 1 (run under tests/hil/hil-run)"
-        );
+    let Some(iface) = moca_tests::hil_iface("master_over_socketcan_against_virtual_drives") else {
         return;
-    }
-    let iface = std::env::var("HIL_IFACE").unwrap_or_else(|_| "vcan0".into());
+    };
     let ep = Arc::new(Mutex::new(
         CanEndpoint::open_nodes(&iface, &nodes()).unwrap_or_else(|e| panic!("{e}")),
     ));
