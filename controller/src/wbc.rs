@@ -847,6 +847,8 @@ pub struct WbcWorkspace {
     pub jv: Matrix6x3,
     /// Arm part J_r of the Jacobian.
     pub jr: Matrix6x7,
+    /// J^T (10x6), kept for the products J^T y of (15) and (20) ([`WbcWorkspace::jt_mul`]).
+    jt: Matrix10x6,
     /// M_v diagonal.
     pub m_v: Vector3<f64>,
     /// M_r = L D L^T: the unit lower factor L (see [`ldlt`]).
@@ -962,6 +964,7 @@ impl WbcWorkspace {
         Self {
             jv: Matrix6x3::zeros(),
             jr: Matrix6x7::zeros(),
+            jt: Matrix10x6::zeros(),
             m_v: Vector3::new(1.0, 1.0, 1.0),
             mr_l: Matrix7::identity(),
             mr_d: Vector7::repeat(1.0),
@@ -996,6 +999,7 @@ impl WbcWorkspace {
         let (jv, jr) = split_jacobian(j);
         self.jv = jv;
         self.jr = jr;
+        self.jt = j.transpose();
         self.m_v = *m_v;
         if !ldlt_into(m_r, &mut self.mr_l, &mut self.mr_d) {
             return Err(WbcError::ArmInertiaNotPositiveDefinite);
@@ -1242,26 +1246,30 @@ impl WbcWorkspace {
         self.task_pivot_ratio = self.task_pivot_ratio.min(ratio);
     }
 
-    /// J^T y = (J_v^T y, J_r^T y).
-    fn jv_jr_transpose_mul(&self, y: &Vector6<f64>) -> Vector10 {
-        let mut tau = Vector10::zeros();
-        tau.fixed_rows_mut::<3>(0)
-            .copy_from(&(self.jv.transpose() * y));
-        tau.fixed_rows_mut::<7>(3)
-            .copy_from(&(self.jr.transpose() * y));
-        tau
+    /// J^T y, as the sum of the stored J^T's six columns times y_i in order (the products and
+    /// the order of the ten dot products J_k . y it replaced, whose operands nalgebra's
+    /// `transpose() *` first copied out): six 10-wide vector updates instead of ten scalar
+    /// dot products.
+    #[inline]
+    fn jt_mul(&self, y: &Vector6<f64>) -> Vector10 {
+        let (c, y) = (&self.jt.data.0, &y.data.0[0]);
+        let mut t = [0.0f64; 10];
+        for (col, &yi) in c.iter().zip(y.iter()) {
+            for (x, &a) in t.iter_mut().zip(col.iter()) {
+                *x += a * yi;
+            }
+        }
+        Vector10::from(t)
     }
 
     /// S^-1 J^T y: the weighted torque of (15) from y = (...)^-1 Lambda^-1 F.
     fn weighted_torque(&self, s_v: &Vector3<f64>, s_r: &Vector7, y: &Vector6<f64>) -> Vector10 {
-        let mut tau = Vector10::zeros();
-        let tv = self.jv.transpose() * y;
-        let tr = self.jr.transpose() * y;
+        let mut tau = self.jt_mul(y);
         for k in 0..3 {
-            tau[k] = tv[k] / s_v[k];
+            tau[k] /= s_v[k];
         }
         for k in 0..7 {
-            tau[3 + k] = tr[k] / s_r[k];
+            tau[3 + k] /= s_r[k];
         }
         tau
     }
@@ -1330,7 +1338,10 @@ impl WbcWorkspace {
             // its factor): (15) is S^-1 J^T (Lambda^-1 / s)^-1 Lambda^-1 F = J^T F exactly,
             // and the base's share of F_ext is J_v^T F_ext (CLM, Locomotion: Table II's
             // weights 1), so neither solve is needed.
-            (self.jv_jr_transpose_mul(f_c), self.jv.transpose() * f_ext)
+            (
+                self.jt_mul(f_c),
+                self.jt_mul(f_ext).fixed_rows::<3>(0).into_owned(),
+            )
         } else {
             let (y0, y1) = self
                 .solve_factor2(
@@ -1341,7 +1352,7 @@ impl WbcWorkspace {
                 .ok_or(WbcError::Singular)?;
             (
                 self.weighted_torque(&w.s_v, &w.s_r, &y0),
-                (self.jv.transpose() * y1).component_div(&w.s_v),
+                self.jt_mul(&y1).fixed_rows::<3>(0).component_div(&w.s_v),
             )
         };
         if crate::all_finite(tau.as_slice()) && crate::all_finite(ext.as_slice()) {
@@ -1415,14 +1426,13 @@ impl WbcWorkspace {
         let z = self
             .solve_factor(Slot::Null, &w)
             .ok_or(WbcError::Singular)?;
-        let tv = self.jv.transpose() * z;
-        let tr = self.jr.transpose() * z;
+        let t = self.jt_mul(&z);
         let mut tau = u;
         for k in 0..3 {
-            tau[k] -= cv[k] * tv[k];
+            tau[k] -= cv[k] * t[k];
         }
         for k in 0..7 {
-            tau[3 + k] -= cr[k] * tr[k];
+            tau[3 + k] -= cr[k] * t[3 + k];
         }
         if crate::all_finite(tau.as_slice()) {
             Ok(tau)
