@@ -845,7 +845,7 @@ impl Controller {
 
 /// One mode's (tau_task, tau_v_ext, tau_null) ([`WbcWorkspace::tau_task_and_null_weighted`])
 /// with its weights built once ([`Controller::new`]), borrowed in place (a copy of the
-/// pair is 640 bytes a mode a tick).
+/// pair was 640 bytes a mode a tick, and is more now).
 #[allow(clippy::type_complexity)]
 fn mode_torques(
     ws: &mut WbcWorkspace,
