@@ -511,7 +511,7 @@ pub fn ldlt_into<const N: usize>(
 /// order as alone (so the factors are bit for bit those of two calls), interleaved column
 /// by column, so that the two factorisations' chains of dependent divisions overlap. One
 /// matrix that is not positive definite does not stop the other: the results are
-/// [`ldlt_into`]'s, each matrix's own (a failed one's factor partly written, and garbage).
+/// [`ldlt_into`]'s, each matrix's own (a failed one's factor garbage).
 #[inline]
 pub fn ldlt2_into<const N: usize>(
     a0: &SMatrix<f64, N, N>,
@@ -589,8 +589,8 @@ pub fn ldlt_solve_mut<const N: usize>(
 }
 
 /// For M_r = L D L^T (7x7) and J_r (6x7): W = D^-1 Z with Z = L^-1 J_r^T (rows: entry i of
-/// the six columns), and Z^T W = J_r M_r^-1 J_r^T, its lower triangle computed and mirrored
-/// (exactly symmetric). Over the arrays as [`ldlt_into`].
+/// the six columns), and Z^T W = J_r M_r^-1 J_r^T with its lower triangle mirrored onto the
+/// upper (exactly symmetric). Over the arrays as [`ldlt_into`].
 #[inline]
 fn arm_inverse_inertia_products(
     l: &Matrix7,
