@@ -785,13 +785,7 @@ mod tests {
     /// matrices with a collapsing column.
     #[test]
     fn gram_schmidt_matches_the_left_looking_one() {
-        let mut seed = 0x6a09_e667_f3bc_c908u64;
-        let mut rnd = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rnd = crate::uniform_pm1(0x6a09_e667_f3bc_c908);
         let (mut ok, mut failed) = (0, 0);
         for case in 0..3000 {
             let q = crate::damping::symmetric_eigen6(&{
@@ -828,23 +822,12 @@ mod tests {
         }
         assert!(ok > 1000 && failed > 500, "ok {ok}, failed {failed}");
     }
-}
-
-#[cfg(test)]
-mod series_tests {
-    use super::*;
 
     /// [`series_g`] is the old -(F^2 + F^2^T)/2 / (s_i + s_j) with nalgebra's full product,
     /// bit for bit, on random symmetric F with a zero diagonal (the series' F).
     #[test]
     fn series_g_is_the_full_product_form_bit_for_bit() {
-        let mut seed = 0x1f83_d9ab_fb41_bd6bu64;
-        let mut rnd = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rnd = crate::uniform_pm1(0x1f83_d9ab_fb41_bd6b);
         for case in 0..500 {
             let f = {
                 let a = Matrix6::from_fn(|_, _| 1e-3 * rnd());

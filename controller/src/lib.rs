@@ -31,3 +31,15 @@ pub mod wbc;
 pub(crate) fn all_finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
+
+/// Uniform numbers in [-1, 1) from a xorshift64 generator seeded by `seed`: the unit
+/// tests' reproducible random inputs (one generator for every module's tests).
+#[cfg(test)]
+pub(crate) fn uniform_pm1(mut seed: u64) -> impl FnMut() -> f64 {
+    move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+}

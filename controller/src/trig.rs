@@ -135,13 +135,7 @@ mod tests {
     /// scalar function's outside the fast range (infinities, NaN, huge angles).
     #[test]
     fn lanes_match_the_scalar_functions() {
-        let mut seed = 0x9b05_688c_2b3e_6c1fu64;
-        let mut rnd = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rnd = crate::uniform_pm1(0x9b05_688c_2b3e_6c1f);
         let (mut worst_s, mut worst_c) = (0.0f64, 0.0f64);
         for n in 0..250_000 {
             let range = if n % 2 == 0 {

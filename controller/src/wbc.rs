@@ -1466,16 +1466,7 @@ impl WbcWorkspace {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// Uniform numbers in [-1, 1) from a xorshift64 generator seeded by `seed`.
-    fn uniform_pm1(mut seed: u64) -> impl FnMut() -> f64 {
-        move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        }
-    }
+    use crate::uniform_pm1;
 
     /// A weight or a base mass that is zero, negative, infinite or NaN, in any position, is
     /// refused with its error; positive finite ones (down to the smallest subnormal) pass.
