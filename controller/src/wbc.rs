@@ -776,8 +776,8 @@ fn pivot_ratio(a: &Matrix6<f64>, pivot: impl Fn(usize) -> f64) -> f64 {
 /// (memcpy, ~660 instructions of 26.9k; callgrind, tick bench).
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum FactorKind {
-    /// `prepare`'s L D L^T of Lambda^-1 with the pivots scaled by the uniform weight; it
-    /// solves by `prepare`'s explicit Lambda ([`WbcWorkspace::solve_factor`]).
+    /// The matrix is w Lambda^-1 for the uniform weight w, regular by `prepare`'s pivot
+    /// ratio: it solves by `prepare`'s explicit Lambda ([`WbcWorkspace::solve_factor`]).
     LambdaInv(f64),
     /// Symmetric and regular: L D L^T ([`Factor`]'s `l`, `d`).
     Ldlt,
@@ -880,15 +880,12 @@ pub struct WbcWorkspace {
     pub null_pivot_ratio: f64,
     /// Singularity handling.
     pub config: SingularityConfig,
-    /// Whether this tick's `prepare` factorised Lambda^-1 (`li_l`, `li_d`; its pivot ratio is
-    /// `lambda_pivot_ratio`): the weighted matrices of (15) and (20) for uniform weights 1 or 1/2
-    /// (Table II's CLM and Locomotion, and (20) in MLM) are Lambda^-1 times that weight,
-    /// bit for bit, and reuse it ([`WbcWorkspace::weighted_factor`]).
+    /// Whether this tick's `prepare` factorised Lambda^-1 (its pivot ratio is
+    /// `lambda_pivot_ratio`) and, when regular, inverted that factor into `lambda`
+    /// undamped: the weighted matrices of (15) and (20) for uniform weights 1 or 1/2 (Table
+    /// II's CLM and Locomotion, and (20) in MLM) are Lambda^-1 times that weight, bit for bit,
+    /// and solve by `lambda` ([`WbcWorkspace::weighted_factor`]).
     lambda_inv_ldlt: bool,
-    /// That LDL^T's unit lower factor L.
-    li_l: Matrix6<f64>,
-    /// That LDL^T's pivots D.
-    li_d: Vector6<f64>,
     /// The factors of the last weighted matrices of (15) and (20), by [`Slot`].
     fac: [Factor; 2],
 }
@@ -980,8 +977,6 @@ impl WbcWorkspace {
             null_pivot_ratio: 1.0,
             config,
             lambda_inv_ldlt: false,
-            li_l: Matrix6::identity(),
-            li_d: Vector6::repeat(1.0),
             fac: [Factor::new(), Factor::new()],
         }
     }
@@ -1025,9 +1020,10 @@ impl WbcWorkspace {
         }
         // Unit-normalised pivot ratio from the LDL^T of Lambda^-1 (rank loss shows as a
         // vanishing pivot); the pivots of D^-1/2 A D^-1/2 are d_i / A_ii.
-        let ok = ldlt_into(&self.lambda_inv, &mut self.li_l, &mut self.li_d);
+        let (mut li_l, mut li_d) = (Matrix6::identity(), Vector6::zeros());
+        let ok = ldlt_into(&self.lambda_inv, &mut li_l, &mut li_d);
         let ratio = if ok {
-            ldlt_pivot_ratio(&self.li_d, &self.lambda_inv)
+            ldlt_pivot_ratio(&li_d, &self.lambda_inv)
         } else {
             0.0
         };
@@ -1040,7 +1036,7 @@ impl WbcWorkspace {
         self.lambda_inv_ldlt = ok;
         let mu2 = self.note(ratio);
         if ok && mu2 == 0.0 {
-            self.lambda = ldlt_inverse(&self.li_l, &self.li_d);
+            self.lambda = ldlt_inverse(&li_l, &li_d);
         } else {
             let (l, d) = ldlt(&damp6(&self.lambda_inv, mu2)).ok_or(WbcError::Singular)?;
             self.lambda = ldlt_inverse(&l, &d);
