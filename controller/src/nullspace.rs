@@ -54,6 +54,9 @@ pub fn manipulability(jt: &Matrix3x7) -> f64 {
     }
 }
 
+/// sqrt(3), rounded.
+const SQRT_3: f64 = 1.732_050_807_568_877_2;
+
 /// (smallest, largest) eigenvalue of a symmetric 3x3 matrix, closed form.
 fn symmetric3_eigen_extremes(a: &nalgebra::Matrix3<f64>) -> (f64, f64) {
     use nalgebra::ComplexField;
@@ -68,8 +71,12 @@ fn symmetric3_eigen_extremes(a: &nalgebra::Matrix3<f64>) -> (f64, f64) {
     let b = (a - nalgebra::Matrix3::identity() * q) / p;
     let r = (b.determinant() * 0.5).clamp(-1.0, 1.0);
     let phi = ComplexField::acos(r) / 3.0;
-    let hi = q + 2.0 * p * crate::wbc::fm::cos(phi);
-    let lo = q + 2.0 * p * crate::wbc::fm::cos(phi + 2.0 * core::f64::consts::PI / 3.0);
+    // phi in [0, pi/3]: cos(phi + 2 pi/3) = -(cos phi + sqrt 3 sin phi) / 2, a sum of two
+    // non-negative terms (no cancellation), from the one sine and cosine of phi
+    // ([`crate::trig::sin_cos`]; two scalar cosines were 1.1 % of a tick, perf).
+    let (s, c) = crate::trig::sin_cos(phi);
+    let hi = q + 2.0 * p * c;
+    let lo = q - p * (c + SQRT_3 * s);
     (lo, hi)
 }
 
