@@ -263,10 +263,10 @@ fn orthonormalize6(v: &Matrix6<f64>) -> Option<Matrix6<f64>> {
 /// after the factorisations, ~0.14 us of 2.2; perf, tick bench):
 /// - right-looking: once column i is normalised, its projection leaves every later column in
 ///   one step, and those updates are independent of each other;
-/// - column i's projections on the later columns are taken with column i before its
-///   normalisation and scaled by the same 1/|v_i| (d_j = (v_i . v_j) / |v_i|, the same
-///   number as q_i . v_j to round-off), so they run beside its norm and square root instead
-///   of after them;
+/// - column i's projections leave the later columns unnormalised, v_j -= ((v_i . v_j) /
+///   (v_i . v_i)) v_i (the same as (q_i . v_j) q_i to round-off): the chain from one column
+///   to the next is a dot product and a division, and the square root that normalises
+///   column i runs beside it instead of on it;
 /// - the six-term sums are summed pairwise (depth 3 instead of a chain of 5 additions).
 ///
 /// The same projections as the left-looking loop, to round-off: on the test's 1000
@@ -286,17 +286,16 @@ fn orthonormalize6_mut(v: &mut Matrix6<f64>) -> bool {
         if !(n2 > 0.25 && n2.is_finite()) {
             return false;
         }
-        let inv = 1.0 / crate::wbc::fm::sqrt(n2);
-        let mut qi = ci;
-        for x in qi.iter_mut() {
-            *x *= inv;
-        }
-        c[i] = qi;
+        let inv2 = 1.0 / n2;
         for cj in c.iter_mut().skip(i + 1) {
-            let d = dot6(&ci, cj) * inv;
+            let d = dot6(&ci, cj) * inv2;
             for k in 0..6 {
-                cj[k] -= d * qi[k];
+                cj[k] -= d * ci[k];
             }
+        }
+        let inv = 1.0 / crate::wbc::fm::sqrt(n2);
+        for x in c[i].iter_mut() {
+            *x *= inv;
         }
     }
     true
