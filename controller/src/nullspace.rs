@@ -173,69 +173,6 @@ where
     g
 }
 
-/// The inverse of a symmetric positive definite 3x3 by its adjugate (the cofactors over
-/// the determinant); `None` unless its leading minors are positive and finite (Sylvester's
-/// criterion: exactly when it is positive definite, barring round-off at the boundary).
-#[inline]
-fn spd3_inverse(p: &nalgebra::Matrix3<f64>) -> Option<nalgebra::Matrix3<f64>> {
-    let (p00, p01, p02) = (p[(0, 0)], p[(1, 0)], p[(2, 0)]);
-    let (p11, p12, p22) = (p[(1, 1)], p[(2, 1)], p[(2, 2)]);
-    let c00 = p11 * p22 - p12 * p12;
-    let c01 = p02 * p12 - p01 * p22;
-    let c02 = p01 * p12 - p02 * p11;
-    let c11 = p00 * p22 - p02 * p02;
-    let c12 = p01 * p02 - p00 * p12;
-    let c22 = p00 * p11 - p01 * p01;
-    let det = p00 * c00 + p01 * c01 + p02 * c02;
-    if !(p00 > 0.0 && c22 > 0.0 && det > 0.0 && det.is_finite()) {
-        return None;
-    }
-    let r = 1.0 / det;
-    let (i01, i02, i12) = (c01 * r, c02 * r, c12 * r);
-    Some(nalgebra::Matrix3::new(
-        c00 * r,
-        i01,
-        i02,
-        i01,
-        c11 * r,
-        i12,
-        i02,
-        i12,
-        c22 * r,
-    ))
-}
-
-/// A^-1 y for a symmetric positive definite 6x6 A (its lower triangle is read) by its 3x3
-/// blocks: with P the lower right block, Q the lower left one and R the upper left one,
-/// t = P^-1 y_2, z_1 = S^-1 (y_1 - Q^T t) with the Schur complement S = R - Q^T P^-1 Q, and
-/// z_2 = t - P^-1 Q z_1, each 3x3 inverse by its adjugate ([`spd3_inverse`]). `None` where
-/// P or S is not positive definite (exactly when A is not) or the result is not finite.
-///
-/// For (32)'s J_r J_r^T + mu^2 I (P: the rotational rows' block, whose unit axes keep it
-/// the better conditioned), in place of an L D L^T and its two substitutions: their chain
-/// of six dependent divisions and twelve dependent steps was ~3 % of a tick (tick bench,
-/// the same tick without it); here two divisions, side by side with the products. The
-/// same solution to round-off times the condition number (the unit test, against
-/// nalgebra's Cholesky).
-fn spd6_block_solve(a: &nalgebra::Matrix6<f64>, y: &Vector6<f64>) -> Option<Vector6<f64>> {
-    let r: nalgebra::Matrix3<f64> = a.fixed_view::<3, 3>(0, 0).into_owned();
-    let q: nalgebra::Matrix3<f64> = a.fixed_view::<3, 3>(3, 0).into_owned();
-    let p: nalgebra::Matrix3<f64> = a.fixed_view::<3, 3>(3, 3).into_owned();
-    let p_inv = spd3_inverse(&p)?;
-    let b = p_inv * q;
-    let s = r - q.transpose() * b;
-    // S is symmetric; its lower triangle, mirrored, as A's.
-    let s = nalgebra::Matrix3::from_fn(|i, j| if i >= j { s[(i, j)] } else { s[(j, i)] });
-    let s_inv = spd3_inverse(&s)?;
-    let y1: Vector3<f64> = y.fixed_rows::<3>(0).into_owned();
-    let y2: Vector3<f64> = y.fixed_rows::<3>(3).into_owned();
-    let t = p_inv * y2;
-    let z1 = s_inv * (y1 - q.transpose() * t);
-    let z2 = t - b * z1;
-    let z = Vector6::new(z1.x, z1.y, z1.z, z2.x, z2.y, z2.z);
-    crate::all_finite(z.as_slice()).then_some(z)
-}
-
 /// Unit eigenvector of the symmetric 3x3 `a` for its simple eigenvalue `lam`: the
 /// largest cross product of two rows of A - lam I.
 fn symmetric3_eigenvector(a: &nalgebra::Matrix3<f64>, lam: f64) -> Option<Vector3<f64>> {
@@ -380,9 +317,12 @@ pub fn base_manipulability_gradient_analytic_and_manip(
     for i in 0..6 {
         a[(i, i)] += mu2;
     }
-    let Some(z) = spd6_block_solve(&a, &(j_r * grad)) else {
+    // By its 3x3 blocks ([`crate::wbc::Block6`]): the L D L^T and its substitutions it
+    // replaced were ~3 % of a tick (tick bench, the same tick without them).
+    let Some(f) = crate::wbc::Block6::new(&a) else {
         return Some((g, manip));
     };
+    let z = f.solve(&(j_r * grad));
     let s = skew(r_mr);
     for k in 0..3 {
         let mut dqm = Vector6::zeros();
@@ -446,51 +386,4 @@ pub fn tau0(
         t[3 + k] = cfg.joint_limit_gain * grad_omega[k];
     }
     t - cfg.joint_damping.component_mul(dq)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use nalgebra::{Cholesky, Matrix6};
-
-    /// The block solve is the Cholesky solve to eps times the condition number (1.4e-16 cond
-    /// measured; asserted 1e-15 cond), on
-    /// Gram matrices J J^T + mu^2 I of random 6x7 J (some with a near-lost direction, down
-    /// to mu = 1e-3 alone holding them regular), and refuses what is not positive definite.
-    #[test]
-    fn block_solve_is_the_cholesky_solve() {
-        let mut rnd = crate::uniform_pm1(0x3c6e_f372_fe94_f82b);
-        let mut worst = 0.0f64;
-        for case in 0..3000 {
-            let mut j = Matrix6x7::from_fn(|_, _| rnd());
-            // Scale one row direction away: the spectrum spreads to ~1e-6 (mu^2).
-            let shrink = 10f64.powi(-((case % 5) as i32));
-            let row = case % 6;
-            for c in 0..7 {
-                j[(row, c)] *= shrink;
-            }
-            let a = j * j.transpose() + Matrix6::identity() * 1e-6;
-            let y = Vector6::from_fn(|_, _| rnd());
-            let want = Cholesky::new(a).expect("SPD").solve(&y);
-            let got = spd6_block_solve(&a, &y).expect("SPD");
-            let ev = a.symmetric_eigenvalues();
-            let cond = ev.max() / ev.min();
-            let e = (got - want).amax() / want.amax();
-            worst = worst.max(e / cond);
-            assert!(e <= 1e-15 * cond, "case {case}: {e:e} at cond {cond:e}");
-        }
-        assert!(worst > 0.0, "the two solves differ somewhere");
-        let y = Vector6::repeat(1.0);
-        let mut indef = Matrix6::identity();
-        indef[(1, 1)] = -1.0;
-        assert!(spd6_block_solve(&indef, &y).is_none());
-        indef[(1, 1)] = 1.0;
-        indef[(4, 4)] = -1.0;
-        assert!(spd6_block_solve(&indef, &y).is_none(), "S's minors");
-        assert!(spd6_block_solve(&Matrix6::zeros(), &y).is_none());
-        assert!(spd6_block_solve(&Matrix6::repeat(f64::NAN), &y).is_none());
-        let mut inf = Matrix6::identity();
-        inf[(0, 0)] = f64::INFINITY;
-        assert!(spd6_block_solve(&inf, &y).is_none());
-    }
 }

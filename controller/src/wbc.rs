@@ -13,8 +13,8 @@
 //!
 //! [`WbcWorkspace`] (the block forms (15) and (19)-(23), evaluated as matrix-vector
 //! products on an LDL^T factor of the 7x7 M_r, [`ldlt`]) runs the robot. It needs one 7x7
-//! LDL^T (no explicit M_r^-1: X = J_r M_r^-1 by six solves), one 6x6 LDL^T (Lambda) and
-//! one 6x6 LDL^T per task and mode, and never forms a 10x10 matrix; the general forms (9)
+//! LDL^T (no explicit M_r^-1: X = J_r M_r^-1 by six solves), one 6x6 block factorisation
+//! ([`Block6`]: Lambda) and one per task and mode, and never forms a 10x10 matrix; the general forms (9)
 //! and (12) need 10x10 products, a 10x10 inverse of M and three 6x6 inverses per call, and
 //! are kept as the references the tests check the block forms against. Measured medians on
 //! the 2-core dev machine (`taskset -c 1 cargo bench -p controller --bench tick --
@@ -34,8 +34,9 @@
 //! J_r M_r^-1 J_r^T, singular, while Lambda^-1 keeps the base's J_v M_v^-1 J_v^T and stays
 //! regular. So each matrix A is measured itself, when it is inverted, by the Cholesky pivot
 //! ratio r of its unit-normalised A_n = D^-1/2 A D^-1/2, D = diag(A): for Lambda^-1 the
-//! pivots d_i / A_ii of the LDL^T that is computed anyway (those of A_n, = L_ii^2 / A_ii of
-//! a Cholesky), for the weighted matrices the same from the LDL^T that then solves with it
+//! pivots d_i / A_ii of its L D L^T (those of A_n, = L_ii^2 / A_ii of a Cholesky), from the
+//! block factorisation that inverts it ([`Block6`]: the same pivots, from leading principal
+//! minors), for the weighted matrices the same from the factorisation that then solves with it
 //! when S_r is a multiple of I (Table II); otherwise they are not symmetric, and
 //! [`normalized_pivot_ratio`] (the smallest LU pivot of A_n) measures them for an LU.
 //!
@@ -507,58 +508,115 @@ pub fn ldlt_into<const N: usize>(
     ok
 }
 
-/// [`ldlt_into`] of two matrices side by side: each by the same operations in the same
-/// order as alone (so the factors are bit for bit those of two calls), interleaved column
-/// by column, so that the two factorisations' chains of dependent divisions overlap. One
-/// matrix that is not positive definite does not stop the other: the results are
-/// [`ldlt_into`]'s, each matrix's own (a failed one's factor garbage).
+/// A symmetric positive definite 3x3 by its adjugate: (the inverse, the L D L^T pivots
+/// d_0 = M_00, d_1 = D_2 / M_00, d_2 = det M / D_2 from the leading principal minors, D_2 =
+/// M_00 M_11 - M_01^2), `None` unless the minors are positive and finite (Sylvester's
+/// criterion: exactly when M is positive definite, barring round-off at the boundary).
+/// The lower triangle is read; the inverse is symmetric exactly.
 #[inline]
-pub fn ldlt2_into<const N: usize>(
-    a0: &SMatrix<f64, N, N>,
-    a1: &SMatrix<f64, N, N>,
-    f0: (&mut SMatrix<f64, N, N>, &mut SVector<f64, N>),
-    f1: (&mut SMatrix<f64, N, N>, &mut SVector<f64, N>),
-) -> (bool, bool) {
-    let a = [&a0.data.0, &a1.data.0];
-    let (l0, d0) = f0;
-    let (l1, d1) = f1;
-    let lc = [&mut l0.data.0, &mut l1.data.0];
-    let dd = [&mut d0.data.0[0], &mut d1.data.0[0]];
-    for m in 0..2 {
-        for (j, col) in lc[m].iter_mut().enumerate() {
-            for (i, x) in col.iter_mut().enumerate() {
-                *x = if i == j { 1.0 } else { 0.0 };
-            }
-        }
-        dd[m].fill(0.0);
+fn spd3_inverse_and_pivots(m: &Matrix3<f64>) -> Option<(Matrix3<f64>, [f64; 3])> {
+    let (m00, m01, m02) = (m[(0, 0)], m[(1, 0)], m[(2, 0)]);
+    let (m11, m12, m22) = (m[(1, 1)], m[(2, 1)], m[(2, 2)]);
+    let c00 = m11 * m22 - m12 * m12;
+    let c01 = m02 * m12 - m01 * m22;
+    let c02 = m01 * m12 - m02 * m11;
+    let c11 = m00 * m22 - m02 * m02;
+    let c12 = m01 * m02 - m00 * m12;
+    let c22 = m00 * m11 - m01 * m01;
+    let det = m00 * c00 + m01 * c01 + m02 * c02;
+    if !(m00 > 0.0 && c22 > 0.0 && det > 0.0 && det.is_finite() && m00.is_finite()) {
+        return None;
     }
-    let mut ok = [true; 2];
-    let mut ld = [[0.0f64; N]; 2];
-    for j in 0..N {
-        let mut inv = [0.0f64; 2];
-        for m in 0..2 {
-            let mut dj = a[m][j][j];
-            for k in 0..j {
-                ld[m][k] = lc[m][k][j] * dd[m][k];
-                dj -= lc[m][k][j] * ld[m][k];
-            }
-            // A failed matrix's remaining columns are computed on regardless (finite
-            // arithmetic or NaN, no trap) and discarded by its `false`.
-            ok[m] &= dj > 0.0 && dj.is_finite();
-            dd[m][j] = dj;
-            inv[m] = 1.0 / dj;
-        }
-        for i in (j + 1)..N {
-            for m in 0..2 {
-                let mut s = a[m][j][i];
-                for k in 0..j {
-                    s -= lc[m][k][i] * ld[m][k];
-                }
-                lc[m][j][i] = s * inv[m];
-            }
+    let r = 1.0 / det;
+    let (i01, i02, i12) = (c01 * r, c02 * r, c12 * r);
+    let inv = Matrix3::new(c00 * r, i01, i02, i01, c11 * r, i12, i02, i12, c22 * r);
+    Some((inv, [m00, c22 / m00, det / c22]))
+}
+
+/// A symmetric positive definite 6x6 A factorised by its 3x3 blocks: with A_11 the upper
+/// left block, A_21 the lower left and A_22 the lower right, A_11^-1 and the inverse of the
+/// Schur complement S = A_22 - A_21 A_11^-1 A_21^T by their adjugates
+/// ([`spd3_inverse_and_pivots`]), and B = A_11^-1 A_21^T. Its pivots are A's L D L^T pivots
+/// (those of A_11, then those of S: the block form of the same elimination), from the
+/// leading principal minors.
+///
+/// Why not the L D L^T itself: its chain of six dependent divisions, and the substitutions'
+/// twelve dependent steps, were the tick's longest (each factorisation ~3 % of a tick: the
+/// tick bench with one skipped); here a factorisation is two divisions beside 3x3 products,
+/// a solve and the inverse are products. The same solutions and inverse to round-off times
+/// the condition number (the unit tests: within 1e-15 cond of nalgebra's Cholesky), the
+/// same pivots to round-off, the same verdict on positive definiteness.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Block6 {
+    a11_inv: Matrix3<f64>,
+    b: Matrix3<f64>,
+    s_inv: Matrix3<f64>,
+    /// The L D L^T pivots of A.
+    pub d: Vector6<f64>,
+}
+
+impl Default for Block6 {
+    fn default() -> Self {
+        Self {
+            a11_inv: Matrix3::identity(),
+            b: Matrix3::zeros(),
+            s_inv: Matrix3::identity(),
+            d: Vector6::repeat(1.0),
         }
     }
-    (ok[0], ok[1])
+}
+
+impl Block6 {
+    /// The factor of `a` (its lower triangle is read), `None` unless it is positive definite
+    /// with finite pivots.
+    #[inline]
+    pub fn new(a: &Matrix6<f64>) -> Option<Self> {
+        let a11: Matrix3<f64> = a.fixed_view::<3, 3>(0, 0).into_owned();
+        let a21: Matrix3<f64> = a.fixed_view::<3, 3>(3, 0).into_owned();
+        let a22: Matrix3<f64> = a.fixed_view::<3, 3>(3, 3).into_owned();
+        let (a11_inv, p1) = spd3_inverse_and_pivots(&a11)?;
+        let b = a11_inv * a21.transpose();
+        // S's lower triangle (the adjugate reads no other).
+        let s = a22 - a21 * b;
+        let (s_inv, p2) = spd3_inverse_and_pivots(&s)?;
+        Some(Self {
+            a11_inv,
+            b,
+            s_inv,
+            d: Vector6::new(p1[0], p1[1], p1[2], p2[0], p2[1], p2[2]),
+        })
+    }
+
+    /// A^-1 y: t = A_11^-1 y_1, x_2 = S^-1 (y_2 - A_21 t), x_1 = t - B x_2 (A_21 t = B^T
+    /// A_11 t = B^T y_1, so A_21 itself is not kept).
+    #[inline]
+    pub fn solve(&self, y: &Vector6<f64>) -> Vector6<f64> {
+        let y1: Vector3<f64> = y.fixed_rows::<3>(0).into_owned();
+        let y2: Vector3<f64> = y.fixed_rows::<3>(3).into_owned();
+        let t = self.a11_inv * y1;
+        let x2 = self.s_inv * (y2 - self.b.transpose() * y1);
+        let x1 = t - self.b * x2;
+        Vector6::new(x1.x, x1.y, x1.z, x2.x, x2.y, x2.z)
+    }
+
+    /// A^-1 = [[A_11^-1 + B S^-1 B^T, -B S^-1], [-S^-1 B^T, S^-1]], symmetric exactly (the
+    /// upper left block's lower triangle mirrored).
+    #[inline]
+    pub fn inverse(&self) -> Matrix6<f64> {
+        let bs = self.b * self.s_inv;
+        let p11 = self.a11_inv + bs * self.b.transpose();
+        let mut inv = Matrix6::zeros();
+        for j in 0..3 {
+            for i in 0..3 {
+                let x11 = if i >= j { p11[(i, j)] } else { p11[(j, i)] };
+                inv[(i, j)] = x11;
+                inv[(3 + i, j)] = -bs[(j, i)];
+                inv[(i, 3 + j)] = -bs[(i, j)];
+                inv[(3 + i, 3 + j)] = self.s_inv[(i, j)];
+            }
+        }
+        inv
+    }
 }
 
 /// Solves L D L^T x = b in place (factors of [`ldlt`]); over the arrays as [`ldlt_into`].
@@ -645,49 +703,6 @@ fn back_substituted(l: &Matrix7, mut w: [[f64; 6]; 7]) -> Matrix6x7 {
         }
     }
     Matrix6x7::from_fn(|c, i| w[i][c])
-}
-
-/// (L D L^T)^-1, symmetrised.
-///
-/// [`ldlt_solve_columns_mut`] on the identity, with the forward substitution's products
-/// by the identity's zeros left out: row i's entries right of the diagonal stay 0 (0 minus
-/// a product with 0), so only columns c <= k take row k's update; the operations that do
-/// change an entry are the same, in the same order, bit for bit. Its division and back
-/// substitution repeat [`ldlt_solve_columns_mut`]'s on purpose: one kernel shared by both
-/// (a const-generic flag for the triangular right-hand side) measured +110 instructions a
-/// tick (callgrind, tick bench).
-fn ldlt_inverse(l: &Matrix6<f64>, d: &Vector6<f64>) -> Matrix6<f64> {
-    let (lc, dd) = (&l.data.0, &d.data.0[0]);
-    let mut x = [[0.0f64; 6]; 6];
-    for (i, row) in x.iter_mut().enumerate() {
-        row[i] = 1.0;
-    }
-    for i in 0..6 {
-        for k in 0..i {
-            let lik = lc[k][i];
-            let xk = x[k];
-            for c in 0..=k {
-                x[i][c] -= lik * xk[c];
-            }
-        }
-    }
-    for i in 0..6 {
-        let di = dd[i];
-        for v in x[i].iter_mut() {
-            *v /= di;
-        }
-    }
-    for i in (0..6).rev() {
-        for k in (i + 1)..6 {
-            let lki = lc[i][k];
-            let xk = x[k];
-            for c in 0..6 {
-                x[i][c] -= lki * xk[c];
-            }
-        }
-    }
-    let inv = Matrix6::from_fn(|i, c| x[i][c]);
-    (inv + inv.transpose()) * 0.5
 }
 
 /// [`ldlt_solve_mut`] for each of the C columns of `b` at once, the same operations in the
@@ -779,8 +794,8 @@ enum FactorKind {
     /// The matrix is w Lambda^-1 for the uniform weight w, regular by `prepare`'s pivot
     /// ratio: it solves by `prepare`'s explicit Lambda ([`WbcWorkspace::solve_factor`]).
     LambdaInv(f64),
-    /// Symmetric and regular: L D L^T ([`Factor`]'s `l`, `d`).
-    Ldlt,
+    /// Symmetric and regular: by its 3x3 blocks ([`Factor`]'s `blk`, [`Block6`]).
+    Block,
     /// General (S_r not a multiple of I) or damped: LU ([`Factor`]'s `lu`).
     Lu,
 }
@@ -789,10 +804,8 @@ enum FactorKind {
 #[derive(Debug, Clone)]
 struct Factor {
     kind: FactorKind,
-    /// Unit lower factor L when [`FactorKind::Ldlt`].
-    l: Matrix6<f64>,
-    /// Pivots D when [`FactorKind::Ldlt`].
-    d: Vector6<f64>,
+    /// The block factor when [`FactorKind::Block`].
+    blk: Block6,
     /// The LU when [`FactorKind::Lu`].
     lu: LU<f64, nalgebra::Const<6>, nalgebra::Const<6>>,
 }
@@ -800,9 +813,8 @@ struct Factor {
 impl Factor {
     fn new() -> Self {
         Self {
-            kind: FactorKind::Ldlt,
-            l: Matrix6::identity(),
-            d: Vector6::repeat(1.0),
+            kind: FactorKind::Block,
+            blk: Block6::default(),
             lu: LU::new(Matrix6::identity()),
         }
     }
@@ -1018,14 +1030,14 @@ impl WbcWorkspace {
         if !crate::all_finite(self.lambda_inv.as_slice()) {
             return Err(WbcError::Singular);
         }
-        // Unit-normalised pivot ratio from the LDL^T of Lambda^-1 (rank loss shows as a
-        // vanishing pivot); the pivots of D^-1/2 A D^-1/2 are d_i / A_ii.
-        let (mut li_l, mut li_d) = (Matrix6::identity(), Vector6::zeros());
-        let ok = ldlt_into(&self.lambda_inv, &mut li_l, &mut li_d);
-        let ratio = if ok {
-            ldlt_pivot_ratio(&li_d, &self.lambda_inv)
-        } else {
-            0.0
+        // Unit-normalised pivot ratio from the L D L^T pivots of Lambda^-1 (rank loss shows as
+        // a vanishing pivot), from the block factorisation that inverts it; the pivots of
+        // D^-1/2 A D^-1/2 are d_i / A_ii.
+        let factor = Block6::new(&self.lambda_inv);
+        let ok = factor.is_some();
+        let ratio = match &factor {
+            Some(f) => ldlt_pivot_ratio(&f.d, &self.lambda_inv),
+            None => 0.0,
         };
         self.pivot_ratio = 1.0;
         self.damping = 0.0;
@@ -1035,12 +1047,12 @@ impl WbcWorkspace {
         self.null_pivot_ratio = 1.0;
         self.lambda_inv_ldlt = ok;
         let mu2 = self.note(ratio);
-        if ok && mu2 == 0.0 {
-            self.lambda = ldlt_inverse(&li_l, &li_d);
-        } else {
-            let (l, d) = ldlt(&damp6(&self.lambda_inv, mu2)).ok_or(WbcError::Singular)?;
-            self.lambda = ldlt_inverse(&l, &d);
-        }
+        self.lambda = match factor {
+            Some(f) if mu2 == 0.0 => f.inverse(),
+            _ => Block6::new(&damp6(&self.lambda_inv, mu2))
+                .ok_or(WbcError::Singular)?
+                .inverse(),
+        };
         Ok(())
     }
 
@@ -1084,15 +1096,17 @@ impl WbcWorkspace {
     /// as its own pivot ratio asks, factorised into the workspace (for
     /// [`WbcWorkspace::solve_factor`]); returns the ratio. When D_r is a multiple of I
     /// (Table II: S_r = I) the matrix is symmetric positive semi-definite: it is built from
-    /// the prepared J_r M_r^-1 J_r^T and one LDL^T both measures it (its pivots d_i / A_ii
-    /// are the Cholesky pivots of A_n, as for Lambda^-1) and, when it is regular, solves
-    /// with it. Otherwise, and for a damped matrix, an LU as before.
+    /// the prepared J_r M_r^-1 J_r^T and one block factorisation ([`Block6`]) both measures
+    /// it (its L D L^T pivots d_i / A_ii are the Cholesky pivots of A_n, as for Lambda^-1)
+    /// and, when it is regular, solves with it. Otherwise, and for a damped matrix, an LU as
+    /// before.
     ///
     /// Uniform weights w = 1 or 1/2 (d_v = d_r = w; Table II's (15) and (20) in CLM and
     /// Locomotion, (20) in MLM): the matrix is w Lambda^-1 bit for bit (the same operations
     /// as `prepare`'s, and a scaling by a power of two is exact, barring subnormal entries),
-    /// so its LDL^T is prepare's with the pivots scaled by w (the same L and pivot ratio,
-    /// exactly) and is reused when regular instead of built and factorised again; its solves
+    /// so its factor is prepare's with the pivots scaled by w (the same pivot ratio, exactly:
+    /// every minor scales by a power of w) and is reused when regular instead of built and
+    /// factorised again; its solves
     /// are products with `prepare`'s Lambda, and (15) with it is J^T F
     /// ([`WbcWorkspace::tau_task_with_external_weighted`]).
     fn weighted_factor(&mut self, slot: Slot, diag: &WeightedDiag) -> f64 {
@@ -1127,18 +1141,18 @@ impl WbcWorkspace {
     }
 
     /// The rest of [`WbcWorkspace::weighted_factor_built`] for a uniform arm weight once
-    /// `ldlt_into` has run on `a` into the slot's L and D (`ok`, its result): the ratio
-    /// noted, and the factor kept, or replaced by the LU of the damped matrix.
-    fn finish_uniform_arm(&mut self, slot: Slot, a: &Matrix6<f64>, ok: bool) -> f64 {
-        let ratio = if ok {
-            ldlt_pivot_ratio(&self.fac[slot as usize].d, a)
-        } else {
-            0.0
+    /// `a` has been factorised ([`Block6::new`], `factor`): the ratio noted, and the factor
+    /// kept, or replaced by the LU of the damped matrix.
+    fn finish_uniform_arm(&mut self, slot: Slot, a: &Matrix6<f64>, factor: Option<Block6>) -> f64 {
+        let ratio = match &factor {
+            Some(b) => ldlt_pivot_ratio(&b.d, a),
+            None => 0.0,
         };
         let mu2 = self.note(ratio);
         let f = &mut self.fac[slot as usize];
-        if ok && mu2 == 0.0 {
-            f.kind = FactorKind::Ldlt;
+        if let (Some(b), true) = (factor, mu2 == 0.0) {
+            f.blk = b;
+            f.kind = FactorKind::Block;
         } else {
             f.lu = LU::new(damp6(a, mu2));
             f.kind = FactorKind::Lu;
@@ -1150,9 +1164,8 @@ impl WbcWorkspace {
     fn weighted_factor_built(&mut self, slot: Slot, diag: &WeightedDiag) -> f64 {
         if diag.uniform_arm {
             let a = self.weighted_uniform_arm(&diag.v, diag.r[0]);
-            let f = &mut self.fac[slot as usize];
-            let ok = ldlt_into(&a, &mut f.l, &mut f.d);
-            return self.finish_uniform_arm(slot, &a, ok);
+            let factor = Block6::new(&a);
+            return self.finish_uniform_arm(slot, &a, factor);
         }
         let a = self.weighted(&diag.v, &diag.r);
         let (a, ratio) = self.measured(&a);
@@ -1164,10 +1177,9 @@ impl WbcWorkspace {
 
     /// [`WbcWorkspace::weighted_factor`] for the matrices of (15) (`task`, into
     /// [`Slot::Task`]) and (20) (`null`, into [`Slot::Null`]) of one mode: when both are
-    /// built with a uniform arm weight (Table II's Manipulation), their two L D L^T run side
-    /// by side ([`ldlt2_into`]: each by the same operations as alone, so the factors, ratios
-    /// and kinds are bit for bit those of two calls), so that their two chains of
-    /// dependent divisions overlap; otherwise one after the other. Returns the two ratios.
+    /// built with a uniform arm weight (Table II's Manipulation), both are built before
+    /// either is factorised (the factors, ratios and kinds are those of two calls, bit for
+    /// bit); otherwise one after the other. Returns the two ratios.
     fn weighted_factors(&mut self, task: &WeightedDiag, null: &WeightedDiag) -> (f64, f64) {
         let paired = task.uniform_arm
             && null.uniform_arm
@@ -1180,22 +1192,16 @@ impl WbcWorkspace {
         }
         let at = self.weighted_uniform_arm(&task.v, task.r[0]);
         let an = self.weighted_uniform_arm(&null.v, null.r[0]);
-        let (ft, fnull) = self.fac.split_at_mut(1);
-        let (ok_t, ok_n) = ldlt2_into(
-            &at,
-            &an,
-            (&mut ft[0].l, &mut ft[0].d),
-            (&mut fnull[0].l, &mut fnull[0].d),
-        );
-        let rt = self.finish_uniform_arm(Slot::Task, &at, ok_t);
-        let rn = self.finish_uniform_arm(Slot::Null, &an, ok_n);
+        let (ft, fnull) = (Block6::new(&at), Block6::new(&an));
+        let rt = self.finish_uniform_arm(Slot::Task, &at, ft);
+        let rn = self.finish_uniform_arm(Slot::Null, &an, fnull);
         (rt, rn)
     }
 
     /// Solves with the factor the last [`WbcWorkspace::weighted_factor`] left in `slot`.
     ///
     /// The reused factor of w Lambda^-1 ([`FactorKind::LambdaInv`]) solves by the explicit
-    /// Lambda that `prepare` inverted from the same L D L^T, undamped (the reuse requires a
+    /// Lambda that `prepare` inverted from the same factorisation, undamped (the reuse requires a
     /// regular Lambda^-1): (w Lambda^-1)^-1 b = Lambda b / w, and w = 1 or 1/2 makes the
     /// division exact. A matrix-vector product is 36 independent products where the two
     /// substitutions are two chains of dependent subtractions with a division between them;
@@ -1207,32 +1213,21 @@ impl WbcWorkspace {
             // Times 1/w (1 or 2, exact) rather than divided by w: the same numbers, bit
             // for bit, with a product instead of a division after the matrix product.
             FactorKind::LambdaInv(w) => Some(self.lambda * b * (1.0 / w)),
-            FactorKind::Ldlt => {
-                let mut x = *b;
-                ldlt_solve_mut(&f.l, &f.d, &mut x);
-                Some(x)
-            }
+            FactorKind::Block => Some(f.blk.solve(b)),
             FactorKind::Lu => f.lu.solve(b),
         }
     }
 
-    /// [`WbcWorkspace::solve_factor`] for two right-hand sides at once: the L D L^T's two
-    /// substitutions run side by side (each column by the same operations as alone, bit for
-    /// bit, [`ldlt_solve_columns_mut`]), so their two dependency chains overlap; an LU or
-    /// Lambda solves them one after the other.
+    /// [`WbcWorkspace::solve_factor`] for two right-hand sides (the block factor's solves are
+    /// products without a chain of substitutions, so the two simply run one after the
+    /// other).
     fn solve_factor2(
         &self,
         slot: Slot,
         b0: &Vector6<f64>,
         b1: &Vector6<f64>,
     ) -> Option<(Vector6<f64>, Vector6<f64>)> {
-        let f = &self.fac[slot as usize];
-        if f.kind != FactorKind::Ldlt {
-            return Some((self.solve_factor(slot, b0)?, self.solve_factor(slot, b1)?));
-        }
-        let mut x = nalgebra::Matrix6x2::from_columns(&[*b0, *b1]);
-        ldlt_solve_columns_mut(&f.l, &f.d, &mut x);
-        Some((x.column(0).into_owned(), x.column(1).into_owned()))
+        Some((self.solve_factor(slot, b0)?, self.solve_factor(slot, b1)?))
     }
 
     /// Lambda_wv^-1 + Lambda_wr^-1 of (15) for the task weights, measured, damped as its
@@ -1536,7 +1531,7 @@ mod tests {
                     Slot::Task,
                     &WeightedDiag::new(Vector3::repeat(w), Vector7::repeat(w)),
                 );
-                assert_eq!(ws.fac[0].kind, FactorKind::Ldlt, "case {case}, w {w}");
+                assert_eq!(ws.fac[0].kind, FactorKind::Block, "case {case}, w {w}");
                 let xb = ws.solve_factor(Slot::Task, &b).unwrap();
                 assert_eq!(ra.to_bits(), rb.to_bits(), "case {case}, w {w}");
                 // Worst measured 3.3e-15 (pivot ratios down to 4e-3 in these cases).
@@ -1572,7 +1567,7 @@ mod tests {
                 ws.weighted_factor(Slot::Task, &WeightedDiag::new(Vector3::repeat(d_r[0]), d_r));
             kinds[match ws.fac[0].kind {
                 FactorKind::LambdaInv(_) => 0,
-                FactorKind::Ldlt => 1,
+                FactorKind::Block => 1,
                 FactorKind::Lu => 2,
             }] += 1;
             let (x0, x1) = ws.solve_factor2(Slot::Task, &b0, &b1).unwrap();
@@ -1592,65 +1587,77 @@ mod tests {
         assert!(kinds.iter().all(|&n| n > 50), "{kinds:?}");
     }
 
-    /// The inverse that skips the identity's zeros is the full solve on the identity, bit
-    /// for bit, from well to badly conditioned SPD matrices.
+    /// The block factorisation against nalgebra's Cholesky and [`ldlt_into`]: the same
+    /// verdict on positive definiteness; solutions and the inverse within 1e-15 cond
+    /// (relative to their largest entry), the inverse symmetric exactly; the pivots those of
+    /// the L D L^T within 1e-15 cond. On random SPD matrices from well to badly conditioned
+    /// (down to a 1e-9 shift), Gram matrices J J^T + mu^2 I of 6x7 J with a row shrunk by up
+    /// to 1e-4 ((32)'s, mu = 1e-3), and indefinite ones.
     #[test]
-    fn ldlt_inverse_is_the_solve_on_the_identity_bit_for_bit() {
+    fn block_factor_is_the_cholesky_and_the_ldlt() {
         let mut rnd = uniform_pm1(0x9e37_79b9_7f4a_7c15);
-        for case in 0..500 {
-            let g = Matrix6::from_fn(|_, _| rnd());
-            let eps = 10f64.powi(-(case % 9));
-            let a = g * g.transpose() + Matrix6::identity() * eps;
-            let (l, d) = ldlt(&a).expect("SPD");
-            let mut full = Matrix6::identity();
-            ldlt_solve_columns_mut(&l, &d, &mut full);
-            let want = (full + full.transpose()) * 0.5;
-            let got = ldlt_inverse(&l, &d);
-            for (x, y) in got.iter().zip(want.iter()) {
-                assert_eq!(x.to_bits(), y.to_bits(), "case {case}");
-            }
-        }
-    }
-
-    /// The paired factorisation is two single ones bit for bit, also when one or both
-    /// matrices are not positive definite (then each reports its own failure).
-    #[test]
-    fn paired_ldlt_is_two_single_ones_bit_for_bit() {
-        let mut rnd = uniform_pm1(0x3c6e_f372_fe94_f82b);
-        let mut failures = [0usize; 2];
-        for case in 0..600 {
-            let mut spd = |shift: f64| {
-                let g = Matrix6::from_fn(|_, _| rnd());
-                g * g.transpose() + Matrix6::identity() * shift
-            };
-            // Shifts below zero make some matrices indefinite.
-            let (a0, a1) = match case % 4 {
-                0 => (spd(1e-3), spd(1e-6)),
-                1 => (spd(-0.5), spd(1e-3)),
-                2 => (spd(1e-3), spd(-0.5)),
-                _ => (spd(-0.2), spd(-0.2)),
-            };
-            let (mut l0, mut d0, mut l1, mut d1) = (
-                Matrix6::zeros(),
-                Vector6::zeros(),
-                Matrix6::zeros(),
-                Vector6::zeros(),
-            );
-            let (ok0, ok1) = ldlt2_into(&a0, &a1, (&mut l0, &mut d0), (&mut l1, &mut d1));
-            for (a, ok, l, d, m) in [(a0, ok0, l0, d0, 0), (a1, ok1, l1, d1, 1)] {
-                let (mut ls, mut ds) = (Matrix6::zeros(), Vector6::zeros());
-                let single = ldlt_into(&a, &mut ls, &mut ds);
-                assert_eq!(ok, single, "case {case}, matrix {m}");
-                if ok {
-                    for (x, y) in l.iter().chain(d.iter()).zip(ls.iter().chain(ds.iter())) {
-                        assert_eq!(x.to_bits(), y.to_bits(), "case {case}, matrix {m}");
-                    }
-                } else {
-                    failures[m] += 1;
+        let (mut worst, mut refused) = ([0.0f64; 3], 0);
+        for case in 0..3000 {
+            let a = match case % 3 {
+                0 => {
+                    let g = Matrix6::from_fn(|_, _| rnd());
+                    g * g.transpose() + Matrix6::identity() * 10f64.powi(-((case % 10) as i32))
                 }
+                1 => {
+                    let mut j = Matrix6x7::from_fn(|_, _| rnd());
+                    let shrink = 10f64.powi(-((case % 5) as i32));
+                    for c in 0..7 {
+                        j[(case % 6, c)] *= shrink;
+                    }
+                    j * j.transpose() + Matrix6::identity() * 1e-6
+                }
+                _ => {
+                    let g = Matrix6::from_fn(|_, _| rnd());
+                    g * g.transpose() - Matrix6::identity() * 0.3
+                }
+            };
+            let (mut l, mut d) = (Matrix6::zeros(), Vector6::zeros());
+            let ok = ldlt_into(&a, &mut l, &mut d);
+            let blk = Block6::new(&a);
+            assert_eq!(blk.is_some(), ok, "case {case}");
+            let Some(blk) = blk else {
+                refused += 1;
+                continue;
+            };
+            let ev = a.symmetric_eigenvalues();
+            let cond = ev.max() / ev.min();
+            let chol = Cholesky::new(a).expect("SPD");
+            let y = Vector6::from_fn(|_, _| rnd());
+            let (want_x, want_inv) = (chol.solve(&y), chol.inverse());
+            let inv = blk.inverse();
+            assert_eq!(inv, inv.transpose(), "case {case}");
+            let errs = [
+                (blk.solve(&y) - want_x).amax() / want_x.amax(),
+                (inv - want_inv).amax() / want_inv.amax(),
+                (0..6)
+                    .map(|i| (blk.d[i] - d[i]).abs() / d[i])
+                    .fold(0.0, f64::max),
+            ];
+            for (w, e) in worst.iter_mut().zip(errs) {
+                *w = w.max(e / cond);
+                assert!(e <= 1e-15 * cond, "case {case}: {errs:?} at cond {cond:e}");
             }
         }
-        assert!(failures.iter().all(|&n| n > 50), "{failures:?}");
+        assert!(refused > 900, "{refused}");
+        assert!(worst.iter().all(|&w| w > 0.0), "the forms differ somewhere");
+        let y = Vector6::repeat(1.0);
+        assert!(Block6::new(&Matrix6::zeros()).is_none());
+        assert!(Block6::new(&Matrix6::repeat(f64::NAN)).is_none());
+        let mut inf = Matrix6::identity();
+        inf[(0, 0)] = f64::INFINITY;
+        assert!(Block6::new(&inf).is_none());
+        let mut s_indef = Matrix6::identity();
+        s_indef[(4, 4)] = -1.0;
+        assert!(
+            Block6::new(&s_indef).is_none(),
+            "the Schur complement's minors"
+        );
+        assert_eq!(Block6::new(&Matrix6::identity()).unwrap().solve(&y), y);
     }
 
     /// One mode's combined call is the two separate calls bit for bit (torques, the base
