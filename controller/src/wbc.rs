@@ -536,7 +536,7 @@ fn spd3_inverse_and_pivots(m: &Matrix3<f64>) -> Option<(Matrix3<f64>, [f64; 3])>
 /// A symmetric positive definite 6x6 A factorised by its 3x3 blocks: with A_11 the upper
 /// left block, A_21 the lower left and A_22 the lower right, A_11^-1 and the inverse of the
 /// Schur complement S = A_22 - A_21 A_11^-1 A_21^T by their adjugates
-/// ([`spd3_inverse_and_pivots`]), and B = A_11^-1 A_21^T. Its pivots are A's L D L^T pivots
+/// (`spd3_inverse_and_pivots`), and B = A_11^-1 A_21^T. Its pivots are A's L D L^T pivots
 /// (those of A_11, then those of S: the block form of the same elimination), from the
 /// leading principal minors.
 ///
@@ -688,8 +688,9 @@ fn arm_inverse_inertia_products(
     (w, sym)
 }
 
-/// X = (L^-T W)^T: the back substitution of [`ldlt_solve_columns_mut`] on the rows `w`
-/// (from [`arm_inverse_inertia_products`]), i.e. X = J_r M_r^-1 (6x7).
+/// X = (L^-T W)^T: the back substitution of [`ldlt_solve_mut`] on the rows `w` (from
+/// [`arm_inverse_inertia_products`]), all six right-hand sides at once, i.e. X = J_r M_r^-1
+/// (6x7).
 #[inline]
 fn back_substituted(l: &Matrix7, mut w: [[f64; 6]; 7]) -> Matrix6x7 {
     let lc = &l.data.0;
@@ -703,56 +704,6 @@ fn back_substituted(l: &Matrix7, mut w: [[f64; 6]; 7]) -> Matrix6x7 {
         }
     }
     Matrix6x7::from_fn(|c, i| w[i][c])
-}
-
-/// [`ldlt_solve_mut`] for each of the C columns of `b` at once, the same operations in the
-/// same order for each column (so bit for bit the column-by-column result), interleaved
-/// across the columns: the substitutions' chains of dependent subtractions then overlap
-/// instead of running one after another, and the inner loop over the columns vectorizes.
-pub fn ldlt_solve_columns_mut<const N: usize, const C: usize>(
-    l: &SMatrix<f64, N, N>,
-    d: &SVector<f64, N>,
-    b: &mut SMatrix<f64, N, C>,
-) {
-    // Row-major copy: row i holds entry i of every right-hand side, contiguous. (Over the
-    // arrays as in `ldlt_into`: the same operations, without the index checks.)
-    let (lc, dd) = (&l.data.0, &d.data.0[0]);
-    let bc = &mut b.data.0;
-    let mut x = [[0.0f64; C]; N];
-    for (c, col) in bc.iter().enumerate() {
-        for (i, v) in col.iter().enumerate() {
-            x[i][c] = *v;
-        }
-    }
-    for i in 0..N {
-        for k in 0..i {
-            let lik = lc[k][i];
-            let xk = x[k];
-            for c in 0..C {
-                x[i][c] -= lik * xk[c];
-            }
-        }
-    }
-    for i in 0..N {
-        let di = dd[i];
-        for v in x[i].iter_mut() {
-            *v /= di;
-        }
-    }
-    for i in (0..N).rev() {
-        for k in (i + 1)..N {
-            let lki = lc[i][k];
-            let xk = x[k];
-            for c in 0..C {
-                x[i][c] -= lki * xk[c];
-            }
-        }
-    }
-    for (c, col) in bc.iter_mut().enumerate() {
-        for (i, v) in col.iter_mut().enumerate() {
-            *v = x[i][c];
-        }
-    }
 }
 
 /// The unit-normalised pivot ratio min(p_i) / max(p_i), p_i = d_i / A_ii, from the LDL^T
@@ -1547,7 +1498,7 @@ mod tests {
     }
 
     /// The two-column solve is the one-column solve on each, bit for bit, for each kind of
-    /// factor (Lambda^-1's reused, a built L D L^T, an LU for non-uniform arm weights).
+    /// factor (Lambda^-1's reused, a built block factor, an LU for non-uniform arm weights).
     #[test]
     fn two_column_solve_is_the_one_column_solve_bit_for_bit() {
         let mut rnd = uniform_pm1(0xbb67_ae85_84ca_a73b);
