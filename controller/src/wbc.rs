@@ -14,13 +14,12 @@
 //! [`WbcWorkspace`] (the block forms (15) and (19)-(23), evaluated as matrix-vector
 //! products on an LDL^T factor of the 7x7 M_r, [`ldlt`]) runs the robot. It needs one 7x7
 //! LDL^T (no explicit M_r^-1: X = J_r M_r^-1 by six solves), one 6x6 block factorisation
-//! ([`Block6`]: Lambda) and one per task and mode, and never forms a 10x10 matrix; the general forms (9)
-//! and (12) need 10x10 products, a 10x10 inverse of M and three 6x6 inverses per call, and
-//! are kept as the references the tests check the block forms against. Measured medians on
-//! the 2-core dev machine (`taskset -c 1 cargo bench -p controller --bench tick --
-//! percentiles`, median of 3 runs, shared load): prepare 0.67 us, tau_task 0.29 us and
-//! tau_null 0.33 us, i.e. 1.3 us per tick and mode (1.24, 0.64 and 0.63 us with nalgebra's
-//! Cholesky inverse of M_r and an LU per weighted matrix, measured in the same sitting).
+//! ([`Block6`]: Lambda) and one per task and mode, and never forms a 10x10 matrix; the
+//! general forms (9) and (12) need 10x10 products, a 10x10 inverse of M and three 6x6
+//! inverses per call, and are kept as the references the tests check the block forms
+//! against. Their medians per call are printed by `taskset -c 1 cargo bench -p controller
+//! --bench tick -- percentiles` ("wbc prepare", "tau_task block", "tau_null block", against
+//! the general forms), and tests/RESULTS.md keeps their history (issue 16's speed sections).
 //! Both agree to < 1e-9 with the general forms for any positive diagonal weights
 //! (`tests/wbc_forms.rs`).
 //!
@@ -36,8 +35,8 @@
 //! ratio r of its unit-normalised A_n = D^-1/2 A D^-1/2, D = diag(A): for Lambda^-1 the
 //! pivots d_i / A_ii of its L D L^T (those of A_n, = L_ii^2 / A_ii of a Cholesky), from the
 //! block factorisation that inverts it ([`Block6`]: the same pivots, from leading principal
-//! minors), for the weighted matrices the same from the factorisation that then solves with it
-//! when S_r is a multiple of I (Table II); otherwise they are not symmetric, and
+//! minors), for the weighted matrices the same from the factorisation that then solves with
+//! it when S_r is a multiple of I (Table II); otherwise they are not symmetric, and
 //! [`normalized_pivot_ratio`] (the smallest LU pivot of A_n) measures them for an LU.
 //!
 //! Why this normalisation: the rows of A are in m/s and rad/s, and a pivot ratio of A itself
