@@ -771,7 +771,8 @@ impl Factor {
 }
 
 /// Which of the workspace's two factors: the matrix of (15) or that of (20). Two, so that a
-/// mode's two can be factorised side by side ([`WbcWorkspace::tau_task_and_null_weighted`]).
+/// mode's two are both factorised before either solves
+/// ([`WbcWorkspace::tau_task_and_null_weighted`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Slot {
     Task = 0,
@@ -847,7 +848,7 @@ pub struct WbcWorkspace {
     /// undamped: the weighted matrices of (15) and (20) for uniform weights 1 or 1/2 (Table
     /// II's CLM and Locomotion, and (20) in MLM) are Lambda^-1 times that weight, bit for bit,
     /// and solve by `lambda` ([`WbcWorkspace::weighted_factor`]).
-    lambda_inv_ldlt: bool,
+    lambda_inv_factored: bool,
     /// The factors of the last weighted matrices of (15) and (20), by [`Slot`].
     fac: [Factor; 2],
 }
@@ -938,7 +939,7 @@ impl WbcWorkspace {
             task_pivot_ratio: 1.0,
             null_pivot_ratio: 1.0,
             config,
-            lambda_inv_ldlt: false,
+            lambda_inv_factored: false,
             fac: [Factor::new(), Factor::new()],
         }
     }
@@ -951,7 +952,7 @@ impl WbcWorkspace {
         m_v: &Vector3<f64>,
         m_r: &Matrix7,
     ) -> Result<(), WbcError> {
-        self.lambda_inv_ldlt = false;
+        self.lambda_inv_factored = false;
         check_base(m_v)?;
         let (jv, jr) = split_jacobian(j);
         self.jv = jv;
@@ -995,7 +996,7 @@ impl WbcWorkspace {
         self.lambda_pivot_ratio = ratio;
         self.task_pivot_ratio = 1.0;
         self.null_pivot_ratio = 1.0;
-        self.lambda_inv_ldlt = ok;
+        self.lambda_inv_factored = ok;
         let mu2 = self.note(ratio);
         self.lambda = match factor {
             Some(f) if mu2 == 0.0 => f.inverse(),
@@ -1056,8 +1057,8 @@ impl WbcWorkspace {
     /// as `prepare`'s, and a scaling by a power of two is exact, barring subnormal entries),
     /// so its factor is prepare's with the pivots scaled by w (the same pivot ratio, exactly:
     /// every minor scales by a power of w) and is reused when regular instead of built and
-    /// factorised again; its solves
-    /// are products with `prepare`'s Lambda, and (15) with it is J^T F
+    /// factorised again; its solves are products with `prepare`'s Lambda, and (15) with it
+    /// is J^T F
     /// ([`WbcWorkspace::tau_task_with_external_weighted`]).
     fn weighted_factor(&mut self, slot: Slot, diag: &WeightedDiag) -> f64 {
         if let Some(w) = self.reusable_weight(diag) {
@@ -1075,8 +1076,9 @@ impl WbcWorkspace {
     /// factorised and regular.
     #[inline]
     fn reusable_weight(&self, diag: &WeightedDiag) -> Option<f64> {
-        diag.reusable
-            .filter(|_| self.lambda_inv_ldlt && self.lambda_pivot_ratio >= self.config.threshold)
+        diag.reusable.filter(|_| {
+            self.lambda_inv_factored && self.lambda_pivot_ratio >= self.config.threshold
+        })
     }
 
     /// The weighted matrix for a uniform arm weight d_r = d_r[0] I: d_r[0] J_r M_r^-1 J_r^T
@@ -1127,9 +1129,11 @@ impl WbcWorkspace {
 
     /// [`WbcWorkspace::weighted_factor`] for the matrices of (15) (`task`, into
     /// [`Slot::Task`]) and (20) (`null`, into [`Slot::Null`]) of one mode: when both are
-    /// built with a uniform arm weight (Table II's Manipulation), both are built before
-    /// either is factorised (the factors, ratios and kinds are those of two calls, bit for
-    /// bit); otherwise one after the other. Returns the two ratios.
+    /// built with a uniform arm weight (Table II's Manipulation), both are built and
+    /// factorised directly (the factors, ratios and kinds are those of two calls, bit for
+    /// bit: the unit test; two `weighted_factor` calls instead measured ~130 instructions
+    /// more a Manipulation tick, callgrind, and 1.5-2 % more time, tick bench); otherwise
+    /// one after the other. Returns the two ratios.
     fn weighted_factors(&mut self, task: &WeightedDiag, null: &WeightedDiag) -> (f64, f64) {
         let paired = task.uniform_arm
             && null.uniform_arm
@@ -1166,18 +1170,6 @@ impl WbcWorkspace {
             FactorKind::Block => Some(f.blk.solve(b)),
             FactorKind::Lu => f.lu.solve(b),
         }
-    }
-
-    /// [`WbcWorkspace::solve_factor`] for two right-hand sides (the block factor's solves are
-    /// products without a chain of substitutions, so the two simply run one after the
-    /// other).
-    fn solve_factor2(
-        &self,
-        slot: Slot,
-        b0: &Vector6<f64>,
-        b1: &Vector6<f64>,
-    ) -> Option<(Vector6<f64>, Vector6<f64>)> {
-        Some((self.solve_factor(slot, b0)?, self.solve_factor(slot, b1)?))
     }
 
     /// Lambda_wv^-1 + Lambda_wr^-1 of (15) for the task weights, measured, damped as its
@@ -1284,12 +1276,11 @@ impl WbcWorkspace {
                 self.jt_mul(f_ext).fixed_rows::<3>(0).into_owned(),
             )
         } else {
-            let (y0, y1) = self
-                .solve_factor2(
-                    Slot::Task,
-                    &(self.lambda_inv * f_c),
-                    &(self.lambda_inv * f_ext),
-                )
+            let y0 = self
+                .solve_factor(Slot::Task, &(self.lambda_inv * f_c))
+                .ok_or(WbcError::Singular)?;
+            let y1 = self
+                .solve_factor(Slot::Task, &(self.lambda_inv * f_ext))
                 .ok_or(WbcError::Singular)?;
             (
                 self.weighted_torque(&w.s_v, &w.s_r, &y0),
@@ -1330,8 +1321,8 @@ impl WbcWorkspace {
     /// One mode's (15) with the external wrench's base share
     /// ([`WbcWorkspace::tau_task_with_external_weighted`], `task` weights) and (20)
     /// ([`WbcWorkspace::tau_null_weighted`], `null` weights): the same results bit for bit
-    /// as the two calls, with the two weighted matrices factorised side by side where both
-    /// are built ([`WbcWorkspace::weighted_factors`]). The tick's call.
+    /// as the two calls, with both weighted matrices factorised before either solves
+    /// ([`WbcWorkspace::weighted_factors`]). The tick's call.
     #[allow(clippy::type_complexity)]
     pub fn tau_task_and_null_weighted(
         &mut self,
@@ -1494,47 +1485,6 @@ mod tests {
             worst > 0.0,
             "the two solves never differed: not a test of the product"
         );
-    }
-
-    /// The two-column solve is the one-column solve on each, bit for bit, for each kind of
-    /// factor (Lambda^-1's reused, a built block factor, an LU for non-uniform arm weights).
-    #[test]
-    fn two_column_solve_is_the_one_column_solve_bit_for_bit() {
-        let mut rnd = uniform_pm1(0xbb67_ae85_84ca_a73b);
-        let mut kinds = [0usize; 3];
-        for case in 0..300 {
-            let mut ws = random_prepared(&mut rnd);
-            let (b0, b1) = (
-                Vector6::from_fn(|_, _| rnd()),
-                Vector6::from_fn(|_, _| rnd()),
-            );
-            let d_r = match case % 3 {
-                0 => Vector7::repeat(1.0),
-                1 => Vector7::repeat(0.3),
-                _ => Vector7::from_fn(|i, _| 0.5 + 0.1 * i as f64),
-            };
-            let _ =
-                ws.weighted_factor(Slot::Task, &WeightedDiag::new(Vector3::repeat(d_r[0]), d_r));
-            kinds[match ws.fac[0].kind {
-                FactorKind::LambdaInv(_) => 0,
-                FactorKind::Block => 1,
-                FactorKind::Lu => 2,
-            }] += 1;
-            let (x0, x1) = ws.solve_factor2(Slot::Task, &b0, &b1).unwrap();
-            let (y0, y1) = (
-                ws.solve_factor(Slot::Task, &b0).unwrap(),
-                ws.solve_factor(Slot::Task, &b1).unwrap(),
-            );
-            for (x, y) in x0.iter().chain(x1.iter()).zip(y0.iter().chain(y1.iter())) {
-                assert_eq!(
-                    x.to_bits(),
-                    y.to_bits(),
-                    "case {case}, {:?}",
-                    ws.fac[0].kind
-                );
-            }
-        }
-        assert!(kinds.iter().all(|&n| n > 50), "{kinds:?}");
     }
 
     /// The block factorisation against nalgebra's Cholesky and [`ldlt_into`]: the same
